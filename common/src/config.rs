@@ -1,0 +1,471 @@
+//! The experiment: CLI flags over a TOML file over the paper's defaults, validated in one
+//! place before anything starts. Every process receives the resolved [`Experiment`], so
+//! all three agree on it.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::control::multi_input::{Gains, MultiInput};
+use crate::control::robust::Robust;
+use crate::control::single_input::{SingleGains, SingleInput, N_SINGLE};
+use crate::control::{Law, LawKind, MAX_ESTIMATES};
+use crate::disturbance::{Disturbance, Profile};
+use crate::integrate::PlantState;
+use crate::model::{Params, Physical, V3, N_PARAMS};
+use crate::trajectory::Trajectory;
+
+/// How the initial estimate `â(0)` is given.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum EstimateSpec {
+    /// A fraction of the truth: `â(0) = f a`.
+    Fraction(f64),
+    /// Explicit values (10 for the multi-input laws, `[h, α1..α5]` for IV.C).
+    Explicit(Vec<f64>),
+}
+
+impl std::str::FromStr for EstimateSpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+        let parse = |p: &str| p.parse::<f64>().map_err(|_| format!("`{p}` is not a number"));
+        if parts.len() == 1 {
+            Ok(EstimateSpec::Fraction(parse(parts[0])?))
+        } else {
+            Ok(EstimateSpec::Explicit(parts.into_iter().map(parse).collect::<Result<_, _>>()?))
+        }
+    }
+}
+
+/// Where the machine starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Start {
+    /// At rest at the origin (the paper's runs).
+    Rest,
+    /// On the desired trajectory: `q(0) = q_d(0)`, `q'(0) = q_d'(0)`.
+    OnTrajectory,
+}
+
+/// The experiment flags every run shares (`supervisor sim` and the live `supervisor`),
+/// and the keys of the TOML file (same names, `_` for `-`). Every field is optional:
+/// CLI over TOML over defaults.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, clap::Args)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentArgs {
+    /// Control law [default: robust, which is IV.A exactly when D = 0]
+    #[arg(long, value_enum)]
+    pub controller: Option<LawKind>,
+    /// Disturbance bound D ≥ 0 [N] (0 = no disturbance) [default: 0]
+    #[arg(long, value_name = "D", allow_negative_numbers = true)]
+    pub disturbance: Option<f64>,
+    /// Disturbance profile [default: smooth]
+    #[arg(long, value_enum)]
+    pub profile: Option<Profile>,
+    /// Seed of the random disturbance profile [default: 1]
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Duration of the run [s] [default: 10]
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    pub duration: Option<f64>,
+    /// Control rate [Hz] [default: 1000]
+    #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
+    pub rate: Option<f64>,
+    /// RK4 steps per control period [default: 1]
+    #[arg(long)]
+    pub substeps: Option<u32>,
+    /// Initial estimate: a fraction of the truth (0.5) or explicit comma-separated values
+    /// (10 for multi-input/robust, h,α1..α5 for single-input) [default: 0.5]
+    #[arg(long, value_name = "F|V1,V2,..", allow_negative_numbers = true)]
+    pub initial_estimate: Option<EstimateSpec>,
+    /// Initial state [default: rest]
+    #[arg(long, value_enum)]
+    pub start: Option<Start>,
+    /// Desired trajectory [default: paper; sin-squared for single-input]
+    #[arg(long, value_enum)]
+    pub trajectory: Option<Trajectory>,
+    /// λ of the sliding surface [default: 50; 20 for single-input]
+    #[arg(long, allow_negative_numbers = true)]
+    pub lambda: Option<f64>,
+    /// Diagonal of K_d: one value (k_d I) or three [default: 20]
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    pub kd: Option<Vec<f64>>,
+    /// Adaptation gains: the 10 diagonal entries of Γ (multi-input, robust) or the one γ
+    /// (single-input) [default: 10,2,4,5,5,2,9,7,10,11; 1000 for single-input]
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    pub gamma: Option<Vec<f64>>,
+    /// Boundary layer φ ≥ 0 of the robust law [default: D / min k_d]
+    #[arg(long, allow_negative_numbers = true)]
+    pub phi: Option<f64>,
+    /// Sliding gain k of the single-input law [default: 5000]
+    #[arg(long, allow_negative_numbers = true)]
+    pub k: Option<f64>,
+    /// Cubic belt hardening η ≥ 0 of the belt profile [1/m²] [default: 100]
+    #[arg(long, allow_negative_numbers = true)]
+    pub belt_hardening: Option<f64>,
+    /// The plant (Table I and geometry overrides); TOML only, as a `[plant]` table.
+    #[arg(skip)]
+    pub plant: Option<Physical>,
+}
+
+/// A field that failed validation: one line naming the field, the value and what is
+/// accepted.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConfigError {
+    /// The flag / TOML key.
+    pub field: String,
+    /// The offending value as given.
+    pub value: String,
+    /// What would have been accepted.
+    pub accepted: String,
+}
+
+impl std::fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "invalid {} = {}: expected {}", self.field, self.value, self.accepted)
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+fn bad(field: &str, value: impl std::fmt::Display, accepted: &str) -> ConfigError {
+    ConfigError { field: field.to_owned(), value: value.to_string(), accepted: accepted.to_owned() }
+}
+
+/// A fully resolved and validated experiment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Experiment {
+    /// The law.
+    pub controller: LawKind,
+    /// `D ≥ 0`.
+    pub disturbance: f64,
+    /// The disturbance profile.
+    pub profile: Profile,
+    /// Seed of the random profile.
+    pub seed: u64,
+    /// Duration [s].
+    pub duration: f64,
+    /// Control rate [Hz].
+    pub rate: f64,
+    /// RK4 steps per period.
+    pub substeps: u32,
+    /// `â(0)`, resolved to values.
+    pub initial_estimate: Vec<f64>,
+    /// Initial state.
+    pub start: Start,
+    /// `q_d(t)`.
+    pub trajectory: Trajectory,
+    /// `λ`.
+    pub lambda: f64,
+    /// Diagonal of `K_d` (multi-input laws).
+    pub kd: [f64; 3],
+    /// Diagonal of `Γ` (multi-input laws) or `[γ]` (IV.C).
+    pub gamma: Vec<f64>,
+    /// Boundary layer `φ` (robust law).
+    pub phi: f64,
+    /// `k` (IV.C).
+    pub k: f64,
+    /// Belt hardening `η` of the belt profile.
+    pub belt_hardening: f64,
+    /// The plant.
+    pub plant: Physical,
+}
+
+/// Reads a TOML experiment file (the same keys as the flags).
+pub fn read_toml(path: &Path) -> Result<ExperimentArgs, ConfigError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| bad("--config", path.display(), &format!("a readable TOML file ({e})")))?;
+    toml::from_str(&text).map_err(|e| {
+        let msg = e.message().replace('\n', " ");
+        let at = e
+            .span()
+            .map(|s| format!(" at line {}", text[..s.start].matches('\n').count() + 1))
+            .unwrap_or_default();
+        bad("--config", path.display(), &format!("valid experiment TOML ({msg}{at})"))
+    })
+}
+
+fn finite(field: &str, v: f64, ok: bool, accepted: &str) -> Result<f64, ConfigError> {
+    if v.is_finite() && ok {
+        Ok(v)
+    } else {
+        Err(bad(field, v, accepted))
+    }
+}
+
+fn positive(field: &str, v: f64) -> Result<f64, ConfigError> {
+    finite(field, v, v > 0.0, "a finite number > 0")
+}
+
+fn non_negative(field: &str, v: f64) -> Result<f64, ConfigError> {
+    finite(field, v, v >= 0.0, "a finite number ≥ 0")
+}
+
+fn list(values: &[f64]) -> String {
+    values.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",")
+}
+
+fn validate_plant(p: &Physical) -> Result<(), ConfigError> {
+    for (name, v) in [
+        ("plant.length", p.length),
+        ("plant.big_m", p.big_m),
+        ("plant.m_a", p.m_a),
+        ("plant.k1", p.k1),
+        ("plant.k2", p.k2),
+    ] {
+        positive(name, v)?;
+    }
+    for (name, v) in [("plant.m", p.m), ("plant.c", p.c), ("plant.c1", p.c1), ("plant.c2", p.c2)] {
+        non_negative(name, v)?;
+    }
+    if p.c1 + p.c2 <= 0.0 {
+        return Err(bad("plant.c1 + plant.c2", p.c1 + p.c2, "> 0 (the belts must be damped)"));
+    }
+    let range = match p.l_a_from {
+        crate::model::LaFrom::EndA => (0.0, p.length),
+        crate::model::LaFrom::Center => (-0.5 * p.length, 0.5 * p.length),
+    };
+    finite("plant.l_a", p.l_a, p.l_a >= range.0 && p.l_a <= range.1, "a position on the beam")?;
+    for (name, v) in [("plant.l1", p.l1), ("plant.l2", p.l2), ("plant.i_cm", p.i_cm)] {
+        if let Some(v) = v {
+            positive(name, v)?;
+        }
+    }
+    Ok(())
+}
+
+impl ExperimentArgs {
+    /// `self` over `lower`, field by field.
+    pub fn or(self, lower: ExperimentArgs) -> ExperimentArgs {
+        ExperimentArgs {
+            controller: self.controller.or(lower.controller),
+            disturbance: self.disturbance.or(lower.disturbance),
+            profile: self.profile.or(lower.profile),
+            seed: self.seed.or(lower.seed),
+            duration: self.duration.or(lower.duration),
+            rate: self.rate.or(lower.rate),
+            substeps: self.substeps.or(lower.substeps),
+            initial_estimate: self.initial_estimate.or(lower.initial_estimate),
+            start: self.start.or(lower.start),
+            trajectory: self.trajectory.or(lower.trajectory),
+            lambda: self.lambda.or(lower.lambda),
+            kd: self.kd.or(lower.kd),
+            gamma: self.gamma.or(lower.gamma),
+            phi: self.phi.or(lower.phi),
+            k: self.k.or(lower.k),
+            belt_hardening: self.belt_hardening.or(lower.belt_hardening),
+            plant: self.plant.or(lower.plant),
+        }
+    }
+
+    /// Merges these flags over the TOML file `config` (if any) and the defaults, and
+    /// validates the result.
+    pub fn resolve_with_file(self, config: Option<&Path>) -> Result<Experiment, ConfigError> {
+        let file = match config {
+            Some(p) => read_toml(p)?,
+            None => ExperimentArgs::default(),
+        };
+        self.or(file).resolve()
+    }
+
+    /// Fills defaults and validates.
+    pub fn resolve(self) -> Result<Experiment, ConfigError> {
+        let controller = self.controller.unwrap_or(LawKind::Robust);
+        let single = controller == LawKind::SingleInput;
+        let disturbance = non_negative("--disturbance", self.disturbance.unwrap_or(0.0))?;
+        let duration = positive("--duration", self.duration.unwrap_or(10.0))?;
+        let rate = self.rate.unwrap_or(1000.0);
+        finite("--rate", rate, rate > 0.0 && rate <= 1e6, "a finite number in (0, 1e6] Hz")?;
+        if (duration * rate).round() < 1.0 {
+            return Err(bad("--duration", duration, "at least one control period (duration × rate ≥ 1)"));
+        }
+        let substeps = self.substeps.unwrap_or(1);
+        if !(1..=10_000).contains(&substeps) {
+            return Err(bad("--substeps", substeps, "an integer in 1..=10000"));
+        }
+        let lambda = positive("--lambda", self.lambda.unwrap_or(if single { 20.0 } else { 50.0 }))?;
+        let kd = match self.kd.as_deref() {
+            None => Gains::PAPER.kd.into(),
+            Some([v]) => [*v; 3],
+            Some([a, b, c]) => [*a, *b, *c],
+            Some(other) => return Err(bad("--kd", list(other), "one value (k_d I) or three")),
+        };
+        for v in kd {
+            finite("--kd", v, v > 0.0, "finite entries > 0 (K_d positive definite)")?;
+        }
+        let gamma = match self.gamma {
+            None if single => vec![SingleGains::DEFAULT.gamma],
+            None => Gains::PAPER.gamma.to_vec(),
+            Some(g) => {
+                let n = if single { 1 } else { N_PARAMS };
+                if g.len() != n {
+                    let what = if single { "one value γ > 0 for single-input" } else { "10 values (the diagonal of Γ)" };
+                    return Err(bad("--gamma", list(&g), what));
+                }
+                g
+            }
+        };
+        for &g in &gamma {
+            if !(g.is_finite() && g > 0.0) {
+                return Err(bad("--gamma", list(&gamma), "finite entries > 0 (Γ positive definite)"));
+            }
+        }
+        let kd_min = kd.iter().cloned().fold(f64::INFINITY, f64::min);
+        let phi = non_negative("--phi", self.phi.unwrap_or(disturbance / kd_min))?;
+        let k = positive("--k", self.k.unwrap_or(SingleGains::DEFAULT.k))?;
+        let belt_hardening = non_negative("--belt-hardening", self.belt_hardening.unwrap_or(100.0))?;
+        let plant = self.plant.unwrap_or_default();
+        validate_plant(&plant)?;
+        let truth = controller.truth(&plant.params());
+        let n_est = controller.n_estimates();
+        let initial_estimate = match self.initial_estimate.unwrap_or(EstimateSpec::Fraction(0.5)) {
+            EstimateSpec::Fraction(f) => {
+                finite("--initial-estimate", f, true, "a finite fraction of the truth or explicit values")?;
+                truth[..n_est].iter().map(|v| f * v).collect()
+            }
+            EstimateSpec::Explicit(v) => {
+                if v.len() != n_est || v.iter().any(|x| !x.is_finite()) {
+                    let what = if single {
+                        "6 finite values h,α1..α5 (or one fraction of the truth)"
+                    } else {
+                        "10 finite values a1..a10 (or one fraction of the truth)"
+                    };
+                    return Err(bad("--initial-estimate", list(&v), what));
+                }
+                v
+            }
+        };
+        Ok(Experiment {
+            controller,
+            disturbance,
+            profile: self.profile.unwrap_or(Profile::Smooth),
+            seed: self.seed.unwrap_or(1),
+            duration,
+            rate,
+            substeps,
+            initial_estimate,
+            start: self.start.unwrap_or(Start::Rest),
+            trajectory: self.trajectory.unwrap_or(if single { Trajectory::SinSquared } else { Trajectory::Paper }),
+            lambda,
+            kd,
+            gamma,
+            phi,
+            k,
+            belt_hardening,
+            plant,
+        })
+    }
+}
+
+impl Experiment {
+    /// The control period `T = 1/rate` [s].
+    pub fn period(&self) -> f64 {
+        1.0 / self.rate
+    }
+
+    /// Number of ticks `N = round(duration × rate)`; the run covers `t_0 .. t_{N−1}`.
+    pub fn ticks(&self) -> u64 {
+        (self.duration * self.rate).round() as u64
+    }
+
+    /// `t_k = k·T`, computed the same way in every process.
+    #[inline]
+    pub fn time_of(&self, tick: u64) -> f64 {
+        tick as f64 * self.period()
+    }
+
+    /// The true parameters of the plant.
+    pub fn params(&self) -> Params {
+        self.plant.params()
+    }
+
+    /// The law with its initial estimates.
+    pub fn law(&self) -> Law {
+        let mut est = [0.0; MAX_ESTIMATES];
+        est[..self.initial_estimate.len()].copy_from_slice(&self.initial_estimate);
+        let mut gamma = [0.0; N_PARAMS];
+        let gains = |gamma: [f64; N_PARAMS]| Gains { lambda: self.lambda, kd: V3::from(self.kd), gamma };
+        match self.controller {
+            LawKind::MultiInput => {
+                gamma.copy_from_slice(&self.gamma);
+                Law::MultiInput(MultiInput::new(gains(gamma), self.trajectory, est))
+            }
+            LawKind::Robust => {
+                gamma.copy_from_slice(&self.gamma);
+                Law::Robust(Robust::new(gains(gamma), self.trajectory, self.phi, est))
+            }
+            LawKind::SingleInput => {
+                let mut e = [0.0; N_SINGLE];
+                e.copy_from_slice(&est[..N_SINGLE]);
+                let g = SingleGains { lambda: self.lambda, k: self.k, gamma: self.gamma[0] };
+                Law::SingleInput(SingleInput::new(g, self.trajectory, e))
+            }
+        }
+    }
+
+    /// The disturbance, if one is configured (`D > 0`).
+    pub fn disturbance(&self) -> Option<Disturbance> {
+        (self.disturbance > 0.0).then(|| {
+            Disturbance::new(
+                self.profile,
+                self.disturbance,
+                self.seed,
+                self.lambda,
+                self.trajectory,
+                &self.plant,
+                self.belt_hardening,
+            )
+        })
+    }
+
+    /// `x_0`.
+    pub fn initial_state(&self) -> PlantState {
+        match self.start {
+            Start::Rest => PlantState::rest(),
+            Start::OnTrajectory => {
+                let d = self.trajectory.at(0.0);
+                PlantState { q: d.q, dq: d.dq }
+            }
+        }
+    }
+
+    /// The experiment as one JSON line, for passing to the child processes. Floats
+    /// round-trip exactly (serde_json's `float_roundtrip`).
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).expect("an experiment always serialises")
+    }
+
+    /// Parses [`Experiment::to_json`].
+    pub fn from_json(s: &str) -> Result<Experiment, ConfigError> {
+        serde_json::from_str(s).map_err(|e| bad("--experiment", "<json>", &format!("an experiment from the supervisor ({e})")))
+    }
+}
+
+/// A path an output will be written to: checked to be creatable before a run starts,
+/// so a bad path fails fast instead of after the run.
+pub fn check_writable(field: &str, path: &PathBuf) -> Result<(), ConfigError> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    if path.is_dir() {
+        return Err(bad(field, path.display(), "a file path, not a directory"));
+    }
+    let md = std::fs::metadata(&dir).map_err(|_| bad(field, path.display(), "a path in an existing directory"))?;
+    if !md.is_dir() {
+        return Err(bad(field, path.display(), "a path in an existing directory"));
+    }
+    // Probe by opening for append, which truncates nothing; a probe file that did not
+    // exist before is removed again, so a run that fails later leaves nothing behind.
+    let existed = path.exists();
+    std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(|e| bad(field, path.display(), &format!("a writable file ({e})")))?;
+    if !existed {
+        let _ = std::fs::remove_file(path);
+    }
+    Ok(())
+}

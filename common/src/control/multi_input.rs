@@ -1,0 +1,138 @@
+//! IV.A: full-state multi-input adaptive sliding control without disturbance.
+//!
+//! `s = q̃' + λ q̃` with `q̃ = q − q_d`, `q'_r = q'_d − λ q̃`, `q''_r = q''_d − λ q̃'`;
+//! `τ = Y(q, q', q''_r) â − K_d s` and `â̇ = −Γ Yᵀ s`, so that `V' = −sᵀ K_d s` (eq 12).
+
+use nalgebra::SVector;
+
+use super::{ControlLaw, ControlOutput, Measurement, MAX_ESTIMATES};
+use crate::model::{param_vector, regressor, Params, V3, N_PARAMS};
+use crate::trajectory::Trajectory;
+
+/// Gains shared by IV.A and IV.B.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gains {
+    /// `λ > 0` of the sliding surface.
+    pub lambda: f64,
+    /// Diagonal of `K_d > 0`.
+    pub kd: V3,
+    /// Diagonal of `Γ > 0`.
+    pub gamma: [f64; N_PARAMS],
+}
+
+impl Gains {
+    /// The paper's gains: `Γ = diag(10,2,4,5,5,2,9,7,10,11)`, `λ = 50`, `K_d = 20 I`.
+    pub const PAPER: Gains = Gains {
+        lambda: 50.0,
+        kd: V3::new(20.0, 20.0, 20.0),
+        gamma: [10.0, 2.0, 4.0, 5.0, 5.0, 2.0, 9.0, 7.0, 10.0, 11.0],
+    };
+}
+
+/// The sliding surface of IV.A: returns `(s, q''_r)`.
+#[inline]
+pub fn sliding_surface(x: &Measurement, q_d: &V3, dq_d: &V3, ddq_d: &V3, lambda: f64) -> (V3, V3) {
+    let e = x.q - q_d;
+    let de = x.dq - dq_d;
+    let s = de + lambda * e;
+    let ddq_r = ddq_d - lambda * de;
+    (s, ddq_r)
+}
+
+/// `V = ½ eᵀ H e + ½ ãᵀ Γ⁻¹ ã` with `ã = â − a` (eq 7 with `e = s`, eq 14 with `e = s_Δ`).
+pub fn lyapunov_multi(truth: &Params, gamma: &[f64; N_PARAMS], e: &V3, a_hat: &[f64]) -> f64 {
+    let kinetic = 0.5 * e.dot(&(truth.mass() * e));
+    let mut estimate = 0.0;
+    for i in 0..N_PARAMS {
+        let err = a_hat[i] - truth.a[i];
+        estimate += 0.5 * err * err / gamma[i];
+    }
+    kinetic + estimate
+}
+
+/// The IV.A law.
+#[derive(Debug, Clone)]
+pub struct MultiInput {
+    /// Gains.
+    pub gains: Gains,
+    /// Desired trajectory `q_d(t)`.
+    pub trajectory: Trajectory,
+    a_hat: SVector<f64, N_PARAMS>,
+}
+
+impl MultiInput {
+    /// A law starting from the estimate `a_hat0`.
+    pub fn new(gains: Gains, trajectory: Trajectory, a_hat0: [f64; N_PARAMS]) -> Self {
+        MultiInput { gains, trajectory, a_hat: param_vector(&a_hat0) }
+    }
+
+    /// One tick, with the adaptation driven by `adaptation_signal(s)` instead of `s`
+    /// (IV.B passes the boundary layer `s_Δ`; IV.A passes `s` itself).
+    #[inline]
+    pub fn step_with(
+        &mut self,
+        t: f64,
+        x: &Measurement,
+        dt: f64,
+        adaptation_signal: impl Fn(&V3) -> V3,
+    ) -> ControlOutput {
+        let d = self.trajectory.at(t);
+        let (s, ddq_r) = sliding_surface(x, &d.q, &d.dq, &d.ddq, self.gains.lambda);
+        let y = regressor(&x.q, &x.dq, &ddq_r);
+        let tau = y * self.a_hat - self.gains.kd.component_mul(&s);
+        let mut used = [0.0; MAX_ESTIMATES];
+        used[..N_PARAMS].copy_from_slice(self.a_hat.as_slice());
+        let yts = y.transpose() * adaptation_signal(&s);
+        for i in 0..N_PARAMS {
+            self.a_hat[i] += dt * (-self.gains.gamma[i] * yts[i]);
+        }
+        ControlOutput { tau, s, estimates: used }
+    }
+
+    /// Eq (7) at the output of a tick.
+    pub fn lyapunov(&self, truth: &Params, out: &ControlOutput) -> f64 {
+        lyapunov_multi(truth, &self.gains.gamma, &out.s, &out.estimates)
+    }
+}
+
+impl ControlLaw for MultiInput {
+    #[inline]
+    fn step(&mut self, t: f64, x: &Measurement, dt: f64) -> ControlOutput {
+        self.step_with(t, x, dt, |s| *s)
+    }
+
+    fn estimates(&self) -> [f64; MAX_ESTIMATES] {
+        let mut v = [0.0; MAX_ESTIMATES];
+        v[..N_PARAMS].copy_from_slice(self.a_hat.as_slice());
+        v
+    }
+
+    fn set_estimates(&mut self, estimates: &[f64; MAX_ESTIMATES]) {
+        self.a_hat = SVector::from_column_slice(&estimates[..N_PARAMS]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Physical;
+
+    /// With the true parameters and the plant exactly on the trajectory (s = 0), the
+    /// law applies the inverse dynamics: τ = H q''_d + C q'_d + K q_d.
+    #[test]
+    fn exact_estimates_on_the_trajectory_give_inverse_dynamics() {
+        let p = Physical::default().params();
+        let mut law = MultiInput::new(Gains::PAPER, Trajectory::Paper, p.a);
+        for i in 0..20 {
+            let t = 0.13 * i as f64;
+            let d = Trajectory::Paper.at(t);
+            let x = Measurement { q: d.q, dq: d.dq, ddq: d.ddq };
+            let out = law.step(t, &x, 1e-3);
+            let inverse = p.mass() * d.ddq + p.damping() * d.dq + p.stiffness() * d.q;
+            assert!((out.tau - inverse).norm() < 1e-9 * (1.0 + inverse.norm()));
+            assert_eq!(out.s.norm(), 0.0);
+            // s = 0: the estimates do not move.
+            assert_eq!(law.estimates()[..N_PARAMS], p.a[..]);
+        }
+    }
+}

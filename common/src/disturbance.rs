@@ -1,0 +1,235 @@
+//! Bounded disturbance profiles `d(q, q', t)` of eq (6), each with `‖d‖₂ ≤ D` by
+//! construction: every profile ends in [`clamp_to_ball`], so the bound holds whatever
+//! the profile computes.
+
+use serde::{Deserialize, Serialize};
+
+use crate::model::{Geometry, Physical, V3};
+use crate::trajectory::Trajectory;
+
+/// The disturbance profiles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Profile {
+    /// A point moving smoothly on the sphere of radius D.
+    Smooth,
+    /// `(D/√3) sgn(s)` component-wise: always pushes the sliding variable away from zero
+    /// (maximises `s_Δᵀ d` in eq (17) among sign patterns), switching as `s` does.
+    WorstCase,
+    /// The unmodelled nonlinear (cubic, hardening) belt stiffness the paper lumps into
+    /// `d`, clipped to the bound.
+    Belt,
+    /// Seeded random: a new uniform point in the ball every `RANDOM_HOLD` seconds.
+    Random,
+}
+
+/// How long the random profile holds each value [s].
+pub const RANDOM_HOLD: f64 = 0.01;
+
+/// Scales `v` onto the closed ball of radius `bound` if it lies outside. After the
+/// rescale, rounding may leave the norm one ulp above the bound; the loop shrinks it
+/// until the computed norm is within, so the guarantee holds in floating point too.
+#[inline]
+pub fn clamp_to_ball(v: V3, bound: f64) -> V3 {
+    let n = v.norm();
+    if n <= bound {
+        return v;
+    }
+    let mut out = v * (bound / n);
+    while out.norm() > bound {
+        out *= 1.0 - f64::EPSILON;
+    }
+    out
+}
+
+/// A configured disturbance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Disturbance {
+    /// The profile.
+    pub profile: Profile,
+    /// `D ≥ 0`.
+    pub bound: f64,
+    /// Seed of the random profile.
+    pub seed: u64,
+    /// `λ` of the sliding variable the worst case pushes against.
+    pub lambda: f64,
+    /// The desired trajectory the worst case measures `s` against.
+    pub trajectory: Trajectory,
+    /// Belt attachment points (belt profile).
+    pub geometry: Geometry,
+    /// Cubic belt stiffness `κ_j = η k_j` [N/m³] for belts 1, 2 (belt profile).
+    pub kappa: [f64; 2],
+}
+
+impl Disturbance {
+    /// A disturbance on the plant described by `physical`, with belt hardening
+    /// `eta` [1/m²] (`κ_j = η k_j`: at a stretch of `1/√η` the cubic term equals the
+    /// linear one).
+    pub fn new(
+        profile: Profile,
+        bound: f64,
+        seed: u64,
+        lambda: f64,
+        trajectory: Trajectory,
+        physical: &Physical,
+        eta: f64,
+    ) -> Self {
+        Disturbance {
+            profile,
+            bound,
+            seed,
+            lambda,
+            trajectory,
+            geometry: physical.geometry(),
+            kappa: [eta * physical.k1, eta * physical.k2],
+        }
+    }
+
+    /// `d_k = d(q_k, q'_k, t_k)` with `‖d_k‖₂ ≤ D`.
+    #[inline]
+    pub fn eval(&self, q: &V3, dq: &V3, t: f64) -> V3 {
+        let raw = match self.profile {
+            Profile::Smooth => {
+                let (sp, cp) = (0.7 * t + 0.5).sin_cos();
+                let (sa, ca) = (1.9 * t).sin_cos();
+                V3::new(sp * ca, sp * sa, cp) * self.bound
+            }
+            Profile::WorstCase => {
+                let d = self.trajectory.at(t);
+                let s = (dq - d.dq) + self.lambda * (q - d.q);
+                let side = self.bound / 3f64.sqrt();
+                s.map(|si| if si == 0.0 { 0.0 } else { side * si.signum() })
+            }
+            Profile::Belt => {
+                let g = &self.geometry;
+                let d1 = q[0] + g.l1 * q[1] - q[2];
+                let d2 = q[0] - g.l2 * q[1] - q[2];
+                let f1 = -self.kappa[0] * d1 * d1 * d1;
+                let f2 = -self.kappa[1] * d2 * d2 * d2;
+                V3::new(f1 + f2, g.l1 * f1 - g.l2 * f2, -(f1 + f2))
+            }
+            Profile::Random => {
+                let slot = (t / RANDOM_HOLD).floor() as u64;
+                random_in_ball(self.seed, slot) * self.bound
+            }
+        };
+        clamp_to_ball(raw, self.bound)
+    }
+}
+
+/// SplitMix64: a counter-based generator, so `d` is a function of `(seed, t)` alone and
+/// every process computing it gets the same value without sharing generator state.
+#[inline]
+fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// A uniform point in the unit ball for `(seed, slot)` (rejection from the cube).
+fn random_in_ball(seed: u64, slot: u64) -> V3 {
+    let mut state = splitmix64(seed ^ splitmix64(slot));
+    loop {
+        let mut c = [0.0; 3];
+        for ci in &mut c {
+            state = splitmix64(state);
+            // 53 random bits to [−1, 1).
+            *ci = (state >> 11) as f64 / (1u64 << 52) as f64 - 1.0;
+        }
+        let v = V3::from(c);
+        if v.norm_squared() <= 1.0 {
+            return v;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn all_profiles() -> [Profile; 4] {
+        [Profile::Smooth, Profile::WorstCase, Profile::Belt, Profile::Random]
+    }
+
+    fn make(profile: Profile, bound: f64, seed: u64) -> Disturbance {
+        // A very hard belt so that the belt profile actually reaches the clip.
+        Disturbance::new(profile, bound, seed, 50.0, Trajectory::Paper, &Physical::default(), 1e3)
+    }
+
+    proptest! {
+        #[test]
+        fn every_profile_obeys_the_bound(
+            q in prop::array::uniform3(-2.0f64..2.0),
+            dq in prop::array::uniform3(-20.0f64..20.0),
+            t in 0.0f64..1000.0,
+            bound in prop_oneof![Just(0.0), 0.0f64..100.0],
+            seed in any::<u64>(),
+        ) {
+            for p in all_profiles() {
+                let d = make(p, bound, seed).eval(&V3::from(q), &V3::from(dq), t);
+                prop_assert!(d.iter().all(|v| v.is_finite()));
+                prop_assert!(d.norm() <= bound, "{:?}: ‖d‖ = {} > D = {}", p, d.norm(), bound);
+            }
+        }
+
+        #[test]
+        fn clamp_is_idempotent_and_keeps_direction(v in prop::array::uniform3(-1e6f64..1e6), bound in 0.0f64..1e3) {
+            let v = V3::from(v);
+            let c = clamp_to_ball(v, bound);
+            prop_assert!(c.norm() <= bound);
+            prop_assert_eq!(clamp_to_ball(c, bound), c);
+            if v.norm() > 0.0 && c.norm() > 0.0 {
+                prop_assert!((c.normalize() - v.normalize()).norm() < 1e-9);
+            }
+        }
+    }
+
+    #[test]
+    fn smooth_profile_lives_on_the_sphere() {
+        let d = make(Profile::Smooth, 10.0, 0);
+        for i in 0..1000 {
+            let v = d.eval(&V3::zeros(), &V3::zeros(), i as f64 * 0.01);
+            assert!((v.norm() - 10.0).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn worst_case_pushes_along_s() {
+        let d = make(Profile::WorstCase, 10.0, 0);
+        let t = 0.3;
+        let des = Trajectory::Paper.at(t);
+        let q = des.q + V3::new(0.01, -0.02, 0.005);
+        let v = d.eval(&q, &des.dq, t);
+        let s = 50.0 * (q - des.q);
+        for i in 0..3 {
+            assert_eq!(v[i].signum(), s[i].signum());
+        }
+        assert!((v.norm() - 10.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn random_profile_is_reproducible_and_seeded() {
+        let (a, b, c) = (make(Profile::Random, 1.0, 7), make(Profile::Random, 1.0, 7), make(Profile::Random, 1.0, 8));
+        let z = V3::zeros();
+        let mut differs = false;
+        for i in 0..200 {
+            let t = i as f64 * 1e-3;
+            assert_eq!(a.eval(&z, &z, t), b.eval(&z, &z, t));
+            differs |= a.eval(&z, &z, t) != c.eval(&z, &z, t);
+        }
+        assert!(differs);
+    }
+
+    #[test]
+    fn belt_force_is_zero_for_a_rigid_translation_and_conserves_momentum() {
+        let d = make(Profile::Belt, 1e9, 0);
+        let z = V3::zeros();
+        assert_eq!(d.eval(&V3::new(0.3, 0.0, 0.3), &z, 0.0).norm(), 0.0);
+        let v = d.eval(&V3::new(0.05, 0.01, -0.02), &z, 0.0);
+        // Internal forces: what acts on the body acts back on the actuator.
+        assert!((v[0] + v[2]).abs() < 1e-12 * v[0].abs().max(1.0));
+        assert!(v.norm() > 0.0);
+    }
+}

@@ -1,0 +1,19 @@
+//! `common`: everything the cmm-loop processes must agree on.
+//!
+//! The paper's model ([`model`]), trajectories, the three adaptive laws ([`control`]),
+//! bounded disturbances, the RK4 integrator, the simulated machine, the single-process
+//! reference loop ([`sim`]), the experiment configuration, and the trace and metrics
+//! every run writes.
+
+pub mod config;
+pub mod control;
+pub mod disturbance;
+pub mod integrate;
+pub mod machine;
+pub mod metrics;
+pub mod model;
+pub mod sim;
+pub mod trace;
+pub mod trajectory;
+
+pub use nalgebra;

@@ -1,0 +1,156 @@
+//! Tracking metrics of a run, accumulated row by row (RMS and max error per axis after
+//! the transient, max |τ|, the largest disturbance, the Lyapunov function, the final
+//! estimates against the truth).
+
+use serde::Serialize;
+
+use crate::config::Experiment;
+use crate::control::{LawKind, MAX_ESTIMATES};
+use crate::model::V3;
+use crate::trace::TraceRow;
+
+/// Errors are measured from this time on, past the initial transient [s] (or over the
+/// whole run if it is shorter).
+pub const SETTLE_TIME: f64 = 1.0;
+
+/// Accumulates [`TraceRow`]s.
+#[derive(Debug, Clone)]
+pub struct Metrics {
+    kind: LawKind,
+    truth: [f64; MAX_ESTIMATES],
+    window_start: f64,
+    n_window: u64,
+    ticks: u64,
+    sum_sq: V3,
+    max_err: V3,
+    max_tau: V3,
+    max_d: f64,
+    v_first: f64,
+    v_last: f64,
+    v_prev: f64,
+    v_max_rise: f64,
+    last_estimates: [f64; MAX_ESTIMATES],
+}
+
+/// Per-axis figures `[x, θ, x3]`.
+pub type Axes = [f64; 3];
+
+/// One estimate at the end of a run.
+#[derive(Debug, Clone, Serialize)]
+pub struct EstimateReport {
+    /// Column name.
+    pub name: &'static str,
+    /// Value used at the last tick.
+    pub last: f64,
+    /// True value.
+    pub truth: f64,
+}
+
+/// The tracking part of a run's summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrackingSummary {
+    /// Ticks seen.
+    pub ticks: u64,
+    /// Start of the window the errors are measured over [s].
+    pub window_start: f64,
+    /// RMS of `q − q_d` over the window.
+    pub rms_error: Axes,
+    /// Max |`q − q_d`| over the window.
+    pub max_abs_error: Axes,
+    /// Max |τ| over the whole run.
+    pub max_abs_tau: Axes,
+    /// Max ‖d‖₂ over the whole run.
+    pub max_disturbance_norm: f64,
+    /// V at the first and last tick, and the largest one-tick rise.
+    pub lyapunov_first: f64,
+    /// V at the last tick.
+    pub lyapunov_last: f64,
+    /// Largest `V_{k+1} − V_k` (≤ 0 up to integration error for the undisturbed law).
+    pub lyapunov_max_rise: f64,
+    /// Final estimates against the truth.
+    pub estimates: Vec<EstimateReport>,
+}
+
+impl Metrics {
+    /// Metrics for `exp`.
+    pub fn new(exp: &Experiment) -> Self {
+        let window_start = if exp.duration > SETTLE_TIME { SETTLE_TIME } else { 0.0 };
+        Metrics {
+            kind: exp.controller,
+            truth: exp.controller.truth(&exp.params()),
+            window_start,
+            n_window: 0,
+            ticks: 0,
+            sum_sq: V3::zeros(),
+            max_err: V3::zeros(),
+            max_tau: V3::zeros(),
+            max_d: 0.0,
+            v_first: f64::NAN,
+            v_last: f64::NAN,
+            v_prev: f64::NAN,
+            v_max_rise: f64::NEG_INFINITY,
+            last_estimates: [0.0; MAX_ESTIMATES],
+        }
+    }
+
+    /// Adds one tick.
+    pub fn add(&mut self, r: &TraceRow) {
+        if self.ticks == 0 {
+            self.v_first = r.v;
+        } else {
+            self.v_max_rise = self.v_max_rise.max(r.v - self.v_prev);
+        }
+        self.ticks += 1;
+        self.v_prev = r.v;
+        self.v_last = r.v;
+        if r.t >= self.window_start {
+            let e = r.error();
+            self.n_window += 1;
+            self.sum_sq += e.component_mul(&e);
+            self.max_err = self.max_err.sup(&e.abs());
+        }
+        self.max_tau = self.max_tau.sup(&r.tau.abs());
+        self.max_d = self.max_d.max(r.d.norm());
+        self.last_estimates = r.estimates;
+    }
+
+    /// The summary so far.
+    pub fn summary(&self) -> TrackingSummary {
+        let n = self.n_window.max(1) as f64;
+        let names = self.kind.estimate_names();
+        TrackingSummary {
+            ticks: self.ticks,
+            window_start: self.window_start,
+            rms_error: (self.sum_sq / n).map(f64::sqrt).into(),
+            max_abs_error: self.max_err.into(),
+            max_abs_tau: self.max_tau.into(),
+            max_disturbance_norm: self.max_d,
+            lyapunov_first: self.v_first,
+            lyapunov_last: self.v_last,
+            lyapunov_max_rise: if self.ticks > 1 { self.v_max_rise } else { 0.0 },
+            estimates: names
+                .iter()
+                .enumerate()
+                .map(|(i, &name)| EstimateReport { name, last: self.last_estimates[i], truth: self.truth[i] })
+                .collect(),
+        }
+    }
+}
+
+impl TrackingSummary {
+    /// A short human-readable report.
+    pub fn print(&self, out: &mut impl std::io::Write) -> std::io::Result<()> {
+        writeln!(out, "ticks                {}", self.ticks)?;
+        writeln!(out, "error after {:.1} s    {:>12} {:>12} {:>12}", self.window_start, "x [m]", "θ [rad]", "x3 [m]")?;
+        writeln!(out, "  rms                {:>12.4e} {:>12.4e} {:>12.4e}", self.rms_error[0], self.rms_error[1], self.rms_error[2])?;
+        writeln!(out, "  max                {:>12.4e} {:>12.4e} {:>12.4e}", self.max_abs_error[0], self.max_abs_error[1], self.max_abs_error[2])?;
+        writeln!(out, "max |τ|              {:>12.4e} {:>12.4e} {:>12.4e}", self.max_abs_tau[0], self.max_abs_tau[1], self.max_abs_tau[2])?;
+        writeln!(out, "max ‖d‖₂             {:.4}", self.max_disturbance_norm)?;
+        writeln!(out, "Lyapunov V           first {:.6e}  last {:.6e}  largest one-tick rise {:.3e}", self.lyapunov_first, self.lyapunov_last, self.lyapunov_max_rise)?;
+        writeln!(out, "estimates            {:>10} {:>14} {:>14}", "", "last", "truth")?;
+        for e in &self.estimates {
+            writeln!(out, "                     {:>10} {:>14.6} {:>14.6}", e.name, e.last, e.truth)?;
+        }
+        Ok(())
+    }
+}

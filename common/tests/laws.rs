@@ -1,0 +1,171 @@
+//! The three adaptive laws in closed loop with the simulated machine (`common::sim`),
+//! checked against what the theory of Section IV promises.
+
+use common::config::{EstimateSpec, Experiment, ExperimentArgs, Start};
+use common::control::LawKind;
+use common::disturbance::Profile;
+use common::trace::TraceRow;
+
+fn experiment(args: ExperimentArgs) -> Experiment {
+    args.resolve().expect("valid experiment")
+}
+
+fn rows(exp: &Experiment) -> Vec<TraceRow> {
+    let mut out = Vec::with_capacity(exp.ticks() as usize);
+    common::sim::run(exp, |r| out.push(*r));
+    out
+}
+
+fn max_rise(rows: &[TraceRow]) -> f64 {
+    rows.windows(2).map(|w| w[1].v - w[0].v).fold(f64::NEG_INFINITY, f64::max)
+}
+
+/// IV.A from the paper's rest start with â(0) = 0.5 a: V' = −sᵀ K_d s ≤ 0 (eq 12), so V
+/// may rise only by integration error, which shrinks as the step does.
+#[test]
+fn iv_a_lyapunov_never_increases_beyond_integration_error() {
+    let run = |rate: f64| {
+        let exp = experiment(ExperimentArgs {
+            controller: Some(LawKind::MultiInput),
+            rate: Some(rate),
+            duration: Some(2.0),
+            ..Default::default()
+        });
+        rows(&exp)
+    };
+    let fine = run(10_000.0);
+    let finer = run(20_000.0);
+    let v0 = fine[0].v;
+    let (rise, rise_finer) = (max_rise(&fine), max_rise(&finer));
+    assert!(rise <= 1e-5 * v0, "V rose by {rise} (V0 = {v0})");
+    // The rise is a discretisation artefact: halving the step must shrink it clearly.
+    assert!(rise_finer < rise / 3.0, "rise {rise} at 10 kHz, {rise_finer} at 20 kHz");
+    // Overall V decreases, and by about ∫ sᵀ K_d s dt.
+    let dt = 1e-4;
+    let dissipated: f64 = fine.iter().map(|r| 20.0 * r.s.norm_squared() * dt).sum();
+    let drop = v0 - fine.last().unwrap().v;
+    assert!(drop > 0.0);
+    assert!((drop - dissipated).abs() < 0.05 * dissipated, "ΔV = {drop}, ∫ sᵀK_d s = {dissipated}");
+}
+
+/// IV.A with the true parameters and the machine started on the trajectory: only the
+/// sampling separates it from perfect tracking, so the error is tiny and shrinks ~T.
+#[test]
+fn iv_a_with_true_parameters_on_the_trajectory_tracks_almost_perfectly() {
+    let max_err = |rate: f64| {
+        let exp = experiment(ExperimentArgs {
+            controller: Some(LawKind::MultiInput),
+            initial_estimate: Some(EstimateSpec::Fraction(1.0)),
+            start: Some(Start::OnTrajectory),
+            rate: Some(rate),
+            duration: Some(3.0),
+            ..Default::default()
+        });
+        rows(&exp).iter().map(|r| r.error().amax()).fold(0.0, f64::max)
+    };
+    let (e1k, e10k) = (max_err(1_000.0), max_err(10_000.0));
+    assert!(e10k < 1e-3, "max error {e10k} m at 10 kHz (amplitude 1 m)");
+    let ratio = e1k / e10k;
+    assert!((5.0..20.0).contains(&ratio), "error should scale with T: {e1k} vs {e10k}");
+}
+
+/// IV.B with â(0) = a under the worst-case disturbance (D = 10, k_d φ = D): the dead
+/// zone freezes the estimates while every |s_i| ≤ φ, V never increases, and the error
+/// settles below φ/λ.
+#[test]
+fn iv_b_dead_zone_freezes_estimates_and_bounds_the_error() {
+    let exp = experiment(ExperimentArgs {
+        controller: Some(LawKind::Robust),
+        disturbance: Some(10.0),
+        profile: Some(Profile::WorstCase),
+        initial_estimate: Some(EstimateSpec::Fraction(1.0)),
+        duration: Some(100.0),
+        ..Default::default()
+    });
+    assert_eq!(exp.phi, 0.5);
+    let rows = rows(&exp);
+    let mut frozen_ticks = 0;
+    for w in rows.windows(2) {
+        if w[0].s.iter().all(|s| s.abs() <= exp.phi) {
+            assert_eq!(w[0].estimates, w[1].estimates, "estimates moved inside the layer at tick {}", w[0].tick);
+            frozen_ticks += 1;
+        }
+    }
+    // From rest, s_x decays with H/k_d = 15 s: the layer is reached after ~30 s, and
+    // the test must have seen many ticks inside it to mean anything.
+    assert!(frozen_ticks > 10_000, "only {frozen_ticks} ticks inside the layer");
+    // Eq (18): V' ≤ −k_d s_Δᵀ s_Δ ≤ 0; sampled at 1 kHz against a switching d, only
+    // integration error may show.
+    assert!(max_rise(&rows) <= 1e-5 * rows[0].v, "V rose by {}", max_rise(&rows));
+    // The disturbance is really there, at the bound (once no component of s is exactly
+    // zero, which at rest only θ's is at tick 0).
+    assert!(rows.iter().skip(1).all(|r| (r.d.norm() - 10.0).abs() < 1e-9));
+}
+
+/// IV.B started on the trajectory with â(0) = a: the worst-case disturbance can push s
+/// only to D/(√3 k_d) < φ, so s never leaves the layer, the estimates never move and
+/// |q̃_i| ≤ φ/λ at every tick (q̃ is s filtered by 1/(p + λ), from q̃(0) = 0).
+#[test]
+fn iv_b_from_the_trajectory_stays_in_the_layer_and_within_phi_over_lambda() {
+    let exp = experiment(ExperimentArgs {
+        controller: Some(LawKind::Robust),
+        disturbance: Some(10.0),
+        profile: Some(Profile::WorstCase),
+        initial_estimate: Some(EstimateSpec::Fraction(1.0)),
+        start: Some(Start::OnTrajectory),
+        duration: Some(20.0),
+        ..Default::default()
+    });
+    let rows = rows(&exp);
+    let bound = exp.phi / exp.lambda;
+    for r in &rows {
+        assert!(r.s.iter().all(|s| s.abs() <= exp.phi), "s = {} left the layer at tick {}", r.s, r.tick);
+        assert_eq!(r.estimates, rows[0].estimates, "estimates moved at tick {}", r.tick);
+        assert!(r.error().amax() <= bound, "|q̃| = {} > φ/λ = {bound} at tick {}", r.error().amax(), r.tick);
+    }
+    // Not vacuous: the disturbance drives the error well away from zero.
+    let worst = rows.iter().map(|r| r.error().amax()).fold(0.0, f64::max);
+    assert!(worst > 0.2 * bound, "the disturbance had no visible effect ({worst})");
+}
+
+/// IV.C tracks x_d = sin² t through the one actuator force, V' = −k s² holds up to
+/// integration error, and the internal dynamics (θ, belt stretch x − x3) stay bounded.
+#[test]
+fn iv_c_tracks_sin_squared_with_bounded_internal_dynamics() {
+    let exp = experiment(ExperimentArgs {
+        controller: Some(LawKind::SingleInput),
+        duration: Some(40.0),
+        ..Default::default()
+    });
+    let rows = rows(&exp);
+    assert!(rows.iter().all(|r| r.tau[0] == 0.0 && r.tau[1] == 0.0), "only F = τ3 acts");
+    let after = |t0: f64| rows.iter().filter(move |r| r.t >= t0);
+    let max_e = after(2.0).map(|r| r.error()[0].abs()).fold(0.0, f64::max);
+    assert!(max_e < 1e-2, "max |x − sin² t| = {max_e} m after 2 s (amplitude 1 m)");
+    assert!(max_rise(&rows) <= 1e-8 * rows[0].v, "V rose by {}", max_rise(&rows));
+    let half = rows.len() / 2;
+    let peak = |rs: &[TraceRow], f: fn(&TraceRow) -> f64| rs.iter().map(f).fold(0.0, f64::max);
+    let theta = |r: &TraceRow| r.q[1].abs();
+    let stretch = |r: &TraceRow| (r.q[0] - r.q[2]).abs();
+    for (name, f) in [("θ", theta as fn(&TraceRow) -> f64), ("x − x3", stretch)] {
+        let (first, second) = (peak(&rows[..half], f), peak(&rows[half..], f));
+        assert!(first.is_finite() && second <= 1.2 * first, "{name} grows: {first} then {second}");
+    }
+    assert!(peak(&rows, theta) < 0.05, "θ peak {}", peak(&rows, theta));
+}
+
+/// φ = 0 makes the robust law IV.A exactly, bit for bit.
+#[test]
+fn robust_with_zero_layer_is_iv_a_bit_for_bit() {
+    let base = ExperimentArgs { duration: Some(1.0), disturbance: Some(3.0), phi: Some(0.0), ..Default::default() };
+    let a = rows(&experiment(ExperimentArgs { controller: Some(LawKind::Robust), ..base.clone() }));
+    let b = rows(&experiment(ExperimentArgs { controller: Some(LawKind::MultiInput), ..base }));
+    assert_eq!(a, b);
+}
+
+/// The same experiment twice gives the same bits (no hidden state, no time dependence).
+#[test]
+fn simulation_is_deterministic() {
+    let exp = experiment(ExperimentArgs { disturbance: Some(5.0), profile: Some(Profile::Random), duration: Some(0.5), ..Default::default() });
+    assert_eq!(rows(&exp), rows(&exp));
+}

@@ -1,0 +1,61 @@
+//! `supervisor sim`: the in-process reference loop with the same outputs as a live run.
+
+use std::io::Write;
+
+use common::config::Experiment;
+use common::metrics::Metrics;
+use common::trace::TraceWriter;
+
+use crate::cli::RunArgs;
+use crate::summary;
+
+/// Runs the experiment in this process; returns the exit code.
+pub fn run(args: &RunArgs, exp: &Experiment) -> Result<(), String> {
+    let mut trace = match &args.trace {
+        Some(p) => Some(TraceWriter::create(p, exp.controller).map_err(|e| format!("--trace {}: {e}", p.display()))?),
+        None => None,
+    };
+    let mut metrics = Metrics::new(exp);
+    let mut write_error = None;
+    let started = std::time::Instant::now();
+    common::sim::run(exp, |row| {
+        metrics.add(row);
+        if let Some(t) = trace.as_mut() {
+            if let Err(e) = t.write(row) {
+                write_error.get_or_insert(e);
+            }
+        }
+    });
+    let elapsed = started.elapsed().as_secs_f64();
+    if let Some(t) = trace.as_mut() {
+        if let Err(e) = t.flush() {
+            write_error.get_or_insert(e);
+        }
+    }
+    if let Some(e) = write_error {
+        return Err(format!("--trace: writing failed: {e}"));
+    }
+    let tracking = metrics.summary();
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(
+        out,
+        "sim: {} law, D = {}, {} profile, {} Hz for {} s ({:.0} ticks/s in this process)",
+        kebab(&exp.controller),
+        exp.disturbance,
+        kebab(&exp.profile),
+        exp.rate,
+        exp.duration,
+        tracking.ticks as f64 / elapsed.max(1e-9)
+    );
+    let _ = tracking.print(&mut out);
+    if let Some(p) = &args.summary {
+        let json = serde_json::json!({ "mode": "sim", "experiment": exp, "tracking": tracking });
+        summary::write(p, &json)?;
+    }
+    Ok(())
+}
+
+/// The name a value has on the command line and in files (its serde name).
+pub fn kebab<T: serde::Serialize>(v: &T) -> String {
+    serde_json::to_value(v).ok().and_then(|j| j.as_str().map(str::to_owned)).unwrap_or_default()
+}

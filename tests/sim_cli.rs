@@ -1,0 +1,116 @@
+//! `supervisor sim` end to end: outputs, bit-exact traces, and bad input.
+
+use cmm_loop::{scratch, supervisor};
+use common::config::ExperimentArgs;
+use common::control::LawKind;
+use common::trace::{self, TraceRow};
+
+fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// The trace CSV holds exactly the bits the loop computed: every column of every row
+/// reads back to the same f64 as the in-process run of the same experiment.
+#[test]
+fn trace_reads_back_bit_identical_to_the_loop() {
+    let dir = scratch("trace_reads_back_bit_identical_to_the_loop");
+    for (law, profile) in [("robust", "smooth"), ("single-input", "belt"), ("multi-input", "random")] {
+        let csv = dir.join(format!("{law}.csv"));
+        let args = ["sim", "--controller", law, "--profile", profile, "--duration", "0.5", "--disturbance", "4", "--trace", csv.to_str().unwrap()];
+        let out = supervisor(&args);
+        assert!(out.status.success(), "{}", stderr(&out));
+        let (header, rows) = trace::read(&csv).unwrap();
+        let kind: LawKind = serde_json::from_value(serde_json::json!(law)).unwrap();
+        assert_eq!(header, trace::header(kind));
+        let exp = ExperimentArgs {
+            controller: Some(kind),
+            duration: Some(0.5),
+            disturbance: Some(4.0),
+            profile: Some(serde_json::from_value(serde_json::json!(profile)).unwrap()),
+            ..Default::default()
+        }
+        .resolve()
+        .unwrap();
+        let mut expected: Vec<TraceRow> = Vec::new();
+        common::sim::run(&exp, |r| expected.push(*r));
+        assert_eq!(rows.len(), expected.len());
+        let n_s = kind.sliding_names().len();
+        let n_e = kind.n_estimates();
+        for (got, r) in rows.iter().zip(&expected) {
+            let mut want = vec![r.tick as f64, r.t];
+            let e = r.error();
+            for v in [&r.q, &r.dq, &r.q_des, &e, &r.tau, &r.d] {
+                want.extend(v.iter());
+            }
+            want.extend(r.s.iter().take(n_s));
+            want.extend(r.estimates.iter().take(n_e));
+            want.push(r.v);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(got), bits(&want), "row {}", r.tick);
+        }
+    }
+}
+
+#[test]
+fn summary_json_has_the_run() {
+    let dir = scratch("summary_json_has_the_run");
+    let json = dir.join("s.json");
+    let out = supervisor(&["sim", "--duration", "2", "--disturbance", "10", "--summary", json.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["experiment"]["disturbance"], 10.0);
+    assert_eq!(v["experiment"]["phi"], 0.5, "φ = D / k_d by default");
+    assert_eq!(v["tracking"]["ticks"], 2000);
+    assert!(v["tracking"]["max_disturbance_norm"].as_f64().unwrap() <= 10.0);
+    assert_eq!(v["tracking"]["estimates"].as_array().unwrap().len(), 10);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("rms") && stdout.contains("ahat10"), "{stdout}");
+}
+
+/// Bad input: one line naming the field, non-zero exit, no output written.
+#[test]
+fn bad_input_is_one_line_naming_the_field() {
+    let dir = scratch("bad_input_is_one_line_naming_the_field");
+    let malformed = dir.join("malformed.toml");
+    std::fs::write(&malformed, "rate = [\n").unwrap();
+    let unknown = dir.join("unknown.toml");
+    std::fs::write(&unknown, "rate = 100\nrte = 5\n").unwrap();
+    let bad_plant = dir.join("plant.toml");
+    std::fs::write(&bad_plant, "[plant]\nbig_m = -200\n").unwrap();
+    let trace = dir.join("never.csv");
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec!["--disturbance".into(), "-1".into()], "--disturbance"),
+        (vec!["--rate".into(), "0".into()], "--rate"),
+        (vec!["--rate".into(), "inf".into()], "--rate"),
+        (vec!["--duration".into(), "NaN".into()], "--duration"),
+        (vec!["--duration".into(), "0".into()], "--duration"),
+        (vec!["--gamma".into(), "10,2,4,5,5,2,9,7,10,0".into()], "--gamma"),
+        (vec!["--gamma".into(), "10,2,4,5,5,2,9,7,10,-1".into()], "--gamma"),
+        (vec!["--gamma".into(), "1,2,3".into()], "--gamma"),
+        (vec!["--kd".into(), "0".into()], "--kd"),
+        (vec!["--lambda".into(), "-50".into()], "--lambda"),
+        (vec!["--phi".into(), "-0.1".into()], "--phi"),
+        (vec!["--initial-estimate".into(), "1,2".into()], "--initial-estimate"),
+        (vec!["--initial-estimate".into(), "nan".into()], "--initial-estimate"),
+        (vec!["--profile".into(), "gaussian".into()], "--profile"),
+        (vec!["--controller".into(), "pid".into()], "--controller"),
+        (vec!["--config".into(), malformed.display().to_string()], "--config"),
+        (vec!["--config".into(), unknown.display().to_string()], "rte"),
+        (vec!["--config".into(), dir.join("missing.toml").display().to_string()], "--config"),
+        (vec!["--config".into(), bad_plant.display().to_string()], "plant.big_m"),
+        (vec!["--summary".into(), "/nonexistent-dir/s.json".into()], "--summary"),
+    ];
+    for (args, field) in cases {
+        let mut full = vec!["sim".to_owned()];
+        full.extend(args.iter().cloned());
+        full.extend(["--trace".to_owned(), trace.display().to_string()]);
+        let refs: Vec<&str> = full.iter().map(String::as_str).collect();
+        let out = supervisor(&refs);
+        let err = stderr(&out);
+        assert!(!out.status.success(), "{args:?} was accepted");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: not one line:\n{err}");
+        assert!(err.contains(field), "{args:?}: message does not name {field}: {err}");
+        assert!(out.stdout.is_empty(), "{args:?}: something ran");
+        assert!(!trace.exists(), "{args:?}: an output was written");
+    }
+}
