@@ -5,13 +5,18 @@
 //! reference loop ([`sim`]), the experiment configuration, and the trace and metrics
 //! every run writes.
 
+pub mod bus;
+pub mod clock;
 pub mod config;
 pub mod control;
 pub mod disturbance;
 pub mod integrate;
+pub mod live;
 pub mod machine;
 pub mod metrics;
 pub mod model;
+pub mod msg;
+pub mod signals;
 pub mod sim;
 pub mod trace;
 pub mod trajectory;

@@ -1,1 +1,92 @@
-fn main() {}
+//! `controller`: runs the experiment's adaptive law as a process. For every `State_k` it
+//! computes `u_k` from `(t_k, x_k)` and its estimates, publishes `Control_k` tagged with
+//! `k`, then updates its estimates once (forward Euler): the same `common::control` step
+//! as `supervisor sim`.
+//!
+//! Started by the supervisor: `controller --spec JSON`. Waits event-driven by default,
+//! or busy-polls with the spec's `wait = spin`. Exit codes: 0 done or stopped, 2 bad
+//! arguments, 3 bus failure.
+
+use std::process::ExitCode;
+
+use common::bus;
+use common::clock::{apply_rt, now_ns};
+use common::control::{ControlLaw, Measurement};
+use common::live::{Spec, WaitMode};
+use common::model::V3;
+use common::msg::{self, Control, State};
+
+fn main() -> ExitCode {
+    common::signals::install_child_handlers();
+    let args: Vec<String> = std::env::args().collect();
+    let spec = match args.iter().position(|a| a == "--spec").and_then(|i| args.get(i + 1)) {
+        Some(json) => match Spec::from_json(json) {
+            Ok(s) => s,
+            Err(e) => {
+                eprintln!("controller: {e}");
+                return ExitCode::from(2);
+            }
+        },
+        None => {
+            eprintln!("controller: missing --spec JSON (the controller is started by `supervisor`)");
+            return ExitCode::from(2);
+        }
+    };
+    match run(&spec) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("controller: {e}");
+            ExitCode::from(3)
+        }
+    }
+}
+
+fn run(spec: &Spec) -> Result<(), String> {
+    let exp = &spec.experiment;
+    let rt_granted = if spec.live.rt { apply_rt(&spec.live.rt_request(0, 80)) } else { 0 };
+    let cfg = bus::config(&spec.run_id)?;
+    let node = bus::node(&cfg, "controller")?;
+    let state_sub = bus::subscriber::<State>(&node, bus::STATE)?;
+    let control_pub = bus::publisher::<Control>(&node, bus::CONTROL)?;
+    let inbox = bus::listener(&node, bus::INBOX_CONTROLLER)?;
+    let to_plant = bus::notifier(&node, bus::INBOX_PLANT)?;
+    let to_supervisor = bus::notifier(&node, bus::INBOX_SUPERVISOR)?;
+    let parent = unsafe { libc::getppid() };
+    let mut law = exp.law();
+    let dt = exp.period();
+    loop {
+        while let Some(state) = bus::receive(&state_sub)? {
+            let receive_ns = now_ns();
+            if state.flags & msg::FLAG_FINAL != 0 {
+                return Ok(());
+            }
+            let x = Measurement { q: V3::from(state.q), dq: V3::from(state.dq), ddq: V3::from(state.ddq) };
+            let out = law.step(exp.time_of(state.tick), &x, dt);
+            let compute_ns = now_ns() - receive_ns;
+            let control = Control {
+                tick: state.tick,
+                tau: out.tau.into(),
+                s: out.s.into(),
+                estimates: out.estimates,
+                compute_ns,
+                receive_ns,
+                publish_ns: now_ns(),
+                rt_granted,
+                reserved: 0,
+            };
+            bus::send(&control_pub, control, &[&to_plant, &to_supervisor])?;
+        }
+        if common::signals::stop_requested() || common::signals::parent_gone(parent) {
+            return Ok(());
+        }
+        match spec.live.wait {
+            WaitMode::Spin => std::hint::spin_loop(),
+            WaitMode::Event => {
+                // Bounded so that a stop request or a dead parent is noticed.
+                inbox
+                    .timed_wait(|_| {}, std::time::Duration::from_millis(50))
+                    .map_err(|e| format!("inbox wait: {e:?}"))?;
+            }
+        }
+    }
+}

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 use common::config::{check_writable, ConfigError, Experiment, ExperimentArgs};
+use common::live::{ClockMode, LiveOptions, WaitMode};
 
 /// cmm-loop supervisor: runs the CMM and its adaptive controller, injects disturbances,
 /// measures the loop and writes what happened.
@@ -15,6 +16,58 @@ pub struct Cli {
     pub command: Option<Command>,
     #[command(flatten)]
     pub run: RunArgs,
+    #[command(flatten)]
+    pub live: LiveArgs,
+}
+
+/// Options of the live loop (not of `sim`).
+#[derive(Debug, Clone, Args)]
+pub struct LiveArgs {
+    /// Plant clock: absolute deadlines, or lockstep (deterministic, the throughput test)
+    #[arg(long, value_enum, default_value = "realtime")]
+    pub clock: ClockMode,
+    /// Share of the period the plant waits for Control_k after publishing State_k
+    #[arg(long, default_value_t = 0.8, allow_negative_numbers = true)]
+    pub budget: f64,
+    /// Consecutive deadline misses that put the plant in its safe state (force zero)
+    #[arg(long, default_value_t = 10)]
+    pub miss_limit: u32,
+    /// Lockstep: how long the plant waits for an input before the run fails [ms]
+    #[arg(long, default_value_t = 2000)]
+    pub watchdog_ms: u64,
+    /// How controller and plant wait for samples (spin needs a core each)
+    #[arg(long, value_enum, default_value = "event")]
+    pub wait: WaitMode,
+    /// Real-time setup: CPU affinity, SCHED_FIFO, mlockall, 1 ns timer slack
+    #[arg(long)]
+    pub rt: bool,
+    /// Isolates this run's shared memory from other runs [default: cmm<pid>]
+    #[arg(long)]
+    pub run_id: Option<String>,
+    /// A child that sends nothing for this long is declared hung [ms]
+    #[arg(long, default_value_t = 500)]
+    pub hang_timeout_ms: u64,
+}
+
+impl LiveArgs {
+    /// The validated live options and the run id.
+    pub fn resolve(&self) -> Result<(LiveOptions, String), String> {
+        let live = LiveOptions {
+            clock: self.clock,
+            budget: self.budget,
+            miss_limit: self.miss_limit,
+            watchdog_ms: self.watchdog_ms,
+            wait: self.wait,
+            rt: self.rt,
+        };
+        live.validate().map_err(|e| e.to_string())?;
+        if self.hang_timeout_ms == 0 {
+            return Err("invalid --hang-timeout-ms = 0: expected an integer ≥ 1 [ms]".into());
+        }
+        let run_id = self.run_id.clone().unwrap_or_else(|| format!("cmm{}", std::process::id()));
+        common::bus::validate_run_id(&run_id)?;
+        Ok((live, run_id))
+    }
 }
 
 /// Subcommands.

@@ -1,6 +1,9 @@
-//! `supervisor`: the user's entry point to cmm-loop.
+//! `supervisor`: the user's entry point to cmm-loop. `supervisor sim` runs the reference
+//! loop in one process; `supervisor` runs the live loop over iceoryx2.
 
 mod cli;
+mod histograms;
+mod live;
 mod sim_cmd;
 mod summary;
 
@@ -19,13 +22,18 @@ fn main() {
             std::process::exit(2);
         }
     };
-    let result = if live {
-        Err("the live loop is not built yet; use `supervisor sim`".to_owned())
-    } else {
-        sim_cmd::run(args, &exp)
-    };
-    if let Err(e) = result {
-        eprintln!("error: {e}");
-        std::process::exit(1);
+    if live {
+        if let Err(e) = cli.live.resolve() {
+            eprintln!("error: {e}");
+            std::process::exit(2);
+        }
+    }
+    let result = if live { live::run(args, &cli.live, &exp) } else { sim_cmd::run(args, &exp).map(|()| 0) };
+    match result {
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(1);
+        }
     }
 }

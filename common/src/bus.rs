@@ -1,0 +1,234 @@
+//! The iceoryx2 side of the loop in one place: the run's isolation prefix, the service
+//! names, one set of QoS for every service, and the port builders. Every process builds
+//! its ports through here, so open-or-create never fails on mismatched QoS.
+//!
+//! Each receiver has one *inbox* event service that all of its senders notify after a
+//! `send()`: a subscriber has no file descriptor, so this is what a blocked process waits
+//! on (notifications coalesce; the receiver drains its subscribers after every wake-up).
+
+use std::fmt::Debug;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+
+/// The transport: inter-process, ports are not `Send` (create each on its own thread).
+pub type Svc = ipc::Service;
+
+/// `State_k`, plant → controller, supervisor.
+pub const STATE: &str = "cmm/state";
+/// `Control_k`, controller → plant, supervisor.
+pub const CONTROL: &str = "cmm/control";
+/// `Disturbance_k`, supervisor → plant.
+pub const DISTURBANCE: &str = "cmm/disturbance";
+/// The plant's inbox (notified by the controller and the supervisor).
+pub const INBOX_PLANT: &str = "cmm/inbox/plant";
+/// The controller's inbox (notified by the plant).
+pub const INBOX_CONTROLLER: &str = "cmm/inbox/controller";
+/// The supervisor's inbox (notified by the plant and the controller).
+pub const INBOX_SUPERVISOR: &str = "cmm/inbox/supervisor";
+
+/// Samples a subscriber can hold before the oldest is overwritten. The supervisor is not
+/// real-time and may fall behind by this many ticks without losing any.
+pub const BUFFER: usize = 4096;
+
+/// An error from the bus, as text for the user (which port, what failed).
+pub type BusError = String;
+
+fn err(what: &str, e: impl Debug) -> BusError {
+    format!("iceoryx2: {what}: {e:?}")
+}
+
+/// Checks a run id: it becomes part of file names in `/dev/shm`.
+pub fn validate_run_id(id: &str) -> Result<(), String> {
+    let ok = !id.is_empty() && id.len() <= 32 && id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_');
+    if ok {
+        Ok(())
+    } else {
+        Err(format!("invalid --run-id = {id}: expected 1 to 32 characters of [A-Za-z0-9_-]"))
+    }
+}
+
+/// The file prefix of a run: everything iceoryx2 creates for it starts with this.
+pub fn prefix(run_id: &str) -> String {
+    format!("cmm_{run_id}_")
+}
+
+/// The iceoryx2 config of a run: its own prefix, so runs never see each other.
+pub fn config(run_id: &str) -> Result<Config, BusError> {
+    let mut cfg = Config::default();
+    cfg.global.prefix = FileName::new(prefix(run_id).as_bytes()).map_err(|e| err("run prefix", e))?;
+    Ok(cfg)
+}
+
+/// A node of this run. Signal handling is left to the process (iceoryx2 would otherwise
+/// replace its handlers on the first wait).
+pub fn node(cfg: &Config, name: &str) -> Result<Node<Svc>, BusError> {
+    set_log_level_from_env_or(LogLevel::Error);
+    let node_name = NodeName::new(name).map_err(|e| err("node name", e))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(cfg)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| err("create node", e))
+}
+
+fn service_name(name: &str) -> Result<ServiceName, BusError> {
+    ServiceName::new(name).map_err(|e| err(name, e))
+}
+
+/// The one publish-subscribe QoS: no history, safe overflow on (a dead subscriber with a
+/// full buffer must never block the publisher), room for a restarted controller.
+pub fn pubsub<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<Svc>,
+    name: &str,
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, T, ()>, BusError> {
+    let open = || {
+        node.service_builder(&service_name(name)?)
+            .publish_subscribe::<T>()
+            .max_publishers(4)
+            .max_subscribers(4)
+            .max_nodes(8)
+            .history_size(0)
+            .subscriber_max_buffer_size(BUFFER)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|e| err(name, e))
+    };
+    retry_after_cleanup(open)
+}
+
+/// The one event QoS.
+pub fn event(
+    node: &Node<Svc>,
+    name: &str,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, BusError> {
+    let open = || {
+        node.service_builder(&service_name(name)?)
+            .event()
+            .max_notifiers(4)
+            .max_listeners(2)
+            .max_nodes(8)
+            .open_or_create()
+            .map_err(|e| err(name, e))
+    };
+    retry_after_cleanup(open)
+}
+
+/// A service left corrupted by a crashed process is not retried by `open_or_create`:
+/// sweep the dead nodes' resources and try again a few times.
+fn retry_after_cleanup<R>(mut open: impl FnMut() -> Result<R, BusError>) -> Result<R, BusError> {
+    let mut last = None;
+    for attempt in 0..5 {
+        match open() {
+            Ok(r) => return Ok(r),
+            Err(e) => {
+                last = Some(e);
+                std::thread::sleep(std::time::Duration::from_millis(10 << attempt));
+            }
+        }
+    }
+    Err(last.unwrap_or_default())
+}
+
+/// Removes what dead nodes of this run left behind.
+pub fn sweep_dead_nodes(cfg: &Config) {
+    let _ = Node::<Svc>::list(cfg, |state| {
+        if let NodeState::Dead(view) = state {
+            let _ = view.try_remove_stale_resources();
+        }
+        CallbackProgression::Continue
+    });
+}
+
+/// A publisher on `name`.
+pub fn publisher<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, name: &str) -> Result<Publisher<Svc, T, ()>, BusError> {
+    pubsub::<T>(node, name)?.publisher_builder().max_loaned_samples(2).create().map_err(|e| err(name, e))
+}
+
+/// A subscriber on `name` with the full buffer.
+pub fn subscriber<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, name: &str) -> Result<Subscriber<Svc, T, ()>, BusError> {
+    pubsub::<T>(node, name)?.subscriber_builder().buffer_size(BUFFER).create().map_err(|e| err(name, e))
+}
+
+/// A notifier of the inbox `name`.
+pub fn notifier(node: &Node<Svc>, name: &str) -> Result<Notifier<Svc>, BusError> {
+    event(node, name)?.notifier_builder().create().map_err(|e| err(name, e))
+}
+
+/// The listener of the inbox `name`.
+pub fn listener(node: &Node<Svc>, name: &str) -> Result<Listener<Svc>, BusError> {
+    event(node, name)?.listener_builder().create().map_err(|e| err(name, e))
+}
+
+/// Publishes one sample (copied into shared memory) and notifies each inbox.
+#[inline]
+pub fn send<T: Debug + ZeroCopySend + Copy>(
+    publisher: &Publisher<Svc, T, ()>,
+    value: T,
+    inboxes: &[&Notifier<Svc>],
+) -> Result<(), BusError> {
+    let sample = publisher.loan_uninit().map_err(|e| err("loan", e))?;
+    sample.write_payload(value).send().map_err(|e| err("send", e))?;
+    for n in inboxes {
+        n.notify().map_err(|e| err("notify", e))?;
+    }
+    Ok(())
+}
+
+/// Takes the oldest waiting sample off `sub`, copied out (the shared-memory sample is
+/// released at once).
+#[inline]
+pub fn receive<T: Debug + ZeroCopySend + Copy>(sub: &Subscriber<Svc, T, ()>) -> Result<Option<T>, BusError> {
+    match sub.receive() {
+        Ok(Some(s)) => Ok(Some(*s.payload())),
+        Ok(None) => Ok(None),
+        Err(e) => Err(err("receive", e)),
+    }
+}
+
+/// Number of subscribers of a pub-sub service / listeners of an event service: how the
+/// plant knows everyone is connected before tick 0.
+pub fn subscribers<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, name: &str) -> Result<usize, BusError> {
+    Ok(pubsub::<T>(node, name)?.dynamic_config().number_of_subscribers())
+}
+
+/// Number of publishers of a pub-sub service.
+pub fn publishers<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, name: &str) -> Result<usize, BusError> {
+    Ok(pubsub::<T>(node, name)?.dynamic_config().number_of_publishers())
+}
+
+/// Removes every file of the run `run_id` from `/dev/shm` and iceoryx2's folder under
+/// `/tmp` (each prefix would otherwise leave a management file behind forever).
+pub fn remove_run_files(run_id: &str) {
+    let p = prefix(run_id);
+    for dir in ["/dev/shm", "/tmp/iceoryx2", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"] {
+        remove_prefixed(std::path::Path::new(dir), &p);
+    }
+}
+
+fn remove_prefixed(dir: &std::path::Path, prefix: &str) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for e in entries.flatten() {
+        if e.file_name().to_string_lossy().starts_with(prefix) {
+            let path = e.path();
+            let _ = if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
+        }
+    }
+}
+
+/// Files of the run `run_id` still present in `/dev/shm` (for tests and the summary).
+pub fn leftover_shm(run_id: &str) -> Vec<String> {
+    let p = prefix(run_id);
+    std::fs::read_dir("/dev/shm")
+        .map(|rd| {
+            rd.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(&p))
+                .collect()
+        })
+        .unwrap_or_default()
+}

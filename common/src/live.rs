@@ -1,0 +1,96 @@
+//! Options of a live run (clock, budget, miss policy, wait strategy, real-time setup),
+//! and the spec the supervisor hands to its children so all three agree.
+
+use serde::{Deserialize, Serialize};
+
+use crate::clock::RtRequest;
+use crate::config::{ConfigError, Experiment};
+
+/// How the plant keeps time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClockMode {
+    /// Absolute deadlines every `T`; late samples are deadline misses.
+    Realtime,
+    /// No wall clock: each step waits for its inputs (watchdog ends a hung run).
+    Lockstep,
+}
+
+/// How a process waits for its next sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum WaitMode {
+    /// Block on the inbox event (cheap; a wake-up costs a few µs).
+    Event,
+    /// Busy-poll (lowest latency, but only with a core of its own).
+    Spin,
+}
+
+/// Live-run options, validated.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LiveOptions {
+    /// The plant's clock.
+    pub clock: ClockMode,
+    /// Share of the period the plant waits for `Control_k` after publishing `State_k`.
+    pub budget: f64,
+    /// Consecutive misses that put the plant in its safe state.
+    pub miss_limit: u32,
+    /// Lockstep: how long the plant waits for a sample before it declares a fault [ms].
+    pub watchdog_ms: u64,
+    /// How the controller (and the plant, for its inputs) waits.
+    pub wait: WaitMode,
+    /// Real-time setup of the loop processes.
+    pub rt: bool,
+}
+
+impl LiveOptions {
+    /// The budget in nanoseconds for period `period` [s].
+    pub fn budget_ns(&self, period: f64) -> u64 {
+        (self.budget * period * 1e9).round() as u64
+    }
+
+    /// Validates; `field` names are the supervisor's flags.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |field: &str, value: String, accepted: &str| ConfigError { field: field.into(), value, accepted: accepted.into() };
+        if !(self.budget.is_finite() && self.budget > 0.0 && self.budget < 1.0) {
+            return Err(bad("--budget", self.budget.to_string(), "a fraction of the period in (0, 1)"));
+        }
+        if self.miss_limit == 0 {
+            return Err(bad("--miss-limit", "0".into(), "an integer ≥ 1"));
+        }
+        if self.watchdog_ms == 0 {
+            return Err(bad("--watchdog-ms", "0".into(), "an integer ≥ 1 [ms]"));
+        }
+        Ok(())
+    }
+
+    /// What a loop process asks for under `--rt`: CPU `cpu`, FIFO priority, mlockall,
+    /// 1 ns timer slack.
+    pub fn rt_request(&self, cpu: usize, priority: i32) -> RtRequest {
+        let n_cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        RtRequest { cpu: Some(cpu % n_cpus), fifo_priority: Some(priority), mlock: true, min_timer_slack: true }
+    }
+}
+
+/// What a child process is started with.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Spec {
+    /// The run id (iceoryx2 prefix).
+    pub run_id: String,
+    /// The experiment.
+    pub experiment: Experiment,
+    /// The live options.
+    pub live: LiveOptions,
+}
+
+impl Spec {
+    /// One JSON argument; floats round-trip exactly.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).expect("a spec always serialises")
+    }
+
+    /// Parses [`Spec::to_json`].
+    pub fn from_json(s: &str) -> Result<Spec, String> {
+        serde_json::from_str(s).map_err(|e| format!("invalid --spec: expected the JSON the supervisor passes ({e})"))
+    }
+}

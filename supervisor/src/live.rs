@@ -1,0 +1,414 @@
+//! The live run: spawns `plant` and `controller` (found beside this executable), injects
+//! `d_k` for every `State_k`, assembles the trace from what the plant reports it applied,
+//! keeps the timing histograms, shows a status line, supervises the children, and ends
+//! with the summary. Ctrl-C / SIGTERM stop the run cleanly (exit 0).
+
+use std::collections::VecDeque;
+use std::io::Write;
+use std::process::{Child, Command, ExitStatus};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use common::bus;
+use common::clock::{describe_rt, now_ns};
+use common::config::Experiment;
+use common::control::{ControlOutput, Measurement};
+use common::live::{ClockMode, Spec};
+use common::metrics::Metrics;
+use common::model::V3;
+use common::msg::{self, Control, Disturbance, State};
+use common::trace::TraceWriter;
+
+use crate::cli::{LiveArgs, RunArgs};
+use crate::histograms::{Kind, Timing};
+use crate::summary;
+
+/// Exit codes of the supervisor, one per fault class (see README).
+pub mod exit {
+    /// The plant process died or failed.
+    pub const PLANT_DIED: i32 = 3;
+    /// The controller process died or failed.
+    pub const CONTROLLER_DIED: i32 = 4;
+    /// A child stopped sending samples (hung).
+    pub const HUNG: i32 = 5;
+    /// Lockstep watchdog: the plant waited too long for an input.
+    pub const WATCHDOG: i32 = 6;
+}
+
+/// Why a run ended early.
+#[derive(Debug, Clone)]
+struct Fault {
+    code: i32,
+    message: String,
+}
+
+/// One of the two children.
+struct Proc {
+    child: Child,
+    status: Option<ExitStatus>,
+}
+
+impl Proc {
+    fn spawn(name: &'static str, spec_json: &str) -> Result<Proc, String> {
+        let exe = std::env::current_exe().map_err(|e| format!("cannot find own executable: {e}"))?;
+        let path = exe.with_file_name(name);
+        let child = Command::new(&path)
+            .arg("--spec")
+            .arg(spec_json)
+            .spawn()
+            .map_err(|e| format!("cannot start {}: {e}", path.display()))?;
+        Ok(Proc { child, status: None })
+    }
+
+    /// Non-blocking: has it exited?
+    fn poll(&mut self) -> Option<ExitStatus> {
+        if self.status.is_none() {
+            self.status = self.child.try_wait().ok().flatten();
+        }
+        self.status
+    }
+
+    fn signal(&self, sig: libc::c_int) {
+        if self.status.is_none() {
+            // SAFETY: kill with our own child's pid.
+            unsafe { libc::kill(self.child.id() as libc::pid_t, sig) };
+        }
+    }
+
+    /// Waits up to `timeout` for exit, then kills.
+    fn reap(&mut self, timeout: Duration) {
+        let until = std::time::Instant::now() + timeout;
+        while self.poll().is_none() && std::time::Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        if self.poll().is_none() {
+            let _ = self.child.kill();
+            self.status = self.child.wait().ok();
+        }
+    }
+}
+
+fn describe(status: ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exited with code {c}"),
+        (None, Some(s)) => format!("was killed by signal {s}"),
+        _ => "ended".to_owned(),
+    }
+}
+
+/// Recent control samples by tick (the plant may apply an older one on a miss).
+struct ControlLog {
+    recent: VecDeque<Control>,
+}
+
+impl ControlLog {
+    const KEEP: usize = 4096;
+
+    fn push(&mut self, c: Control) {
+        if self.recent.len() == Self::KEEP {
+            self.recent.pop_front();
+        }
+        self.recent.push_back(c);
+    }
+
+    fn find(&self, tick: u64) -> Option<&Control> {
+        self.recent.iter().rev().find(|c| c.tick == tick)
+    }
+}
+
+/// Runs the live loop; returns the process exit code.
+pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32, String> {
+    let (live, run_id) = live_args.resolve()?;
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).map_err(|e| format!("signal handler: {e}"))?;
+    }
+    let mut trace = match &args.trace {
+        Some(p) => Some(TraceWriter::create(p, exp.controller).map_err(|e| format!("--trace {}: {e}", p.display()))?),
+        None => None,
+    };
+
+    // Whatever a crashed earlier run with this id left behind goes first.
+    bus::remove_run_files(&run_id);
+    let cfg = bus::config(&run_id)?;
+    let node = bus::node(&cfg, "supervisor")?;
+    let state_sub = bus::subscriber::<State>(&node, bus::STATE)?;
+    let control_sub = bus::subscriber::<Control>(&node, bus::CONTROL)?;
+    let disturbance = exp.disturbance();
+    let dist_pub = match disturbance {
+        Some(_) => Some(bus::publisher::<Disturbance>(&node, bus::DISTURBANCE)?),
+        None => None,
+    };
+    let inbox = bus::listener(&node, bus::INBOX_SUPERVISOR)?;
+    let to_plant = bus::notifier(&node, bus::INBOX_PLANT)?;
+
+    let spec = Spec { run_id: run_id.clone(), experiment: exp.clone(), live }.to_json();
+    let mut plant = Proc::spawn("plant", &spec)?;
+    let mut controller = match Proc::spawn("controller", &spec) {
+        Ok(c) => c,
+        Err(e) => {
+            plant.signal(libc::SIGTERM);
+            plant.reap(Duration::from_secs(2));
+            bus::remove_run_files(&run_id);
+            return Err(e);
+        }
+    };
+
+    let truth = exp.params();
+    let law = exp.law();
+    let mut metrics = Metrics::new(exp);
+    let mut timing = Timing::new();
+    let mut controls = ControlLog { recent: VecDeque::with_capacity(ControlLog::KEEP) };
+    let mut pending: Option<State> = None;
+    let mut last_state: Option<State> = None;
+    let mut last_estimates = law_estimates(exp);
+    let mut last_s = V3::zeros();
+    let mut trace_error = None;
+    let mut fault: Option<Fault> = None;
+    let mut stopping_since: Option<u64> = None;
+    let mut finished = false;
+    let mut safe_events = 0u64;
+    let mut was_safe = false;
+    let mut max_applied_d: f64 = 0.0;
+    let hang_ns = live_args.hang_timeout_ms * 1_000_000;
+    let started = now_ns();
+    let mut last_progress = now_ns();
+    let mut last_status = 0u64;
+    let mut rt_plant = 0u32;
+    let mut rt_controller = 0u32;
+    let n = exp.ticks();
+    let status = indicatif::ProgressBar::new(n);
+    status.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} tick {pos}/{len} [{elapsed}] {msg}").expect("valid template"),
+    );
+
+    while !finished {
+        // 1. Drain states: disturbance first (it is on the plant's critical path).
+        while let Some(st) = bus::receive(&state_sub)? {
+            let received = now_ns();
+            last_progress = received;
+            if let (Some(d), Some(publ)) = (&disturbance, &dist_pub) {
+                if st.flags & msg::FLAG_FINAL == 0 {
+                    let dk = d.eval(&V3::from(st.q), &V3::from(st.dq), exp.time_of(st.tick));
+                    bus::send(publ, Disturbance { tick: st.tick, d: dk.into() }, &[&to_plant])?;
+                }
+            }
+            timing.record(Kind::StateOneWay, received.saturating_sub(st.publish_ns));
+            rt_plant = st.rt_granted;
+            // 2. Close the previous tick with what the plant says it applied.
+            if let Some(prev) = pending.take() {
+                // Control samples are drained below; make sure the one applied is here.
+                while let Some(c) = bus::receive(&control_sub)? {
+                    timing.record(Kind::ControllerCompute, c.compute_ns);
+                    rt_controller = c.rt_granted;
+                    controls.push(c);
+                }
+                let used = controls.find(st.applied_control_tick).copied();
+                if let Some(c) = used {
+                    last_estimates = c.estimates;
+                    last_s = V3::from(c.s);
+                }
+                let out = ControlOutput { tau: V3::from(st.applied_tau), s: last_s, estimates: last_estimates };
+                let x = Measurement { q: V3::from(prev.q), dq: V3::from(prev.dq), ddq: V3::from(prev.ddq) };
+                let row = common::sim::trace_row(&law, &truth, exp, prev.tick, &x, &out, V3::from(st.applied_d));
+                max_applied_d = max_applied_d.max(row.d.norm());
+                metrics.add(&row);
+                if let Some(t) = trace.as_mut() {
+                    if let Err(e) = t.write(&row) {
+                        trace_error.get_or_insert(e);
+                    }
+                }
+                if live.clock == ClockMode::Realtime {
+                    timing.record(Kind::WakeLateness, st.prev_wake_lateness_ns.max(0) as u64);
+                    if let Some(ls) = &last_state {
+                        if ls.prev_wake_ns > 0 && st.prev_wake_ns > ls.prev_wake_ns {
+                            let period = (exp.period() * 1e9) as i64;
+                            let jitter = (st.prev_wake_ns - ls.prev_wake_ns) as i64 - period;
+                            timing.record(Kind::PeriodJitter, jitter.unsigned_abs());
+                        }
+                    }
+                }
+                if st.prev_sense_to_actuate_ns > 0 {
+                    timing.record(Kind::SenseToActuate, st.prev_sense_to_actuate_ns);
+                }
+                if st.prev_disturbance_latency_ns > 0 {
+                    timing.record(Kind::DisturbanceLatency, st.prev_disturbance_latency_ns);
+                }
+            }
+            let safe = st.flags & msg::FLAG_SAFE_STATE != 0;
+            if safe && !was_safe {
+                safe_events += 1;
+                status.println(format!("plant entered its safe state at tick {} after {} consecutive misses", st.tick, live.miss_limit));
+            }
+            was_safe = safe;
+            if st.flags & msg::FLAG_FINAL != 0 {
+                finished = true;
+            } else {
+                pending = Some(st);
+            }
+            last_state = Some(st);
+        }
+        while let Some(c) = bus::receive(&control_sub)? {
+            timing.record(Kind::ControllerCompute, c.compute_ns);
+            rt_controller = c.rt_granted;
+            controls.push(c);
+        }
+        if finished {
+            break;
+        }
+
+        // 3. Supervision: children alive, samples flowing, stop requests.
+        let now = now_ns();
+        if fault.is_none() {
+            if let Some(s) = plant.poll() {
+                let code = if s.code() == Some(5) { exit::WATCHDOG } else { exit::PLANT_DIED };
+                let why = if s.code() == Some(5) { "its lockstep watchdog fired (see its message above)".to_owned() } else { describe(s) };
+                fault = Some(Fault { code, message: format!("plant {why} at tick {}", last_tick(&last_state)) });
+            } else if let Some(s) = controller.poll() {
+                fault = Some(Fault { code: exit::CONTROLLER_DIED, message: format!("controller {} at tick {}", describe(s), last_tick(&last_state)) });
+            } else if now.saturating_sub(last_progress) > hang_ns.max(if last_state.is_none() { 20_000_000_000 } else { 0 }) {
+                fault = Some(Fault { code: exit::HUNG, message: format!("no state sample for {} ms after tick {}: plant hung", live_args.hang_timeout_ms, last_tick(&last_state)) });
+            }
+            if fault.is_some() {
+                break;
+            }
+        }
+        if stop.load(Ordering::SeqCst) && stopping_since.is_none() {
+            stopping_since = Some(now);
+            status.println(format!("stop requested at tick {}: finishing the run", last_tick(&last_state)));
+            plant.signal(libc::SIGTERM);
+        }
+        if let Some(since) = stopping_since {
+            if now - since > 3_000_000_000 {
+                fault = Some(Fault { code: exit::HUNG, message: "the plant did not finish within 3 s of the stop request".into() });
+                break;
+            }
+        }
+        if now - last_status > 100_000_000 {
+            last_status = now;
+            if let Some(st) = &last_state {
+                status.set_position(st.tick);
+                let elapsed = (now - started) as f64 * 1e-9;
+                let p99 = if timing.count(Kind::SenseToActuate) > 0 { timing.percentile(Kind::SenseToActuate, 99.0) as f64 / 1e3 } else { 0.0 };
+                status.set_message(format!("{:.0} ticks/s  misses {}  p99 sense→actuate {:.1} µs", st.tick as f64 / elapsed, st.misses, p99));
+            }
+        }
+        inbox.timed_wait(|_| {}, Duration::from_millis(5)).map_err(|e| format!("inbox wait: {e:?}"))?;
+    }
+    status.finish_and_clear();
+
+    // Shut down: the plant first (its last sample is out or it is gone), then the
+    // controller, which leaves on the final sample or on SIGTERM.
+    if fault.is_some() {
+        plant.signal(libc::SIGTERM);
+    }
+    plant.reap(Duration::from_secs(2));
+    if fault.is_some() || plant.status.map(|s| !s.success()).unwrap_or(true) {
+        controller.signal(libc::SIGTERM);
+    }
+    controller.reap(Duration::from_secs(2));
+    drop((state_sub, control_sub, dist_pub, inbox, to_plant));
+    drop(node);
+    bus::remove_run_files(&run_id);
+
+    if let Some(t) = trace.as_mut() {
+        if let Err(e) = t.flush() {
+            trace_error.get_or_insert(e);
+        }
+    }
+    let tracking = metrics.summary();
+    let last = last_state.unwrap_or_else(empty_state);
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(
+        out,
+        "live: {} law, D = {}, {} Hz, {} clock, wait {}, run id {}{}",
+        crate::sim_cmd::kebab(&exp.controller),
+        exp.disturbance,
+        exp.rate,
+        crate::sim_cmd::kebab(&live.clock),
+        crate::sim_cmd::kebab(&live.wait),
+        run_id,
+        if stopping_since.is_some() { " (stopped early by signal)" } else { "" }
+    );
+    if live.rt {
+        let _ = writeln!(out, "real-time granted: plant {}; controller {}", describe_rt(rt_plant), describe_rt(rt_controller));
+    }
+    let _ = timing.print(&mut out);
+    let _ = writeln!(
+        out,
+        "deadline misses      {} control ({:.3} %), {} disturbance, longest run {}, overruns {}, safe-state entries {}",
+        last.misses,
+        100.0 * last.misses as f64 / tracking.ticks.max(1) as f64,
+        last.disturbance_misses,
+        last.longest_miss_run,
+        last.overruns,
+        safe_events
+    );
+    let _ = tracking.print(&mut out);
+    if let Some(f) = &fault {
+        eprintln!("error: {}", f.message);
+    }
+    if let Some(p) = &args.summary {
+        let json = serde_json::json!({
+            "mode": "live",
+            "run_id": run_id,
+            "experiment": exp,
+            "live": live,
+            "stopped_by_signal": stopping_since.is_some(),
+            "fault": fault.as_ref().map(|f| serde_json::json!({"code": f.code, "message": f.message})),
+            "misses": {
+                "control": last.misses,
+                "disturbance": last.disturbance_misses,
+                "longest_run": last.longest_miss_run,
+                "overruns": last.overruns,
+                "safe_state_entries": safe_events,
+            },
+            "rt_granted": { "plant": describe_rt(rt_plant), "controller": describe_rt(rt_controller) },
+            "histograms": timing.rows(),
+            "max_applied_disturbance_norm": max_applied_d,
+            "tracking": tracking,
+        });
+        summary::write(p, &json)?;
+    }
+    if let Some(e) = trace_error {
+        return Err(format!("--trace: writing failed: {e}"));
+    }
+    Ok(fault.map(|f| f.code).unwrap_or(0))
+}
+
+fn last_tick(s: &Option<State>) -> String {
+    s.map(|s| s.tick.to_string()).unwrap_or_else(|| "(before the first)".into())
+}
+
+fn law_estimates(exp: &Experiment) -> [f64; common::control::MAX_ESTIMATES] {
+    use common::control::ControlLaw;
+    exp.law().estimates()
+}
+
+fn empty_state() -> State {
+    State {
+        tick: 0,
+        t: 0.0,
+        q: [0.0; 3],
+        dq: [0.0; 3],
+        ddq: [0.0; 3],
+        applied_tau: [0.0; 3],
+        applied_d: [0.0; 3],
+        applied_control_tick: u64::MAX,
+        flags: 0,
+        rt_granted: 0,
+        publish_ns: 0,
+        prev_wake_lateness_ns: 0,
+        prev_wake_ns: 0,
+        prev_sense_to_actuate_ns: 0,
+        prev_disturbance_latency_ns: 0,
+        misses: 0,
+        disturbance_misses: 0,
+        longest_miss_run: 0,
+        overruns: 0,
+    }
+}
+
