@@ -190,6 +190,16 @@ pub fn receive<T: Debug + ZeroCopySend + Copy>(sub: &Subscriber<Svc, T, ()>) -> 
     }
 }
 
+/// Blocks on an inbox until it is notified or `timeout` passes. A signal interrupting
+/// the wait is a normal wake-up (the caller checks its stop flag), not an error.
+#[inline]
+pub fn wait(inbox: &Listener<Svc>, timeout: std::time::Duration) -> Result<(), BusError> {
+    match inbox.timed_wait(|_| {}, timeout) {
+        Ok(_) | Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(()),
+        Err(e) => Err(err("inbox wait", e)),
+    }
+}
+
 /// Number of subscribers of a pub-sub service / listeners of an event service: how the
 /// plant knows everyone is connected before tick 0.
 pub fn subscribers<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, name: &str) -> Result<usize, BusError> {

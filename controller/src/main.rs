@@ -83,9 +83,7 @@ fn run(spec: &Spec) -> Result<(), String> {
             WaitMode::Spin => std::hint::spin_loop(),
             WaitMode::Event => {
                 // Bounded so that a stop request or a dead parent is noticed.
-                inbox
-                    .timed_wait(|_| {}, std::time::Duration::from_millis(50))
-                    .map_err(|e| format!("inbox wait: {e:?}"))?;
+                bus::wait(&inbox, std::time::Duration::from_millis(50))?;
             }
         }
     }

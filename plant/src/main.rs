@@ -90,7 +90,7 @@ impl Inputs<'_> {
                 WaitMode::Event => {
                     // Bounded by 10 ms so that a stop request is seen promptly in lockstep.
                     let remaining = std::time::Duration::from_nanos((deadline - now).min(10_000_000));
-                    self.inbox.timed_wait(|_| {}, remaining).map_err(|e| format!("inbox wait: {e:?}"))?;
+                    bus::wait(self.inbox, remaining)?;
                 }
             }
         }

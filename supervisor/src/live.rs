@@ -171,6 +171,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
     let mut stopping_since: Option<u64> = None;
     let mut finished = false;
     let mut safe_events = 0u64;
+    let mut first_miss: Option<u64> = None;
     let mut was_safe = false;
     let mut max_applied_d: f64 = 0.0;
     let hang_ns = live_args.hang_timeout_ms * 1_000_000;
@@ -238,6 +239,9 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                     timing.record(Kind::DisturbanceLatency, st.prev_disturbance_latency_ns);
                 }
             }
+            if st.flags & (msg::FLAG_MISS | msg::FLAG_DISTURBANCE_MISS) != 0 && st.tick > 0 {
+                first_miss.get_or_insert(st.tick - 1);
+            }
             let safe = st.flags & msg::FLAG_SAFE_STATE != 0;
             if safe && !was_safe {
                 safe_events += 1;
@@ -296,7 +300,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                 status.set_message(format!("{:.0} ticks/s  misses {}  p99 sense→actuate {:.1} µs", st.tick as f64 / elapsed, st.misses, p99));
             }
         }
-        inbox.timed_wait(|_| {}, Duration::from_millis(5)).map_err(|e| format!("inbox wait: {e:?}"))?;
+        bus::wait(&inbox, Duration::from_millis(5))?;
     }
     status.finish_and_clear();
 
@@ -365,6 +369,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                 "longest_run": last.longest_miss_run,
                 "overruns": last.overruns,
                 "safe_state_entries": safe_events,
+                "first_miss_tick": first_miss,
             },
             "rt_granted": { "plant": describe_rt(rt_plant), "controller": describe_rt(rt_controller) },
             "histograms": timing.rows(),

@@ -1,0 +1,186 @@
+//! The live loop end to end: real plant, controller and supervisor processes over
+//! iceoryx2. Every test takes the machine-wide lock (`serial`), so two loops never share
+//! the 2 cores.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+use cmm_loop::{alive, children_of, command, scratch, serial, shm_files, supervisor};
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).expect("summary written")).expect("valid JSON")
+}
+
+fn sim_trace(dir: &Path, name: &str, args: &[&str]) -> Vec<u8> {
+    let csv = dir.join(format!("{name}.sim.csv"));
+    let mut full = vec!["sim"];
+    full.extend_from_slice(args);
+    full.extend(["--trace", csv.to_str().unwrap()]);
+    let out = supervisor(&full);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    std::fs::read(csv).unwrap()
+}
+
+fn live(dir: &Path, name: &str, run_id: &str, args: &[&str]) -> (std::process::Output, Vec<u8>, serde_json::Value) {
+    let csv = dir.join(format!("{name}.live.csv"));
+    let sum = dir.join(format!("{name}.json"));
+    let mut full = vec!["--run-id", run_id, "--trace", csv.to_str().unwrap(), "--summary", sum.to_str().unwrap()];
+    full.extend_from_slice(args);
+    let out = supervisor(&full);
+    let trace = std::fs::read(&csv).unwrap_or_default();
+    let summary = if sum.exists() { json(&sum) } else { serde_json::Value::Null };
+    (out, trace, summary)
+}
+
+/// Lockstep runs of the three processes reproduce `supervisor sim` byte for byte, for
+/// each law, with and without a disturbance.
+#[test]
+fn lockstep_is_byte_identical_to_sim() {
+    let _g = serial();
+    let dir = scratch("lockstep_is_byte_identical_to_sim");
+    for law in ["multi-input", "robust", "single-input"] {
+        for d in ["0", "10"] {
+            let exp = ["--controller", law, "--disturbance", d, "--profile", "worst-case", "--duration", "1.5"];
+            let name = format!("{law}-{d}");
+            let (out, live_trace, summary) = live(&dir, &name, &format!("t-lockstep-{law}-{d}"), &[&exp[..], &["--clock", "lockstep"]].concat());
+            assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+            assert_eq!(summary["tracking"]["ticks"], 1500);
+            let reference = sim_trace(&dir, &name, &exp);
+            assert!(live_trace == reference, "{name}: the lockstep trace differs from sim");
+        }
+    }
+}
+
+/// A realtime run at 1 kHz: exactly duration × rate ticks on the k·T grid, histogram
+/// counts that match, and a trace equal to sim up to the first deadline miss (all of it
+/// if there was none). No timing is asserted: the machine may be loaded.
+#[test]
+fn realtime_run_keeps_the_grid_and_matches_sim_until_a_miss() {
+    let _g = serial();
+    let dir = scratch("realtime_run_keeps_the_grid_and_matches_sim_until_a_miss");
+    let exp = ["--disturbance", "10", "--duration", "2", "--rate", "1000"];
+    let (out, live_trace, summary) = live(&dir, "rt", "t-realtime", &exp);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (_, rows) = common::trace::read(&dir.join("rt.live.csv")).unwrap();
+    assert_eq!(rows.len(), 2000);
+    for (k, r) in rows.iter().enumerate() {
+        assert_eq!(r[0], k as f64);
+        assert_eq!(r[1].to_bits(), (k as f64 * (1.0 / 1000.0)).to_bits(), "t_k is not k·T at tick {k}");
+        let d = (r[17] * r[17] + r[18] * r[18] + r[19] * r[19]).sqrt();
+        assert!(d <= 10.0, "‖d‖ = {d} > D at tick {k}");
+    }
+    let hist = |name: &str| summary["histograms"].as_array().unwrap().iter().find(|h| h["name"] == name).unwrap()["count"].as_u64().unwrap();
+    let misses = summary["misses"]["control"].as_u64().unwrap();
+    assert_eq!(hist("wake_lateness"), 2000);
+    assert_eq!(hist("sense_to_actuate") + misses, 2000);
+    assert_eq!(hist("controller_compute"), 2000, "the controller answers every state, late or not");
+    assert_eq!(hist("state_one_way"), 2001, "every State, including the closing one");
+    let reference = sim_trace(&dir, "rt", &exp);
+    let first_miss = summary["misses"]["first_miss_tick"].as_u64();
+    match first_miss {
+        None => assert!(live_trace == reference, "no miss, yet the trace differs from sim"),
+        Some(m) => {
+            let live_lines: Vec<&[u8]> = live_trace.split(|&b| b == b'\n').collect();
+            let sim_lines: Vec<&[u8]> = reference.split(|&b| b == b'\n').collect();
+            let first_diff = live_lines.iter().zip(&sim_lines).position(|(a, b)| a != b);
+            if let Some(line) = first_diff {
+                // Line 0 is the header, line k + 1 is tick k.
+                assert!(line as u64 >= m + 1, "trace differs at tick {} before the first miss at {m}", line - 1);
+            }
+        }
+    }
+}
+
+/// Two live runs at once with different run ids: neither sees the other (both still
+/// reproduce sim exactly).
+#[test]
+fn concurrent_runs_with_different_ids_do_not_interfere() {
+    let _g = serial();
+    let dir = scratch("concurrent_runs_with_different_ids_do_not_interfere");
+    let spawn = |id: &str, law: &str| {
+        let csv = dir.join(format!("{id}.csv"));
+        let child = command("supervisor")
+            .args(["--run-id", id, "--clock", "lockstep", "--controller", law, "--disturbance", "5", "--duration", "1"])
+            .args(["--trace", csv.to_str().unwrap()])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        (child, csv)
+    };
+    let (a, csv_a) = spawn("t-concurrent-a", "robust");
+    let (b, csv_b) = spawn("t-concurrent-b", "single-input");
+    for (c, csv, law) in [(a, csv_a, "robust"), (b, csv_b, "single-input")] {
+        let out = c.wait_with_output().unwrap();
+        assert!(out.status.success(), "{law}: {}", String::from_utf8_lossy(&out.stderr));
+        let reference = sim_trace(&dir, law, &["--controller", law, "--disturbance", "5", "--duration", "1"]);
+        assert!(std::fs::read(&csv).unwrap() == reference, "{law}: trace disturbed by the other run");
+    }
+}
+
+/// Ctrl-C (SIGINT to the supervisor) in the middle of a run: exit 0, complete outputs,
+/// no child left, nothing of the run left in /dev/shm.
+#[test]
+fn ctrl_c_stops_everything_cleanly() {
+    let _g = serial();
+    let dir = scratch("ctrl_c_stops_everything_cleanly");
+    let csv = dir.join("run.csv");
+    let sum = dir.join("run.json");
+    let run_id = "t-ctrl-c";
+    let child = command("supervisor")
+        .args(["--run-id", run_id, "--disturbance", "10", "--duration", "60"])
+        .args(["--trace", csv.to_str().unwrap(), "--summary", sum.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    // Wait until the loop runs (children up, rows flowing).
+    let mut kids = Vec::new();
+    for _ in 0..200 {
+        std::thread::sleep(std::time::Duration::from_millis(25));
+        kids = children_of(pid);
+        if kids.len() == 2 && std::fs::metadata(&csv).map(|m| m.len() > 10_000).unwrap_or(false) {
+            break;
+        }
+    }
+    assert_eq!(kids.len(), 2, "plant and controller should be running");
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    unsafe { libc::kill(pid as i32, libc::SIGINT) };
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "exit {:?}: {}", out.status, String::from_utf8_lossy(&out.stderr));
+    let s = json(&sum);
+    assert_eq!(s["stopped_by_signal"], true);
+    let ticks = s["tracking"]["ticks"].as_u64().unwrap();
+    assert!(ticks > 0 && ticks < 60_000);
+    let (_, rows) = common::trace::read(&csv).unwrap();
+    assert_eq!(rows.len() as u64, ticks, "every tick closed is in the trace");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("sense_to_actuate"), "summary table printed");
+    for k in kids {
+        assert!(!alive(k), "child {k} outlived the supervisor");
+    }
+    assert!(shm_files(run_id).is_empty(), "left in /dev/shm: {:?}", shm_files(run_id));
+}
+
+/// Live-only options are validated before anything starts, too.
+#[test]
+fn bad_live_options_start_nothing() {
+    let _g = serial();
+    for (args, field) in [
+        (vec!["--budget", "1.5"], "--budget"),
+        (vec!["--miss-limit", "0"], "--miss-limit"),
+        (vec!["--run-id", "a/b"], "--run-id"),
+        (vec!["--clock", "wallclock"], "--clock"),
+    ] {
+        let mut child = command("supervisor").args(&args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+        let pid = child.id();
+        let status = child.wait().unwrap();
+        assert_eq!(status.code(), Some(2), "{args:?}");
+        assert!(children_of(pid).is_empty());
+        let mut err = String::new();
+        std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(err.contains(field), "{err}");
+    }
+    let _ = Command::new("true").status();
+}
