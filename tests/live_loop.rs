@@ -184,3 +184,51 @@ fn bad_live_options_start_nothing() {
     }
     let _ = Command::new("true").status();
 }
+
+/// SIGKILL of the controller mid-run: the plant holds, then enters its safe state within
+/// `miss_limit + 1` ticks of the last control it got; the supervisor names the dead
+/// controller, exits with code 4, and nothing of the run is left behind.
+#[test]
+fn killed_controller_puts_the_plant_in_its_safe_state() {
+    let _g = serial();
+    let dir = scratch("killed_controller_puts_the_plant_in_its_safe_state");
+    let sum = dir.join("run.json");
+    let run_id = "t-kill-controller";
+    let child = command("supervisor")
+        .args(["--run-id", run_id, "--duration", "60", "--miss-limit", "10"])
+        .args(["--summary", sum.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let mut kids = Vec::new();
+    for _ in 0..200 {
+        std::thread::sleep(std::time::Duration::from_millis(25));
+        kids = children_of(pid);
+        if kids.len() == 2 {
+            break;
+        }
+    }
+    assert_eq!(kids.len(), 2);
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let controller = kids
+        .iter()
+        .copied()
+        .find(|k| std::fs::read_to_string(format!("/proc/{k}/comm")).map(|c| c.trim() == "controller").unwrap_or(false))
+        .expect("controller process");
+    unsafe { libc::kill(controller as i32, libc::SIGKILL) };
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "{err}");
+    assert!(err.contains("controller") && err.contains("signal 9"), "{err}");
+    let s = json(&sum);
+    let first_miss = s["misses"]["first_miss_tick"].as_u64().expect("misses after the kill");
+    let safe = s["misses"]["first_safe_state_tick"].as_u64().expect("the plant reached its safe state");
+    // State_{m+N} is the first published after N consecutive misses from tick m.
+    assert!(safe <= first_miss + 10 + 1, "safe state at tick {safe}, first miss at {first_miss}");
+    for k in kids {
+        assert!(!alive(k), "child {k} left running");
+    }
+    assert!(shm_files(run_id).is_empty(), "left in /dev/shm: {:?}", shm_files(run_id));
+}

@@ -172,6 +172,8 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
     let mut finished = false;
     let mut safe_events = 0u64;
     let mut first_miss: Option<u64> = None;
+    let mut safe_tick: Option<u64> = None;
+    let mut controller_died: Option<(u64, String, String)> = None;
     let mut was_safe = false;
     let mut max_applied_d: f64 = 0.0;
     let hang_ns = live_args.hang_timeout_ms * 1_000_000;
@@ -245,6 +247,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
             let safe = st.flags & msg::FLAG_SAFE_STATE != 0;
             if safe && !was_safe {
                 safe_events += 1;
+                safe_tick.get_or_insert(st.tick);
                 status.println(format!("plant entered its safe state at tick {} after {} consecutive misses", st.tick, live.miss_limit));
             }
             was_safe = safe;
@@ -272,7 +275,14 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                 let why = if s.code() == Some(5) { "its lockstep watchdog fired (see its message above)".to_owned() } else { describe(s) };
                 fault = Some(Fault { code, message: format!("plant {why} at tick {}", last_tick(&last_state)) });
             } else if let Some(s) = controller.poll() {
-                fault = Some(Fault { code: exit::CONTROLLER_DIED, message: format!("controller {} at tick {}", describe(s), last_tick(&last_state)) });
+                // Keep the loop open until the plant reports its safe state (realtime), so
+                // the outputs show how the plant took the loss; lockstep has no deadlines.
+                let died = controller_died.get_or_insert_with(|| (now, last_tick(&last_state), describe(s))).clone();
+                let grace = (live.miss_limit as u64 + 5) * (exp.period() * 1e9) as u64 + 200_000_000;
+                if live.clock == ClockMode::Lockstep || was_safe || now - died.0 > grace {
+                    let safe = if was_safe { format!("; plant in its safe state at tick {}", safe_tick.unwrap_or(0)) } else { String::new() };
+                    fault = Some(Fault { code: exit::CONTROLLER_DIED, message: format!("controller {} at tick {}{safe}", died.2, died.1) });
+                }
             } else if now.saturating_sub(last_progress) > hang_ns.max(if last_state.is_none() { 20_000_000_000 } else { 0 }) {
                 fault = Some(Fault { code: exit::HUNG, message: format!("no state sample for {} ms after tick {}: plant hung", live_args.hang_timeout_ms, last_tick(&last_state)) });
             }
@@ -370,6 +380,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                 "overruns": last.overruns,
                 "safe_state_entries": safe_events,
                 "first_miss_tick": first_miss,
+                "first_safe_state_tick": safe_tick,
             },
             "rt_granted": { "plant": describe_rt(rt_plant), "controller": describe_rt(rt_controller) },
             "histograms": timing.rows(),
