@@ -79,3 +79,17 @@ pub fn alive(pid: u32) -> bool {
 pub fn shm_files(run_id: &str) -> Vec<String> {
     common::bus::leftover_shm(run_id)
 }
+
+/// Waits (up to 5 s) until `parent` has `n` live children and `ready()` holds; returns
+/// the children found.
+pub fn wait_for_children(parent: u32, n: usize, ready: impl Fn() -> bool) -> Vec<u32> {
+    let mut kids = Vec::new();
+    for _ in 0..200 {
+        std::thread::sleep(std::time::Duration::from_millis(25));
+        kids = children_of(parent);
+        if kids.len() == n && ready() {
+            break;
+        }
+    }
+    kids
+}

@@ -3,9 +3,9 @@
 //! the 2 cores.
 
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 
-use cmm_loop::{alive, children_of, command, scratch, serial, shm_files, supervisor};
+use cmm_loop::{alive, children_of, command, scratch, serial, shm_files, supervisor, wait_for_children};
 
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).expect("summary written")).expect("valid JSON")
@@ -136,14 +136,7 @@ fn ctrl_c_stops_everything_cleanly() {
         .unwrap();
     let pid = child.id();
     // Wait until the loop runs (children up, rows flowing).
-    let mut kids = Vec::new();
-    for _ in 0..200 {
-        std::thread::sleep(std::time::Duration::from_millis(25));
-        kids = children_of(pid);
-        if kids.len() == 2 && std::fs::metadata(&csv).map(|m| m.len() > 10_000).unwrap_or(false) {
-            break;
-        }
-    }
+    let kids = wait_for_children(pid, 2, || std::fs::metadata(&csv).map(|m| m.len() > 10_000).unwrap_or(false));
     assert_eq!(kids.len(), 2, "plant and controller should be running");
     std::thread::sleep(std::time::Duration::from_millis(300));
     unsafe { libc::kill(pid as i32, libc::SIGINT) };
@@ -182,7 +175,6 @@ fn bad_live_options_start_nothing() {
         assert_eq!(err.trim_end().lines().count(), 1, "{err}");
         assert!(err.contains(field), "{err}");
     }
-    let _ = Command::new("true").status();
 }
 
 /// SIGKILL of the controller mid-run: the plant holds, then enters its safe state within
@@ -202,14 +194,7 @@ fn killed_controller_puts_the_plant_in_its_safe_state() {
         .spawn()
         .unwrap();
     let pid = child.id();
-    let mut kids = Vec::new();
-    for _ in 0..200 {
-        std::thread::sleep(std::time::Duration::from_millis(25));
-        kids = children_of(pid);
-        if kids.len() == 2 {
-            break;
-        }
-    }
+    let kids = wait_for_children(pid, 2, || true);
     assert_eq!(kids.len(), 2);
     std::thread::sleep(std::time::Duration::from_millis(500));
     let controller = kids

@@ -89,6 +89,15 @@ impl Spec {
         serde_json::to_string(self).expect("a spec always serialises")
     }
 
+    /// The spec a child was started with (`<role> --spec JSON`), or a one-line error.
+    pub fn from_args(role: &str) -> Result<Spec, String> {
+        let args: Vec<String> = std::env::args().collect();
+        match args.iter().position(|a| a == "--spec").and_then(|i| args.get(i + 1)) {
+            Some(json) => Spec::from_json(json).map_err(|e| format!("{role}: {e}")),
+            None => Err(format!("{role}: missing --spec JSON (the {role} is started by `supervisor`)")),
+        }
+    }
+
     /// Parses [`Spec::to_json`].
     pub fn from_json(s: &str) -> Result<Spec, String> {
         serde_json::from_str(s).map_err(|e| format!("invalid --spec: expected the JSON the supervisor passes ({e})"))

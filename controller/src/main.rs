@@ -18,17 +18,10 @@ use common::msg::{self, Control, State};
 
 fn main() -> ExitCode {
     common::signals::install_child_handlers();
-    let args: Vec<String> = std::env::args().collect();
-    let spec = match args.iter().position(|a| a == "--spec").and_then(|i| args.get(i + 1)) {
-        Some(json) => match Spec::from_json(json) {
-            Ok(s) => s,
-            Err(e) => {
-                eprintln!("controller: {e}");
-                return ExitCode::from(2);
-            }
-        },
-        None => {
-            eprintln!("controller: missing --spec JSON (the controller is started by `supervisor`)");
+    let spec = match Spec::from_args("controller") {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("{e}");
             return ExitCode::from(2);
         }
     };

@@ -23,17 +23,10 @@ const RECOVERY_TICKS: u32 = 3;
 
 fn main() -> ExitCode {
     common::signals::install_child_handlers();
-    let args: Vec<String> = std::env::args().collect();
-    let spec = match args.iter().position(|a| a == "--spec").and_then(|i| args.get(i + 1)) {
-        Some(json) => match Spec::from_json(json) {
-            Ok(s) => s,
-            Err(e) => {
-                eprintln!("plant: {e}");
-                return ExitCode::from(2);
-            }
-        },
-        None => {
-            eprintln!("plant: missing --spec JSON (the plant is started by `supervisor`)");
+    let spec = match Spec::from_args("plant") {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("{e}");
             return ExitCode::from(2);
         }
     };
