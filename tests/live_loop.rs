@@ -165,7 +165,15 @@ fn bad_live_options_start_nothing() {
         (vec!["--run-id", "a/b"], "--run-id"),
         (vec!["--clock", "wallclock"], "--clock"),
     ] {
-        let mut child = command("supervisor").args(&args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+        let dir = scratch("bad_live_options_start_nothing");
+        let trace = dir.join("never.csv");
+        let mut child = command("supervisor")
+            .args(&args)
+            .args(["--trace", trace.to_str().unwrap()])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
         let pid = child.id();
         let status = child.wait().unwrap();
         assert_eq!(status.code(), Some(2), "{args:?}");
@@ -174,6 +182,8 @@ fn bad_live_options_start_nothing() {
         std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
         assert_eq!(err.trim_end().lines().count(), 1, "{err}");
         assert!(err.contains(field), "{err}");
+        assert!(!trace.exists(), "{args:?}: an output was written");
+        assert!(shm_files(&format!("cmm{pid}")).is_empty(), "{args:?}: the bus was touched");
     }
 }
 
@@ -208,10 +218,11 @@ fn killed_controller_puts_the_plant_in_its_safe_state() {
     assert_eq!(out.status.code(), Some(4), "{err}");
     assert!(err.contains("controller") && err.contains("signal 9"), "{err}");
     let s = json(&sum);
-    let first_miss = s["misses"]["first_miss_tick"].as_u64().expect("misses after the kill");
     let safe = s["misses"]["first_safe_state_tick"].as_u64().expect("the plant reached its safe state");
-    // State_{m+N} is the first published after N consecutive misses from tick m.
-    assert!(safe <= first_miss + 10 + 1, "safe state at tick {safe}, first miss at {first_miss}");
+    let last_control = s["misses"]["last_control_before_safe_state"].as_u64().expect("a control was applied before");
+    // Controls up to tick c were applied; ticks c+1 .. c+N missed; State_{c+N+1} is the
+    // first published in the safe state.
+    assert!(safe <= last_control + 10 + 1, "safe state at tick {safe}, last control at {last_control}");
     for k in kids {
         assert!(!alive(k), "child {k} left running");
     }

@@ -98,7 +98,7 @@ pub fn pubsub<T: Debug + ZeroCopySend + 'static>(
             .open_or_create()
             .map_err(|e| err(name, e))
     };
-    retry_after_cleanup(open)
+    retry_after_cleanup(node, open)
 }
 
 /// The one event QoS.
@@ -115,18 +115,20 @@ pub fn event(
             .open_or_create()
             .map_err(|e| err(name, e))
     };
-    retry_after_cleanup(open)
+    retry_after_cleanup(node, open)
 }
 
-/// A service left corrupted by a crashed process is not retried by `open_or_create`:
-/// sweep the dead nodes' resources and try again a few times.
-fn retry_after_cleanup<R>(mut open: impl FnMut() -> Result<R, BusError>) -> Result<R, BusError> {
+/// A service left corrupted by a crashed process (`ServiceInCorruptedState`) is not
+/// retried by `open_or_create`: sweep the dead nodes' resources and try again a few
+/// times, backing off.
+fn retry_after_cleanup<R>(node: &Node<Svc>, mut open: impl FnMut() -> Result<R, BusError>) -> Result<R, BusError> {
     let mut last = None;
     for attempt in 0..5 {
         match open() {
             Ok(r) => return Ok(r),
             Err(e) => {
                 last = Some(e);
+                sweep_dead_nodes(node.config());
                 std::thread::sleep(std::time::Duration::from_millis(10 << attempt));
             }
         }
@@ -190,14 +192,26 @@ pub fn receive<T: Debug + ZeroCopySend + Copy>(sub: &Subscriber<Svc, T, ()>) -> 
     }
 }
 
-/// Blocks on an inbox until it is notified or `timeout` passes. A signal interrupting
-/// the wait is a normal wake-up (the caller checks its stop flag), not an error.
+/// Blocks on an inbox until it is notified or `timeout` passes, then consumes the
+/// notifications. The wait is a `ppoll` on the listener's socket with a nanosecond
+/// timeout: iceoryx2's own `timed_wait` rounds timeouts up to kernel ticks (ms), which
+/// would turn every deadline miss into a multi-millisecond overrun of the plant. A
+/// signal interrupting the wait is a normal wake-up (the caller checks its stop flag).
 #[inline]
 pub fn wait(inbox: &Listener<Svc>, timeout: std::time::Duration) -> Result<(), BusError> {
-    match inbox.timed_wait(|_| {}, timeout) {
-        Ok(_) | Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(()),
-        Err(e) => Err(err("inbox wait", e)),
+    // SAFETY: the descriptor stays valid for the lifetime of the listener we borrow.
+    let fd = unsafe { inbox.file_descriptor().native_handle() };
+    let mut pfd = libc::pollfd { fd, events: libc::POLLIN, revents: 0 };
+    let ts = libc::timespec { tv_sec: timeout.as_secs() as libc::time_t, tv_nsec: timeout.subsec_nanos() as libc::c_long };
+    // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+    let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+    if rc > 0 {
+        match inbox.try_wait(|_| {}) {
+            Ok(_) | Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => {}
+            Err(e) => return Err(err("inbox wait", e)),
+        }
     }
+    Ok(())
 }
 
 /// Number of subscribers of a pub-sub service / listeners of an event service: how the

@@ -41,6 +41,9 @@ pub struct LiveOptions {
     pub wait: WaitMode,
     /// Real-time setup of the loop processes.
     pub rt: bool,
+    /// Control values beyond this magnitude (or non-finite) are rejected by the plant
+    /// and count as a miss [N].
+    pub max_force: f64,
 }
 
 impl LiveOptions {
@@ -57,6 +60,9 @@ impl LiveOptions {
         }
         if self.miss_limit == 0 {
             return Err(bad("--miss-limit", "0".into(), "an integer ≥ 1"));
+        }
+        if !(self.max_force.is_finite() && self.max_force > 0.0) {
+            return Err(bad("--max-force", self.max_force.to_string(), "a finite force > 0 [N]"));
         }
         if self.watchdog_ms == 0 {
             return Err(bad("--watchdog-ms", "0".into(), "an integer ≥ 1 [ms]"));
@@ -81,6 +87,8 @@ pub struct Spec {
     pub experiment: Experiment,
     /// The live options.
     pub live: LiveOptions,
+    /// A restarted controller resumes from these estimates (the last it published).
+    pub resume_estimates: Option<[f64; crate::control::MAX_ESTIMATES]>,
 }
 
 impl Spec {

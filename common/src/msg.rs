@@ -29,7 +29,7 @@ pub const RT_TIMERSLACK: u32 = 1 << 3;
 /// `State_k`: the plant at `t_k`, and what happened over the previous tick.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("cmm::State/v1")]
+#[type_name("cmm::State/v2")]
 pub struct State {
     /// `k`.
     pub tick: u64,
@@ -70,6 +70,8 @@ pub struct State {
     pub longest_miss_run: u64,
     /// Overruns so far (ticks started more than a period late).
     pub overruns: u64,
+    /// Control samples rejected so far (non-finite or beyond the force limit).
+    pub rejected: u64,
 }
 
 /// `Control_k`: the controller's answer to `State_k`.

@@ -46,6 +46,9 @@ fn run(spec: &Spec) -> Result<(), String> {
     let to_supervisor = bus::notifier(&node, bus::INBOX_SUPERVISOR)?;
     let parent = unsafe { libc::getppid() };
     let mut law = exp.law();
+    if let Some(est) = &spec.resume_estimates {
+        law.set_estimates(est);
+    }
     let dt = exp.period();
     loop {
         while let Some(state) = bus::receive(&state_sub)? {

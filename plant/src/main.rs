@@ -45,6 +45,7 @@ struct Inputs<'a> {
     disturbance: Option<&'a Subscriber<Svc, Disturbance, ()>>,
     inbox: &'a Listener<Svc>,
     wait: WaitMode,
+    max_force: f64,
 }
 
 /// What arrived for tick `k` before the deadline.
@@ -52,6 +53,8 @@ struct Inputs<'a> {
 struct Arrived {
     control: Option<(Control, u64)>,
     disturbance: Option<(Disturbance, u64)>,
+    /// A control sample for this tick came but was non-finite or beyond `max_force`.
+    rejected: bool,
 }
 
 impl Inputs<'_> {
@@ -61,7 +64,11 @@ impl Inputs<'_> {
         loop {
             while let Some(c) = bus::receive(self.control)? {
                 if c.tick == k {
-                    got.control = Some((c, now_ns()));
+                    if c.tau.iter().all(|t| t.is_finite() && t.abs() <= self.max_force) {
+                        got.control = Some((c, now_ns()));
+                    } else {
+                        got.rejected = true;
+                    }
                 }
             }
             if let Some(sub) = self.disturbance {
@@ -127,7 +134,7 @@ fn run(spec: &Spec) -> Result<u8, String> {
         std::thread::sleep(std::time::Duration::from_millis(1));
     }
 
-    let inputs = Inputs { control: &control_sub, disturbance: disturbance_sub.as_ref(), inbox: &inbox, wait: live.wait };
+    let inputs = Inputs { control: &control_sub, disturbance: disturbance_sub.as_ref(), inbox: &inbox, wait: live.wait, max_force: live.max_force };
     let period_ns = (exp.period() * 1e9).round() as u64;
     let budget_ns = live.budget_ns(exp.period());
     let watchdog_ns = live.watchdog_ms * 1_000_000;
@@ -143,6 +150,7 @@ fn run(spec: &Spec) -> Result<u8, String> {
     let mut fresh_in_row = 0u32;
     let mut miss_run = 0u64;
     let (mut misses, mut dist_misses, mut longest, mut overruns) = (0u64, 0u64, 0u64, 0u64);
+    let mut rejected = 0u64;
     let (mut prev_late, mut prev_wake, mut prev_sa, mut prev_dl) = (0i64, 0u64, 0u64, 0u64);
     let mut k = 0u64;
     let mut stopped = false;
@@ -188,6 +196,7 @@ fn run(spec: &Spec) -> Result<u8, String> {
             disturbance_misses: dist_misses,
             longest_miss_run: longest,
             overruns,
+            rejected,
         };
         bus::send(&state_pub, state, &[&to_controller, &to_supervisor])?;
         if last {
@@ -204,7 +213,11 @@ fn run(spec: &Spec) -> Result<u8, String> {
             // Finish this tick with what we hold, then publish the closing sample.
             stopped = true;
         }
-        if live.clock == ClockMode::Lockstep && !stopped {
+        if got.rejected {
+            rejected += 1;
+            eprintln!("plant: rejected a non-finite or absurd control sample for tick {k} (counted as a miss)");
+        }
+        if live.clock == ClockMode::Lockstep && !stopped && !got.rejected {
             if got.control.is_none() || (need_dist == 1 && got.disturbance.is_none()) {
                 let what = if got.control.is_none() { "Control" } else { "Disturbance" };
                 eprintln!("plant: watchdog: no {what} sample for tick {k} within {} ms", live.watchdog_ms);

@@ -47,6 +47,19 @@ pub struct LiveArgs {
     /// A child that sends nothing for this long is declared hung [ms]
     #[arg(long, default_value_t = 500)]
     pub hang_timeout_ms: u64,
+    /// Control forces beyond this (or non-finite) are rejected and count as misses [N]
+    #[arg(long, default_value_t = 1e7, allow_negative_numbers = true)]
+    pub max_force: f64,
+    /// Re-spawn this child when it dies; it rejoins and resumes from its last estimates
+    #[arg(long, value_enum)]
+    pub restart: Option<Restart>,
+}
+
+/// Which child `--restart` re-spawns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Restart {
+    /// The controller (the plant holds, then its safe state, until it is back).
+    Controller,
 }
 
 impl LiveArgs {
@@ -59,6 +72,7 @@ impl LiveArgs {
             watchdog_ms: self.watchdog_ms,
             wait: self.wait,
             rt: self.rt,
+            max_force: self.max_force,
         };
         live.validate().map_err(|e| e.to_string())?;
         if self.hang_timeout_ms == 0 {

@@ -20,7 +20,7 @@ use common::model::V3;
 use common::msg::{self, Control, Disturbance, State};
 use common::trace::TraceWriter;
 
-use crate::cli::{LiveArgs, RunArgs};
+use crate::cli::{LiveArgs, Restart, RunArgs};
 use crate::histograms::{Kind, Timing};
 use crate::summary;
 
@@ -35,6 +35,9 @@ pub mod exit {
     /// Lockstep watchdog: the plant waited too long for an input.
     pub const WATCHDOG: i32 = 6;
 }
+
+/// A controller that keeps dying is not restarted for ever.
+const MAX_RESTARTS: u32 = 5;
 
 /// Why a run ended early.
 #[derive(Debug, Clone)]
@@ -145,9 +148,10 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
     let inbox = bus::listener(&node, bus::INBOX_SUPERVISOR)?;
     let to_plant = bus::notifier(&node, bus::INBOX_PLANT)?;
 
-    let spec = Spec { run_id: run_id.clone(), experiment: exp.clone(), live }.to_json();
-    let mut plant = Proc::spawn("plant", &spec)?;
-    let mut controller = match Proc::spawn("controller", &spec) {
+    let mut spec = Spec { run_id: run_id.clone(), experiment: exp.clone(), live, resume_estimates: None };
+    let spec_json = spec.to_json();
+    let mut plant = Proc::spawn("plant", &spec_json)?;
+    let mut controller = match Proc::spawn("controller", &spec_json) {
         Ok(c) => c,
         Err(e) => {
             plant.signal(libc::SIGTERM);
@@ -173,12 +177,16 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
     let mut safe_events = 0u64;
     let mut first_miss: Option<u64> = None;
     let mut safe_tick: Option<u64> = None;
+    // Tick of the last control applied before the first safe state.
+    let mut safe_after_control: Option<u64> = None;
     let mut controller_died: Option<(u64, String, String)> = None;
     let mut was_safe = false;
     let mut max_applied_d: f64 = 0.0;
     let hang_ns = live_args.hang_timeout_ms * 1_000_000;
     let started = now_ns();
     let mut last_progress = now_ns();
+    let mut last_control = now_ns();
+    let mut restarts = 0u32;
     let mut last_status = 0u64;
     let mut rt_plant = 0u32;
     let mut rt_controller = 0u32;
@@ -207,6 +215,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                 while let Some(c) = bus::receive(&control_sub)? {
                     timing.record(Kind::ControllerCompute, c.compute_ns);
                     rt_controller = c.rt_granted;
+                    last_control = now_ns();
                     controls.push(c);
                 }
                 let used = controls.find(st.applied_control_tick).copied();
@@ -247,7 +256,10 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
             let safe = st.flags & msg::FLAG_SAFE_STATE != 0;
             if safe && !was_safe {
                 safe_events += 1;
-                safe_tick.get_or_insert(st.tick);
+                if safe_tick.is_none() {
+                    safe_tick = Some(st.tick);
+                    safe_after_control = last_state.map(|p| p.applied_control_tick);
+                }
                 status.println(format!("plant entered its safe state at tick {} after {} consecutive misses", st.tick, live.miss_limit));
             }
             was_safe = safe;
@@ -261,6 +273,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
         while let Some(c) = bus::receive(&control_sub)? {
             timing.record(Kind::ControllerCompute, c.compute_ns);
             rt_controller = c.rt_granted;
+            last_control = now_ns();
             controls.push(c);
         }
         if finished {
@@ -274,6 +287,17 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                 let code = if s.code() == Some(5) { exit::WATCHDOG } else { exit::PLANT_DIED };
                 let why = if s.code() == Some(5) { "its lockstep watchdog fired (see its message above)".to_owned() } else { describe(s) };
                 fault = Some(Fault { code, message: format!("plant {why} at tick {}", last_tick(&last_state)) });
+            } else if let (Some(s), Some(Restart::Controller)) = (controller.poll(), live_args.restart) {
+                let at = last_tick(&last_state);
+                if restarts >= MAX_RESTARTS {
+                    fault = Some(Fault { code: exit::CONTROLLER_DIED, message: format!("controller {} at tick {at}, after {restarts} restarts", describe(s)) });
+                } else {
+                    restarts += 1;
+                    status.println(format!("controller {} at tick {at}: restarting it (restart {restarts})", describe(s)));
+                    spec.resume_estimates = controls.recent.back().map(|c| c.estimates);
+                    controller = Proc::spawn("controller", &spec.to_json())?;
+                    last_control = now;
+                }
             } else if let Some(s) = controller.poll() {
                 // Keep the loop open until the plant reports its safe state (realtime), so
                 // the outputs show how the plant took the loss; lockstep has no deadlines.
@@ -285,6 +309,8 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                 }
             } else if now.saturating_sub(last_progress) > hang_ns.max(if last_state.is_none() { 20_000_000_000 } else { 0 }) {
                 fault = Some(Fault { code: exit::HUNG, message: format!("no state sample for {} ms after tick {}: plant hung", live_args.hang_timeout_ms, last_tick(&last_state)) });
+            } else if last_state.is_some() && now.saturating_sub(last_control) > hang_ns && now.saturating_sub(last_progress) < hang_ns {
+                fault = Some(Fault { code: exit::HUNG, message: format!("no control sample for {} ms while the plant runs (tick {}): controller hung", live_args.hang_timeout_ms, last_tick(&last_state)) });
             }
             if fault.is_some() {
                 break;
@@ -353,13 +379,15 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
     let _ = timing.print(&mut out);
     let _ = writeln!(
         out,
-        "deadline misses      {} control ({:.3} %), {} disturbance, longest run {}, overruns {}, safe-state entries {}",
+        "deadline misses      {} control ({:.3} %), {} disturbance, longest run {}, overruns {}, safe-state entries {}, rejected controls {}, controller restarts {}",
         last.misses,
         100.0 * last.misses as f64 / tracking.ticks.max(1) as f64,
         last.disturbance_misses,
         last.longest_miss_run,
         last.overruns,
-        safe_events
+        safe_events,
+        last.rejected,
+        restarts
     );
     let _ = tracking.print(&mut out);
     if let Some(f) = &fault {
@@ -381,6 +409,9 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                 "safe_state_entries": safe_events,
                 "first_miss_tick": first_miss,
                 "first_safe_state_tick": safe_tick,
+                "last_control_before_safe_state": safe_after_control,
+                "rejected_controls": last.rejected,
+                "controller_restarts": restarts,
             },
             "rt_granted": { "plant": describe_rt(rt_plant), "controller": describe_rt(rt_controller) },
             "histograms": timing.rows(),
@@ -425,6 +456,7 @@ fn empty_state() -> State {
         disturbance_misses: 0,
         longest_miss_run: 0,
         overruns: 0,
+        rejected: 0,
     }
 }
 

@@ -1,0 +1,209 @@
+//! Faults injected for real: signals to the real processes, then what the user relies
+//! on (exit codes, messages, safe state, nothing left behind). Serialized with the other
+//! end-to-end tests.
+
+use std::path::Path;
+use std::process::{Child, Stdio};
+use std::time::Duration;
+
+use cmm_loop::{alive, command, scratch, serial, shm_files, supervisor, wait_for_children};
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).expect("summary written")).expect("valid JSON")
+}
+
+fn start(run_id: &str, dir: &Path, args: &[&str]) -> Child {
+    command("supervisor")
+        .args(["--run-id", run_id])
+        .args(["--trace", dir.join("run.csv").to_str().unwrap(), "--summary", dir.join("run.json").to_str().unwrap()])
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("supervisor starts")
+}
+
+fn named(kids: &[u32], name: &str) -> u32 {
+    kids.iter()
+        .copied()
+        .find(|k| std::fs::read_to_string(format!("/proc/{k}/comm")).map(|c| c.trim() == name).unwrap_or(false))
+        .unwrap_or_else(|| panic!("no {name} among {kids:?}"))
+}
+
+fn kill(pid: u32, sig: i32) {
+    // SAFETY: sending a signal to a pid we spawned (or its child).
+    unsafe { libc::kill(pid as i32, sig) };
+}
+
+fn gone_within(pid: u32, timeout: Duration) -> bool {
+    let until = std::time::Instant::now() + timeout;
+    while alive(pid) && std::time::Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    !alive(pid)
+}
+
+/// `--restart controller`: the run completes its duration, the controller rejoins, the
+/// plant leaves its safe state once fresh samples flow, and the outage is counted.
+#[test]
+fn restarted_controller_rejoins_and_the_run_completes() {
+    let _g = serial();
+    let dir = scratch("restarted_controller_rejoins_and_the_run_completes");
+    // A miss limit of 2 makes even a quick re-spawn show as a safe-state outage.
+    let sup = start("t-restart", &dir, &["--duration", "3", "--restart", "controller", "--miss-limit", "2"]);
+    let kids = wait_for_children(sup.id(), 2, || std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 400_000).unwrap_or(false));
+    let old = named(&kids, "controller");
+    kill(old, libc::SIGKILL);
+    let out = sup.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "exit {:?}: {err}", out.status);
+    let s = json(&dir.join("run.json"));
+    assert_eq!(s["tracking"]["ticks"], 3000, "the run completes its duration");
+    assert_eq!(s["misses"]["controller_restarts"], 1);
+    let misses = s["misses"]["control"].as_u64().unwrap();
+    assert!(misses > 0, "the outage shows as misses");
+    let (_, rows) = common::trace::read(&dir.join("run.csv")).unwrap();
+    assert_eq!(rows.len(), 3000);
+    // Columns: tau1..3 at 14..16, estimates from 23 on.
+    let applied = |r: &Vec<f64>| r[14] != 0.0 || r[16] != 0.0;
+    // The outage: after `miss_limit` held ticks the plant applies zero force.
+    // (The kill came after at least ~600 rows had been written.)
+    let outage = rows.iter().skip(500).position(|r| !applied(r)).expect("the plant went to its safe state") + 500;
+    let back = outage + rows[outage..].iter().position(applied).expect("control resumes");
+    assert!(rows[back..].iter().all(applied), "control applied to the end once back");
+    // Resumed from the last estimates, not from â(0): the mass estimate continues from
+    // where it was before the outage.
+    let (initial, before, resumed) = (rows[0][23 + 8], rows[outage - 1][23 + 8], rows[back][23 + 8]);
+    assert!((before - initial).abs() > 10.0, "â9 should have moved before the kill: {initial} → {before}");
+    assert!((resumed - before).abs() < 0.1 * (before - initial).abs(), "â9: initial {initial}, before {before}, resumed {resumed}");
+    assert!(shm_files("t-restart").is_empty());
+}
+
+/// SIGSTOP of the controller for fewer periods than the miss limit, then SIGCONT:
+/// misses are counted, no safe state, the run completes.
+#[test]
+fn stopped_and_continued_controller_costs_misses_but_no_safe_state() {
+    let _g = serial();
+    let dir = scratch("stopped_and_continued_controller_costs_misses_but_no_safe_state");
+    // A limit of 1000 misses at 1 kHz: a 150 ms stop is ~150 periods, far below it.
+    // (Not a lower rate: below ~250 Hz the paper's law is unstable from rest.)
+    let sup = start("t-sigstop", &dir, &["--duration", "3", "--miss-limit", "1000"]);
+    let kids = wait_for_children(sup.id(), 2, || std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false));
+    let ctl = named(&kids, "controller");
+    kill(ctl, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(150));
+    kill(ctl, libc::SIGCONT);
+    let out = sup.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = json(&dir.join("run.json"));
+    assert_eq!(s["tracking"]["ticks"], 3000);
+    assert!(s["misses"]["control"].as_u64().unwrap() >= 50, "{}", s["misses"]);
+    assert_eq!(s["misses"]["safe_state_entries"], 0, "{}", s["misses"]);
+}
+
+/// SIGKILL of the plant: the supervisor says so, exits 3, the controller is gone and
+/// nothing of the run is left in /dev/shm.
+#[test]
+fn killed_plant_is_reported_and_cleaned_up() {
+    let _g = serial();
+    let dir = scratch("killed_plant_is_reported_and_cleaned_up");
+    let sup = start("t-kill-plant", &dir, &["--duration", "60"]);
+    let kids = wait_for_children(sup.id(), 2, || std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false));
+    kill(named(&kids, "plant"), libc::SIGKILL);
+    let out = sup.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{err}");
+    assert!(err.contains("plant was killed by signal 9"), "{err}");
+    for k in kids {
+        assert!(!alive(k), "{k} left running");
+    }
+    assert!(shm_files("t-kill-plant").is_empty(), "{:?}", shm_files("t-kill-plant"));
+    // The outputs are still written.
+    assert!(json(&dir.join("run.json"))["fault"]["code"] == 3);
+}
+
+/// SIGKILL of the supervisor: the children notice and exit on their own; the next run
+/// with the same id starts cleanly.
+#[test]
+fn children_exit_when_the_supervisor_is_killed() {
+    let _g = serial();
+    let dir = scratch("children_exit_when_the_supervisor_is_killed");
+    let mut sup = start("t-kill-supervisor", &dir, &["--duration", "60"]);
+    let kids = wait_for_children(sup.id(), 2, || std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false));
+    assert_eq!(kids.len(), 2);
+    kill(sup.id(), libc::SIGKILL);
+    let _ = sup.wait();
+    for k in &kids {
+        assert!(gone_within(*k, Duration::from_secs(3)), "child {k} outlived the supervisor");
+    }
+    let rerun = dir.join("again.csv");
+    let out = supervisor(&["--run-id", "t-kill-supervisor", "--clock", "lockstep", "--duration", "0.5", "--trace", rerun.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(shm_files("t-kill-supervisor").is_empty());
+}
+
+/// SIGKILL of all three at once, then a fresh run with the same run id succeeds (stale
+/// nodes and services of the dead run are cleaned up) and leaves nothing behind.
+#[test]
+fn a_run_after_killing_everything_starts_cleanly() {
+    let _g = serial();
+    let dir = scratch("a_run_after_killing_everything_starts_cleanly");
+    let mut sup = start("t-kill-all", &dir, &["--duration", "60", "--disturbance", "10"]);
+    let kids = wait_for_children(sup.id(), 2, || std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false));
+    for k in &kids {
+        kill(*k, libc::SIGKILL);
+    }
+    kill(sup.id(), libc::SIGKILL);
+    let _ = sup.wait();
+    for k in &kids {
+        assert!(gone_within(*k, Duration::from_secs(2)));
+    }
+    assert!(!shm_files("t-kill-all").is_empty(), "the killed run should have left shared memory (else this test proves nothing)");
+    let csv = dir.join("fresh.csv");
+    let out = supervisor(&["--run-id", "t-kill-all", "--clock", "lockstep", "--disturbance", "10", "--duration", "1", "--trace", csv.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (_, rows) = common::trace::read(&csv).unwrap();
+    assert_eq!(rows.len(), 1000);
+    assert!(shm_files("t-kill-all").is_empty(), "{:?}", shm_files("t-kill-all"));
+}
+
+/// A control value beyond the force limit is rejected by the plant and counts as a
+/// miss; enough of them put the plant in its safe state. (`--max-force` far below what
+/// the law asks for makes every sample absurd.)
+#[test]
+fn absurd_control_values_are_rejected_as_misses() {
+    let _g = serial();
+    let dir = scratch("absurd_control_values_are_rejected_as_misses");
+    let sup = start("t-absurd", &dir, &["--duration", "0.5", "--max-force", "1e-6"]);
+    let out = sup.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = json(&dir.join("run.json"));
+    let rejected = s["misses"]["rejected_controls"].as_u64().unwrap();
+    assert!(rejected >= 450, "rejected {rejected} of 500");
+    assert!(s["misses"]["control"].as_u64().unwrap() >= rejected);
+    assert_eq!(s["misses"]["safe_state_entries"], 1);
+    let (_, rows) = common::trace::read(&dir.join("run.csv")).unwrap();
+    // Nothing absurd was ever applied.
+    assert!(rows.iter().all(|r| r[14].abs() <= 1e-6 && r[15].abs() <= 1e-6 && r[16].abs() <= 1e-6));
+}
+
+/// A controller that stops answering for longer than `--hang-timeout-ms` (SIGSTOP, no
+/// SIGCONT) is declared hung: exit 5 naming the controller, nothing left running.
+#[test]
+fn hung_controller_is_detected() {
+    let _g = serial();
+    let dir = scratch("hung_controller_is_detected");
+    let sup = start("t-hung", &dir, &["--duration", "60", "--hang-timeout-ms", "300"]);
+    let kids = wait_for_children(sup.id(), 2, || std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false));
+    kill(named(&kids, "controller"), libc::SIGSTOP);
+    let out = sup.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(5), "{err}");
+    assert!(err.contains("controller hung"), "{err}");
+    for k in kids {
+        assert!(gone_within(k, Duration::from_secs(3)), "{k} left running");
+    }
+    assert!(shm_files("t-hung").is_empty());
+    let s = json(&dir.join("run.json"));
+    assert!(s["misses"]["safe_state_entries"].as_u64().unwrap() >= 1, "the plant went safe meanwhile");
+}
