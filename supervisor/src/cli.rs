@@ -105,6 +105,9 @@ pub struct RunArgs {
     /// Write a machine-readable summary
     #[arg(long, value_name = "FILE.json")]
     pub summary: Option<PathBuf>,
+    /// Record the run for the Rerun viewer (opens with a layout like the paper's figures)
+    #[arg(long, value_name = "FILE.rrd")]
+    pub record: Option<PathBuf>,
 }
 
 impl RunArgs {
@@ -117,6 +120,9 @@ impl RunArgs {
         }
         if let Some(p) = &self.summary {
             check_writable("--summary", p)?;
+        }
+        if let Some(p) = &self.record {
+            check_writable("--record", p)?;
         }
         Ok(exp)
     }

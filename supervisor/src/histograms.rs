@@ -106,6 +106,24 @@ impl Timing {
             .collect()
     }
 
+    /// Each histogram as bars over log-spaced buckets (1 µs, ×2 each), for the recording.
+    pub fn bars(&self) -> Vec<crate::recording::Bars> {
+        NAMES
+            .iter()
+            .zip(&self.hists)
+            .map(|(&name, h)| {
+                let (mut upper_us, mut counts) = (Vec::new(), Vec::new());
+                if !h.is_empty() {
+                    for v in h.iter_log(1000, 2.0) {
+                        upper_us.push(v.value_iterated_to() as f64 / 1e3);
+                        counts.push(v.count_since_last_iteration());
+                    }
+                }
+                crate::recording::Bars { name, upper_us, counts }
+            })
+            .collect()
+    }
+
     /// Prints the table (µs).
     pub fn print(&self, out: &mut impl std::io::Write) -> std::io::Result<()> {
         writeln!(out, "{:<20} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}  [µs]", "histogram", "count", "min", "p50", "p90", "p99", "p99.9", "p99.99", "max")?;

@@ -22,6 +22,8 @@ use common::trace::TraceWriter;
 
 use crate::cli::{LiveArgs, Restart, RunArgs};
 use crate::histograms::{Kind, Timing};
+use crate::recording::{Level, Recorder, TickTiming};
+use crate::sim_cmd::kebab;
 use crate::summary;
 
 /// Exit codes of the supervisor, one per fault class (see README).
@@ -134,6 +136,14 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
         None => None,
     };
 
+    let mut recorder = match &args.record {
+        Some(p) => Some(Recorder::start(p, exp, true)?),
+        None => None,
+    };
+    if let Some(r) = recorder.as_mut() {
+        let text = format!("live start: {}; {} clock, wait {}, run id {run_id}", crate::sim_cmd::exp_line(exp), kebab(&live.clock), kebab(&live.wait));
+        r.event(0, 0.0, Level::Info, text);
+    }
     // Whatever a crashed earlier run with this id left behind goes first.
     bus::remove_run_files(&run_id);
     let cfg = bus::config(&run_id)?;
@@ -175,6 +185,9 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
     let mut stopping_since: Option<u64> = None;
     let mut finished = false;
     let mut safe_events = 0u64;
+    let mut in_miss_run = false;
+    let mut rejected_seen = 0u64;
+    let mut rt_logged = false;
     let mut first_miss: Option<u64> = None;
     let mut safe_tick: Option<u64> = None;
     // Tick of the last control applied before the first safe state.
@@ -209,6 +222,13 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
             }
             timing.record(Kind::StateOneWay, received.saturating_sub(st.publish_ns));
             rt_plant = st.rt_granted;
+            if !rt_logged && live.rt && st.tick == 1 {
+                rt_logged = true;
+                if let Some(r) = recorder.as_mut() {
+                    let text = format!("real-time granted: plant {}; controller {}", describe_rt(rt_plant), describe_rt(rt_controller));
+                    r.event(1, exp.time_of(1), Level::Info, text);
+                }
+            }
             // 2. Close the previous tick with what the plant says it applied.
             if let Some(prev) = pending.take() {
                 // Control samples are drained below; make sure the one applied is here.
@@ -228,6 +248,29 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                 let row = common::sim::trace_row(&law, &truth, exp, prev.tick, &x, &out, V3::from(st.applied_d));
                 max_applied_d = max_applied_d.max(row.d.norm());
                 metrics.add(&row);
+                if let Some(r) = recorder.as_mut() {
+                    let timing = TickTiming {
+                        wake_lateness_ns: st.prev_wake_lateness_ns.max(0) as u64,
+                        sense_to_actuate_ns: st.prev_sense_to_actuate_ns,
+                        compute_ns: used.map(|c| c.compute_ns).unwrap_or(0),
+                    };
+                    r.row(&row, Some(timing));
+                    let t = exp.time_of(prev.tick);
+                    if st.flags & msg::FLAG_MISS != 0 && !in_miss_run {
+                        r.event(prev.tick, t, Level::Warn, format!("deadline miss: no control for tick {} within the budget (input held)", prev.tick));
+                    }
+                    if st.flags & msg::FLAG_DISTURBANCE_MISS != 0 {
+                        r.event(prev.tick, t, Level::Warn, format!("disturbance for tick {} missed its deadline", prev.tick));
+                    }
+                    if st.flags & msg::FLAG_OVERRUN != 0 {
+                        r.event(prev.tick, t, Level::Warn, format!("overrun: the plant woke {:.1} ms late at tick {} (host stall), catching up", st.prev_wake_lateness_ns as f64 / 1e6, prev.tick));
+                    }
+                    if st.rejected > rejected_seen {
+                        r.event(prev.tick, t, Level::Warn, format!("control for tick {} rejected (non-finite or beyond --max-force)", prev.tick));
+                    }
+                }
+                in_miss_run = st.flags & msg::FLAG_MISS != 0;
+                rejected_seen = st.rejected;
                 if let Some(t) = trace.as_mut() {
                     if let Err(e) = t.write(&row) {
                         trace_error.get_or_insert(e);
@@ -254,6 +297,16 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                 first_miss.get_or_insert(st.tick - 1);
             }
             let safe = st.flags & msg::FLAG_SAFE_STATE != 0;
+            if safe != was_safe {
+                if let Some(r) = recorder.as_mut() {
+                    let (level, text) = if safe {
+                        (Level::Error, format!("safe state: {} consecutive misses, actuator force zero", live.miss_limit))
+                    } else {
+                        (Level::Info, "safe state left: fresh control samples flow again".to_owned())
+                    };
+                    r.event(st.tick, exp.time_of(st.tick), level, text);
+                }
+            }
             if safe && !was_safe {
                 safe_events += 1;
                 if safe_tick.is_none() {
@@ -293,7 +346,12 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                     fault = Some(Fault { code: exit::CONTROLLER_DIED, message: format!("controller {} at tick {at}, after {restarts} restarts", describe(s)) });
                 } else {
                     restarts += 1;
-                    status.println(format!("controller {} at tick {at}: restarting it (restart {restarts})", describe(s)));
+                    let text = format!("controller {} at tick {at}: restarting it (restart {restarts})", describe(s));
+                    status.println(&text);
+                    if let Some(r) = recorder.as_mut() {
+                        let k = last_state.map(|s| s.tick).unwrap_or(0);
+                        r.event(k, exp.time_of(k), Level::Error, text);
+                    }
                     spec.resume_estimates = controls.recent.back().map(|c| c.estimates);
                     controller = Proc::spawn("controller", &spec.to_json())?;
                     last_control = now;
@@ -318,7 +376,12 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
         }
         if stop.load(Ordering::SeqCst) && stopping_since.is_none() {
             stopping_since = Some(now);
-            status.println(format!("stop requested at tick {}: finishing the run", last_tick(&last_state)));
+            let text = format!("stop requested at tick {}: finishing the run", last_tick(&last_state));
+            status.println(&text);
+            if let Some(r) = recorder.as_mut() {
+                let k = last_state.map(|s| s.tick).unwrap_or(0);
+                r.event(k, exp.time_of(k), Level::Info, text);
+            }
             plant.signal(libc::SIGTERM);
         }
         if let Some(since) = stopping_since {
@@ -361,15 +424,24 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
     }
     let tracking = metrics.summary();
     let last = last_state.unwrap_or_else(empty_state);
+    let recording = recorder.map(|mut r| {
+        let k = tracking.ticks.saturating_sub(1);
+        match &fault {
+            Some(f) => r.event(k, exp.time_of(k), Level::Error, format!("fault: {}", f.message)),
+            None => r.event(k, exp.time_of(k), Level::Info, format!("end after {} ticks", tracking.ticks)),
+        }
+        r.histograms(timing.bars());
+        r.finish()
+    });
     let mut out = std::io::stdout().lock();
     let _ = writeln!(
         out,
         "live: {} law, D = {}, {} Hz, {} clock, wait {}, run id {}{}",
-        crate::sim_cmd::kebab(&exp.controller),
+        kebab(&exp.controller),
         exp.disturbance,
         exp.rate,
-        crate::sim_cmd::kebab(&live.clock),
-        crate::sim_cmd::kebab(&live.wait),
+        kebab(&live.clock),
+        kebab(&live.wait),
         run_id,
         if stopping_since.is_some() { " (stopped early by signal)" } else { "" }
     );
@@ -390,6 +462,9 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
         restarts
     );
     let _ = tracking.print(&mut out);
+    if let Some(r) = &recording {
+        let _ = writeln!(out, "{}", crate::recording::describe(r));
+    }
     if let Some(f) = &fault {
         eprintln!("error: {}", f.message);
     }
@@ -417,6 +492,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
             "histograms": timing.rows(),
             "max_applied_disturbance_norm": max_applied_d,
             "tracking": tracking,
+            "recording": recording,
         });
         summary::write(p, &json)?;
     }

@@ -4,6 +4,7 @@
 mod cli;
 mod histograms;
 mod live;
+mod recording;
 mod sim_cmd;
 mod summary;
 

@@ -7,6 +7,7 @@ use common::metrics::Metrics;
 use common::trace::TraceWriter;
 
 use crate::cli::RunArgs;
+use crate::recording::{Level, Recorder};
 use crate::summary;
 
 /// Runs the experiment in this process; returns the exit code.
@@ -15,11 +16,21 @@ pub fn run(args: &RunArgs, exp: &Experiment) -> Result<(), String> {
         Some(p) => Some(TraceWriter::create(p, exp.controller).map_err(|e| format!("--trace {}: {e}", p.display()))?),
         None => None,
     };
+    let mut recorder = match &args.record {
+        Some(p) => Some(Recorder::start(p, exp, false)?),
+        None => None,
+    };
+    if let Some(r) = recorder.as_mut() {
+        r.event(0, 0.0, Level::Info, format!("sim start: {}", exp_line(exp)));
+    }
     let mut metrics = Metrics::new(exp);
     let mut write_error = None;
     let started = std::time::Instant::now();
     common::sim::run(exp, |row| {
         metrics.add(row);
+        if let Some(r) = recorder.as_mut() {
+            r.row(row, None);
+        }
         if let Some(t) = trace.as_mut() {
             if let Err(e) = t.write(row) {
                 write_error.get_or_insert(e);
@@ -36,20 +47,18 @@ pub fn run(args: &RunArgs, exp: &Experiment) -> Result<(), String> {
         return Err(format!("--trace: writing failed: {e}"));
     }
     let tracking = metrics.summary();
+    let recording = recorder.map(|mut r| {
+        r.event(tracking.ticks.saturating_sub(1), exp.time_of(tracking.ticks.saturating_sub(1)), Level::Info, "sim end");
+        r.finish()
+    });
     let mut out = std::io::stdout().lock();
-    let _ = writeln!(
-        out,
-        "sim: {} law, D = {}, {} profile, {} Hz for {} s ({:.0} ticks/s in this process)",
-        kebab(&exp.controller),
-        exp.disturbance,
-        kebab(&exp.profile),
-        exp.rate,
-        exp.duration,
-        tracking.ticks as f64 / elapsed.max(1e-9)
-    );
+    let _ = writeln!(out, "sim: {} ({:.0} ticks/s in this process)", exp_line(exp), tracking.ticks as f64 / elapsed.max(1e-9));
     let _ = tracking.print(&mut out);
+    if let Some(r) = &recording {
+        let _ = writeln!(out, "{}", crate::recording::describe(r));
+    }
     if let Some(p) = &args.summary {
-        let json = serde_json::json!({ "mode": "sim", "experiment": exp, "tracking": tracking });
+        let json = serde_json::json!({ "mode": "sim", "experiment": exp, "tracking": tracking, "recording": recording });
         summary::write(p, &json)?;
     }
     Ok(())
@@ -58,4 +67,16 @@ pub fn run(args: &RunArgs, exp: &Experiment) -> Result<(), String> {
 /// The name a value has on the command line and in files (its serde name).
 pub fn kebab<T: serde::Serialize>(v: &T) -> String {
     serde_json::to_value(v).ok().and_then(|j| j.as_str().map(str::to_owned)).unwrap_or_default()
+}
+
+/// One line naming the experiment.
+pub fn exp_line(exp: &Experiment) -> String {
+    format!(
+        "{} law, D = {}, {} profile, {} Hz for {} s",
+        kebab(&exp.controller),
+        exp.disturbance,
+        kebab(&exp.profile),
+        exp.rate,
+        exp.duration
+    )
 }

@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# The test command: installs what the tests need (the rerun CLI, to verify recordings
+# with the official tool), builds the binaries the end-to-end tests run, runs every test.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+venv="${CMM_VENV:-$HOME/.cache/cmm-loop-venv}"
+if [ ! -x "$venv/bin/rerun" ]; then
+    python3 -m venv "$venv"
+    "$venv/bin/pip" install --quiet rerun-sdk==0.36.3
+fi
+"$venv/bin/rerun" analytics disable > /dev/null 2>&1 || true
+export PATH="$venv/bin:$PATH"
+
+cargo build --release --workspace --locked
+cargo test --release --workspace --locked

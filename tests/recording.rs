@@ -1,0 +1,198 @@
+//! `--record`: the `.rrd` is decoded with the rerun crate's own decoder and checked
+//! against the trace of the same run; files are also checked with the official
+//! `rerun rrd verify` (the `rerun` CLI from `pip install rerun-sdk==0.36.3`).
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+use std::process::Stdio;
+
+use cmm_loop::{alive, command, scratch, serial, shm_files, supervisor, wait_for_children};
+use rerun::external::re_log_encoding::DecoderApp;
+use rerun::log::{Chunk, LogMsg};
+
+/// What a recording holds: per entity, the rows on the `tick` timeline with their
+/// scalars; the timelines seen; the number of text-log rows.
+#[derive(Debug, Default, PartialEq)]
+struct Rrd {
+    scalars: BTreeMap<String, BTreeMap<i64, Vec<f64>>>,
+    timelines: BTreeSet<String>,
+    entities: BTreeSet<String>,
+    events: usize,
+    bar_charts: usize,
+}
+
+fn decode(path: &Path) -> Rrd {
+    let file = std::io::BufReader::new(std::fs::File::open(path).expect("recording exists"));
+    let mut rrd = Rrd::default();
+    let scalars = rerun::Scalars::descriptor_scalars().component;
+    let text = rerun::TextLog::descriptor_text().component;
+    let bars = rerun::BarChart::descriptor_values().component;
+    for msg in DecoderApp::decode_lazy(file) {
+        let msg = msg.expect("decodes");
+        let LogMsg::ArrowMsg(store, arrow) = msg else { continue };
+        if store.kind() != rerun::StoreKind::Recording {
+            continue;
+        }
+        let chunk = Chunk::from_arrow_msg(&arrow).expect("a chunk");
+        let entity = chunk.entity_path().to_string();
+        rrd.entities.insert(entity.clone());
+        for name in chunk.timelines().keys() {
+            rrd.timelines.insert(name.to_string());
+        }
+        if chunk.components().contains_component(text) {
+            rrd.events += chunk.num_rows();
+        }
+        if chunk.components().contains_component(bars) {
+            rrd.bar_charts += 1;
+        }
+        if chunk.components().contains_component(scalars) && !chunk.is_static() {
+            let ticks: Vec<i64> = chunk.iter_indices(&"tick".into()).map(|(t, _)| t.as_i64()).collect();
+            let values: Vec<Vec<f64>> = chunk.iter_slices::<f64>(scalars).map(|s| s.to_vec()).collect();
+            assert_eq!(ticks.len(), values.len());
+            let e = rrd.scalars.entry(entity).or_default();
+            for (t, v) in ticks.into_iter().zip(values) {
+                assert!(e.insert(t, v).is_none(), "tick {t} logged twice");
+            }
+        }
+    }
+    rrd
+}
+
+/// The `rerun` CLI: `$RERUN_CLI`, else `rerun` on the PATH.
+fn rerun_cli() -> std::path::PathBuf {
+    if let Ok(p) = std::env::var("RERUN_CLI") {
+        return p.into();
+    }
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    std::env::split_paths(&path)
+        .map(|d| d.join("rerun"))
+        .find(|p| p.exists())
+        .expect("the rerun CLI is needed: pip install rerun-sdk==0.36.3 (see README), or set RERUN_CLI")
+}
+
+fn verify(path: &Path) {
+    let out = std::process::Command::new(rerun_cli()).args(["rrd", "verify"]).arg(path).env("RERUN_ANALYTICS", "off").output().expect("rerun runs");
+    assert!(out.status.success(), "rerun rrd verify {}: {}{}", path.display(), String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+}
+
+const PER_TICK: [&str; 10] = [
+    "/plant/q", "/reference/q", "/error/q", "/control/tau", "/controller/s", "/estimate/a", "/truth/a",
+    "/lyapunov/V", "/disturbance/d", "/disturbance/norm",
+];
+
+/// Recorded values equal the trace CSV of the same run, tick for tick and bit for bit;
+/// every per-tick entity has one row per tick on both timelines.
+#[test]
+fn recording_of_a_live_run_matches_its_trace() {
+    let _g = serial();
+    let dir = scratch("recording_of_a_live_run_matches_its_trace");
+    let (csv, rrd_path) = (dir.join("run.csv"), dir.join("run.rrd"));
+    let out = supervisor(&[
+        "--run-id", "t-record", "--clock", "lockstep", "--disturbance", "10", "--duration", "1.5",
+        "--trace", csv.to_str().unwrap(), "--record", rrd_path.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let rrd = decode(&rrd_path);
+    for t in ["tick", "sim_time"] {
+        assert!(rrd.timelines.contains(t), "timeline {t} missing: {:?}", rrd.timelines);
+    }
+    for e in PER_TICK.iter().chain(&["/timing/latency"]) {
+        assert_eq!(rrd.scalars.get(*e).map(|m| m.len()), Some(1500), "{e}: rows");
+    }
+    assert!(rrd.entities.contains("/events") && rrd.events >= 2, "start and end events");
+    assert_eq!(rrd.bar_charts, 6, "one bar chart per histogram");
+    let (header, rows) = common::trace::read(&csv).unwrap();
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for r in &rows {
+        let k = r[0] as i64;
+        let csv_cols = |names: &[&str]| names.iter().map(|n| r[col(n)]).collect::<Vec<f64>>();
+        let checks: [(&str, Vec<f64>); 7] = [
+            ("/plant/q", csv_cols(&["x", "theta", "x3"])),
+            ("/reference/q", csv_cols(&["xd", "thetad", "x3d"])),
+            ("/error/q", csv_cols(&["ex", "etheta", "ex3"])),
+            ("/control/tau", csv_cols(&["tau1", "tau2", "tau3"])),
+            ("/disturbance/d", csv_cols(&["d1", "d2", "d3"])),
+            ("/controller/s", csv_cols(&["s1", "s2", "s3"])),
+            ("/lyapunov/V", csv_cols(&["V"])),
+        ];
+        for (e, want) in checks {
+            assert_eq!(bits(&rrd.scalars[e][&k]), bits(&want), "{e} at tick {k}");
+        }
+        let est: Vec<f64> = (1..=10).map(|i| r[col(&format!("ahat{i}"))]).collect();
+        assert_eq!(bits(&rrd.scalars["/estimate/a"][&k]), bits(&est), "estimates at tick {k}");
+        let norm = rrd.scalars["/disturbance/norm"][&k].clone();
+        assert!(norm[0] <= norm[1] && norm[1] == 10.0, "‖d‖ against D at tick {k}: {norm:?}");
+    }
+    verify(&rrd_path);
+}
+
+/// A lockstep run and `sim` of the same experiment record the same data (timing,
+/// histograms and events aside, which only a live run has).
+#[test]
+fn lockstep_and_sim_recordings_hold_the_same_data() {
+    let _g = serial();
+    let dir = scratch("lockstep_and_sim_recordings_hold_the_same_data");
+    let exp = ["--controller", "single-input", "--disturbance", "3", "--profile", "belt", "--duration", "1"];
+    let live = dir.join("live.rrd");
+    let sim = dir.join("sim.rrd");
+    let out = supervisor(&[&["--run-id", "t-record-same", "--clock", "lockstep", "--record", live.to_str().unwrap()], &exp[..]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = supervisor(&[&["sim", "--record", sim.to_str().unwrap()], &exp[..]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (a, b) = (decode(&live), decode(&sim));
+    for e in PER_TICK {
+        assert_eq!(a.scalars.get(e).map(|m| m.len()), Some(1000), "{e}");
+        assert!(a.scalars[e] == b.scalars[e], "{e} differs between lockstep and sim");
+    }
+    verify(&live);
+    verify(&sim);
+}
+
+/// Ctrl-C in the middle of a recorded realtime run: the file is complete (the official
+/// verifier accepts it) and holds every tick the summary counts.
+#[test]
+fn ctrl_c_leaves_a_complete_recording() {
+    let _g = serial();
+    let dir = scratch("ctrl_c_leaves_a_complete_recording");
+    let (rrd_path, sum) = (dir.join("run.rrd"), dir.join("run.json"));
+    let child = command("supervisor")
+        .args(["--run-id", "t-record-ctrl-c", "--disturbance", "10", "--duration", "60"])
+        .args(["--record", rrd_path.to_str().unwrap(), "--summary", sum.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let kids = wait_for_children(child.id(), 2, || std::fs::metadata(&rrd_path).map(|m| m.len() > 200_000).unwrap_or(false));
+    // SAFETY: a signal to the child we spawned.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&sum).unwrap()).unwrap();
+    assert_eq!(s["recording"]["complete"], true, "{}", s["recording"]);
+    let ticks = s["tracking"]["ticks"].as_u64().unwrap() as usize;
+    verify(&rrd_path);
+    let rrd = decode(&rrd_path);
+    for e in PER_TICK {
+        assert_eq!(rrd.scalars[e].len(), ticks, "{e}: every tick recorded");
+    }
+    assert!(rrd.events >= 3, "start, stop request and end are logged");
+    for k in kids {
+        assert!(!alive(k));
+    }
+    assert!(shm_files("t-record-ctrl-c").is_empty());
+}
+
+/// A recording that cannot be written fails fast, before anything starts.
+#[test]
+fn unwritable_recording_fails_before_the_loop_starts() {
+    let _g = serial();
+    for args in [vec!["--record", "/nonexistent-dir/run.rrd"], vec!["sim", "--record", "/proc/run.rrd"]] {
+        let out = supervisor(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(err.contains("--record"), "{err}");
+        assert!(out.stdout.is_empty(), "nothing ran");
+    }
+}
