@@ -59,7 +59,8 @@ fn realtime_run_keeps_the_grid_and_matches_sim_until_a_miss() {
     let _g = serial();
     let dir = scratch("realtime_run_keeps_the_grid_and_matches_sim_until_a_miss");
     let exp = ["--disturbance", "10", "--duration", "2", "--rate", "1000"];
-    let (out, live_trace, summary) = live(&dir, "rt", "t-realtime", &exp);
+    let hgrm = dir.join("hgrm");
+    let (out, live_trace, summary) = live(&dir, "rt", "t-realtime", &[&exp[..], &["--histograms", hgrm.to_str().unwrap()]].concat());
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let (_, rows) = common::trace::read(&dir.join("rt.live.csv")).unwrap();
     assert_eq!(rows.len(), 2000);
@@ -75,6 +76,14 @@ fn realtime_run_keeps_the_grid_and_matches_sim_until_a_miss() {
     assert_eq!(hist("sense_to_actuate") + misses, 2000);
     assert_eq!(hist("controller_compute"), 2000, "the controller answers every state, late or not");
     assert_eq!(hist("state_one_way"), 2001, "every State, including the closing one");
+    // --histograms: one percentile-distribution file per histogram, with the same count.
+    for h in summary["histograms"].as_array().unwrap() {
+        let name = h["name"].as_str().unwrap();
+        let text = std::fs::read_to_string(hgrm.join(format!("{name}.hgrm"))).unwrap();
+        assert!(text.starts_with("       Value     Percentile TotalCount 1/(1-Percentile)"));
+        let total = format!("Total count    = {:>12}]", h["count"].as_u64().unwrap());
+        assert!(text.contains(&total), "{name}: {total} not in\n{text}");
+    }
     let reference = sim_trace(&dir, "rt", &exp);
     let first_miss = summary["misses"]["first_miss_tick"].as_u64();
     match first_miss {

@@ -163,14 +163,7 @@ fn run(spec: &Spec) -> Result<u8, String> {
                     sleep_until_ns(deadline);
                 }
                 let now = now_ns();
-                let late = now as i64 - deadline as i64;
-                if late > period_ns as i64 && !last {
-                    // The host did not run us for more than a period: catch up tick by
-                    // tick (no sleep until on schedule), never skip one.
-                    overruns += 1;
-                    flags |= msg::FLAG_OVERRUN;
-                }
-                (now, late)
+                (now, now as i64 - deadline as i64)
             }
             ClockMode::Lockstep => (now_ns(), 0),
         };
@@ -205,6 +198,13 @@ fn run(spec: &Spec) -> Result<u8, String> {
         flags = 0;
         prev_late = wake.1;
         prev_wake = wake.0;
+        if live.clock == ClockMode::Realtime && wake.1 > period_ns as i64 {
+            // The host did not run us for more than a period: the next ticks find their
+            // deadlines passed and run back to back (no sleep) until on schedule, so no
+            // tick is ever skipped. Reported with this tick's timing, in State_{k+1}.
+            overruns += 1;
+            flags |= msg::FLAG_OVERRUN;
+        }
 
         let deadline = publish_ns + if live.clock == ClockMode::Lockstep { watchdog_ns } else { budget_ns };
         let mut got = Arrived::default();

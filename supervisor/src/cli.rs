@@ -50,6 +50,10 @@ pub struct LiveArgs {
     /// Control forces beyond this (or non-finite) are rejected and count as misses [N]
     #[arg(long, default_value_t = 1e7, allow_negative_numbers = true)]
     pub max_force: f64,
+    /// Write each timing histogram as DIR/<name>.hgrm (HdrHistogram percentile
+    /// distribution, µs)
+    #[arg(long, value_name = "DIR")]
+    pub histograms: Option<PathBuf>,
     /// Re-spawn this child when it dies; it rejoins and resumes from its last estimates
     #[arg(long, value_enum)]
     pub restart: Option<Restart>,
@@ -77,6 +81,15 @@ impl LiveArgs {
         live.validate().map_err(|e| e.to_string())?;
         if self.hang_timeout_ms == 0 {
             return Err("invalid --hang-timeout-ms = 0: expected an integer ≥ 1 [ms]".into());
+        }
+        if let Some(dir) = &self.histograms {
+            if dir.exists() && !dir.is_dir() {
+                return Err(format!("invalid --histograms = {}: expected a directory", dir.display()));
+            }
+            let probe = if dir.exists() { dir.clone() } else { dir.parent().map(|p| if p.as_os_str().is_empty() { PathBuf::from(".") } else { p.to_path_buf() }).unwrap_or_else(|| PathBuf::from(".")) };
+            if !probe.is_dir() {
+                return Err(format!("invalid --histograms = {}: expected a directory that exists or can be created", dir.display()));
+            }
         }
         let run_id = self.run_id.clone().unwrap_or_else(|| format!("cmm{}", std::process::id()));
         common::bus::validate_run_id(&run_id)?;

@@ -106,7 +106,8 @@ impl Timing {
             .collect()
     }
 
-    /// Each histogram as bars over log-spaced buckets (1 µs, ×2 each), for the recording.
+    /// Each histogram as 50 linear bars from 0 to its p99.9 (the tail beyond is one more
+    /// bar at the max), for the recording.
     pub fn bars(&self) -> Vec<crate::recording::Bars> {
         NAMES
             .iter()
@@ -114,14 +115,32 @@ impl Timing {
             .map(|(&name, h)| {
                 let (mut upper_us, mut counts) = (Vec::new(), Vec::new());
                 if !h.is_empty() {
-                    for v in h.iter_log(1000, 2.0) {
+                    let step = (h.value_at_quantile(0.999) / 50).max(1);
+                    let mut seen = 0;
+                    for v in h.iter_linear(step).take(50) {
                         upper_us.push(v.value_iterated_to() as f64 / 1e3);
                         counts.push(v.count_since_last_iteration());
+                        seen += v.count_since_last_iteration();
+                    }
+                    if seen < h.len() {
+                        upper_us.push(h.max() as f64 / 1e3);
+                        counts.push(h.len() - seen);
                     }
                 }
                 crate::recording::Bars { name, upper_us, counts }
             })
             .collect()
+    }
+
+    /// Writes each histogram to `dir/<name>.hgrm` in HdrHistogram's percentile-distribution
+    /// text format (values in µs, i.e. an output scaling ratio of 1000), readable by the
+    /// HdrHistogram plotter and `HistogramLogProcessor`-style tools.
+    pub fn write_hgrm(&self, dir: &std::path::Path) -> std::io::Result<()> {
+        std::fs::create_dir_all(dir)?;
+        for (&name, h) in NAMES.iter().zip(&self.hists) {
+            std::fs::write(dir.join(format!("{name}.hgrm")), percentile_distribution(h, 1000.0))?;
+        }
+        Ok(())
     }
 
     /// Prints the table (µs).
@@ -136,5 +155,61 @@ impl Timing {
             )?;
         }
         Ok(())
+    }
+}
+
+/// HdrHistogram's `outputPercentileDistribution` text: value, percentile, total count
+/// and 1/(1−percentile), 5 ticks per half distance, then the mean/max/buckets footer.
+pub fn percentile_distribution(h: &Histogram<u64>, scale: f64) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::from("       Value     Percentile TotalCount 1/(1-Percentile)\n\n");
+    let mut total = 0u64;
+    if !h.is_empty() {
+        for v in h.iter_quantiles(5) {
+            total += v.count_since_last_iteration();
+            let q = v.quantile_iterated_to();
+            let value = v.value_iterated_to() as f64 / scale;
+            if q < 1.0 {
+                let _ = writeln!(out, "{value:12.3} {q:2.12} {total:10} {:14.2}", 1.0 / (1.0 - q));
+            } else {
+                let _ = writeln!(out, "{value:12.3} {q:2.12} {total:10}");
+            }
+        }
+    }
+    let sub_buckets = 2u64.pow((2.0 * 10f64.powi(h.sigfig() as i32)).log2().ceil() as u32);
+    let _ = writeln!(out, "#[Mean    = {:12.3}, StdDeviation   = {:12.3}]", h.mean() / scale, h.stdev() / scale);
+    let _ = writeln!(out, "#[Max     = {:12.3}, Total count    = {:12}]", h.max() as f64 / scale, h.len());
+    let _ = writeln!(out, "#[Buckets = {:12}, SubBuckets     = {:12}]", h.buckets(), sub_buckets);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The text format's columns are consistent: percentiles and counts never decrease,
+    /// the last line is the 100th percentile at the max with the total count.
+    #[test]
+    fn percentile_distribution_is_well_formed() {
+        let mut h = Histogram::<u64>::new_with_bounds(1, 100_000_000_000, 3).unwrap();
+        for i in 1..=10_000u64 {
+            h.record(i * 1000 + (i % 7) * 13).unwrap();
+        }
+        let text = percentile_distribution(&h, 1000.0);
+        let rows: Vec<Vec<f64>> = text
+            .lines()
+            .skip(2)
+            .take_while(|l| !l.starts_with('#'))
+            .map(|l| l.split_whitespace().map(|x| x.parse().unwrap()).collect())
+            .collect();
+        assert!(rows.len() > 20);
+        for w in rows.windows(2) {
+            assert!(w[1][0] >= w[0][0] && w[1][1] >= w[0][1] && w[1][2] >= w[0][2]);
+        }
+        let last = rows.last().unwrap();
+        assert_eq!(last[1], 1.0);
+        assert_eq!(last[2], 10_000.0);
+        assert!((last[0] - h.max() as f64 / 1000.0).abs() < 1e-3 * last[0]);
+        assert!(text.contains("Total count    =        10000"));
     }
 }

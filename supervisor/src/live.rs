@@ -186,6 +186,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
     let mut finished = false;
     let mut safe_events = 0u64;
     let mut in_miss_run = false;
+    let mut in_overrun_run = false;
     let mut rejected_seen = 0u64;
     let mut rt_logged = false;
     let mut first_miss: Option<u64> = None;
@@ -262,14 +263,15 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                     if st.flags & msg::FLAG_DISTURBANCE_MISS != 0 {
                         r.event(prev.tick, t, Level::Warn, format!("disturbance for tick {} missed its deadline", prev.tick));
                     }
-                    if st.flags & msg::FLAG_OVERRUN != 0 {
-                        r.event(prev.tick, t, Level::Warn, format!("overrun: the plant woke {:.1} ms late at tick {} (host stall), catching up", st.prev_wake_lateness_ns as f64 / 1e6, prev.tick));
+                    if st.flags & msg::FLAG_OVERRUN != 0 && !in_overrun_run {
+                        r.event(prev.tick, t, Level::Warn, format!("overrun: the plant woke {:.1} ms late at tick {} (host stall); catching up tick by tick", st.prev_wake_lateness_ns as f64 / 1e6, prev.tick));
                     }
                     if st.rejected > rejected_seen {
                         r.event(prev.tick, t, Level::Warn, format!("control for tick {} rejected (non-finite or beyond --max-force)", prev.tick));
                     }
                 }
                 in_miss_run = st.flags & msg::FLAG_MISS != 0;
+                in_overrun_run = st.flags & msg::FLAG_OVERRUN != 0;
                 rejected_seen = st.rejected;
                 if let Some(t) = trace.as_mut() {
                     if let Err(e) = t.write(&row) {
@@ -495,6 +497,9 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
             "recording": recording,
         });
         summary::write(p, &json)?;
+    }
+    if let Some(dir) = &live_args.histograms {
+        timing.write_hgrm(dir).map_err(|e| format!("--histograms {}: {e}", dir.display()))?;
     }
     if let Some(e) = trace_error {
         return Err(format!("--trace: writing failed: {e}"));

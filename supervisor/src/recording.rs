@@ -12,7 +12,9 @@ use std::thread::JoinHandle;
 use common::config::Experiment;
 use common::control::LawKind;
 use common::trace::TraceRow;
-use rerun::blueprint::{Blueprint, ContainerLike, Grid, Tabs, TextLogView, TimeSeriesView, BarChartView, Vertical};
+use rerun::blueprint::{
+    BarChartView, Blueprint, BlueprintPanel, ContainerLike, Grid, SelectionPanel, Tabs, TextLogView, TimePanel, TimeSeriesView, Vertical,
+};
 use rerun::{BarChart, RecordingStream, Scalars, SeriesLines, TextLog, TimeColumn};
 
 /// Timeline of ticks.
@@ -216,9 +218,15 @@ fn blueprint(kind: LawKind, live: bool) -> Blueprint {
         views.push(Tabs::new(bars).with_name("Histograms").into());
     }
     views.push(TextLogView::new("Events").with_contents([EVENTS.to_string()]).into());
+    use rerun::blueprint::components::{PanelState, PlayState};
+    // Paused: every plot shows the whole run, like the paper's figures (following would
+    // show a trailing window only).
     Blueprint::new(Vertical::new([Grid::new(views).with_grid_columns(3).into()]))
         .with_auto_layout(false)
         .with_auto_views(false)
+        .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
+        .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
+        .with_time_panel(TimePanel::new().with_timeline(TICK).with_play_state(PlayState::Paused).with_state(PanelState::Collapsed))
 }
 
 fn record(stream: RecordingStream, rx: Receiver<Msg>, exp: &Experiment, path: String) -> Report {
@@ -327,7 +335,11 @@ fn log_rows(
 
 fn log_histograms(stream: &RecordingStream, bars: &[Bars]) -> Result<(), String> {
     for b in bars {
-        let chart = BarChart::new(b.counts.clone()).with_abscissa(b.upper_us.clone());
+        // Bars centred on their bucket, as wide as it (the default width is 1 x-unit).
+        let lower = std::iter::once(0.0).chain(b.upper_us.iter().copied());
+        let (centres, widths): (Vec<f64>, Vec<f32>) =
+            b.upper_us.iter().zip(lower).map(|(&hi, lo)| (0.5 * (lo + hi), (hi - lo) as f32)).unzip();
+        let chart = BarChart::new(b.counts.clone()).with_abscissa(centres).with_widths(widths);
         stream.log_static(format!("{}/{}", entity::HISTOGRAMS, b.name), &chart).map_err(|e| e.to_string())?;
     }
     Ok(())
