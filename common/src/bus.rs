@@ -27,7 +27,7 @@ pub const DISTURBANCE: &str = "cmm/disturbance";
 pub const INBOX_PLANT: &str = "cmm/inbox/plant";
 /// The controller's inbox (notified by the plant).
 pub const INBOX_CONTROLLER: &str = "cmm/inbox/controller";
-/// The supervisor's inbox (notified by the plant and the controller).
+/// The supervisor's inbox (notified by the plant when the supervisor owes a disturbance).
 pub const INBOX_SUPERVISOR: &str = "cmm/inbox/supervisor";
 
 /// Samples a subscriber can hold before the oldest is overwritten. The supervisor is not

@@ -43,7 +43,6 @@ fn run(spec: &Spec) -> Result<(), String> {
     let control_pub = bus::publisher::<Control>(&node, bus::CONTROL)?;
     let inbox = bus::listener(&node, bus::INBOX_CONTROLLER)?;
     let to_plant = bus::notifier(&node, bus::INBOX_PLANT)?;
-    let to_supervisor = bus::notifier(&node, bus::INBOX_SUPERVISOR)?;
     let parent = unsafe { libc::getppid() };
     let mut law = exp.law();
     if let Some(est) = &spec.resume_estimates {
@@ -70,7 +69,9 @@ fn run(spec: &Spec) -> Result<(), String> {
                 rt_granted,
                 reserved: 0,
             };
-            bus::send(&control_pub, control, &[&to_plant, &to_supervisor])?;
+            // Only the plant waits for this; the supervisor collects controls when it
+            // closes a tick.
+            bus::send(&control_pub, control, &[&to_plant])?;
         }
         if common::signals::stop_requested() || common::signals::parent_gone(parent) {
             return Ok(());

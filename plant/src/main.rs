@@ -191,7 +191,11 @@ fn run(spec: &Spec) -> Result<u8, String> {
             overruns,
             rejected,
         };
-        bus::send(&state_pub, state, &[&to_controller, &to_supervisor])?;
+        // The supervisor is on the critical path only when it owes a disturbance; else it
+        // drains at its own pace, and waking it every tick would only take a core away
+        // from the loop.
+        let inboxes: &[&_] = if need_dist == 1 || last { &[&to_controller, &to_supervisor] } else { &[&to_controller] };
+        bus::send(&state_pub, state, inboxes)?;
         if last {
             return Ok(0);
         }

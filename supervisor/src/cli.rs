@@ -102,6 +102,34 @@ impl LiveArgs {
 pub enum Command {
     /// The whole loop in one process: the reference the live processes reproduce.
     Sim(RunArgs),
+    /// Latency benchmark: the loop against the iceoryx2 floor and a socket baseline,
+    /// then hard-rate runs against cyclictest and the host's stalls.
+    Bench(crate::bench::BenchArgs),
+    /// Internal: the peer processes of `bench`.
+    #[command(hide = true)]
+    BenchPeer {
+        #[command(subcommand)]
+        peer: BenchPeer,
+    },
+}
+
+/// The benchmark's peer processes.
+#[derive(Debug, Subcommand)]
+pub enum BenchPeer {
+    /// Echo of the ping-pong floor.
+    Pingpong {
+        #[arg(long)]
+        run_id: String,
+        #[arg(long, value_enum)]
+        wait: WaitMode,
+    },
+    /// Controller of the socket baseline.
+    SocketController {
+        #[arg(long)]
+        socket: PathBuf,
+        #[arg(long)]
+        spec: String,
+    },
 }
 
 /// What every run takes: the experiment and where its outputs go.

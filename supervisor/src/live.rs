@@ -401,7 +401,9 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                 status.set_message(format!("{:.0} ticks/s  misses {}  p99 sense→actuate {:.1} µs", st.tick as f64 / elapsed, st.misses, p99));
             }
         }
-        bus::wait(&inbox, Duration::from_millis(5))?;
+        // Notified per tick only when a disturbance is owed; otherwise this is the pace
+        // at which the supervisor drains (1 ms: at 10 kHz ten samples, far from BUFFER).
+        bus::wait(&inbox, Duration::from_millis(1))?;
     }
     status.finish_and_clear();
 

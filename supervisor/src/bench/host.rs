@@ -1,0 +1,145 @@
+//! The machine's own floor, measured in the same invocation as the loop: how often and
+//! for how long a spinning thread is not run (host stalls: a virtual machine's vCPU
+//! descheduled, interrupts, other load), and `cyclictest` at the loop's rate where it is
+//! installed (Debian `rt-tests`).
+
+use hdrhistogram::Histogram;
+use serde::Serialize;
+
+use common::clock::now_ns;
+
+/// Gaps shorter than this are the spinning loop itself, not a stall [ns].
+pub const STALL_THRESHOLD_NS: u64 = 10_000;
+
+/// The host-stall profile of one spinning thread.
+#[derive(Debug, Clone, Serialize)]
+pub struct StallProfile {
+    /// How long the thread spun [s].
+    pub seconds: f64,
+    /// Gaps ≥ 10 µs.
+    pub stalls: u64,
+    /// Gaps ≥ 100 µs.
+    pub stalls_over_100us: u64,
+    /// Gaps ≥ 1 ms.
+    pub stalls_over_1ms: u64,
+    /// Gaps ≥ 10 ms.
+    pub stalls_over_10ms: u64,
+    /// Share of the time the thread was not run (sum of gaps ≥ 10 µs / duration).
+    pub stalled_fraction: f64,
+    /// Longest gap [µs].
+    pub max_gap_us: f64,
+    /// p50 / p99 of the gaps ≥ 10 µs [µs].
+    pub gap_p50_us: f64,
+    /// p99 of the gaps.
+    pub gap_p99_us: f64,
+}
+
+impl StallProfile {
+    /// Stalls per second longer than `ns` (estimated from the histogram).
+    pub fn rate_over(&self, h: &Histogram<u64>, ns: u64) -> f64 {
+        let over: u64 = h.iter_recorded().filter(|v| v.value_iterated_to() >= ns).map(|v| v.count_at_value()).sum();
+        over as f64 / self.seconds
+    }
+}
+
+/// Spins for `seconds` reading the monotonic clock and records every gap ≥ 10 µs.
+pub fn stall_profile(seconds: f64) -> (StallProfile, Histogram<u64>) {
+    let mut h = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("bounds");
+    let start = now_ns();
+    let end = start + (seconds * 1e9) as u64;
+    let mut last = start;
+    let mut stalled = 0u64;
+    loop {
+        let now = now_ns();
+        let gap = now - last;
+        if gap >= STALL_THRESHOLD_NS {
+            h.saturating_record(gap);
+            stalled += gap;
+        }
+        last = now;
+        if now >= end {
+            break;
+        }
+    }
+    let count = |ns: u64| h.iter_recorded().filter(|v| v.value_iterated_to() >= ns).map(|v| v.count_at_value()).sum::<u64>();
+    let p = |q: f64| if h.is_empty() { 0.0 } else { h.value_at_quantile(q) as f64 / 1e3 };
+    let profile = StallProfile {
+        seconds,
+        stalls: h.len(),
+        stalls_over_100us: count(100_000),
+        stalls_over_1ms: count(1_000_000),
+        stalls_over_10ms: count(10_000_000),
+        stalled_fraction: stalled as f64 / (seconds * 1e9),
+        max_gap_us: if h.is_empty() { 0.0 } else { h.max() as f64 / 1e3 },
+        gap_p50_us: p(0.5),
+        gap_p99_us: p(0.99),
+    };
+    (profile, h)
+}
+
+/// cyclictest's wake-up latency at one rate.
+#[derive(Debug, Clone, Serialize)]
+pub struct Cyclictest {
+    /// Interval [µs].
+    pub interval_us: u64,
+    /// The command line run.
+    pub command: String,
+    /// Samples.
+    pub count: u64,
+    /// p50 / p99 / max [µs] (cyclictest's resolution is 1 µs).
+    pub p50_us: f64,
+    /// p99.
+    pub p99_us: f64,
+    /// Max.
+    pub max_us: f64,
+}
+
+/// Runs cyclictest at `rate` Hz for `seconds` (one thread, SCHED_FIFO 80 if allowed,
+/// mlockall, histogram up to 10 ms); `None` if it is not installed.
+pub fn cyclictest(rate: f64, seconds: f64, rt: bool) -> Option<Result<Cyclictest, String>> {
+    let exe = ["/usr/bin/cyclictest", "/usr/sbin/cyclictest"].into_iter().find(|p| std::path::Path::new(p).exists())?;
+    let interval = (1e6 / rate).round().max(1.0) as u64;
+    let loops = (seconds * rate).round().max(1.0) as u64;
+    let mut args = vec!["-q".to_string(), "-t1".into(), "-m".into(), format!("-i{interval}"), format!("-l{loops}"), "-h10000".into()];
+    if rt {
+        args.push("-p80".into());
+    }
+    let command = format!("cyclictest {}", args.join(" "));
+    let out = match std::process::Command::new(exe).args(&args).output() {
+        Ok(o) => o,
+        Err(e) => return Some(Err(format!("{command}: {e}"))),
+    };
+    if !out.status.success() {
+        return Some(Err(format!("{command}: {}", String::from_utf8_lossy(&out.stderr).trim())));
+    }
+    // Histogram lines: "<µs> <count>"; overflows are in "# Histogram Overflows".
+    let text = String::from_utf8_lossy(&out.stdout);
+    let mut buckets: Vec<(u64, u64)> = Vec::new();
+    let mut max_us = 0.0;
+    for line in text.lines() {
+        let f: Vec<&str> = line.split_whitespace().collect();
+        if f.len() == 2 && !line.starts_with('#') {
+            if let (Ok(us), Ok(c)) = (f[0].parse::<u64>(), f[1].parse::<u64>()) {
+                if c > 0 {
+                    buckets.push((us, c));
+                }
+            }
+        }
+        if let Some(rest) = line.strip_prefix("# Max Latencies:") {
+            max_us = rest.split_whitespace().next().and_then(|v| v.parse().ok()).unwrap_or(0.0);
+        }
+    }
+    let count: u64 = buckets.iter().map(|b| b.1).sum();
+    let pct = |q: f64| {
+        let target = (q * count as f64).ceil() as u64;
+        let mut seen = 0;
+        for &(us, c) in &buckets {
+            seen += c;
+            if seen >= target {
+                return us as f64;
+            }
+        }
+        max_us
+    };
+    Some(Ok(Cyclictest { interval_us: interval, command, count, p50_us: pct(0.5), p99_us: pct(0.99), max_us }))
+}

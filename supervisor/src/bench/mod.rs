@@ -1,0 +1,403 @@
+//! `supervisor bench`: the latency benchmark of the adaptive loop, with its floor and
+//! its baseline measured side by side in one invocation, on the same machine state.
+//!
+//! 1. Round trip (lockstep, `--ticks` ticks), per wait strategy: the full loop (real
+//!    `plant` and `controller` processes and laws, sense → actuate as the plant sees
+//!    it), the floor (bare iceoryx2 ping-pong with the same payloads and waits) and the
+//!    baseline (the same loop over a Unix domain socket).
+//! 2. Hard rate: the host-stall profile of a spinning thread, `cyclictest` at each rate,
+//!    then realtime runs at each rate (event; event + `--rt`; spin + `--rt`; event with
+//!    `--record`), so the plant's wake lateness and misses can be read against the
+//!    machine's own.
+
+pub mod host;
+pub mod pingpong;
+pub mod socket;
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use clap::Args;
+use common::config::ExperimentArgs;
+use common::live::WaitMode;
+use hdrhistogram::Histogram;
+use serde::Serialize;
+
+/// `supervisor bench` flags.
+#[derive(Debug, Clone, Args)]
+pub struct BenchArgs {
+    /// The law and plant to run (defaults: robust, D = 0, i.e. IV.A with the paper's gains)
+    #[command(flatten)]
+    pub experiment: ExperimentArgs,
+    /// Round trips per configuration (lockstep part)
+    #[arg(long, default_value_t = 100_000)]
+    pub ticks: u64,
+    /// Wait strategies to compare
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "event,spin")]
+    pub waits: Vec<WaitMode>,
+    /// Rates of the hard-rate part [Hz]
+    #[arg(long, value_delimiter = ',', default_value = "1000,10000", allow_negative_numbers = true)]
+    pub rates: Vec<f64>,
+    /// Length of each realtime run, of cyclictest and of the stall profile [s]
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    pub seconds: f64,
+    /// Only the round-trip part
+    #[arg(long)]
+    pub skip_hard_rate: bool,
+    /// Write the figures as JSON
+    #[arg(long, value_name = "FILE.json")]
+    pub json: Option<PathBuf>,
+    /// Write the socket baseline's trace (to compare with `sim`)
+    #[arg(long, value_name = "FILE.csv")]
+    pub socket_trace: Option<PathBuf>,
+}
+
+/// Percentiles of one configuration [µs].
+#[derive(Debug, Clone, Serialize)]
+pub struct Stats {
+    /// Samples.
+    pub count: u64,
+    /// p50.
+    pub p50_us: f64,
+    /// p90.
+    pub p90_us: f64,
+    /// p99.
+    pub p99_us: f64,
+    /// p99.9.
+    pub p999_us: f64,
+    /// Max.
+    pub max_us: f64,
+}
+
+impl Stats {
+    fn of(h: &Histogram<u64>) -> Stats {
+        let p = |q: f64| if h.is_empty() { 0.0 } else { h.value_at_quantile(q) as f64 / 1e3 };
+        Stats { count: h.len(), p50_us: p(0.5), p90_us: p(0.9), p99_us: p(0.99), p999_us: p(0.999), max_us: if h.is_empty() { 0.0 } else { h.max() as f64 / 1e3 } }
+    }
+
+    /// From a histogram row of a supervisor summary.
+    fn of_summary(row: &serde_json::Value) -> Stats {
+        let us = |k: &str| row[k].as_f64().unwrap_or(0.0) / 1e3;
+        Stats { count: row["count"].as_u64().unwrap_or(0), p50_us: us("p50_ns"), p90_us: us("p90_ns"), p99_us: us("p99_ns"), p999_us: us("p999_ns"), max_us: us("max_ns") }
+    }
+}
+
+/// The round-trip part for one wait strategy.
+#[derive(Debug, Clone, Serialize)]
+pub struct RoundTrip {
+    /// Wait strategy.
+    pub wait: WaitMode,
+    /// Full loop over iceoryx2 (sense → actuate).
+    pub loop_iceoryx2: Stats,
+    /// Bare iceoryx2 ping-pong.
+    pub floor_pingpong: Stats,
+    /// The loop over a Unix domain socket.
+    pub socket_loop: Stats,
+    /// loop / floor at p50.
+    pub loop_over_floor_p50: f64,
+    /// loop / floor at p99.
+    pub loop_over_floor_p99: f64,
+    /// socket / loop at p50.
+    pub socket_over_loop_p50: f64,
+    /// socket / loop at p99.
+    pub socket_over_loop_p99: f64,
+}
+
+/// One realtime run.
+#[derive(Debug, Clone, Serialize)]
+pub struct HardRateRun {
+    /// Rate [Hz].
+    pub rate: f64,
+    /// Wait strategy.
+    pub wait: WaitMode,
+    /// `--rt` asked.
+    pub rt: bool,
+    /// Recording on.
+    pub record: bool,
+    /// What `--rt` got (plant; controller).
+    pub rt_granted: String,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Plant wake lateness.
+    pub wake_lateness: Stats,
+    /// Period jitter.
+    pub period_jitter: Stats,
+    /// Sense → actuate.
+    pub sense_to_actuate: Stats,
+    /// Control deadline misses.
+    pub misses: u64,
+    /// Misses / ticks.
+    pub miss_rate: f64,
+    /// Overruns (plant woke > 1 period late).
+    pub overruns: u64,
+    /// Overruns / ticks.
+    pub overrun_rate: f64,
+    /// Host stalls longer than the budget per tick, from the stall profile (what the
+    /// machine alone would cost).
+    pub host_stall_rate_over_budget: f64,
+    /// cyclictest at the same rate and priority, if installed.
+    pub cyclictest: Option<host::Cyclictest>,
+}
+
+/// The hard-rate part.
+#[derive(Debug, Clone, Serialize)]
+pub struct HardRate {
+    /// The spinning thread's stall profile.
+    pub stall_profile: host::StallProfile,
+    /// Realtime runs.
+    pub runs: Vec<HardRateRun>,
+}
+
+/// Where the figures were taken.
+#[derive(Debug, Clone, Serialize)]
+pub struct MachineInfo {
+    /// CPUs available.
+    pub cpus: usize,
+    /// `uname -sr`.
+    pub kernel: String,
+    /// /proc/loadavg at the start.
+    pub load_average: String,
+}
+
+/// Everything `supervisor bench` measures.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    /// The machine.
+    pub machine: MachineInfo,
+    /// The experiment the loops ran.
+    pub experiment: common::config::Experiment,
+    /// Round trips per wait strategy.
+    pub round_trip: Vec<RoundTrip>,
+    /// Hard-rate figures (absent with `--skip-hard-rate`).
+    pub hard_rate: Option<HardRate>,
+}
+
+fn machine_info() -> MachineInfo {
+    let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let kernel = std::process::Command::new("uname").arg("-sr").output().map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned()).unwrap_or_default();
+    let load_average = std::fs::read_to_string("/proc/loadavg").map(|s| s.trim().to_owned()).unwrap_or_default();
+    MachineInfo { cpus, kernel, load_average }
+}
+
+/// Runs `supervisor <args>` (this executable) and returns its summary JSON.
+fn live_run(args: &[String]) -> Result<serde_json::Value, String> {
+    let dir = std::env::temp_dir().join(format!("cmm-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
+    let summary = dir.join("run.json");
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let out = std::process::Command::new(exe)
+        .args(args)
+        .arg("--summary")
+        .arg(&summary)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .map_err(|e| e.to_string())?;
+    if !out.status.success() {
+        return Err(format!("supervisor {}: {}", args.join(" "), String::from_utf8_lossy(&out.stderr).trim()));
+    }
+    let text = std::fs::read_to_string(&summary).map_err(|e| e.to_string())?;
+    let _ = std::fs::remove_dir_all(&dir);
+    serde_json::from_str(&text).map_err(|e| e.to_string())
+}
+
+fn hist_row<'a>(summary: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    summary["histograms"].as_array().and_then(|a| a.iter().find(|h| h["name"] == name)).unwrap_or(&serde_json::Value::Null)
+}
+
+/// Experiment flags as CLI arguments for a child run.
+fn experiment_flags(args: &ExperimentArgs) -> Vec<String> {
+    let mut v = Vec::new();
+    use crate::sim_cmd::kebab;
+    if let Some(c) = &args.controller {
+        v.extend(["--controller".into(), kebab(c)]);
+    }
+    if let Some(d) = args.disturbance {
+        v.extend(["--disturbance".into(), d.to_string()]);
+    }
+    if let Some(p) = &args.profile {
+        v.extend(["--profile".into(), kebab(p)]);
+    }
+    v
+}
+
+fn ratio(a: f64, b: f64) -> f64 {
+    if b > 0.0 { a / b } else { f64::NAN }
+}
+
+/// Runs the benchmark; prints the tables and writes the JSON.
+pub fn run(args: &BenchArgs) -> Result<(), String> {
+    if args.ticks == 0 {
+        return Err("invalid --ticks = 0: expected an integer ≥ 1".into());
+    }
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        return Err(format!("invalid --seconds = {}: expected a finite number > 0", args.seconds));
+    }
+    if let Some(r) = args.rates.iter().find(|r| !(r.is_finite() && **r > 0.0 && **r <= 1e6)) {
+        return Err(format!("invalid --rates = {r}: expected rates in (0, 1e6] Hz"));
+    }
+    if let Some(p) = &args.json {
+        common::config::check_writable("--json", p).map_err(|e| e.to_string())?;
+    }
+    if let Some(p) = &args.socket_trace {
+        common::config::check_writable("--socket-trace", p).map_err(|e| e.to_string())?;
+    }
+    let rate = args.experiment.rate.unwrap_or(1000.0);
+    let exp = ExperimentArgs { duration: Some(args.ticks as f64 / rate), ..args.experiment.clone() }.resolve().map_err(|e| e.to_string())?;
+    let machine = machine_info();
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "bench: {} CPUs, {}, load {}", machine.cpus, machine.kernel, machine.load_average);
+    let _ = writeln!(out, "loop: {}, {} ticks per configuration (lockstep)", crate::sim_cmd::exp_line(&exp), exp.ticks());
+
+    let mut round_trip = Vec::new();
+    for &wait in &args.waits {
+        let w = crate::sim_cmd::kebab(&wait);
+        let mut loop_args: Vec<String> = experiment_flags(&args.experiment);
+        loop_args.extend(["--clock", "lockstep", "--wait", &w, "--rate", &rate.to_string(), "--duration", &exp.duration.to_string()].map(String::from));
+        loop_args.extend(["--run-id".into(), format!("bench{}-{w}", std::process::id())]);
+        let summary = live_run(&loop_args)?;
+        let loop_stats = Stats::of_summary(hist_row(&summary, "sense_to_actuate"));
+        let floor = pingpong::lead(&format!("benchpp{}-{w}", std::process::id()), exp.ticks(), 1000.min(exp.ticks()), wait)?;
+        common::bus::remove_run_files(&format!("benchpp{}-{w}", std::process::id()));
+        let floor = Stats::of(&floor);
+        let mut trace = match (&args.socket_trace, wait) {
+            (Some(p), WaitMode::Event) => Some(common::trace::TraceWriter::create(p, exp.controller).map_err(|e| e.to_string())?),
+            _ => None,
+        };
+        let mut trace_err = None;
+        let sock = socket::run(&exp, wait, |row| {
+            if let Some(t) = trace.as_mut() {
+                if let Err(e) = t.write(row) {
+                    trace_err.get_or_insert(e);
+                }
+            }
+        })?;
+        if let Some(t) = trace.as_mut() {
+            t.flush().map_err(|e| e.to_string())?;
+        }
+        if let Some(e) = trace_err {
+            return Err(format!("--socket-trace: {e}"));
+        }
+        let sock = Stats::of(&sock);
+        round_trip.push(RoundTrip {
+            wait,
+            loop_over_floor_p50: ratio(loop_stats.p50_us, floor.p50_us),
+            loop_over_floor_p99: ratio(loop_stats.p99_us, floor.p99_us),
+            socket_over_loop_p50: ratio(sock.p50_us, loop_stats.p50_us),
+            socket_over_loop_p99: ratio(sock.p99_us, loop_stats.p99_us),
+            loop_iceoryx2: loop_stats,
+            floor_pingpong: floor,
+            socket_loop: sock,
+        });
+    }
+    let _ = writeln!(out, "\nround trip, sense → actuate [µs]");
+    let _ = writeln!(out, "{:<34} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}", "configuration", "count", "p50", "p90", "p99", "p99.9", "max");
+    for r in &round_trip {
+        let w = crate::sim_cmd::kebab(&r.wait);
+        for (name, s) in [("loop over iceoryx2", &r.loop_iceoryx2), ("floor: iceoryx2 ping-pong", &r.floor_pingpong), ("baseline: loop over Unix socket", &r.socket_loop)] {
+            let _ = writeln!(out, "{:<34} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1}", format!("{name} ({w})"), s.count, s.p50_us, s.p90_us, s.p99_us, s.p999_us, s.max_us);
+        }
+        let _ = writeln!(
+            out,
+            "  ratios ({w}): loop/floor p50 {:.2}, p99 {:.2}; socket/loop p50 {:.2}, p99 {:.2}",
+            r.loop_over_floor_p50, r.loop_over_floor_p99, r.socket_over_loop_p50, r.socket_over_loop_p99
+        );
+    }
+
+    let hard_rate = if args.skip_hard_rate { None } else { Some(hard_rate(args, &mut out)?) };
+    let report = Report { machine, experiment: exp, round_trip, hard_rate };
+    if let Some(p) = &args.json {
+        let text = serde_json::to_string_pretty(&report).expect("report serialises");
+        std::fs::write(p, text + "\n").map_err(|e| format!("--json {}: {e}", p.display()))?;
+    }
+    Ok(())
+}
+
+fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, String> {
+    let _ = writeln!(out, "\nhost: a spinning thread for {} s", args.seconds);
+    let (stall_profile, stall_hist) = host::stall_profile(args.seconds);
+    let sp = &stall_profile;
+    let _ = writeln!(
+        out,
+        "  gaps ≥10 µs: {} (≥100 µs {}, ≥1 ms {}, ≥10 ms {}), not run {:.3} % of the time, longest {:.1} µs",
+        sp.stalls, sp.stalls_over_100us, sp.stalls_over_1ms, sp.stalls_over_10ms, 100.0 * sp.stalled_fraction, sp.max_gap_us
+    );
+    let mut cyclic: Vec<(f64, bool, Option<host::Cyclictest>)> = Vec::new();
+    for &rate in &args.rates {
+        for rt in [false, true] {
+            let c = match host::cyclictest(rate, args.seconds, rt) {
+                None => None,
+                Some(Ok(c)) => Some(c),
+                Some(Err(e)) => {
+                    let _ = writeln!(out, "  cyclictest failed: {e}");
+                    None
+                }
+            };
+            cyclic.push((rate, rt, c));
+        }
+    }
+    let mut runs = Vec::new();
+    let configs = [(WaitMode::Event, false, false), (WaitMode::Event, true, false), (WaitMode::Spin, true, false), (WaitMode::Event, false, true)];
+    let rrd_dir = std::env::temp_dir().join(format!("cmm-bench-rrd-{}", std::process::id()));
+    for &rate in &args.rates {
+        for (wait, rt, record) in configs {
+            let w = crate::sim_cmd::kebab(&wait);
+            let mut a: Vec<String> = experiment_flags(&args.experiment);
+            a.extend(["--rate", &rate.to_string(), "--duration", &args.seconds.to_string(), "--wait", &w].map(String::from));
+            a.extend(["--run-id".into(), format!("benchrt{}", std::process::id())]);
+            // A run where the host stalls must not end as "hung": the figures are the point.
+            a.extend(["--miss-limit".into(), u32::MAX.to_string(), "--hang-timeout-ms".into(), "10000".into()]);
+            if rt {
+                a.push("--rt".into());
+            }
+            if record {
+                std::fs::create_dir_all(&rrd_dir).map_err(|e| e.to_string())?;
+                a.extend(["--record".into(), rrd_dir.join("run.rrd").display().to_string()]);
+            }
+            let s = live_run(&a)?;
+            let ticks = s["tracking"]["ticks"].as_u64().unwrap_or(0);
+            let misses = s["misses"]["control"].as_u64().unwrap_or(0);
+            let overruns = s["misses"]["overruns"].as_u64().unwrap_or(0);
+            let budget_ns = (0.8 * 1e9 / rate) as u64;
+            runs.push(HardRateRun {
+                rate,
+                wait,
+                rt,
+                record,
+                rt_granted: format!("plant {}; controller {}", s["rt_granted"]["plant"].as_str().unwrap_or(""), s["rt_granted"]["controller"].as_str().unwrap_or("")),
+                ticks,
+                wake_lateness: Stats::of_summary(hist_row(&s, "wake_lateness")),
+                period_jitter: Stats::of_summary(hist_row(&s, "period_jitter")),
+                sense_to_actuate: Stats::of_summary(hist_row(&s, "sense_to_actuate")),
+                misses,
+                miss_rate: ratio(misses as f64, ticks as f64),
+                overruns,
+                overrun_rate: ratio(overruns as f64, ticks as f64),
+                host_stall_rate_over_budget: sp.rate_over(&stall_hist, budget_ns) / rate,
+                cyclictest: cyclic.iter().find(|c| c.0 == rate && c.1 == rt).and_then(|c| c.2.clone()),
+            });
+        }
+    }
+    let _ = std::fs::remove_dir_all(&rrd_dir);
+    let _ = writeln!(out, "\nhard rate, {} s per run [µs]; cyclictest at the same rate and priority", args.seconds);
+    let _ = writeln!(
+        out,
+        "{:>6} {:<18} {:>7} {:>7} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>10} {:>10}",
+        "rate", "config", "wake50", "wake99", "wakeMax", "jit99", "s→a50", "s→a99", "miss %", "overrun %", "stall>bud %", "cyclic50/99"
+    );
+    for r in &runs {
+        let cfg = format!("{}{}{}", crate::sim_cmd::kebab(&r.wait), if r.rt { " --rt" } else { "" }, if r.record { " --record" } else { "" });
+        let cyc = r.cyclictest.as_ref().map(|c| format!("{:.0}/{:.0}", c.p50_us, c.p99_us)).unwrap_or_else(|| "n/a".into());
+        let _ = writeln!(
+            out,
+            "{:>6} {:<18} {:>7.1} {:>7.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1} {:>9.3} {:>9.3} {:>10.3} {:>10}",
+            r.rate, cfg, r.wake_lateness.p50_us, r.wake_lateness.p99_us, r.wake_lateness.max_us, r.period_jitter.p99_us,
+            r.sense_to_actuate.p50_us, r.sense_to_actuate.p99_us, 100.0 * r.miss_rate, 100.0 * r.overrun_rate,
+            100.0 * r.host_stall_rate_over_budget, cyc
+        );
+    }
+    for r in runs.iter().filter(|r| r.rt).take(1) {
+        let _ = writeln!(out, "  --rt granted: {}", r.rt_granted);
+    }
+    Ok(HardRate { stall_profile, runs })
+}

@@ -1,0 +1,130 @@
+//! The baseline a user would write without shared memory: the same loop (the same
+//! `Machine`, the same law, the same samples) with the controller in another process
+//! over a Unix domain stream socket. Blocking reads stand for `--wait event`,
+//! non-blocking reads polled in a loop for `--wait spin`.
+
+use std::io::{Read, Write};
+use std::os::unix::net::{UnixListener, UnixStream};
+
+use common::clock::now_ns;
+use common::config::Experiment;
+use common::control::{ControlLaw, Measurement};
+use common::live::WaitMode;
+use common::machine::Machine;
+use common::model::V3;
+use common::msg::{Control, State};
+use common::trace::TraceRow;
+use hdrhistogram::Histogram;
+
+/// The bytes of a `#[repr(C)]` sample (all-number fields, no padding holes read).
+fn bytes<T: Copy>(v: &T) -> &[u8] {
+    // SAFETY: T is a plain #[repr(C)] struct of numbers; we only read its bytes.
+    unsafe { std::slice::from_raw_parts((v as *const T).cast::<u8>(), std::mem::size_of::<T>()) }
+}
+
+fn read_sample<T: Copy>(s: &mut UnixStream, wait: WaitMode) -> std::io::Result<T> {
+    let mut v: T = unsafe { std::mem::zeroed() };
+    // SAFETY: every bit pattern is a valid value of these all-number structs.
+    let buf = unsafe { std::slice::from_raw_parts_mut((&mut v as *mut T).cast::<u8>(), std::mem::size_of::<T>()) };
+    let mut got = 0;
+    while got < buf.len() {
+        match s.read(&mut buf[got..]) {
+            Ok(0) => return Err(std::io::Error::new(std::io::ErrorKind::UnexpectedEof, "peer closed")),
+            Ok(n) => got += n,
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock && wait == WaitMode::Spin => std::hint::spin_loop(),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(v)
+}
+
+/// Runs the experiment's loop for `exp.ticks()` ticks with the law in a peer process;
+/// returns the sense → actuate round trips [ns] and the trace rows.
+pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) -> Result<Histogram<u64>, String> {
+    let dir = std::env::temp_dir().join(format!("cmm-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
+    let path = dir.join(format!("loop-{}.sock", crate::sim_cmd::kebab(&wait)));
+    let _ = std::fs::remove_file(&path);
+    let listener = UnixListener::bind(&path).map_err(|e| format!("bind {}: {e}", path.display()))?;
+    let spec = common::live::Spec {
+        run_id: "socket".into(),
+        experiment: exp.clone(),
+        live: common::live::LiveOptions {
+            clock: common::live::ClockMode::Lockstep,
+            budget: 0.8,
+            miss_limit: 10,
+            watchdog_ms: 2000,
+            wait,
+            rt: false,
+            max_force: 1e7,
+        },
+        resume_estimates: None,
+    };
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let mut peer = std::process::Command::new(exe)
+        .args(["bench-peer", "socket-controller", "--socket"])
+        .arg(&path)
+        .args(["--spec", &spec.to_json()])
+        .spawn()
+        .map_err(|e| format!("cannot start the socket controller: {e}"))?;
+    let (mut stream, _) = listener.accept().map_err(|e| e.to_string())?;
+    stream.set_nonblocking(wait == WaitMode::Spin).map_err(|e| e.to_string())?;
+    let truth = exp.params();
+    let law = exp.law(); // only for the Lyapunov column; the peer runs the real one
+    let dt = exp.period();
+    let mut machine = Machine::new(truth, exp.initial_state(), dt, exp.substeps);
+    let mut h = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("bounds");
+    for k in 0..exp.ticks() {
+        let x = machine.measurement();
+        let mut st = crate::bench::pingpong::state_with_tick(k);
+        st.t = exp.time_of(k);
+        st.q = x.q.into();
+        st.dq = x.dq.into();
+        st.ddq = x.ddq.into();
+        let t0 = now_ns();
+        st.publish_ns = t0;
+        stream.write_all(bytes(&st)).map_err(|e| format!("socket write: {e}"))?;
+        let c: Control = read_sample(&mut stream, wait).map_err(|e| format!("socket read: {e}"))?;
+        h.saturating_record((now_ns() - t0).max(1));
+        if c.tick != k {
+            return Err(format!("socket loop out of order: tick {k}, answer {}", c.tick));
+        }
+        let out = common::control::ControlOutput { tau: V3::from(c.tau), s: V3::from(c.s), estimates: c.estimates };
+        sink(&common::sim::trace_row(&law, &truth, exp, k, &x, &out, V3::zeros()));
+        machine.step(&out.tau, &V3::zeros());
+    }
+    drop(stream);
+    let _ = peer.wait();
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(h)
+}
+
+/// The controller peer (`supervisor bench-peer socket-controller`).
+pub fn controller(path: &std::path::Path, spec: &common::live::Spec) -> Result<(), String> {
+    common::signals::install_child_handlers();
+    let mut stream = UnixStream::connect(path).map_err(|e| format!("connect {}: {e}", path.display()))?;
+    stream.set_nonblocking(spec.live.wait == WaitMode::Spin).map_err(|e| e.to_string())?;
+    let exp = &spec.experiment;
+    let mut law = exp.law();
+    let dt = exp.period();
+    loop {
+        let st: State = match read_sample(&mut stream, spec.live.wait) {
+            Ok(s) => s,
+            Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => return Ok(()),
+            Err(e) => return Err(e.to_string()),
+        };
+        let receive_ns = now_ns();
+        let x = Measurement { q: V3::from(st.q), dq: V3::from(st.dq), ddq: V3::from(st.ddq) };
+        let out = law.step(exp.time_of(st.tick), &x, dt);
+        let mut c: Control = unsafe { std::mem::zeroed() };
+        c.tick = st.tick;
+        c.tau = out.tau.into();
+        c.s = out.s.into();
+        c.estimates = out.estimates;
+        c.receive_ns = receive_ns;
+        c.compute_ns = now_ns() - receive_ns;
+        c.publish_ns = now_ns();
+        stream.write_all(bytes(&c)).map_err(|e| e.to_string())?;
+    }
+}

@@ -1,0 +1,80 @@
+//! `supervisor bench` end to end with tiny counts: it runs, its JSON has every field, and
+//! the socket baseline computes the same trace as the iceoryx2 loop (both equal `sim`),
+//! so the comparison is between equal work. No timing is asserted.
+
+use cmm_loop::{scratch, serial, supervisor};
+
+fn keys(v: &serde_json::Value, want: &[&str], at: &str) {
+    for k in want {
+        assert!(v.get(k).is_some(), "{at}: missing field {k} in {v}");
+    }
+}
+
+const STATS: [&str; 6] = ["count", "p50_us", "p90_us", "p99_us", "p999_us", "max_us"];
+
+#[test]
+fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
+    let _g = serial();
+    let dir = scratch("bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace");
+    let (json, sock) = (dir.join("bench.json"), dir.join("socket.csv"));
+    let out = supervisor(&[
+        "bench", "--ticks", "2000", "--skip-hard-rate", "--disturbance", "0",
+        "--json", json.to_str().unwrap(), "--socket-trace", sock.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("loop/floor") && stdout.contains("socket/loop"), "{stdout}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    keys(&v, &["machine", "experiment", "round_trip", "hard_rate"], "report");
+    keys(&v["machine"], &["cpus", "kernel", "load_average"], "machine");
+    let rts = v["round_trip"].as_array().unwrap();
+    assert_eq!(rts.len(), 2, "event and spin");
+    for r in rts {
+        keys(r, &["wait", "loop_iceoryx2", "floor_pingpong", "socket_loop", "loop_over_floor_p50", "loop_over_floor_p99", "socket_over_loop_p50", "socket_over_loop_p99"], "round_trip");
+        for part in ["loop_iceoryx2", "floor_pingpong", "socket_loop"] {
+            keys(&r[part], &STATS, part);
+            assert_eq!(r[part]["count"], 2000, "{part}: one sample per tick");
+            let s = &r[part];
+            assert!(s["p50_us"].as_f64().unwrap() <= s["p99_us"].as_f64().unwrap() && s["p99_us"].as_f64().unwrap() <= s["max_us"].as_f64().unwrap());
+        }
+    }
+    // Same laws, same ticks: the socket loop's trace is sim's, byte for byte (and sim's
+    // is the iceoryx2 loop's, see live_loop.rs).
+    let sim = dir.join("sim.csv");
+    let o = supervisor(&["sim", "--duration", "2", "--disturbance", "0", "--trace", sim.to_str().unwrap()]);
+    assert!(o.status.success());
+    assert!(std::fs::read(&sock).unwrap() == std::fs::read(&sim).unwrap(), "socket baseline trace differs from sim");
+}
+
+#[test]
+fn bench_hard_rate_part_reports_every_figure() {
+    let _g = serial();
+    let dir = scratch("bench_hard_rate_part_reports_every_figure");
+    let json = dir.join("bench.json");
+    let out = supervisor(&["bench", "--ticks", "200", "--waits", "event", "--rates", "1000", "--seconds", "0.3", "--json", json.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let hr = &v["hard_rate"];
+    keys(&hr["stall_profile"], &["seconds", "stalls", "stalls_over_100us", "stalls_over_1ms", "stalls_over_10ms", "stalled_fraction", "max_gap_us", "gap_p50_us", "gap_p99_us"], "stall_profile");
+    let runs = hr["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 4, "event, event --rt, spin --rt, event --record");
+    for r in runs {
+        keys(r, &["rate", "wait", "rt", "record", "rt_granted", "ticks", "wake_lateness", "period_jitter", "sense_to_actuate", "misses", "miss_rate", "overruns", "overrun_rate", "host_stall_rate_over_budget", "cyclictest"], "run");
+        for part in ["wake_lateness", "period_jitter", "sense_to_actuate"] {
+            keys(&r[part], &STATS, part);
+        }
+        assert_eq!(r["ticks"], 300);
+        assert_eq!(r["wake_lateness"]["count"], 300);
+    }
+    assert!(runs.iter().any(|r| r["record"] == true) && runs.iter().any(|r| r["rt"] == true));
+}
+
+#[test]
+fn bench_rejects_bad_input() {
+    for (args, field) in [(vec!["bench", "--ticks", "0"], "--ticks"), (vec!["bench", "--rates", "0"], "--rates"), (vec!["bench", "--seconds", "-1"], "--seconds")] {
+        let out = supervisor(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(field) && err.trim_end().lines().count() == 1, "{err}");
+    }
+}
