@@ -196,3 +196,35 @@ fn unwritable_recording_fails_before_the_loop_starts() {
         assert!(out.stdout.is_empty(), "nothing ran");
     }
 }
+
+/// Unmounts on drop, so a failing test leaves no mount behind.
+struct Mount(std::path::PathBuf);
+
+impl Drop for Mount {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg(&self.0).status();
+    }
+}
+
+/// The disk fills in the middle of a recorded run (a 300 KiB tmpfs): the loop keeps
+/// running to the end, the error is reported, and the summary marks the recording
+/// incomplete.
+#[test]
+fn a_full_disk_marks_the_recording_incomplete_but_the_run_goes_on() {
+    let _g = serial();
+    let dir = scratch("a_full_disk_marks_the_recording_incomplete_but_the_run_goes_on");
+    let small = dir.join("small");
+    std::fs::create_dir_all(&small).unwrap();
+    let st = std::process::Command::new("mount").args(["-t", "tmpfs", "-o", "size=300k", "tmpfs"]).arg(&small).status().expect("mount runs");
+    assert!(st.success(), "this test needs to mount a small tmpfs (root, as on the CI machines)");
+    let _m = Mount(small.clone());
+    let (rrd_path, sum) = (small.join("run.rrd"), dir.join("run.json"));
+    let out = supervisor(&["--run-id", "t-record-full", "--duration", "3", "--record", rrd_path.to_str().unwrap(), "--summary", sum.to_str().unwrap()]);
+    assert!(out.status.success(), "the loop itself is fine: {}", String::from_utf8_lossy(&out.stderr));
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&sum).unwrap()).unwrap();
+    assert_eq!(s["tracking"]["ticks"], 3000, "every tick ran");
+    assert_eq!(s["recording"]["complete"], false);
+    assert!(s["recording"]["error"].as_str().is_some_and(|e| !e.is_empty()));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("INCOMPLETE"));
+    assert!(shm_files("t-record-full").is_empty());
+}
