@@ -49,6 +49,11 @@ fn lockstep_is_byte_identical_to_sim() {
             assert!(live_trace == reference, "{name}: the lockstep trace differs from sim");
         }
     }
+    // The wait strategy changes how samples are waited for, never what is computed.
+    let exp = ["--disturbance", "10", "--duration", "1"];
+    let (out, live_trace, _) = live(&dir, "spin", "t-lockstep-spin", &[&exp[..], &["--clock", "lockstep", "--wait", "spin"]].concat());
+    assert!(out.status.success(), "spin: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(live_trace == sim_trace(&dir, "spin", &exp), "spin: the lockstep trace differs from sim");
 }
 
 /// A realtime run at 1 kHz: exactly duration × rate ticks on the k·T grid, histogram
