@@ -12,5 +12,8 @@ fi
 "$venv/bin/rerun" analytics disable > /dev/null 2>&1 || true
 export PATH="$venv/bin:$PATH"
 
-cargo build --release --workspace --locked
+# --all-targets: build with the same feature set as `cargo test` (dev-dependencies
+# included), so the dependencies are compiled once and the binaries the end-to-end
+# tests run are the ones the tests were built with.
+cargo build --release --workspace --all-targets --locked
 cargo test --release --workspace --locked
