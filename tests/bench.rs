@@ -57,7 +57,7 @@ fn bench_hard_rate_part_reports_every_figure() {
     let hr = &v["hard_rate"];
     keys(&hr["stall_profile"], &["seconds", "stalls", "stalls_over_100us", "stalls_over_1ms", "stalls_over_10ms", "stalled_fraction", "max_gap_us", "gap_p50_us", "gap_p99_us"], "stall_profile");
     let runs = hr["runs"].as_array().unwrap();
-    assert_eq!(runs.len(), 4, "event, event --rt, spin --rt, event --record");
+    assert_eq!(runs.len(), 5, "event, event --rt, spin --rt, event --record, event --rt --record");
     for r in runs {
         keys(r, &["rate", "wait", "rt", "record", "rt_granted", "ticks", "wake_lateness", "period_jitter", "sense_to_actuate", "misses", "miss_rate", "overruns", "overrun_rate", "host_stall_rate_over_budget", "cyclictest"], "run");
         for part in ["wake_lateness", "period_jitter", "sense_to_actuate"] {

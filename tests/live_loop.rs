@@ -80,7 +80,7 @@ fn realtime_run_keeps_the_grid_and_matches_sim_until_a_miss() {
     assert_eq!(hist("wake_lateness"), 2000);
     assert_eq!(hist("sense_to_actuate") + misses, 2000);
     assert_eq!(hist("controller_compute"), 2000, "the controller answers every state, late or not");
-    assert_eq!(hist("state_one_way"), 2001, "every State, including the closing one");
+    assert_eq!(hist("state_one_way"), 2000, "every State the controller answered");
     // --histograms: one percentile-distribution file per histogram, with the same count.
     for h in summary["histograms"].as_array().unwrap() {
         let name = h["name"].as_str().unwrap();

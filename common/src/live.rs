@@ -70,12 +70,33 @@ impl LiveOptions {
         Ok(())
     }
 
-    /// What a loop process asks for under `--rt`: CPU `cpu`, FIFO priority, mlockall,
-    /// 1 ns timer slack.
-    pub fn rt_request(&self, cpu: usize, priority: i32) -> RtRequest {
+    /// What a loop process asks for under `--rt`: a CPU, SCHED_FIFO `priority`,
+    /// mlockall, 1 ns timer slack.
+    ///
+    /// CPU placement follows the wait strategy. Event-driven, plant and controller take
+    /// turns (one always waits for the other), so both go on the last CPU: a wake-up on
+    /// the same core is a few µs, across cores of an idle VM it is an IPI to a halted
+    /// vCPU (~70 µs measured here). Spinning, each needs a core of its own: the plant
+    /// on the last CPU, the controller on the one before. CPU 0 is left to the
+    /// supervisor and the rest of the machine where there are more than two.
+    pub fn rt_request(&self, role: Role, priority: i32) -> RtRequest {
         let n_cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-        RtRequest { cpu: Some(cpu % n_cpus), fifo_priority: Some(priority), mlock: true, min_timer_slack: true }
+        let last = n_cpus - 1;
+        let cpu = match (self.wait, role) {
+            (WaitMode::Event, _) | (WaitMode::Spin, Role::Plant) => last,
+            (WaitMode::Spin, Role::Controller) => last.saturating_sub(1),
+        };
+        RtRequest { cpu: Some(cpu), fifo_priority: Some(priority), mlock: true, min_timer_slack: true }
     }
+}
+
+/// The two loop processes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// `plant`.
+    Plant,
+    /// `controller`.
+    Controller,
 }
 
 /// What a child process is started with.

@@ -12,7 +12,7 @@ use std::process::ExitCode;
 use common::bus;
 use common::clock::{apply_rt, now_ns};
 use common::control::{ControlLaw, Measurement};
-use common::live::{Spec, WaitMode};
+use common::live::{ClockMode, Spec, WaitMode};
 use common::model::V3;
 use common::msg::{self, Control, State};
 
@@ -36,7 +36,7 @@ fn main() -> ExitCode {
 
 fn run(spec: &Spec) -> Result<(), String> {
     let exp = &spec.experiment;
-    let rt_granted = if spec.live.rt { apply_rt(&spec.live.rt_request(0, 80)) } else { 0 };
+    let rt_granted = if spec.live.rt { apply_rt(&spec.live.rt_request(common::live::Role::Controller, 80)) } else { 0 };
     let cfg = bus::config(&spec.run_id)?;
     let node = bus::node(&cfg, "controller")?;
     let state_sub = bus::subscriber::<State>(&node, bus::STATE)?;
@@ -44,6 +44,17 @@ fn run(spec: &Spec) -> Result<(), String> {
     let inbox = bus::listener(&node, bus::INBOX_CONTROLLER)?;
     let to_plant = bus::notifier(&node, bus::INBOX_PLANT)?;
     let parent = unsafe { libc::getppid() };
+    // A SCHED_FIFO thread that spins without pause is throttled by the kernel for 5 %
+    // of every second (sched_rt_runtime_us = 950000), and every tick in those 50 ms is a
+    // deadline miss. So a spinning real-time controller on a realtime clock sleeps
+    // after each answer until shortly before the next state is due, and spins only from
+    // there. The plant publishes State_k at origin + k·T + its wake lateness; the
+    // earliest publish seen, minus k·T, estimates the origin of that grid. The guard is a
+    // quarter period, at least 30 µs.
+    let period_ns = (exp.period() * 1e9) as u64;
+    let nap = spec.live.wait == WaitMode::Spin && spec.live.rt && spec.live.clock == ClockMode::Realtime;
+    let guard_ns = (period_ns / 4).max(30_000);
+    let mut origin = u64::MAX;
     let mut law = exp.law();
     if let Some(est) = &spec.resume_estimates {
         law.set_estimates(est);
@@ -72,6 +83,13 @@ fn run(spec: &Spec) -> Result<(), String> {
             // Only the plant waits for this; the supervisor collects controls when it
             // closes a tick.
             bus::send(&control_pub, control, &[&to_plant])?;
+            if nap && period_ns > guard_ns {
+                origin = origin.min(state.publish_ns - state.tick * period_ns);
+                let wake = origin + (state.tick + 1) * period_ns - guard_ns;
+                if wake > now_ns() {
+                    common::clock::sleep_until_ns(wake);
+                }
+            }
         }
         if common::signals::stop_requested() || common::signals::parent_gone(parent) {
             return Ok(());

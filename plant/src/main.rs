@@ -100,7 +100,7 @@ impl Inputs<'_> {
 fn run(spec: &Spec) -> Result<u8, String> {
     let exp = &spec.experiment;
     let live = &spec.live;
-    let rt_granted = if live.rt { apply_rt(&live.rt_request(1, 80)) } else { 0 };
+    let rt_granted = if live.rt { apply_rt(&live.rt_request(common::live::Role::Plant, 80)) } else { 0 };
     let cfg = bus::config(&spec.run_id)?;
     let node = bus::node(&cfg, "plant")?;
     let state_pub = bus::publisher::<State>(&node, bus::STATE)?;

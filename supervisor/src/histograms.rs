@@ -52,7 +52,7 @@ pub enum Kind {
     PeriodJitter = 1,
     /// Plant publishes `State_k` → plant holds `Control_k`.
     SenseToActuate = 2,
-    /// Plant publishes `State_k` → supervisor receives it.
+    /// Plant publishes `State_k` → controller takes it off the bus.
     StateOneWay = 3,
     /// Controller's compute time.
     ControllerCompute = 4,

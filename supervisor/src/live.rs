@@ -213,15 +213,13 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
     while !finished {
         // 1. Drain states: disturbance first (it is on the plant's critical path).
         while let Some(st) = bus::receive(&state_sub)? {
-            let received = now_ns();
-            last_progress = received;
+            last_progress = now_ns();
             if let (Some(d), Some(publ)) = (&disturbance, &dist_pub) {
                 if st.flags & msg::FLAG_FINAL == 0 {
                     let dk = d.eval(&V3::from(st.q), &V3::from(st.dq), exp.time_of(st.tick));
                     bus::send(publ, Disturbance { tick: st.tick, d: dk.into() }, &[&to_plant])?;
                 }
             }
-            timing.record(Kind::StateOneWay, received.saturating_sub(st.publish_ns));
             rt_plant = st.rt_granted;
             if !rt_logged && live.rt && st.tick == 1 {
                 rt_logged = true;
@@ -240,6 +238,12 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                     controls.push(c);
                 }
                 let used = controls.find(st.applied_control_tick).copied();
+                // One-way on the critical path: plant publishes State_k → the controller
+                // takes it off the bus (the supervisor's own receive time would only
+                // measure how often it polls).
+                if let Some(c) = controls.find(prev.tick) {
+                    timing.record(Kind::StateOneWay, c.receive_ns.saturating_sub(prev.publish_ns));
+                }
                 if let Some(c) = used {
                     last_estimates = c.estimates;
                     last_s = V3::from(c.s);

@@ -7,7 +7,7 @@
 //!    baseline (the same loop over a Unix domain socket).
 //! 2. Hard rate: the host-stall profile of a spinning thread, `cyclictest` at each rate,
 //!    then realtime runs at each rate (event; event + `--rt`; spin + `--rt`; event with
-//!    `--record`), so the plant's wake lateness and misses can be read against the
+//!    `--record`, without and with `--rt`), so the plant's wake lateness and misses can be read against the
 //!    machine's own.
 
 pub mod host;
@@ -337,7 +337,13 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, String>
         }
     }
     let mut runs = Vec::new();
-    let configs = [(WaitMode::Event, false, false), (WaitMode::Event, true, false), (WaitMode::Spin, true, false), (WaitMode::Event, false, true)];
+    let configs = [
+        (WaitMode::Event, false, false),
+        (WaitMode::Event, true, false),
+        (WaitMode::Spin, true, false),
+        (WaitMode::Event, false, true),
+        (WaitMode::Event, true, true),
+    ];
     let rrd_dir = std::env::temp_dir().join(format!("cmm-bench-rrd-{}", std::process::id()));
     for &rate in &args.rates {
         for (wait, rt, record) in configs {
