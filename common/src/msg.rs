@@ -27,7 +27,7 @@ pub const RT_MLOCK: u32 = 1 << 2;
 pub const RT_TIMERSLACK: u32 = 1 << 3;
 
 /// `State_k`: the plant at `t_k`, and what happened over the previous tick.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("cmm::State/v2")]
 pub struct State {
@@ -75,9 +75,9 @@ pub struct State {
 }
 
 /// `Control_k`: the controller's answer to `State_k`.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("cmm::Control/v1")]
+#[type_name("cmm::Control/v2")]
 pub struct Control {
     /// The tick this answers.
     pub tick: u64,
@@ -91,6 +91,8 @@ pub struct Control {
     pub compute_ns: u64,
     /// When `State_k` was taken off the bus.
     pub receive_ns: u64,
+    /// `State_k` published → taken off the bus here: the state's one-way latency.
+    pub state_latency_ns: u64,
     /// When this sample was published (stamped just before sending).
     pub publish_ns: u64,
     /// `RT_*` bits granted to the controller.
@@ -100,7 +102,7 @@ pub struct Control {
 }
 
 /// `Disturbance_k`: the supervisor's `d_k = d(q_k, q'_k, t_k)`, `‖d_k‖₂ ≤ D`.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("cmm::Disturbance/v1")]
 pub struct Disturbance {

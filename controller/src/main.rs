@@ -76,6 +76,7 @@ fn run(spec: &Spec) -> Result<(), String> {
                 estimates: out.estimates,
                 compute_ns,
                 receive_ns,
+                state_latency_ns: receive_ns.saturating_sub(state.publish_ns),
                 publish_ns: now_ns(),
                 rt_granted,
                 reserved: 0,

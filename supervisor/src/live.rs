@@ -3,7 +3,6 @@
 //! keeps the timing histograms, shows a status line, supervises the children, and ends
 //! with the summary. Ctrl-C / SIGTERM stop the run cleanly (exit 0).
 
-use std::collections::VecDeque;
 use std::io::Write;
 use std::process::{Child, Command, ExitStatus};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -13,16 +12,15 @@ use std::time::Duration;
 use common::bus;
 use common::clock::{describe_rt, now_ns};
 use common::config::Experiment;
-use common::control::{ControlOutput, Measurement};
 use common::live::{ClockMode, Spec};
-use common::metrics::Metrics;
 use common::model::V3;
 use common::msg::{self, Control, Disturbance, State};
 use common::trace::TraceWriter;
 
 use crate::cli::{LiveArgs, Restart, RunArgs};
-use crate::histograms::{Kind, Timing};
-use crate::recording::{Level, Recorder, TickTiming};
+use crate::histograms::Kind;
+use crate::ledger::Ledger;
+use crate::recording::{Level, Recorder};
 use crate::sim_cmd::kebab;
 use crate::summary;
 
@@ -103,26 +101,6 @@ fn describe(status: ExitStatus) -> String {
     }
 }
 
-/// Recent control samples by tick (the plant may apply an older one on a miss).
-struct ControlLog {
-    recent: VecDeque<Control>,
-}
-
-impl ControlLog {
-    const KEEP: usize = 4096;
-
-    fn push(&mut self, c: Control) {
-        if self.recent.len() == Self::KEEP {
-            self.recent.pop_front();
-        }
-        self.recent.push_back(c);
-    }
-
-    fn find(&self, tick: u64) -> Option<&Control> {
-        self.recent.iter().rev().find(|c| c.tick == tick)
-    }
-}
-
 /// Runs the live loop; returns the process exit code.
 pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32, String> {
     let (live, run_id) = live_args.resolve()?;
@@ -131,7 +109,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
         let stop = stop.clone();
         ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).map_err(|e| format!("signal handler: {e}"))?;
     }
-    let mut trace = match &args.trace {
+    let trace = match &args.trace {
         Some(p) => Some(TraceWriter::create(p, exp.controller).map_err(|e| format!("--trace {}: {e}", p.display()))?),
         None => None,
     };
@@ -171,47 +149,25 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
         }
     };
 
-    let truth = exp.params();
-    let law = exp.law();
-    let mut metrics = Metrics::new(exp);
-    let mut timing = Timing::new();
-    let mut controls = ControlLog { recent: VecDeque::with_capacity(ControlLog::KEEP) };
-    let mut pending: Option<State> = None;
-    let mut last_state: Option<State> = None;
-    let mut last_estimates = law_estimates(exp);
-    let mut last_s = V3::zeros();
-    let mut trace_error = None;
+    let mut ledger = Ledger::new(exp, live, trace, recorder);
     let mut fault: Option<Fault> = None;
     let mut stopping_since: Option<u64> = None;
-    let mut finished = false;
-    let mut safe_events = 0u64;
-    let mut in_miss_run = false;
-    let mut in_overrun_run = false;
-    let mut rejected_seen = 0u64;
-    let mut rt_logged = false;
-    let mut first_miss: Option<u64> = None;
-    let mut safe_tick: Option<u64> = None;
-    // Tick of the last control applied before the first safe state.
-    let mut safe_after_control: Option<u64> = None;
     let mut controller_died: Option<(u64, String, String)> = None;
-    let mut was_safe = false;
-    let mut max_applied_d: f64 = 0.0;
     let hang_ns = live_args.hang_timeout_ms * 1_000_000;
     let started = now_ns();
     let mut last_progress = now_ns();
     let mut last_control = now_ns();
     let mut restarts = 0u32;
     let mut last_status = 0u64;
-    let mut rt_plant = 0u32;
-    let mut rt_controller = 0u32;
-    let n = exp.ticks();
-    let status = indicatif::ProgressBar::new(n);
+    let status = indicatif::ProgressBar::new(exp.ticks());
     status.set_style(
         indicatif::ProgressStyle::with_template("{spinner} tick {pos}/{len} [{elapsed}] {msg}").expect("valid template"),
     );
 
-    while !finished {
-        // 1. Drain states: disturbance first (it is on the plant's critical path).
+    loop {
+        // 1. Drain states: the disturbance first (it is on the plant's critical path),
+        //    then every control published before the state, then close its tick.
+        let mut finished = false;
         while let Some(st) = bus::receive(&state_sub)? {
             last_progress = now_ns();
             if let (Some(d), Some(publ)) = (&disturbance, &dist_pub) {
@@ -220,188 +176,81 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                     bus::send(publ, Disturbance { tick: st.tick, d: dk.into() }, &[&to_plant])?;
                 }
             }
-            rt_plant = st.rt_granted;
-            if !rt_logged && live.rt && st.tick == 1 {
-                rt_logged = true;
-                if let Some(r) = recorder.as_mut() {
-                    let text = format!("real-time granted: plant {}; controller {}", describe_rt(rt_plant), describe_rt(rt_controller));
-                    r.event(1, exp.time_of(1), Level::Info, text);
-                }
+            while let Some(c) = bus::receive(&control_sub)? {
+                last_control = now_ns();
+                ledger.take_control(c);
             }
-            // 2. Close the previous tick with what the plant says it applied.
-            if let Some(prev) = pending.take() {
-                // Control samples are drained below; make sure the one applied is here.
-                while let Some(c) = bus::receive(&control_sub)? {
-                    timing.record(Kind::ControllerCompute, c.compute_ns);
-                    rt_controller = c.rt_granted;
-                    last_control = now_ns();
-                    controls.push(c);
-                }
-                let used = controls.find(st.applied_control_tick).copied();
-                // One-way on the critical path: plant publishes State_k → the controller
-                // takes it off the bus (the supervisor's own receive time would only
-                // measure how often it polls).
-                if let Some(c) = controls.find(prev.tick) {
-                    timing.record(Kind::StateOneWay, c.receive_ns.saturating_sub(prev.publish_ns));
-                }
-                if let Some(c) = used {
-                    last_estimates = c.estimates;
-                    last_s = V3::from(c.s);
-                }
-                let out = ControlOutput { tau: V3::from(st.applied_tau), s: last_s, estimates: last_estimates };
-                let x = Measurement { q: V3::from(prev.q), dq: V3::from(prev.dq), ddq: V3::from(prev.ddq) };
-                let row = common::sim::trace_row(&law, &truth, exp, prev.tick, &x, &out, V3::from(st.applied_d));
-                max_applied_d = max_applied_d.max(row.d.norm());
-                metrics.add(&row);
-                if let Some(r) = recorder.as_mut() {
-                    let timing = TickTiming {
-                        wake_lateness_ns: st.prev_wake_lateness_ns.max(0) as u64,
-                        sense_to_actuate_ns: st.prev_sense_to_actuate_ns,
-                        compute_ns: used.map(|c| c.compute_ns).unwrap_or(0),
-                    };
-                    r.row(&row, Some(timing));
-                    let t = exp.time_of(prev.tick);
-                    if st.flags & msg::FLAG_MISS != 0 && !in_miss_run {
-                        r.event(prev.tick, t, Level::Warn, format!("deadline miss: no control for tick {} within the budget (input held)", prev.tick));
-                    }
-                    if st.flags & msg::FLAG_DISTURBANCE_MISS != 0 {
-                        r.event(prev.tick, t, Level::Warn, format!("disturbance for tick {} missed its deadline", prev.tick));
-                    }
-                    if st.flags & msg::FLAG_OVERRUN != 0 && !in_overrun_run {
-                        r.event(prev.tick, t, Level::Warn, format!("overrun: the plant woke {:.1} ms late at tick {} (host stall); catching up tick by tick", st.prev_wake_lateness_ns as f64 / 1e6, prev.tick));
-                    }
-                    if st.rejected > rejected_seen {
-                        r.event(prev.tick, t, Level::Warn, format!("control for tick {} rejected (non-finite or beyond --max-force)", prev.tick));
-                    }
-                }
-                in_miss_run = st.flags & msg::FLAG_MISS != 0;
-                in_overrun_run = st.flags & msg::FLAG_OVERRUN != 0;
-                rejected_seen = st.rejected;
-                if let Some(t) = trace.as_mut() {
-                    if let Err(e) = t.write(&row) {
-                        trace_error.get_or_insert(e);
-                    }
-                }
-                if live.clock == ClockMode::Realtime {
-                    timing.record(Kind::WakeLateness, st.prev_wake_lateness_ns.max(0) as u64);
-                    if let Some(ls) = &last_state {
-                        if ls.prev_wake_ns > 0 && st.prev_wake_ns > ls.prev_wake_ns {
-                            let period = (exp.period() * 1e9) as i64;
-                            let jitter = (st.prev_wake_ns - ls.prev_wake_ns) as i64 - period;
-                            timing.record(Kind::PeriodJitter, jitter.unsigned_abs());
-                        }
-                    }
-                }
-                if st.prev_sense_to_actuate_ns > 0 {
-                    timing.record(Kind::SenseToActuate, st.prev_sense_to_actuate_ns);
-                }
-                if st.prev_disturbance_latency_ns > 0 {
-                    timing.record(Kind::DisturbanceLatency, st.prev_disturbance_latency_ns);
-                }
+            let (line, last) = ledger.take_state(st);
+            if let Some(line) = line {
+                status.println(line);
             }
-            if st.flags & (msg::FLAG_MISS | msg::FLAG_DISTURBANCE_MISS) != 0 && st.tick > 0 {
-                first_miss.get_or_insert(st.tick - 1);
-            }
-            let safe = st.flags & msg::FLAG_SAFE_STATE != 0;
-            if safe != was_safe {
-                if let Some(r) = recorder.as_mut() {
-                    let (level, text) = if safe {
-                        (Level::Error, format!("safe state: {} consecutive misses, actuator force zero", live.miss_limit))
-                    } else {
-                        (Level::Info, "safe state left: fresh control samples flow again".to_owned())
-                    };
-                    r.event(st.tick, exp.time_of(st.tick), level, text);
-                }
-            }
-            if safe && !was_safe {
-                safe_events += 1;
-                if safe_tick.is_none() {
-                    safe_tick = Some(st.tick);
-                    safe_after_control = last_state.map(|p| p.applied_control_tick);
-                }
-                status.println(format!("plant entered its safe state at tick {} after {} consecutive misses", st.tick, live.miss_limit));
-            }
-            was_safe = safe;
-            if st.flags & msg::FLAG_FINAL != 0 {
-                finished = true;
-            } else {
-                pending = Some(st);
-            }
-            last_state = Some(st);
+            finished |= last;
         }
         while let Some(c) = bus::receive(&control_sub)? {
-            timing.record(Kind::ControllerCompute, c.compute_ns);
-            rt_controller = c.rt_granted;
             last_control = now_ns();
-            controls.push(c);
+            ledger.take_control(c);
         }
         if finished {
             break;
         }
 
-        // 3. Supervision: children alive, samples flowing, stop requests.
+        // 2. Supervision: children alive, samples flowing, stop requests.
         let now = now_ns();
-        if fault.is_none() {
-            if let Some(s) = plant.poll() {
-                let code = if s.code() == Some(5) { exit::WATCHDOG } else { exit::PLANT_DIED };
-                let why = if s.code() == Some(5) { "its lockstep watchdog fired (see its message above)".to_owned() } else { describe(s) };
-                fault = Some(Fault { code, message: format!("plant {why} at tick {}", last_tick(&last_state)) });
-            } else if let (Some(s), Some(Restart::Controller)) = (controller.poll(), live_args.restart) {
-                let at = last_tick(&last_state);
-                if restarts >= MAX_RESTARTS {
-                    fault = Some(Fault { code: exit::CONTROLLER_DIED, message: format!("controller {} at tick {at}, after {restarts} restarts", describe(s)) });
-                } else {
-                    restarts += 1;
-                    let text = format!("controller {} at tick {at}: restarting it (restart {restarts})", describe(s));
-                    status.println(&text);
-                    if let Some(r) = recorder.as_mut() {
-                        let k = last_state.map(|s| s.tick).unwrap_or(0);
-                        r.event(k, exp.time_of(k), Level::Error, text);
-                    }
-                    spec.resume_estimates = controls.recent.back().map(|c| c.estimates);
-                    controller = Proc::spawn("controller", &spec.to_json())?;
-                    last_control = now;
-                }
-            } else if let Some(s) = controller.poll() {
-                // Keep the loop open until the plant reports its safe state (realtime), so
-                // the outputs show how the plant took the loss; lockstep has no deadlines.
-                let died = controller_died.get_or_insert_with(|| (now, last_tick(&last_state), describe(s))).clone();
-                let grace = (live.miss_limit as u64 + 5) * (exp.period() * 1e9) as u64 + 200_000_000;
-                if live.clock == ClockMode::Lockstep || was_safe || now - died.0 > grace {
-                    let safe = if was_safe { format!("; plant in its safe state at tick {}", safe_tick.unwrap_or(0)) } else { String::new() };
-                    fault = Some(Fault { code: exit::CONTROLLER_DIED, message: format!("controller {} at tick {}{safe}", died.2, died.1) });
-                }
-            } else if now.saturating_sub(last_progress) > hang_ns.max(if last_state.is_none() { 20_000_000_000 } else { 0 }) {
-                fault = Some(Fault { code: exit::HUNG, message: format!("no state sample for {} ms after tick {}: plant hung", live_args.hang_timeout_ms, last_tick(&last_state)) });
-            } else if last_state.is_some() && now.saturating_sub(last_control) > hang_ns && now.saturating_sub(last_progress) < hang_ns {
-                fault = Some(Fault { code: exit::HUNG, message: format!("no control sample for {} ms while the plant runs (tick {}): controller hung", live_args.hang_timeout_ms, last_tick(&last_state)) });
+        let at = last_tick(&ledger.last_state);
+        if let Some(s) = plant.poll() {
+            let code = if s.code() == Some(5) { exit::WATCHDOG } else { exit::PLANT_DIED };
+            let why = if s.code() == Some(5) { "its lockstep watchdog fired (see its message above)".to_owned() } else { describe(s) };
+            fault = Some(Fault { code, message: format!("plant {why} at tick {at}") });
+        } else if let (Some(s), Some(Restart::Controller)) = (controller.poll(), live_args.restart) {
+            if restarts >= MAX_RESTARTS {
+                fault = Some(Fault { code: exit::CONTROLLER_DIED, message: format!("controller {} at tick {at}, after {restarts} restarts", describe(s)) });
+            } else {
+                restarts += 1;
+                let text = format!("controller {} at tick {at}: restarting it (restart {restarts})", describe(s));
+                status.println(&text);
+                ledger.event(Level::Error, text);
+                spec.resume_estimates = ledger.last_published_estimates();
+                controller = Proc::spawn("controller", &spec.to_json())?;
+                last_control = now;
             }
-            if fault.is_some() {
-                break;
+        } else if let Some(s) = controller.poll() {
+            // Keep the loop open until the plant reports its safe state (realtime), so the
+            // outputs show how the plant took the loss; lockstep has no deadlines.
+            let died = controller_died.get_or_insert_with(|| (now, at.clone(), describe(s))).clone();
+            let grace = (live.miss_limit as u64 + 5) * (exp.period() * 1e9) as u64 + 200_000_000;
+            if live.clock == ClockMode::Lockstep || ledger.safe || now - died.0 > grace {
+                let safe = match ledger.faults.first_safe_state_tick {
+                    Some(k) if ledger.safe => format!("; plant in its safe state at tick {k}"),
+                    _ => String::new(),
+                };
+                fault = Some(Fault { code: exit::CONTROLLER_DIED, message: format!("controller {} at tick {}{safe}", died.2, died.1) });
             }
+        } else if now.saturating_sub(last_progress) > hang_ns.max(if ledger.last_state.is_none() { 20_000_000_000 } else { 0 }) {
+            fault = Some(Fault { code: exit::HUNG, message: format!("no state sample for {} ms after tick {at}: plant hung", live_args.hang_timeout_ms) });
+        } else if ledger.last_state.is_some() && now.saturating_sub(last_control) > hang_ns && now.saturating_sub(last_progress) < hang_ns {
+            fault = Some(Fault { code: exit::HUNG, message: format!("no control sample for {} ms while the plant runs (tick {at}): controller hung", live_args.hang_timeout_ms) });
+        }
+        if fault.is_some() {
+            break;
         }
         if stop.load(Ordering::SeqCst) && stopping_since.is_none() {
             stopping_since = Some(now);
-            let text = format!("stop requested at tick {}: finishing the run", last_tick(&last_state));
+            let text = format!("stop requested at tick {at}: finishing the run");
             status.println(&text);
-            if let Some(r) = recorder.as_mut() {
-                let k = last_state.map(|s| s.tick).unwrap_or(0);
-                r.event(k, exp.time_of(k), Level::Info, text);
-            }
+            ledger.event(Level::Info, text);
             plant.signal(libc::SIGTERM);
         }
-        if let Some(since) = stopping_since {
-            if now - since > 3_000_000_000 {
-                fault = Some(Fault { code: exit::HUNG, message: "the plant did not finish within 3 s of the stop request".into() });
-                break;
-            }
+        if stopping_since.is_some_and(|since| now - since > 3_000_000_000) {
+            fault = Some(Fault { code: exit::HUNG, message: "the plant did not finish within 3 s of the stop request".into() });
+            break;
         }
         if now - last_status > 100_000_000 {
             last_status = now;
-            if let Some(st) = &last_state {
+            if let Some(st) = &ledger.last_state {
                 status.set_position(st.tick);
                 let elapsed = (now - started) as f64 * 1e-9;
-                let p99 = if timing.count(Kind::SenseToActuate) > 0 { timing.percentile(Kind::SenseToActuate, 99.0) as f64 / 1e3 } else { 0.0 };
+                let t = &ledger.timing;
+                let p99 = if t.count(Kind::SenseToActuate) > 0 { t.percentile(Kind::SenseToActuate, 99.0) as f64 / 1e3 } else { 0.0 };
                 status.set_message(format!("{:.0} ticks/s  misses {}  p99 sense→actuate {:.1} µs", st.tick as f64 / elapsed, st.misses, p99));
             }
         }
@@ -425,14 +274,11 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
     drop(node);
     bus::remove_run_files(&run_id);
 
-    if let Some(t) = trace.as_mut() {
-        if let Err(e) = t.flush() {
-            trace_error.get_or_insert(e);
-        }
-    }
-    let tracking = metrics.summary();
-    let last = last_state.unwrap_or_else(empty_state);
-    let recording = recorder.map(|mut r| {
+    let trace_error = ledger.finish_trace();
+    let tracking = ledger.metrics.summary();
+    let last = ledger.last_state.unwrap_or_default();
+    let timing = &ledger.timing;
+    let recording = ledger.recorder.take().map(|mut r| {
         let k = tracking.ticks.saturating_sub(1);
         match &fault {
             Some(f) => r.event(k, exp.time_of(k), Level::Error, format!("fault: {}", f.message)),
@@ -441,6 +287,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
         r.histograms(timing.bars());
         r.finish()
     });
+    let (rt_plant, rt_controller) = (describe_rt(ledger.rt_plant), describe_rt(ledger.rt_controller));
     let mut out = std::io::stdout().lock();
     let _ = writeln!(
         out,
@@ -454,9 +301,10 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
         if stopping_since.is_some() { " (stopped early by signal)" } else { "" }
     );
     if live.rt {
-        let _ = writeln!(out, "real-time granted: plant {}; controller {}", describe_rt(rt_plant), describe_rt(rt_controller));
+        let _ = writeln!(out, "real-time granted: plant {rt_plant}; controller {rt_controller}");
     }
     let _ = timing.print(&mut out);
+    let f = &ledger.faults;
     let _ = writeln!(
         out,
         "deadline misses      {} control ({:.3} %), {} disturbance, longest run {}, overruns {}, safe-state entries {}, rejected controls {}, controller restarts {}",
@@ -465,7 +313,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
         last.disturbance_misses,
         last.longest_miss_run,
         last.overruns,
-        safe_events,
+        f.safe_state_entries,
         last.rejected,
         restarts
     );
@@ -489,16 +337,16 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                 "disturbance": last.disturbance_misses,
                 "longest_run": last.longest_miss_run,
                 "overruns": last.overruns,
-                "safe_state_entries": safe_events,
-                "first_miss_tick": first_miss,
-                "first_safe_state_tick": safe_tick,
-                "last_control_before_safe_state": safe_after_control,
+                "safe_state_entries": f.safe_state_entries,
+                "first_miss_tick": f.first_miss_tick,
+                "first_safe_state_tick": f.first_safe_state_tick,
+                "last_control_before_safe_state": f.last_control_before_safe_state,
                 "rejected_controls": last.rejected,
                 "controller_restarts": restarts,
             },
-            "rt_granted": { "plant": describe_rt(rt_plant), "controller": describe_rt(rt_controller) },
+            "rt_granted": { "plant": rt_plant, "controller": rt_controller },
             "histograms": timing.rows(),
-            "max_applied_disturbance_norm": max_applied_d,
+            "max_applied_disturbance_norm": ledger.max_applied_d,
             "tracking": tracking,
             "recording": recording,
         });
@@ -515,35 +363,5 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
 
 fn last_tick(s: &Option<State>) -> String {
     s.map(|s| s.tick.to_string()).unwrap_or_else(|| "(before the first)".into())
-}
-
-fn law_estimates(exp: &Experiment) -> [f64; common::control::MAX_ESTIMATES] {
-    use common::control::ControlLaw;
-    exp.law().estimates()
-}
-
-fn empty_state() -> State {
-    State {
-        tick: 0,
-        t: 0.0,
-        q: [0.0; 3],
-        dq: [0.0; 3],
-        ddq: [0.0; 3],
-        applied_tau: [0.0; 3],
-        applied_d: [0.0; 3],
-        applied_control_tick: u64::MAX,
-        flags: 0,
-        rt_granted: 0,
-        publish_ns: 0,
-        prev_wake_lateness_ns: 0,
-        prev_wake_ns: 0,
-        prev_sense_to_actuate_ns: 0,
-        prev_disturbance_latency_ns: 0,
-        misses: 0,
-        disturbance_misses: 0,
-        longest_miss_run: 0,
-        overruns: 0,
-        rejected: 0,
-    }
 }
 

@@ -5,6 +5,7 @@
 mod bench;
 mod cli;
 mod histograms;
+mod ledger;
 mod live;
 mod recording;
 mod sim_cmd;

@@ -36,9 +36,7 @@ fn next<T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend>(
 
 /// A `State` carrying only its tick (the payload size is what matters).
 pub fn state_with_tick(tick: u64) -> State {
-    let mut s: State = unsafe { std::mem::zeroed() };
-    s.tick = tick;
-    s
+    State { tick, ..State::default() }
 }
 
 /// The leader: `n` round trips after `warmup`, the round-trip times in ns.
@@ -84,7 +82,7 @@ pub fn echo(run_id: &str, wait: WaitMode) -> Result<(), String> {
     let pong = bus::publisher::<Control>(&node, PONG)?;
     let inbox = bus::listener(&node, INBOX_ECHO)?;
     let to_leader = bus::notifier(&node, INBOX_LEADER)?;
-    let mut reply: Control = unsafe { std::mem::zeroed() };
+    let mut reply = Control::default();
     loop {
         let s = next(&ping, &inbox, wait)?;
         if s.tick == STOP || common::signals::stop_requested() {

@@ -22,8 +22,8 @@ fn bytes<T: Copy>(v: &T) -> &[u8] {
     unsafe { std::slice::from_raw_parts((v as *const T).cast::<u8>(), std::mem::size_of::<T>()) }
 }
 
-fn read_sample<T: Copy>(s: &mut UnixStream, wait: WaitMode) -> std::io::Result<T> {
-    let mut v: T = unsafe { std::mem::zeroed() };
+fn read_sample<T: Copy + Default>(s: &mut UnixStream, wait: WaitMode) -> std::io::Result<T> {
+    let mut v = T::default();
     // SAFETY: every bit pattern is a valid value of these all-number structs.
     let buf = unsafe { std::slice::from_raw_parts_mut((&mut v as *mut T).cast::<u8>(), std::mem::size_of::<T>()) };
     let mut got = 0;
@@ -117,14 +117,17 @@ pub fn controller(path: &std::path::Path, spec: &common::live::Spec) -> Result<(
         let receive_ns = now_ns();
         let x = Measurement { q: V3::from(st.q), dq: V3::from(st.dq), ddq: V3::from(st.ddq) };
         let out = law.step(exp.time_of(st.tick), &x, dt);
-        let mut c: Control = unsafe { std::mem::zeroed() };
-        c.tick = st.tick;
-        c.tau = out.tau.into();
-        c.s = out.s.into();
-        c.estimates = out.estimates;
-        c.receive_ns = receive_ns;
-        c.compute_ns = now_ns() - receive_ns;
-        c.publish_ns = now_ns();
+        let c = Control {
+            tick: st.tick,
+            tau: out.tau.into(),
+            s: out.s.into(),
+            estimates: out.estimates,
+            receive_ns,
+            state_latency_ns: receive_ns.saturating_sub(st.publish_ns),
+            compute_ns: now_ns() - receive_ns,
+            publish_ns: now_ns(),
+            ..Control::default()
+        };
         stream.write_all(bytes(&c)).map_err(|e| e.to_string())?;
     }
 }

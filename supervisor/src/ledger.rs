@@ -1,0 +1,265 @@
+//! The ledger of a live run: everything the supervisor learns from the samples. Each
+//! tick is closed when the next state says what the plant applied over it; closing it
+//! writes the trace row, feeds the metrics, the timing histograms and the recording, and
+//! keeps the miss / overrun / safe-state accounting the summary reports.
+
+use std::collections::VecDeque;
+
+use common::clock::describe_rt;
+use common::config::Experiment;
+use common::control::{ControlLaw, ControlOutput, Law, Measurement, MAX_ESTIMATES};
+use common::live::{ClockMode, LiveOptions};
+use common::metrics::Metrics;
+use common::model::{Params, V3};
+use common::msg::{self, Control, State};
+use common::trace::TraceWriter;
+
+use crate::histograms::{Kind, Timing};
+use crate::recording::{Level, Recorder, TickTiming};
+
+/// Recent control samples by tick (the plant may apply an older one on a miss).
+struct ControlLog {
+    recent: VecDeque<Control>,
+}
+
+impl ControlLog {
+    const KEEP: usize = 4096;
+
+    fn push(&mut self, c: Control) {
+        if self.recent.len() == Self::KEEP {
+            self.recent.pop_front();
+        }
+        self.recent.push_back(c);
+    }
+
+    fn find(&self, tick: u64) -> Option<&Control> {
+        self.recent.iter().rev().find(|c| c.tick == tick)
+    }
+}
+
+/// Safe-state and miss accounting for the summary.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Faults {
+    /// Ticks at which the plant entered its safe state.
+    pub safe_state_entries: u64,
+    /// First tick with a control or disturbance miss.
+    pub first_miss_tick: Option<u64>,
+    /// First state published in the safe state.
+    pub first_safe_state_tick: Option<u64>,
+    /// Tick of the last control applied before the first safe state.
+    pub last_control_before_safe_state: Option<u64>,
+}
+
+/// The ledger.
+pub struct Ledger<'a> {
+    exp: &'a Experiment,
+    live: LiveOptions,
+    law: Law,
+    truth: Params,
+    /// Tracking metrics.
+    pub metrics: Metrics,
+    /// Timing histograms.
+    pub timing: Timing,
+    controls: ControlLog,
+    trace: Option<TraceWriter<std::fs::File>>,
+    trace_error: Option<std::io::Error>,
+    /// The recording, if any.
+    pub recorder: Option<Recorder>,
+    pending: Option<State>,
+    /// The newest state seen.
+    pub last_state: Option<State>,
+    last_estimates: [f64; MAX_ESTIMATES],
+    last_s: V3,
+    in_miss_run: bool,
+    in_overrun_run: bool,
+    rejected_seen: u64,
+    rt_logged: bool,
+    /// Miss and safe-state accounting.
+    pub faults: Faults,
+    /// Whether the newest state was in the safe state.
+    pub safe: bool,
+    /// Largest ‖d‖₂ the plant applied.
+    pub max_applied_d: f64,
+    /// `RT_*` bits the plant reported.
+    pub rt_plant: u32,
+    /// `RT_*` bits the controller reported.
+    pub rt_controller: u32,
+}
+
+impl<'a> Ledger<'a> {
+    /// An empty ledger for `exp`.
+    pub fn new(exp: &'a Experiment, live: LiveOptions, trace: Option<TraceWriter<std::fs::File>>, recorder: Option<Recorder>) -> Self {
+        let law = exp.law();
+        Ledger {
+            exp,
+            live,
+            last_estimates: law.estimates(),
+            law,
+            truth: exp.params(),
+            metrics: Metrics::new(exp),
+            timing: Timing::new(),
+            controls: ControlLog { recent: VecDeque::with_capacity(ControlLog::KEEP) },
+            trace,
+            trace_error: None,
+            recorder,
+            pending: None,
+            last_state: None,
+            last_s: V3::zeros(),
+            in_miss_run: false,
+            in_overrun_run: false,
+            rejected_seen: 0,
+            rt_logged: false,
+            faults: Faults::default(),
+            safe: false,
+            max_applied_d: 0.0,
+            rt_plant: 0,
+            rt_controller: 0,
+        }
+    }
+
+    /// The newest tick, for messages.
+    pub fn tick(&self) -> u64 {
+        self.last_state.map(|s| s.tick).unwrap_or(0)
+    }
+
+    /// Logs an event at the newest tick.
+    pub fn event(&mut self, level: Level, text: impl Into<String>) {
+        let k = self.tick();
+        let t = self.exp.time_of(k);
+        if let Some(r) = self.recorder.as_mut() {
+            r.event(k, t, level, text);
+        }
+    }
+
+    /// The estimates of the newest control sample (a restarted controller resumes here).
+    pub fn last_published_estimates(&self) -> Option<[f64; MAX_ESTIMATES]> {
+        self.controls.recent.back().map(|c| c.estimates)
+    }
+
+    /// A control sample came in.
+    pub fn take_control(&mut self, c: Control) {
+        self.timing.record(Kind::ControllerCompute, c.compute_ns);
+        // One-way on the critical path, as the controller measured it (the supervisor's
+        // own receive time would only say how often it polls).
+        self.timing.record(Kind::StateOneWay, c.state_latency_ns);
+        self.rt_controller = c.rt_granted;
+        self.controls.push(c);
+    }
+
+    /// A state sample came in (after every control published before it: the caller
+    /// drains controls first). Closes the previous tick; returns a line for the status
+    /// display when the plant entered its safe state, and whether this was the final
+    /// sample.
+    pub fn take_state(&mut self, st: State) -> (Option<String>, bool) {
+        self.rt_plant = st.rt_granted;
+        if let Some(prev) = self.pending.take() {
+            self.close(&prev, &st);
+        }
+        if !self.rt_logged && self.live.rt && st.tick >= 1 {
+            self.rt_logged = true;
+            let text = format!("real-time granted: plant {}; controller {}", describe_rt(self.rt_plant), describe_rt(self.rt_controller));
+            self.event(Level::Info, text);
+        }
+        if st.flags & (msg::FLAG_MISS | msg::FLAG_DISTURBANCE_MISS) != 0 && st.tick > 0 {
+            self.faults.first_miss_tick.get_or_insert(st.tick - 1);
+        }
+        let safe = st.flags & msg::FLAG_SAFE_STATE != 0;
+        let mut line = None;
+        if safe != self.safe {
+            let (level, text) = if safe {
+                (Level::Error, format!("safe state: {} consecutive misses, actuator force zero", self.live.miss_limit))
+            } else {
+                (Level::Info, "safe state left: fresh control samples flow again".to_owned())
+            };
+            let t = self.exp.time_of(st.tick);
+            if let Some(r) = self.recorder.as_mut() {
+                r.event(st.tick, t, level, text);
+            }
+        }
+        if safe && !self.safe {
+            self.faults.safe_state_entries += 1;
+            if self.faults.first_safe_state_tick.is_none() {
+                self.faults.first_safe_state_tick = Some(st.tick);
+                self.faults.last_control_before_safe_state = self.last_state.map(|p| p.applied_control_tick);
+            }
+            line = Some(format!("plant entered its safe state at tick {} after {} consecutive misses", st.tick, self.live.miss_limit));
+        }
+        self.safe = safe;
+        let last = st.flags & msg::FLAG_FINAL != 0;
+        if !last {
+            self.pending = Some(st);
+        }
+        self.last_state = Some(st);
+        (line, last)
+    }
+
+    /// Closes tick `prev.tick` with what `st` (the next state) says was applied over it.
+    fn close(&mut self, prev: &State, st: &State) {
+        let exp = self.exp;
+        let used = self.controls.find(st.applied_control_tick).copied();
+        if let Some(c) = used {
+            self.last_estimates = c.estimates;
+            self.last_s = V3::from(c.s);
+        }
+        let out = ControlOutput { tau: V3::from(st.applied_tau), s: self.last_s, estimates: self.last_estimates };
+        let x = Measurement { q: V3::from(prev.q), dq: V3::from(prev.dq), ddq: V3::from(prev.ddq) };
+        let row = common::sim::trace_row(&self.law, &self.truth, exp, prev.tick, &x, &out, V3::from(st.applied_d));
+        self.max_applied_d = self.max_applied_d.max(row.d.norm());
+        self.metrics.add(&row);
+        if let Some(t) = self.trace.as_mut() {
+            if let Err(e) = t.write(&row) {
+                self.trace_error.get_or_insert(e);
+            }
+        }
+        if let Some(r) = self.recorder.as_mut() {
+            let timing = TickTiming {
+                wake_lateness_ns: st.prev_wake_lateness_ns.max(0) as u64,
+                sense_to_actuate_ns: st.prev_sense_to_actuate_ns,
+                compute_ns: used.map(|c| c.compute_ns).unwrap_or(0),
+            };
+            r.row(&row, Some(timing));
+            let (k, t) = (prev.tick, exp.time_of(prev.tick));
+            // The first of a run of misses or overruns is an event; the rest are counts.
+            if st.flags & msg::FLAG_MISS != 0 && !self.in_miss_run {
+                r.event(k, t, Level::Warn, format!("deadline miss: no control for tick {k} within the budget (input held)"));
+            }
+            if st.flags & msg::FLAG_DISTURBANCE_MISS != 0 {
+                r.event(k, t, Level::Warn, format!("disturbance for tick {k} missed its deadline"));
+            }
+            if st.flags & msg::FLAG_OVERRUN != 0 && !self.in_overrun_run {
+                let late = st.prev_wake_lateness_ns as f64 / 1e6;
+                r.event(k, t, Level::Warn, format!("overrun: the plant woke {late:.1} ms late at tick {k} (host stall); catching up tick by tick"));
+            }
+            if st.rejected > self.rejected_seen {
+                r.event(k, t, Level::Warn, format!("control for tick {k} rejected (non-finite or beyond --max-force)"));
+            }
+        }
+        self.in_miss_run = st.flags & msg::FLAG_MISS != 0;
+        self.in_overrun_run = st.flags & msg::FLAG_OVERRUN != 0;
+        self.rejected_seen = st.rejected;
+        if self.live.clock == ClockMode::Realtime {
+            self.timing.record(Kind::WakeLateness, st.prev_wake_lateness_ns.max(0) as u64);
+            if prev.prev_wake_ns > 0 && st.prev_wake_ns > prev.prev_wake_ns {
+                let period = (exp.period() * 1e9) as i64;
+                let jitter = (st.prev_wake_ns - prev.prev_wake_ns) as i64 - period;
+                self.timing.record(Kind::PeriodJitter, jitter.unsigned_abs());
+            }
+        }
+        if st.prev_sense_to_actuate_ns > 0 {
+            self.timing.record(Kind::SenseToActuate, st.prev_sense_to_actuate_ns);
+        }
+        if st.prev_disturbance_latency_ns > 0 {
+            self.timing.record(Kind::DisturbanceLatency, st.prev_disturbance_latency_ns);
+        }
+    }
+
+    /// Flushes the trace; returns the first trace error, if any.
+    pub fn finish_trace(&mut self) -> Option<std::io::Error> {
+        if let Some(t) = self.trace.as_mut() {
+            if let Err(e) = t.flush() {
+                self.trace_error.get_or_insert(e);
+            }
+        }
+        self.trace_error.take()
+    }
+}
