@@ -429,17 +429,6 @@ impl Experiment {
             }
         }
     }
-
-    /// The experiment as one JSON line, for passing to the child processes. Floats
-    /// round-trip exactly (serde_json's `float_roundtrip`).
-    pub fn to_json(&self) -> String {
-        serde_json::to_string(self).expect("an experiment always serialises")
-    }
-
-    /// Parses [`Experiment::to_json`].
-    pub fn from_json(s: &str) -> Result<Experiment, ConfigError> {
-        serde_json::from_str(s).map_err(|e| bad("--experiment", "<json>", &format!("an experiment from the supervisor ({e})")))
-    }
 }
 
 /// A path an output will be written to: checked to be creatable before a run starts,

@@ -132,3 +132,36 @@ impl Spec {
         serde_json::from_str(s).map_err(|e| format!("invalid --spec: expected the JSON the supervisor passes ({e})"))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{EstimateSpec, ExperimentArgs};
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The spec the children get reproduces every float bit for bit: the processes
+        /// must compute with exactly the supervisor's numbers.
+        #[test]
+        fn spec_json_round_trips_bit_for_bit(d in 0.0f64..1e3, rate in 1.0f64..1e5, f in -2.0f64..2.0, lambda in 1e-3f64..1e3) {
+            let exp = ExperimentArgs {
+                disturbance: Some(d),
+                rate: Some(rate),
+                duration: Some(1.0),
+                initial_estimate: Some(EstimateSpec::Fraction(f)),
+                lambda: Some(lambda),
+                ..Default::default()
+            }
+            .resolve()
+            .unwrap();
+            let live = LiveOptions { clock: ClockMode::Realtime, budget: 0.8, miss_limit: 10, watchdog_ms: 2000, wait: WaitMode::Event, rt: false, max_force: 1e7 };
+            let spec = Spec { run_id: "x".into(), experiment: exp, live, resume_estimates: Some([f * 0.1; crate::control::MAX_ESTIMATES]) };
+            let back = Spec::from_json(&spec.to_json()).unwrap();
+            prop_assert_eq!(back.to_json(), spec.to_json());
+            let bits = |s: &Spec| s.experiment.initial_estimate.iter().chain(s.resume_estimates.as_ref().unwrap()).map(|v| v.to_bits()).collect::<Vec<_>>();
+            prop_assert_eq!(bits(&back), bits(&spec));
+            prop_assert_eq!(back.experiment.rate.to_bits(), spec.experiment.rate.to_bits());
+            prop_assert_eq!(back.experiment.phi.to_bits(), spec.experiment.phi.to_bits());
+        }
+    }
+}
