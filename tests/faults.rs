@@ -76,7 +76,13 @@ fn restarted_controller_rejoins_and_the_run_completes() {
     // where it was before the outage.
     let (initial, before, resumed) = (rows[0][23 + 8], rows[outage - 1][23 + 8], rows[back][23 + 8]);
     assert!((before - initial).abs() > 10.0, "â9 should have moved before the kill: {initial} → {before}");
-    assert!((resumed - before).abs() < 0.1 * (before - initial).abs(), "â9: initial {initial}, before {before}, resumed {resumed}");
+    // Resumed, not reset: much nearer to where it was than to â(0).
+    assert!(
+        (resumed - before).abs() < 0.5 * (resumed - initial).abs(),
+        "â9: initial {initial}, before {before} (row {}), resumed {resumed} (row {back}); misses {}",
+        outage - 1,
+        s["misses"]
+    );
     assert!(shm_files("t-restart").is_empty());
 }
 

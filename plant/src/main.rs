@@ -78,7 +78,10 @@ impl Inputs<'_> {
                     }
                 }
             }
-            if got.control.is_some() && (self.disturbance.is_none() || got.disturbance.is_some()) {
+            // A rejected sample is the controller's answer for this tick: nothing better
+            // will come, so waiting out the budget (or a lockstep watchdog) gains nothing.
+            let control_done = got.control.is_some() || got.rejected;
+            if control_done && (self.disturbance.is_none() || got.disturbance.is_some()) {
                 return Ok(());
             }
             let now = now_ns();
@@ -219,7 +222,10 @@ fn run(spec: &Spec) -> Result<u8, String> {
         }
         if got.rejected {
             rejected += 1;
-            eprintln!("plant: rejected a non-finite or absurd control sample for tick {k} (counted as a miss)");
+            if rejected == 1 {
+                // Once; the count travels with every state and ends in the summary.
+                eprintln!("plant: rejected a non-finite or absurd control sample for tick {k} (counted as a miss)");
+            }
         }
         if live.clock == ClockMode::Lockstep && !stopped && !got.rejected {
             if got.control.is_none() || (need_dist == 1 && got.disturbance.is_none()) {

@@ -180,7 +180,7 @@ impl<'a> Ledger<'a> {
             self.faults.safe_state_entries += 1;
             if self.faults.first_safe_state_tick.is_none() {
                 self.faults.first_safe_state_tick = Some(st.tick);
-                self.faults.last_control_before_safe_state = self.last_state.map(|p| p.applied_control_tick);
+                self.faults.last_control_before_safe_state = self.last_state.map(|p| p.applied_control_tick).filter(|&t| t != u64::MAX);
             }
             line = Some(format!("plant entered its safe state at tick {} after {} consecutive misses", st.tick, self.live.miss_limit));
         }
