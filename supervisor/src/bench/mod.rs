@@ -205,20 +205,16 @@ fn hist_row<'a>(summary: &'a serde_json::Value, name: &str) -> &'a serde_json::V
     summary["histograms"].as_array().and_then(|a| a.iter().find(|h| h["name"] == name)).unwrap_or(&serde_json::Value::Null)
 }
 
-/// Experiment flags as CLI arguments for a child run.
-fn experiment_flags(args: &ExperimentArgs) -> Vec<String> {
-    let mut v = Vec::new();
-    use crate::sim_cmd::kebab;
-    if let Some(c) = &args.controller {
-        v.extend(["--controller".into(), kebab(c)]);
-    }
-    if let Some(d) = args.disturbance {
-        v.extend(["--disturbance".into(), d.to_string()]);
-    }
-    if let Some(p) = &args.profile {
-        v.extend(["--profile".into(), kebab(p)]);
-    }
-    v
+/// The user's experiment flags for a child run: written as an experiment TOML file
+/// (same keys as the flags), so every flag the bench was given reaches the live runs
+/// exactly as it reaches the in-process floor and baseline.
+fn experiment_flags(args: &ExperimentArgs) -> Result<Vec<String>, String> {
+    let dir = std::env::temp_dir().join(format!("cmm-bench-exp-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
+    let path = dir.join("experiment.toml");
+    let text = toml::to_string(args).map_err(|e| format!("experiment as TOML: {e}"))?;
+    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(vec!["--config".into(), path.display().to_string()])
 }
 
 fn ratio(a: f64, b: f64) -> f64 {
@@ -252,7 +248,7 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
     let mut round_trip = Vec::new();
     for &wait in &args.waits {
         let w = crate::sim_cmd::kebab(&wait);
-        let mut loop_args: Vec<String> = experiment_flags(&args.experiment);
+        let mut loop_args: Vec<String> = experiment_flags(&args.experiment)?;
         loop_args.extend(["--clock", "lockstep", "--wait", &w, "--rate", &rate.to_string(), "--duration", &exp.duration.to_string()].map(String::from));
         loop_args.extend(["--run-id".into(), format!("bench{}-{w}", std::process::id())]);
         let summary = live_run(&loop_args)?;
@@ -305,6 +301,7 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
     }
 
     let hard_rate = if args.skip_hard_rate { None } else { Some(hard_rate(args, &mut out)?) };
+    let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("cmm-bench-exp-{}", std::process::id())));
     let report = Report { machine, experiment: exp, round_trip, hard_rate };
     if let Some(p) = &args.json {
         let text = serde_json::to_string_pretty(&report).expect("report serialises");
@@ -348,7 +345,7 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, String>
     for &rate in &args.rates {
         for (wait, rt, record) in configs {
             let w = crate::sim_cmd::kebab(&wait);
-            let mut a: Vec<String> = experiment_flags(&args.experiment);
+            let mut a: Vec<String> = experiment_flags(&args.experiment)?;
             a.extend(["--rate", &rate.to_string(), "--duration", &args.seconds.to_string(), "--wait", &w].map(String::from));
             a.extend(["--run-id".into(), format!("benchrt{}", std::process::id())]);
             // A run where the host stalls must not end as "hung": the figures are the point.
