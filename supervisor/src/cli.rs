@@ -169,6 +169,28 @@ impl RunArgs {
     }
 }
 
+/// The per-tick outputs of a run, opened.
+pub type Outputs = (Option<common::trace::TraceWriter<std::fs::File>>, Option<crate::recording::Recorder>);
+
+impl RunArgs {
+    /// Creates the trace file and starts the recording (with a first event saying
+    /// `start`), before anything runs.
+    pub fn open_outputs(&self, exp: &Experiment, live: bool, start: String) -> Result<Outputs, String> {
+        let trace = match &self.trace {
+            Some(p) => Some(common::trace::TraceWriter::create(p, exp.controller).map_err(|e| format!("--trace {}: {e}", p.display()))?),
+            None => None,
+        };
+        let mut recorder = match &self.record {
+            Some(p) => Some(crate::recording::Recorder::start(p, exp, live)?),
+            None => None,
+        };
+        if let Some(r) = recorder.as_mut() {
+            r.event(0, 0.0, crate::recording::Level::Info, start);
+        }
+        Ok((trace, recorder))
+    }
+}
+
 /// Parses the command line; a usage error becomes one line on stderr and exit code 2
 /// (help and version print as usual).
 pub fn parse() -> Cli {

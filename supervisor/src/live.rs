@@ -15,12 +15,11 @@ use common::config::Experiment;
 use common::live::{ClockMode, Spec};
 use common::model::V3;
 use common::msg::{self, Control, Disturbance, State};
-use common::trace::TraceWriter;
 
 use crate::cli::{LiveArgs, Restart, RunArgs};
 use crate::histograms::Kind;
 use crate::ledger::Ledger;
-use crate::recording::{Level, Recorder};
+use crate::recording::Level;
 use crate::sim_cmd::kebab;
 use crate::summary;
 
@@ -109,19 +108,8 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
         let stop = stop.clone();
         ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).map_err(|e| format!("signal handler: {e}"))?;
     }
-    let trace = match &args.trace {
-        Some(p) => Some(TraceWriter::create(p, exp.controller).map_err(|e| format!("--trace {}: {e}", p.display()))?),
-        None => None,
-    };
-
-    let mut recorder = match &args.record {
-        Some(p) => Some(Recorder::start(p, exp, true)?),
-        None => None,
-    };
-    if let Some(r) = recorder.as_mut() {
-        let text = format!("live start: {}; {} clock, wait {}, run id {run_id}", crate::sim_cmd::exp_line(exp), kebab(&live.clock), kebab(&live.wait));
-        r.event(0, 0.0, Level::Info, text);
-    }
+    let start = format!("live start: {}; {} clock, wait {}, run id {run_id}", crate::sim_cmd::exp_line(exp), kebab(&live.clock), kebab(&live.wait));
+    let (trace, recorder) = args.open_outputs(exp, true, start)?;
     // Whatever a crashed earlier run with this id left behind goes first.
     bus::remove_run_files(&run_id);
     let cfg = bus::config(&run_id)?;

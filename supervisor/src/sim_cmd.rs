@@ -4,25 +4,14 @@ use std::io::Write;
 
 use common::config::Experiment;
 use common::metrics::Metrics;
-use common::trace::TraceWriter;
 
 use crate::cli::RunArgs;
-use crate::recording::{Level, Recorder};
+use crate::recording::Level;
 use crate::summary;
 
 /// Runs the experiment in this process; returns the exit code.
 pub fn run(args: &RunArgs, exp: &Experiment) -> Result<(), String> {
-    let mut trace = match &args.trace {
-        Some(p) => Some(TraceWriter::create(p, exp.controller).map_err(|e| format!("--trace {}: {e}", p.display()))?),
-        None => None,
-    };
-    let mut recorder = match &args.record {
-        Some(p) => Some(Recorder::start(p, exp, false)?),
-        None => None,
-    };
-    if let Some(r) = recorder.as_mut() {
-        r.event(0, 0.0, Level::Info, format!("sim start: {}", exp_line(exp)));
-    }
+    let (mut trace, mut recorder) = args.open_outputs(exp, false, format!("sim start: {}", exp_line(exp)))?;
     let mut metrics = Metrics::new(exp);
     let mut write_error = None;
     let started = std::time::Instant::now();
