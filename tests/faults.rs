@@ -76,9 +76,10 @@ fn restarted_controller_rejoins_and_the_run_completes() {
     // where it was before the outage.
     let (initial, before, resumed) = (rows[0][23 + 8], rows[outage - 1][23 + 8], rows[back][23 + 8]);
     assert!((before - initial).abs() > 10.0, "â9 should have moved before the kill: {initial} → {before}");
-    // Resumed, not reset: much nearer to where it was than to â(0).
+    // Resumed, not reset, and not adapted on the free-running plant while it was in its
+    // safe state: where it was, up to the few ticks since the plant took control back.
     assert!(
-        (resumed - before).abs() < 0.5 * (resumed - initial).abs(),
+        (resumed - before).abs() < 0.1 * (before - initial).abs(),
         "â9: initial {initial}, before {before} (row {}), resumed {resumed} (row {back}); misses {}",
         outage - 1,
         s["misses"]

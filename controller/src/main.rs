@@ -60,6 +60,14 @@ fn run(spec: &Spec) -> Result<(), String> {
         law.set_estimates(est);
     }
     let dt = exp.period();
+    // Warm up: one throw-away step pages in the law's code and data, so that tick 0 is
+    // not answered late by a cold process; the estimates are put back untouched.
+    {
+        let x0 = exp.initial_state();
+        let before = law.estimates();
+        let _ = law.step(0.0, &Measurement { q: x0.q, dq: x0.dq, ddq: V3::zeros() }, dt);
+        law.set_estimates(&before);
+    }
     loop {
         while let Some(state) = bus::receive(&state_sub)? {
             let receive_ns = now_ns();
@@ -67,7 +75,14 @@ fn run(spec: &Spec) -> Result<(), String> {
                 return Ok(());
             }
             let x = Measurement { q: V3::from(state.q), dq: V3::from(state.dq), ddq: V3::from(state.ddq) };
+            // In its safe state the plant does not apply our force: adapting on data our
+            // input did not shape would drive the estimates away (a free-running plant
+            // gives large s), so the law's output is computed but its update undone.
+            let frozen = (state.flags & msg::FLAG_SAFE_STATE != 0).then(|| law.estimates());
             let out = law.step(exp.time_of(state.tick), &x, dt);
+            if let Some(before) = frozen {
+                law.set_estimates(&before);
+            }
             let compute_ns = now_ns() - receive_ns;
             let control = Control {
                 tick: state.tick,
