@@ -257,6 +257,21 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
     if fault.is_some() || plant.status.map(|s| !s.success()).unwrap_or(true) {
         controller.signal(libc::SIGTERM);
     }
+    // A control that missed the last tick's deadline can still be on its way after the
+    // closing state: collect what the controller sends until it has left.
+    let until = std::time::Instant::now() + Duration::from_secs(2);
+    loop {
+        while let Some(c) = bus::receive(&control_sub)? {
+            ledger.take_control(c);
+        }
+        if controller.poll().is_some() || std::time::Instant::now() > until {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    while let Some(c) = bus::receive(&control_sub)? {
+        ledger.take_control(c);
+    }
     controller.reap(Duration::from_secs(2));
     drop((state_sub, control_sub, dist_pub, inbox, to_plant));
     drop(node);
