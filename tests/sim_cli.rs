@@ -63,6 +63,10 @@ fn summary_json_has_the_run() {
     assert_eq!(v["tracking"]["ticks"], 2000);
     assert!(v["tracking"]["max_disturbance_norm"].as_f64().unwrap() <= 10.0);
     assert_eq!(v["tracking"]["estimates"].as_array().unwrap().len(), 10);
+    // The derived geometry is reported: the CM splits the beam (l1 + l2 = L), and a9 = M + m.
+    let g = &v["plant"]["geometry"];
+    assert!((g["l1"].as_f64().unwrap() + g["l2"].as_f64().unwrap() - 1.5).abs() < 1e-12);
+    assert_eq!(v["plant"]["a"][8], 300.0);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("rms") && stdout.contains("ahat10"), "{stdout}");
 }

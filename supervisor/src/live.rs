@@ -320,6 +320,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
         last.rejected,
         restarts
     );
+    let _ = writeln!(out, "{}", crate::sim_cmd::plant_line(exp));
     let _ = tracking.print(&mut out);
     if let Some(r) = &recording {
         let _ = writeln!(out, "{}", crate::recording::describe(r));
@@ -332,6 +333,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
             "mode": "live",
             "run_id": run_id,
             "experiment": exp,
+            "plant": crate::sim_cmd::plant_json(exp),
             "live": live,
             "stopped_by_signal": stopping_since.is_some(),
             "fault": fault.as_ref().map(|f| serde_json::json!({"code": f.code, "message": f.message})),

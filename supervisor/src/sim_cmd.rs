@@ -42,12 +42,13 @@ pub fn run(args: &RunArgs, exp: &Experiment) -> Result<(), String> {
     });
     let mut out = std::io::stdout().lock();
     let _ = writeln!(out, "sim: {} ({:.0} ticks/s in this process)", exp_line(exp), tracking.ticks as f64 / elapsed.max(1e-9));
+    let _ = writeln!(out, "{}", plant_line(exp));
     let _ = tracking.print(&mut out);
     if let Some(r) = &recording {
         let _ = writeln!(out, "{}", crate::recording::describe(r));
     }
     if let Some(p) = &args.summary {
-        let json = serde_json::json!({ "mode": "sim", "experiment": exp, "tracking": tracking, "recording": recording });
+        let json = serde_json::json!({ "mode": "sim", "experiment": exp, "plant": plant_json(exp), "tracking": tracking, "recording": recording });
         summary::write(p, &json)?;
     }
     Ok(())
@@ -68,4 +69,15 @@ pub fn exp_line(exp: &Experiment) -> String {
         exp.rate,
         exp.duration
     )
+}
+
+/// The derived geometry and parameters, for the summary (Table I leaves l1, l2, I_CM out).
+pub fn plant_json(exp: &Experiment) -> serde_json::Value {
+    serde_json::json!({ "geometry": exp.plant.geometry(), "a": exp.params().a })
+}
+
+/// One line with the derived geometry.
+pub fn plant_line(exp: &Experiment) -> String {
+    let g = exp.plant.geometry();
+    format!("plant                l1 = {:.6} m, l2 = {:.6} m, I_CM = {:.6} kg·m² (l_a from {})", g.l1, g.l2, g.i_cm, kebab(&exp.plant.l_a_from))
 }
