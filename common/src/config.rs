@@ -104,6 +104,10 @@ pub struct ExperimentArgs {
     /// Cubic belt hardening η ≥ 0 of the belt profile [1/m²] [default: 100]
     #[arg(long, allow_negative_numbers = true)]
     pub belt_hardening: Option<f64>,
+    /// Not in the paper: keep the physically non-negative estimates (masses, inertia,
+    /// damping and stiffness sums) ≥ 0 by projection (multi-input, robust) [default: off]
+    #[arg(long, num_args = 0..=1, default_missing_value = "true")]
+    pub projection: Option<bool>,
     /// The plant (Table I and geometry overrides); TOML only, as a `[plant]` table.
     #[arg(skip)]
     pub plant: Option<Physical>,
@@ -168,6 +172,8 @@ pub struct Experiment {
     pub k: f64,
     /// Belt hardening `η` of the belt profile.
     pub belt_hardening: f64,
+    /// Parameter projection onto the physically non-negative estimates.
+    pub projection: bool,
     /// The plant.
     pub plant: Physical,
 }
@@ -255,6 +261,7 @@ impl ExperimentArgs {
             phi: self.phi.or(lower.phi),
             k: self.k.or(lower.k),
             belt_hardening: self.belt_hardening.or(lower.belt_hardening),
+            projection: self.projection.or(lower.projection),
             plant: self.plant.or(lower.plant),
         }
     }
@@ -315,6 +322,10 @@ impl ExperimentArgs {
         let phi = non_negative("--phi", self.phi.unwrap_or(disturbance / kd_min))?;
         let k = positive("--k", self.k.unwrap_or(SingleGains::DEFAULT.k))?;
         let belt_hardening = non_negative("--belt-hardening", self.belt_hardening.unwrap_or(100.0))?;
+        let projection = self.projection.unwrap_or(false);
+        if projection && single {
+            return Err(bad("--projection", "true", "the multi-input or robust law (IV.C has no projection here)"));
+        }
         let plant = self.plant.unwrap_or_default();
         validate_plant(&plant)?;
         let truth = controller.truth(&plant.params());
@@ -353,6 +364,7 @@ impl ExperimentArgs {
             phi,
             k,
             belt_hardening,
+            projection,
             plant,
         })
     }
@@ -389,11 +401,15 @@ impl Experiment {
         match self.controller {
             LawKind::MultiInput => {
                 gamma.copy_from_slice(&self.gamma);
-                Law::MultiInput(MultiInput::new(gains(gamma), self.trajectory, est))
+                let mut law = MultiInput::new(gains(gamma), self.trajectory, est);
+                law.projection = self.projection;
+                Law::MultiInput(law)
             }
             LawKind::Robust => {
                 gamma.copy_from_slice(&self.gamma);
-                Law::Robust(Robust::new(gains(gamma), self.trajectory, self.phi, est))
+                let mut law = Robust::new(gains(gamma), self.trajectory, self.phi, est);
+                law.inner.projection = self.projection;
+                Law::Robust(law)
             }
             LawKind::SingleInput => {
                 let mut e = [0.0; N_SINGLE];

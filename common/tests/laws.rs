@@ -169,3 +169,28 @@ fn simulation_is_deterministic() {
     let exp = experiment(ExperimentArgs { disturbance: Some(5.0), profile: Some(Profile::Random), duration: Some(0.5), ..Default::default() });
     assert_eq!(rows(&exp), rows(&exp));
 }
+
+/// The optional projection (not in the paper) keeps the physically non-negative
+/// estimates ≥ 0, where the paper's law lets them go negative, and V still never rises
+/// beyond integration error (the clamp is the Γ⁻¹-weighted projection onto a box that
+/// holds the truth).
+#[test]
+fn projection_keeps_estimates_physical_and_v_decreasing() {
+    use common::control::multi_input::NON_NEGATIVE;
+    let run = |projection: bool, rate: f64, duration: f64| {
+        rows(&experiment(ExperimentArgs {
+            controller: Some(LawKind::MultiInput),
+            projection: Some(projection),
+            rate: Some(rate),
+            duration: Some(duration),
+            ..Default::default()
+        }))
+    };
+    let negative = |rows: &[TraceRow]| rows.iter().any(|r| (0..10).any(|i| NON_NEGATIVE[i] && r.estimates[i] < 0.0));
+    assert!(negative(&run(false, 1000.0, 10.0)), "the paper's law should drive some estimate negative here");
+    let projected = run(true, 1000.0, 10.0);
+    assert!(!negative(&projected), "projection let an estimate go negative");
+    let fine = run(true, 10_000.0, 2.0);
+    let rise = max_rise(&fine);
+    assert!(rise <= 1e-5 * fine[0].v, "V rose by {rise} with projection");
+}

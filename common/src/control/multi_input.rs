@@ -50,6 +50,23 @@ pub fn lyapunov_multi(truth: &Params, gamma: &[f64; N_PARAMS], e: &V3, a_hat: &[
     kinetic + estimate
 }
 
+/// Parameters that are physically non-negative (inertia, masses, damping and stiffness
+/// sums and their second moments); `a3`, `a7` (first moments) may have either sign.
+pub const NON_NEGATIVE: [bool; N_PARAMS] = [true, true, false, true, true, true, false, true, true, true];
+
+/// The optional parameter projection (not in the paper): after each update the estimates
+/// are clamped to `a_i ≥ 0` where the physics says so. With `Γ` diagonal, clamping to
+/// an axis-aligned box is the `Γ⁻¹`-weighted projection onto it, so `ãᵀΓ⁻¹ã` can only
+/// shrink when the true parameters are inside the box: `V` keeps decreasing.
+#[inline]
+pub fn project(a_hat: &mut SVector<f64, N_PARAMS>) {
+    for i in 0..N_PARAMS {
+        if NON_NEGATIVE[i] && a_hat[i] < 0.0 {
+            a_hat[i] = 0.0;
+        }
+    }
+}
+
 /// The IV.A law.
 #[derive(Debug, Clone)]
 pub struct MultiInput {
@@ -57,13 +74,15 @@ pub struct MultiInput {
     pub gains: Gains,
     /// Desired trajectory `q_d(t)`.
     pub trajectory: Trajectory,
+    /// Clamp the physically non-negative estimates at zero after each update.
+    pub projection: bool,
     a_hat: SVector<f64, N_PARAMS>,
 }
 
 impl MultiInput {
     /// A law starting from the estimate `a_hat0`.
     pub fn new(gains: Gains, trajectory: Trajectory, a_hat0: [f64; N_PARAMS]) -> Self {
-        MultiInput { gains, trajectory, a_hat: param_vector(&a_hat0) }
+        MultiInput { gains, trajectory, projection: false, a_hat: param_vector(&a_hat0) }
     }
 
     /// One tick, with the adaptation driven by `adaptation_signal(s)` instead of `s`
@@ -85,6 +104,9 @@ impl MultiInput {
         let yts = y.transpose() * adaptation_signal(&s);
         for i in 0..N_PARAMS {
             self.a_hat[i] += dt * (-self.gains.gamma[i] * yts[i]);
+        }
+        if self.projection {
+            project(&mut self.a_hat);
         }
         ControlOutput { tau, s, estimates: used }
     }
