@@ -43,6 +43,24 @@ pub struct Row {
     pub max_ns: u64,
 }
 
+impl Row {
+    /// The figures of `h` (all 0 when it is empty).
+    pub fn of(name: &'static str, h: &Histogram<u64>) -> Row {
+        let p = |q: f64| if h.is_empty() { 0 } else { h.value_at_percentile(q) };
+        Row {
+            name,
+            count: h.len(),
+            min_ns: if h.is_empty() { 0 } else { h.min() },
+            p50_ns: p(50.0),
+            p90_ns: p(90.0),
+            p99_ns: p(99.0),
+            p999_ns: p(99.9),
+            p9999_ns: p(99.99),
+            max_ns: if h.is_empty() { 0 } else { h.max() },
+        }
+    }
+}
+
 /// Index of a histogram.
 #[derive(Debug, Clone, Copy)]
 pub enum Kind {
@@ -86,24 +104,7 @@ impl Timing {
 
     /// The table rows.
     pub fn rows(&self) -> Vec<Row> {
-        NAMES
-            .iter()
-            .zip(&self.hists)
-            .map(|(&name, h)| {
-                let p = |q: f64| if h.is_empty() { 0 } else { h.value_at_percentile(q) };
-                Row {
-                    name,
-                    count: h.len(),
-                    min_ns: if h.is_empty() { 0 } else { h.min() },
-                    p50_ns: p(50.0),
-                    p90_ns: p(90.0),
-                    p99_ns: p(99.0),
-                    p999_ns: p(99.9),
-                    p9999_ns: p(99.99),
-                    max_ns: if h.is_empty() { 0 } else { h.max() },
-                }
-            })
-            .collect()
+        NAMES.iter().zip(&self.hists).map(|(&name, h)| Row::of(name, h)).collect()
     }
 
     /// Each histogram as 50 linear bars from 0 to its p99.9 (the tail beyond is one more

@@ -9,7 +9,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use common::bus;
+use common::bus::{self, Svc};
+use iceoryx2::port::subscriber::Subscriber;
 use common::clock::{describe_rt, now_ns};
 use common::config::Experiment;
 use common::live::{ClockMode, Spec};
@@ -164,9 +165,8 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                     bus::send(publ, Disturbance { tick: st.tick, d: dk.into() }, &[&to_plant])?;
                 }
             }
-            while let Some(c) = bus::receive(&control_sub)? {
+            if drain_controls(&control_sub, &mut ledger)? {
                 last_control = now_ns();
-                ledger.take_control(c);
             }
             let (line, last) = ledger.take_state(st);
             if let Some(line) = line {
@@ -174,9 +174,8 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
             }
             finished |= last;
         }
-        while let Some(c) = bus::receive(&control_sub)? {
+        if drain_controls(&control_sub, &mut ledger)? {
             last_control = now_ns();
-            ledger.take_control(c);
         }
         if finished {
             break;
@@ -261,17 +260,13 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
     // closing state: collect what the controller sends until it has left.
     let until = std::time::Instant::now() + Duration::from_secs(2);
     loop {
-        while let Some(c) = bus::receive(&control_sub)? {
-            ledger.take_control(c);
-        }
+        drain_controls(&control_sub, &mut ledger)?;
         if controller.poll().is_some() || std::time::Instant::now() > until {
             break;
         }
         std::thread::sleep(Duration::from_millis(1));
     }
-    while let Some(c) = bus::receive(&control_sub)? {
-        ledger.take_control(c);
-    }
+    drain_controls(&control_sub, &mut ledger)?;
     controller.reap(Duration::from_secs(2));
     drop((state_sub, control_sub, dist_pub, inbox, to_plant));
     drop(node);
@@ -364,6 +359,16 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
         return Err(format!("--trace: writing failed: {e}"));
     }
     Ok(fault.map(|f| f.code).unwrap_or(0))
+}
+
+/// Hands every waiting control sample to the ledger; whether any came.
+fn drain_controls(sub: &Subscriber<Svc, Control, ()>, ledger: &mut Ledger) -> Result<bool, String> {
+    let mut any = false;
+    while let Some(c) = bus::receive(sub)? {
+        ledger.take_control(c);
+        any = true;
+    }
+    Ok(any)
 }
 
 fn last_tick(s: &Option<State>) -> String {

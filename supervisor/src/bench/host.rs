@@ -37,9 +37,13 @@ pub struct StallProfile {
 impl StallProfile {
     /// Stalls per second longer than `ns` (estimated from the histogram).
     pub fn rate_over(&self, h: &Histogram<u64>, ns: u64) -> f64 {
-        let over: u64 = h.iter_recorded().filter(|v| v.value_iterated_to() >= ns).map(|v| v.count_at_value()).sum();
-        over as f64 / self.seconds
+        at_or_above(h, ns) as f64 / self.seconds
     }
+}
+
+/// Gaps of at least `ns` in `h`.
+fn at_or_above(h: &Histogram<u64>, ns: u64) -> u64 {
+    h.iter_recorded().filter(|v| v.value_iterated_to() >= ns).map(|v| v.count_at_value()).sum()
 }
 
 /// Spins for `seconds` reading the monotonic clock and records every gap ≥ 10 µs.
@@ -61,8 +65,9 @@ pub fn stall_profile(seconds: f64) -> (StallProfile, Histogram<u64>) {
             break;
         }
     }
-    let count = |ns: u64| h.iter_recorded().filter(|v| v.value_iterated_to() >= ns).map(|v| v.count_at_value()).sum::<u64>();
-    let p = |q: f64| if h.is_empty() { 0.0 } else { h.value_at_quantile(q) as f64 / 1e3 };
+    let count = |ns: u64| at_or_above(&h, ns);
+    let r = crate::histograms::Row::of("stalls", &h);
+    let us = |ns: u64| ns as f64 / 1e3;
     let profile = StallProfile {
         seconds,
         stalls: h.len(),
@@ -70,9 +75,9 @@ pub fn stall_profile(seconds: f64) -> (StallProfile, Histogram<u64>) {
         stalls_over_1ms: count(1_000_000),
         stalls_over_10ms: count(10_000_000),
         stalled_fraction: stalled as f64 / (seconds * 1e9),
-        max_gap_us: if h.is_empty() { 0.0 } else { h.max() as f64 / 1e3 },
-        gap_p50_us: p(0.5),
-        gap_p99_us: p(0.99),
+        max_gap_us: us(r.max_ns),
+        gap_p50_us: us(r.p50_ns),
+        gap_p99_us: us(r.p99_ns),
     };
     (profile, h)
 }

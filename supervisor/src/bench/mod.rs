@@ -71,8 +71,9 @@ pub struct Stats {
 
 impl Stats {
     fn of(h: &Histogram<u64>) -> Stats {
-        let p = |q: f64| if h.is_empty() { 0.0 } else { h.value_at_quantile(q) as f64 / 1e3 };
-        Stats { count: h.len(), p50_us: p(0.5), p90_us: p(0.9), p99_us: p(0.99), p999_us: p(0.999), max_us: if h.is_empty() { 0.0 } else { h.max() as f64 / 1e3 } }
+        let r = crate::histograms::Row::of("", h);
+        let us = |ns: u64| ns as f64 / 1e3;
+        Stats { count: r.count, p50_us: us(r.p50_ns), p90_us: us(r.p90_ns), p99_us: us(r.p99_ns), p999_us: us(r.p999_ns), max_us: us(r.max_ns) }
     }
 
     /// From a histogram row of a supervisor summary.
