@@ -18,8 +18,16 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
     let dir = scratch("bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace");
     let (json, sock) = (dir.join("bench.json"), dir.join("socket.csv"));
     let out = supervisor(&[
-        "bench", "--ticks", "2000", "--skip-hard-rate", "--disturbance", "0",
-        "--json", json.to_str().unwrap(), "--socket-trace", sock.to_str().unwrap(),
+        "bench",
+        "--ticks",
+        "2000",
+        "--skip-hard-rate",
+        "--disturbance",
+        "0",
+        "--json",
+        json.to_str().unwrap(),
+        "--socket-trace",
+        sock.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -30,12 +38,28 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
     let rts = v["round_trip"].as_array().unwrap();
     assert_eq!(rts.len(), 2, "event and spin");
     for r in rts {
-        keys(r, &["wait", "loop_iceoryx2", "floor_pingpong", "socket_loop", "loop_over_floor_p50", "loop_over_floor_p99", "socket_over_loop_p50", "socket_over_loop_p99"], "round_trip");
+        keys(
+            r,
+            &[
+                "wait",
+                "loop_iceoryx2",
+                "floor_pingpong",
+                "socket_loop",
+                "loop_over_floor_p50",
+                "loop_over_floor_p99",
+                "socket_over_loop_p50",
+                "socket_over_loop_p99",
+            ],
+            "round_trip",
+        );
         for part in ["loop_iceoryx2", "floor_pingpong", "socket_loop"] {
             keys(&r[part], &STATS, part);
             assert_eq!(r[part]["count"], 2000, "{part}: one sample per tick");
             let s = &r[part];
-            assert!(s["p50_us"].as_f64().unwrap() <= s["p99_us"].as_f64().unwrap() && s["p99_us"].as_f64().unwrap() <= s["max_us"].as_f64().unwrap());
+            assert!(
+                s["p50_us"].as_f64().unwrap() <= s["p99_us"].as_f64().unwrap()
+                    && s["p99_us"].as_f64().unwrap() <= s["max_us"].as_f64().unwrap()
+            );
         }
     }
     // Same laws, same ticks: the socket loop's trace is sim's, byte for byte (and sim's
@@ -51,15 +75,61 @@ fn bench_hard_rate_part_reports_every_figure() {
     let _g = serial();
     let dir = scratch("bench_hard_rate_part_reports_every_figure");
     let json = dir.join("bench.json");
-    let out = supervisor(&["bench", "--ticks", "200", "--waits", "event", "--rates", "1000", "--seconds", "0.3", "--json", json.to_str().unwrap()]);
+    let out = supervisor(&[
+        "bench",
+        "--ticks",
+        "200",
+        "--waits",
+        "event",
+        "--rates",
+        "1000",
+        "--seconds",
+        "0.3",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let hr = &v["hard_rate"];
-    keys(&hr["stall_profile"], &["seconds", "stalls", "stalls_over_100us", "stalls_over_1ms", "stalls_over_10ms", "stalled_fraction", "max_gap_us", "gap_p50_us", "gap_p99_us"], "stall_profile");
+    keys(
+        &hr["stall_profile"],
+        &[
+            "seconds",
+            "stalls",
+            "stalls_over_100us",
+            "stalls_over_1ms",
+            "stalls_over_10ms",
+            "stalled_fraction",
+            "max_gap_us",
+            "gap_p50_us",
+            "gap_p99_us",
+        ],
+        "stall_profile",
+    );
     let runs = hr["runs"].as_array().unwrap();
     assert_eq!(runs.len(), 5, "event, event --rt, spin --rt, event --record, event --rt --record");
     for r in runs {
-        keys(r, &["rate", "wait", "rt", "record", "rt_granted", "ticks", "wake_lateness", "period_jitter", "sense_to_actuate", "misses", "miss_rate", "overruns", "overrun_rate", "host_stall_rate_over_budget", "cyclictest"], "run");
+        keys(
+            r,
+            &[
+                "rate",
+                "wait",
+                "rt",
+                "record",
+                "rt_granted",
+                "ticks",
+                "wake_lateness",
+                "period_jitter",
+                "sense_to_actuate",
+                "misses",
+                "miss_rate",
+                "overruns",
+                "overrun_rate",
+                "host_stall_rate_over_budget",
+                "cyclictest",
+            ],
+            "run",
+        );
         for part in ["wake_lateness", "period_jitter", "sense_to_actuate"] {
             keys(&r[part], &STATS, part);
         }
@@ -71,7 +141,11 @@ fn bench_hard_rate_part_reports_every_figure() {
 
 #[test]
 fn bench_rejects_bad_input() {
-    for (args, field) in [(vec!["bench", "--ticks", "0"], "--ticks"), (vec!["bench", "--rates", "0"], "--rates"), (vec!["bench", "--seconds", "-1"], "--seconds")] {
+    for (args, field) in [
+        (vec!["bench", "--ticks", "0"], "--ticks"),
+        (vec!["bench", "--rates", "0"], "--rates"),
+        (vec!["bench", "--seconds", "-1"], "--seconds"),
+    ] {
         let out = supervisor(&args);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");

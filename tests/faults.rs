@@ -52,7 +52,9 @@ fn restarted_controller_rejoins_and_the_run_completes() {
     // A miss limit of 5 (5 ms) makes a re-spawn (exec, node, ports: tens of ms) show as a
     // safe-state outage, while host stalls that long are rare.
     let sup = start("t-restart", &dir, &["--duration", "3", "--restart", "controller", "--miss-limit", "5"]);
-    let kids = wait_for_children(sup.id(), 2, || std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 400_000).unwrap_or(false));
+    let kids = wait_for_children(sup.id(), 2, || {
+        std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 400_000).unwrap_or(false)
+    });
     let old = named(&kids, "controller");
     kill(old, libc::SIGKILL);
     let out = sup.wait_with_output().unwrap();
@@ -96,7 +98,9 @@ fn stopped_and_continued_controller_costs_misses_but_no_safe_state() {
     // A limit of 1000 misses at 1 kHz: a 150 ms stop is ~150 periods, far below it.
     // (Not a lower rate: below ~250 Hz the paper's law is unstable from rest.)
     let sup = start("t-sigstop", &dir, &["--duration", "3", "--miss-limit", "1000"]);
-    let kids = wait_for_children(sup.id(), 2, || std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false));
+    let kids = wait_for_children(sup.id(), 2, || {
+        std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false)
+    });
     let ctl = named(&kids, "controller");
     kill(ctl, libc::SIGSTOP);
     std::thread::sleep(Duration::from_millis(150));
@@ -116,7 +120,9 @@ fn killed_plant_is_reported_and_cleaned_up() {
     let _g = serial();
     let dir = scratch("killed_plant_is_reported_and_cleaned_up");
     let sup = start("t-kill-plant", &dir, &["--duration", "60"]);
-    let kids = wait_for_children(sup.id(), 2, || std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false));
+    let kids = wait_for_children(sup.id(), 2, || {
+        std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false)
+    });
     kill(named(&kids, "plant"), libc::SIGKILL);
     let out = sup.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
@@ -137,7 +143,9 @@ fn children_exit_when_the_supervisor_is_killed() {
     let _g = serial();
     let dir = scratch("children_exit_when_the_supervisor_is_killed");
     let mut sup = start("t-kill-supervisor", &dir, &["--duration", "60"]);
-    let kids = wait_for_children(sup.id(), 2, || std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false));
+    let kids = wait_for_children(sup.id(), 2, || {
+        std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false)
+    });
     assert_eq!(kids.len(), 2);
     kill(sup.id(), libc::SIGKILL);
     let _ = sup.wait();
@@ -145,7 +153,16 @@ fn children_exit_when_the_supervisor_is_killed() {
         assert!(gone_within(*k, Duration::from_secs(3)), "child {k} outlived the supervisor");
     }
     let rerun = dir.join("again.csv");
-    let out = supervisor(&["--run-id", "t-kill-supervisor", "--clock", "lockstep", "--duration", "0.5", "--trace", rerun.to_str().unwrap()]);
+    let out = supervisor(&[
+        "--run-id",
+        "t-kill-supervisor",
+        "--clock",
+        "lockstep",
+        "--duration",
+        "0.5",
+        "--trace",
+        rerun.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(shm_files("t-kill-supervisor").is_empty());
 }
@@ -157,7 +174,9 @@ fn a_run_after_killing_everything_starts_cleanly() {
     let _g = serial();
     let dir = scratch("a_run_after_killing_everything_starts_cleanly");
     let mut sup = start("t-kill-all", &dir, &["--duration", "60", "--disturbance", "10"]);
-    let kids = wait_for_children(sup.id(), 2, || std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false));
+    let kids = wait_for_children(sup.id(), 2, || {
+        std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false)
+    });
     for k in &kids {
         kill(*k, libc::SIGKILL);
     }
@@ -166,9 +185,23 @@ fn a_run_after_killing_everything_starts_cleanly() {
     for k in &kids {
         assert!(gone_within(*k, Duration::from_secs(2)));
     }
-    assert!(!shm_files("t-kill-all").is_empty(), "the killed run should have left shared memory (else this test proves nothing)");
+    assert!(
+        !shm_files("t-kill-all").is_empty(),
+        "the killed run should have left shared memory (else this test proves nothing)"
+    );
     let csv = dir.join("fresh.csv");
-    let out = supervisor(&["--run-id", "t-kill-all", "--clock", "lockstep", "--disturbance", "10", "--duration", "1", "--trace", csv.to_str().unwrap()]);
+    let out = supervisor(&[
+        "--run-id",
+        "t-kill-all",
+        "--clock",
+        "lockstep",
+        "--disturbance",
+        "10",
+        "--duration",
+        "1",
+        "--trace",
+        csv.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let (_, rows) = common::trace::read(&csv).unwrap();
     assert_eq!(rows.len(), 1000);
@@ -202,7 +235,9 @@ fn hung_controller_is_detected() {
     let _g = serial();
     let dir = scratch("hung_controller_is_detected");
     let sup = start("t-hung", &dir, &["--duration", "60", "--hang-timeout-ms", "300"]);
-    let kids = wait_for_children(sup.id(), 2, || std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false));
+    let kids = wait_for_children(sup.id(), 2, || {
+        std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false)
+    });
     kill(named(&kids, "controller"), libc::SIGSTOP);
     let out = sup.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);

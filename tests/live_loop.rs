@@ -42,7 +42,8 @@ fn lockstep_is_byte_identical_to_sim() {
         for d in ["0", "10"] {
             let exp = ["--controller", law, "--disturbance", d, "--profile", "worst-case", "--duration", "1.5"];
             let name = format!("{law}-{d}");
-            let (out, live_trace, summary) = live(&dir, &name, &format!("t-lockstep-{law}-{d}"), &[&exp[..], &["--clock", "lockstep"]].concat());
+            let (out, live_trace, summary) =
+                live(&dir, &name, &format!("t-lockstep-{law}-{d}"), &[&exp[..], &["--clock", "lockstep"]].concat());
             assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
             assert_eq!(summary["tracking"]["ticks"], 1500);
             let reference = sim_trace(&dir, &name, &exp);
@@ -51,7 +52,8 @@ fn lockstep_is_byte_identical_to_sim() {
     }
     // The wait strategy changes how samples are waited for, never what is computed.
     let exp = ["--disturbance", "10", "--duration", "1"];
-    let (out, live_trace, _) = live(&dir, "spin", "t-lockstep-spin", &[&exp[..], &["--clock", "lockstep", "--wait", "spin"]].concat());
+    let (out, live_trace, _) =
+        live(&dir, "spin", "t-lockstep-spin", &[&exp[..], &["--clock", "lockstep", "--wait", "spin"]].concat());
     assert!(out.status.success(), "spin: {}", String::from_utf8_lossy(&out.stderr));
     assert!(live_trace == sim_trace(&dir, "spin", &exp), "spin: the lockstep trace differs from sim");
 }
@@ -65,7 +67,8 @@ fn realtime_run_keeps_the_grid_and_matches_sim_until_a_miss() {
     let dir = scratch("realtime_run_keeps_the_grid_and_matches_sim_until_a_miss");
     let exp = ["--disturbance", "10", "--duration", "2", "--rate", "1000"];
     let hgrm = dir.join("hgrm");
-    let (out, live_trace, summary) = live(&dir, "rt", "t-realtime", &[&exp[..], &["--histograms", hgrm.to_str().unwrap()]].concat());
+    let (out, live_trace, summary) =
+        live(&dir, "rt", "t-realtime", &[&exp[..], &["--histograms", hgrm.to_str().unwrap()]].concat());
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let (_, rows) = common::trace::read(&dir.join("rt.live.csv")).unwrap();
     assert_eq!(rows.len(), 2000);
@@ -75,7 +78,9 @@ fn realtime_run_keeps_the_grid_and_matches_sim_until_a_miss() {
         let d = (r[17] * r[17] + r[18] * r[18] + r[19] * r[19]).sqrt();
         assert!(d <= 10.0, "‖d‖ = {d} > D at tick {k}");
     }
-    let hist = |name: &str| summary["histograms"].as_array().unwrap().iter().find(|h| h["name"] == name).unwrap()["count"].as_u64().unwrap();
+    let hist = |name: &str| {
+        summary["histograms"].as_array().unwrap().iter().find(|h| h["name"] == name).unwrap()["count"].as_u64().unwrap()
+    };
     let misses = summary["misses"]["control"].as_u64().unwrap();
     assert_eq!(hist("wake_lateness"), 2000);
     assert_eq!(hist("sense_to_actuate") + misses, 2000);

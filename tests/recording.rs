@@ -71,13 +71,32 @@ fn rerun_cli() -> std::path::PathBuf {
 }
 
 fn verify(path: &Path) {
-    let out = std::process::Command::new(rerun_cli()).args(["rrd", "verify"]).arg(path).env("RERUN_ANALYTICS", "off").output().expect("rerun runs");
-    assert!(out.status.success(), "rerun rrd verify {}: {}{}", path.display(), String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let out = std::process::Command::new(rerun_cli())
+        .args(["rrd", "verify"])
+        .arg(path)
+        .env("RERUN_ANALYTICS", "off")
+        .output()
+        .expect("rerun runs");
+    assert!(
+        out.status.success(),
+        "rerun rrd verify {}: {}{}",
+        path.display(),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 const PER_TICK: [&str; 10] = [
-    "/plant/q", "/reference/q", "/error/q", "/control/tau", "/controller/s", "/estimate/a", "/truth/a",
-    "/lyapunov/V", "/disturbance/d", "/disturbance/norm",
+    "/plant/q",
+    "/reference/q",
+    "/error/q",
+    "/control/tau",
+    "/controller/s",
+    "/estimate/a",
+    "/truth/a",
+    "/lyapunov/V",
+    "/disturbance/d",
+    "/disturbance/norm",
 ];
 
 /// Recorded values equal the trace CSV of the same run, tick for tick and bit for bit;
@@ -88,8 +107,18 @@ fn recording_of_a_live_run_matches_its_trace() {
     let dir = scratch("recording_of_a_live_run_matches_its_trace");
     let (csv, rrd_path) = (dir.join("run.csv"), dir.join("run.rrd"));
     let out = supervisor(&[
-        "--run-id", "t-record", "--clock", "lockstep", "--disturbance", "10", "--duration", "1.5",
-        "--trace", csv.to_str().unwrap(), "--record", rrd_path.to_str().unwrap(),
+        "--run-id",
+        "t-record",
+        "--clock",
+        "lockstep",
+        "--disturbance",
+        "10",
+        "--duration",
+        "1.5",
+        "--trace",
+        csv.to_str().unwrap(),
+        "--record",
+        rrd_path.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let rrd = decode(&rrd_path);
@@ -136,7 +165,9 @@ fn lockstep_and_sim_recordings_hold_the_same_data() {
     let exp = ["--controller", "single-input", "--disturbance", "3", "--profile", "belt", "--duration", "1"];
     let live = dir.join("live.rrd");
     let sim = dir.join("sim.rrd");
-    let out = supervisor(&[&["--run-id", "t-record-same", "--clock", "lockstep", "--record", live.to_str().unwrap()], &exp[..]].concat());
+    let out = supervisor(
+        &[&["--run-id", "t-record-same", "--clock", "lockstep", "--record", live.to_str().unwrap()], &exp[..]].concat(),
+    );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let out = supervisor(&[&["sim", "--record", sim.to_str().unwrap()], &exp[..]].concat());
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -163,7 +194,8 @@ fn ctrl_c_leaves_a_complete_recording() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let kids = wait_for_children(child.id(), 2, || std::fs::metadata(&rrd_path).map(|m| m.len() > 200_000).unwrap_or(false));
+    let kids =
+        wait_for_children(child.id(), 2, || std::fs::metadata(&rrd_path).map(|m| m.len() > 200_000).unwrap_or(false));
     // SAFETY: a signal to the child we spawned.
     unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
     let out = child.wait_with_output().unwrap();
@@ -215,11 +247,24 @@ fn a_full_disk_marks_the_recording_incomplete_but_the_run_goes_on() {
     let dir = scratch("a_full_disk_marks_the_recording_incomplete_but_the_run_goes_on");
     let small = dir.join("small");
     std::fs::create_dir_all(&small).unwrap();
-    let st = std::process::Command::new("mount").args(["-t", "tmpfs", "-o", "size=300k", "tmpfs"]).arg(&small).status().expect("mount runs");
+    let st = std::process::Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=300k", "tmpfs"])
+        .arg(&small)
+        .status()
+        .expect("mount runs");
     assert!(st.success(), "this test needs to mount a small tmpfs (root, as on the CI machines)");
     let _m = Mount(small.clone());
     let (rrd_path, sum) = (small.join("run.rrd"), dir.join("run.json"));
-    let out = supervisor(&["--run-id", "t-record-full", "--duration", "3", "--record", rrd_path.to_str().unwrap(), "--summary", sum.to_str().unwrap()]);
+    let out = supervisor(&[
+        "--run-id",
+        "t-record-full",
+        "--duration",
+        "3",
+        "--record",
+        rrd_path.to_str().unwrap(),
+        "--summary",
+        sum.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "the loop itself is fine: {}", String::from_utf8_lossy(&out.stderr));
     let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&sum).unwrap()).unwrap();
     assert_eq!(s["tracking"]["ticks"], 3000, "every tick ran");

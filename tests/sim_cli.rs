@@ -16,7 +16,19 @@ fn trace_reads_back_bit_identical_to_the_loop() {
     let dir = scratch("trace_reads_back_bit_identical_to_the_loop");
     for (law, profile) in [("robust", "smooth"), ("single-input", "belt"), ("multi-input", "random")] {
         let csv = dir.join(format!("{law}.csv"));
-        let args = ["sim", "--controller", law, "--profile", profile, "--duration", "0.5", "--disturbance", "4", "--trace", csv.to_str().unwrap()];
+        let args = [
+            "sim",
+            "--controller",
+            law,
+            "--profile",
+            profile,
+            "--duration",
+            "0.5",
+            "--disturbance",
+            "4",
+            "--trace",
+            csv.to_str().unwrap(),
+        ];
         let out = supervisor(&args);
         assert!(out.status.success(), "{}", stderr(&out));
         let (header, rows) = trace::read(&csv).unwrap();

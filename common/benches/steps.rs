@@ -13,7 +13,8 @@ use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 fn law_steps(c: &mut Criterion) {
     let mut g = c.benchmark_group("law step");
     for kind in [LawKind::MultiInput, LawKind::Robust, LawKind::SingleInput] {
-        let exp = ExperimentArgs { controller: Some(kind), disturbance: Some(10.0), ..Default::default() }.resolve().unwrap();
+        let exp =
+            ExperimentArgs { controller: Some(kind), disturbance: Some(10.0), ..Default::default() }.resolve().unwrap();
         let mut law = exp.law();
         let x = Measurement { q: V3::new(0.1, 0.01, 0.05), dq: V3::new(0.3, -0.02, 0.2), ddq: V3::new(1.0, 0.1, -0.5) };
         let mut k = 0u64;
@@ -43,7 +44,13 @@ fn sim_ticks(c: &mut Criterion) {
     let mut g = c.benchmark_group("sim");
     let exp = ExperimentArgs { duration: Some(1.0), disturbance: Some(10.0), ..Default::default() }.resolve().unwrap();
     g.throughput(Throughput::Elements(exp.ticks()));
-    g.bench_function("1000 ticks, robust, D = 10", |b| b.iter(|| common::sim::run(&exp, |r| { black_box(r); })));
+    g.bench_function("1000 ticks, robust, D = 10", |b| {
+        b.iter(|| {
+            common::sim::run(&exp, |r| {
+                black_box(r);
+            })
+        })
+    });
     g.finish();
 }
 

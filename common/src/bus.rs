@@ -43,7 +43,8 @@ fn err(what: &str, e: impl Debug) -> BusError {
 
 /// Checks a run id: it becomes part of file names in `/dev/shm`.
 pub fn validate_run_id(id: &str) -> Result<(), String> {
-    let ok = !id.is_empty() && id.len() <= 32 && id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_');
+    let ok =
+        !id.is_empty() && id.len() <= 32 && id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_');
     if ok {
         Ok(())
     } else {
@@ -147,12 +148,18 @@ pub fn sweep_dead_nodes(cfg: &Config) {
 }
 
 /// A publisher on `name`.
-pub fn publisher<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, name: &str) -> Result<Publisher<Svc, T, ()>, BusError> {
+pub fn publisher<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<Svc>,
+    name: &str,
+) -> Result<Publisher<Svc, T, ()>, BusError> {
     pubsub::<T>(node, name)?.publisher_builder().max_loaned_samples(2).create().map_err(|e| err(name, e))
 }
 
 /// A subscriber on `name` with the full buffer.
-pub fn subscriber<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, name: &str) -> Result<Subscriber<Svc, T, ()>, BusError> {
+pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<Svc>,
+    name: &str,
+) -> Result<Subscriber<Svc, T, ()>, BusError> {
     pubsub::<T>(node, name)?.subscriber_builder().buffer_size(BUFFER).create().map_err(|e| err(name, e))
 }
 
@@ -202,7 +209,8 @@ pub fn wait(inbox: &Listener<Svc>, timeout: std::time::Duration) -> Result<(), B
     // SAFETY: the descriptor stays valid for the lifetime of the listener we borrow.
     let fd = unsafe { inbox.file_descriptor().native_handle() };
     let mut pfd = libc::pollfd { fd, events: libc::POLLIN, revents: 0 };
-    let ts = libc::timespec { tv_sec: timeout.as_secs() as libc::time_t, tv_nsec: timeout.subsec_nanos() as libc::c_long };
+    let ts =
+        libc::timespec { tv_sec: timeout.as_secs() as libc::time_t, tv_nsec: timeout.subsec_nanos() as libc::c_long };
     // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
     let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
     if rc > 0 {
@@ -249,10 +257,7 @@ pub fn leftover_shm(run_id: &str) -> Vec<String> {
     let p = prefix(run_id);
     std::fs::read_dir("/dev/shm")
         .map(|rd| {
-            rd.flatten()
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .filter(|n| n.starts_with(&p))
-                .collect()
+            rd.flatten().map(|e| e.file_name().to_string_lossy().into_owned()).filter(|n| n.starts_with(&p)).collect()
         })
         .unwrap_or_default()
 }

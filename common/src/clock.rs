@@ -18,10 +18,14 @@ pub fn now_ns() -> u64 {
 /// would; interrupted sleeps resume towards the same deadline.
 #[inline]
 pub fn sleep_until_ns(deadline: u64) {
-    let ts = libc::timespec { tv_sec: (deadline / 1_000_000_000) as libc::time_t, tv_nsec: (deadline % 1_000_000_000) as libc::c_long };
+    let ts = libc::timespec {
+        tv_sec: (deadline / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline % 1_000_000_000) as libc::c_long,
+    };
     loop {
         // SAFETY: plain syscall with a valid timespec and no remainder pointer.
-        let rc = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
+        let rc =
+            unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
         if rc != libc::EINTR {
             return;
         }
@@ -72,12 +76,17 @@ pub fn apply_rt(req: &RtRequest) -> u32 {
 
 /// Human-readable `RT_*` bits.
 pub fn describe_rt(bits: u32) -> String {
-    let names: Vec<&str> = [(RT_AFFINITY, "affinity"), (RT_FIFO, "SCHED_FIFO"), (RT_MLOCK, "mlockall"), (RT_TIMERSLACK, "timerslack=1ns")]
-        .iter()
-        .filter(|(b, _)| bits & b != 0)
-        .map(|(_, n)| *n)
-        .collect();
-    if names.is_empty() { "none".to_owned() } else { names.join(", ") }
+    let names: Vec<&str> =
+        [(RT_AFFINITY, "affinity"), (RT_FIFO, "SCHED_FIFO"), (RT_MLOCK, "mlockall"), (RT_TIMERSLACK, "timerslack=1ns")]
+            .iter()
+            .filter(|(b, _)| bits & b != 0)
+            .map(|(_, n)| *n)
+            .collect();
+    if names.is_empty() {
+        "none".to_owned()
+    } else {
+        names.join(", ")
+    }
 }
 
 #[cfg(test)]

@@ -12,7 +12,7 @@ use crate::control::single_input::{SingleGains, SingleInput, N_SINGLE};
 use crate::control::{Law, LawKind, MAX_ESTIMATES};
 use crate::disturbance::{Disturbance, Profile};
 use crate::integrate::PlantState;
-use crate::model::{Params, Physical, V3, N_PARAMS};
+use crate::model::{Params, Physical, N_PARAMS, V3};
 use crate::trajectory::Trajectory;
 
 /// How the initial estimate `â(0)` is given.
@@ -184,10 +184,8 @@ pub fn read_toml(path: &Path) -> Result<ExperimentArgs, ConfigError> {
         .map_err(|e| bad("--config", path.display(), &format!("a readable TOML file ({e})")))?;
     toml::from_str(&text).map_err(|e| {
         let msg = e.message().replace('\n', " ");
-        let at = e
-            .span()
-            .map(|s| format!(" at line {}", text[..s.start].matches('\n').count() + 1))
-            .unwrap_or_default();
+        let at =
+            e.span().map(|s| format!(" at line {}", text[..s.start].matches('\n').count() + 1)).unwrap_or_default();
         bad("--config", path.display(), &format!("valid experiment TOML ({msg}{at})"))
     })
 }
@@ -307,7 +305,8 @@ impl ExperimentArgs {
             Some(g) => {
                 let n = if single { 1 } else { N_PARAMS };
                 if g.len() != n {
-                    let what = if single { "one value γ > 0 for single-input" } else { "10 values (the diagonal of Γ)" };
+                    let what =
+                        if single { "one value γ > 0 for single-input" } else { "10 values (the diagonal of Γ)" };
                     return Err(bad("--gamma", list(&g), what));
                 }
                 g

@@ -33,10 +33,7 @@ pub fn rk4_step(p: &Params, x: &PlantState, force: &V3, dt: f64) -> PlantState {
     let (q4, v4) = (q1 + dt * v3, v1 + dt * a3);
     let a4 = f(&q4, &v4);
     let sixth = dt / 6.0;
-    PlantState {
-        q: q1 + sixth * (v1 + 2.0 * v2 + 2.0 * v3 + v4),
-        dq: v1 + sixth * (a1 + 2.0 * a2 + 2.0 * a3 + a4),
-    }
+    PlantState { q: q1 + sixth * (v1 + 2.0 * v2 + 2.0 * v3 + v4), dq: v1 + sixth * (a1 + 2.0 * a2 + 2.0 * a3 + a4) }
 }
 
 /// Advances one control period `period` in `substeps` equal RK4 steps, `force` held.
@@ -60,9 +57,7 @@ mod tests {
     #[test]
     fn free_motion_dissipates_energy() {
         let p = Physical::default().params();
-        let energy = |x: &PlantState| {
-            0.5 * x.dq.dot(&(p.mass() * x.dq)) + 0.5 * x.q.dot(&(p.stiffness() * x.q))
-        };
+        let energy = |x: &PlantState| 0.5 * x.dq.dot(&(p.mass() * x.dq)) + 0.5 * x.q.dot(&(p.stiffness() * x.q));
         let mut x = PlantState { q: V3::new(0.1, 0.02, -0.05), dq: V3::new(0.0, 0.1, 0.3) };
         let mut e = energy(&x);
         for _ in 0..20_000 {

@@ -54,7 +54,11 @@ impl LiveOptions {
 
     /// Validates; `field` names are the supervisor's flags.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let bad = |field: &str, value: String, accepted: &str| ConfigError { field: field.into(), value, accepted: accepted.into() };
+        let bad = |field: &str, value: String, accepted: &str| ConfigError {
+            field: field.into(),
+            value,
+            accepted: accepted.into(),
+        };
         if !(self.budget.is_finite() && self.budget > 0.0 && self.budget < 1.0) {
             return Err(bad("--budget", self.budget.to_string(), "a fraction of the period in (0, 1)"));
         }

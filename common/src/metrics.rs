@@ -142,11 +142,27 @@ impl TrackingSummary {
     pub fn print(&self, out: &mut impl std::io::Write) -> std::io::Result<()> {
         writeln!(out, "ticks                {}", self.ticks)?;
         writeln!(out, "error after {:.1} s    {:>12} {:>12} {:>12}", self.window_start, "x [m]", "θ [rad]", "x3 [m]")?;
-        writeln!(out, "  rms                {:>12.4e} {:>12.4e} {:>12.4e}", self.rms_error[0], self.rms_error[1], self.rms_error[2])?;
-        writeln!(out, "  max                {:>12.4e} {:>12.4e} {:>12.4e}", self.max_abs_error[0], self.max_abs_error[1], self.max_abs_error[2])?;
-        writeln!(out, "max |τ|              {:>12.4e} {:>12.4e} {:>12.4e}", self.max_abs_tau[0], self.max_abs_tau[1], self.max_abs_tau[2])?;
+        writeln!(
+            out,
+            "  rms                {:>12.4e} {:>12.4e} {:>12.4e}",
+            self.rms_error[0], self.rms_error[1], self.rms_error[2]
+        )?;
+        writeln!(
+            out,
+            "  max                {:>12.4e} {:>12.4e} {:>12.4e}",
+            self.max_abs_error[0], self.max_abs_error[1], self.max_abs_error[2]
+        )?;
+        writeln!(
+            out,
+            "max |τ|              {:>12.4e} {:>12.4e} {:>12.4e}",
+            self.max_abs_tau[0], self.max_abs_tau[1], self.max_abs_tau[2]
+        )?;
         writeln!(out, "max ‖d‖₂             {:.4}", self.max_disturbance_norm)?;
-        writeln!(out, "Lyapunov V           first {:.6e}  last {:.6e}  largest one-tick rise {:.3e}", self.lyapunov_first, self.lyapunov_last, self.lyapunov_max_rise)?;
+        writeln!(
+            out,
+            "Lyapunov V           first {:.6e}  last {:.6e}  largest one-tick rise {:.3e}",
+            self.lyapunov_first, self.lyapunov_last, self.lyapunov_max_rise
+        )?;
         writeln!(out, "estimates            {:>10} {:>14} {:>14}", "", "last", "truth")?;
         for e in &self.estimates {
             writeln!(out, "                     {:>10} {:>14.6} {:>14.6}", e.name, e.last, e.truth)?;

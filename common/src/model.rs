@@ -216,17 +216,7 @@ impl Params {
     /// The three zeros of `F → x`: eigenvalues of the companion matrix of the numerator.
     pub fn f_to_x_zeros(&self) -> [Complex<f64>; 3] {
         let n = self.f_to_x_numerator();
-        let companion = Matrix3::new(
-            -n[1] / n[0],
-            -n[2] / n[0],
-            -n[3] / n[0],
-            1.0,
-            0.0,
-            0.0,
-            0.0,
-            1.0,
-            0.0,
-        );
+        let companion = Matrix3::new(-n[1] / n[0], -n[2] / n[0], -n[3] / n[0], 1.0, 0.0, 0.0, 0.0, 1.0, 0.0);
         let z = companion.complex_eigenvalues();
         [z[0], z[1], z[2]]
     }
@@ -325,9 +315,7 @@ mod tests {
         assert!((g.l1 - x_cm).abs() < 1e-12);
         assert!((g.l1 + g.l2 - 1.5).abs() < 1e-12);
         // Parallel axis: the inertia about the CM is the minimum over all axes.
-        let about = |p: f64| {
-            200.0 * 1.5 * 1.5 / 12.0 + 200.0 * (0.75 - p).powi(2) + 100.0 * (0.4 - p).powi(2)
-        };
+        let about = |p: f64| 200.0 * 1.5 * 1.5 / 12.0 + 200.0 * (0.75 - p).powi(2) + 100.0 * (0.4 - p).powi(2);
         assert!((g.i_cm - about(x_cm)).abs() < 1e-9);
         assert!(about(x_cm + 1e-3) > g.i_cm && about(x_cm - 1e-3) > g.i_cm);
     }

@@ -43,8 +43,8 @@ impl TraceRow {
 /// Column names for a law, in order.
 pub fn header(kind: LawKind) -> Vec<&'static str> {
     let mut h = vec![
-        "tick", "t", "x", "theta", "x3", "dx", "dtheta", "dx3", "xd", "thetad", "x3d", "ex",
-        "etheta", "ex3", "tau1", "tau2", "tau3", "d1", "d2", "d3",
+        "tick", "t", "x", "theta", "x3", "dx", "dtheta", "dx3", "xd", "thetad", "x3d", "ex", "etheta", "ex3", "tau1",
+        "tau2", "tau3", "d1", "d2", "d3",
     ];
     h.extend_from_slice(kind.sliding_names());
     h.extend_from_slice(kind.estimate_names());

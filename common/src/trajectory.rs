@@ -64,11 +64,9 @@ impl Trajectory {
                 let x = [0.5 - 0.5 * c2, s2, 2.0 * c2, -4.0 * s2];
                 [x, [0.0; 4], x]
             }
-            Trajectory::Exciting => [
-                sum_of_sines(&EXCITING_X, t),
-                sum_of_sines(&EXCITING_THETA, t),
-                sum_of_sines(&EXCITING_X3, t),
-            ],
+            Trajectory::Exciting => {
+                [sum_of_sines(&EXCITING_X, t), sum_of_sines(&EXCITING_THETA, t), sum_of_sines(&EXCITING_X3, t)]
+            }
         };
         let col = |i: usize| V3::new(axes[0][i], axes[1][i], axes[2][i]);
         Desired { q: col(0), dq: col(1), ddq: col(2), dddq: col(3) }

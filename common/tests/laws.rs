@@ -166,7 +166,12 @@ fn robust_with_zero_layer_is_iv_a_bit_for_bit() {
 /// The same experiment twice gives the same bits (no hidden state, no time dependence).
 #[test]
 fn simulation_is_deterministic() {
-    let exp = experiment(ExperimentArgs { disturbance: Some(5.0), profile: Some(Profile::Random), duration: Some(0.5), ..Default::default() });
+    let exp = experiment(ExperimentArgs {
+        disturbance: Some(5.0),
+        profile: Some(Profile::Random),
+        duration: Some(0.5),
+        ..Default::default()
+    });
     assert_eq!(rows(&exp), rows(&exp));
 }
 

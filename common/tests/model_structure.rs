@@ -1,6 +1,6 @@
 //! Structure of the CMM model (eqs 2–6, 9, 20) asserted from physics and theory.
 
-use common::model::{companion_signals, regressor, Params, Physical, V3, N_PARAMS};
+use common::model::{companion_signals, regressor, Params, Physical, N_PARAMS, V3};
 use common::nalgebra::{Matrix3, SVector, Vector6};
 use proptest::prelude::*;
 
@@ -125,9 +125,7 @@ fn numerator_matches_the_state_space_transfer_function() {
     let (a, b) = p.state_space();
     let n = p.f_to_x_numerator();
     for s in [0.3, 1.0, 2.7, 11.0, 40.0] {
-        let resolvent = (common::nalgebra::SMatrix::<f64, 6, 6>::identity() * s - a)
-            .try_inverse()
-            .unwrap();
+        let resolvent = (common::nalgebra::SMatrix::<f64, 6, 6>::identity() * s - a).try_inverse().unwrap();
         let g = (resolvent * b.column(2))[0];
         let pm: Matrix3<f64> = p.mass() * s * s + p.damping() * s + p.stiffness();
         let num = ((n[0] * s + n[1]) * s + n[2]) * s + n[3];

@@ -137,7 +137,13 @@ fn run(spec: &Spec) -> Result<u8, String> {
         std::thread::sleep(std::time::Duration::from_millis(1));
     }
 
-    let inputs = Inputs { control: &control_sub, disturbance: disturbance_sub.as_ref(), inbox: &inbox, wait: live.wait, max_force: live.max_force };
+    let inputs = Inputs {
+        control: &control_sub,
+        disturbance: disturbance_sub.as_ref(),
+        inbox: &inbox,
+        wait: live.wait,
+        max_force: live.max_force,
+    };
     let period_ns = (exp.period() * 1e9).round() as u64;
     let budget_ns = live.budget_ns(exp.period());
     let watchdog_ns = live.watchdog_ms * 1_000_000;

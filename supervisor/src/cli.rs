@@ -86,9 +86,18 @@ impl LiveArgs {
             if dir.exists() && !dir.is_dir() {
                 return Err(format!("invalid --histograms = {}: expected a directory", dir.display()));
             }
-            let probe = if dir.exists() { dir.clone() } else { dir.parent().map(|p| if p.as_os_str().is_empty() { PathBuf::from(".") } else { p.to_path_buf() }).unwrap_or_else(|| PathBuf::from(".")) };
+            let probe = if dir.exists() {
+                dir.clone()
+            } else {
+                dir.parent()
+                    .map(|p| if p.as_os_str().is_empty() { PathBuf::from(".") } else { p.to_path_buf() })
+                    .unwrap_or_else(|| PathBuf::from("."))
+            };
             if !probe.is_dir() {
-                return Err(format!("invalid --histograms = {}: expected a directory that exists or can be created", dir.display()));
+                return Err(format!(
+                    "invalid --histograms = {}: expected a directory that exists or can be created",
+                    dir.display()
+                ));
             }
         }
         let run_id = self.run_id.clone().unwrap_or_else(|| format!("cmm{}", std::process::id()));
@@ -177,7 +186,10 @@ impl RunArgs {
     /// `start`), before anything runs.
     pub fn open_outputs(&self, exp: &Experiment, live: bool, start: String) -> Result<Outputs, String> {
         let trace = match &self.trace {
-            Some(p) => Some(common::trace::TraceWriter::create(p, exp.controller).map_err(|e| format!("--trace {}: {e}", p.display()))?),
+            Some(p) => Some(
+                common::trace::TraceWriter::create(p, exp.controller)
+                    .map_err(|e| format!("--trace {}: {e}", p.display()))?,
+            ),
             None => None,
         };
         let mut recorder = match &self.record {

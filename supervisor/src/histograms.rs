@@ -14,7 +14,6 @@ pub const NAMES: [&str; 6] = [
     "disturbance_latency",
 ];
 
-
 /// One histogram per measured quantity.
 pub struct Timing {
     hists: Vec<Histogram<u64>>,
@@ -146,13 +145,25 @@ impl Timing {
 
     /// Prints the table (µs).
     pub fn print(&self, out: &mut impl std::io::Write) -> std::io::Result<()> {
-        writeln!(out, "{:<20} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}  [µs]", "histogram", "count", "min", "p50", "p90", "p99", "p99.9", "p99.99", "max")?;
+        writeln!(
+            out,
+            "{:<20} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}  [µs]",
+            "histogram", "count", "min", "p50", "p90", "p99", "p99.9", "p99.99", "max"
+        )?;
         let us = |ns: u64| ns as f64 / 1e3;
         for r in self.rows() {
             writeln!(
                 out,
                 "{:<20} {:>8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
-                r.name, r.count, us(r.min_ns), us(r.p50_ns), us(r.p90_ns), us(r.p99_ns), us(r.p999_ns), us(r.p9999_ns), us(r.max_ns)
+                r.name,
+                r.count,
+                us(r.min_ns),
+                us(r.p50_ns),
+                us(r.p90_ns),
+                us(r.p99_ns),
+                us(r.p999_ns),
+                us(r.p9999_ns),
+                us(r.max_ns)
             )?;
         }
         Ok(())

@@ -88,7 +88,12 @@ pub struct Ledger<'a> {
 
 impl<'a> Ledger<'a> {
     /// An empty ledger for `exp`.
-    pub fn new(exp: &'a Experiment, live: LiveOptions, trace: Option<TraceWriter<std::fs::File>>, recorder: Option<Recorder>) -> Self {
+    pub fn new(
+        exp: &'a Experiment,
+        live: LiveOptions,
+        trace: Option<TraceWriter<std::fs::File>>,
+        recorder: Option<Recorder>,
+    ) -> Self {
         let law = exp.law();
         Ledger {
             exp,
@@ -157,7 +162,11 @@ impl<'a> Ledger<'a> {
         }
         if !self.rt_logged && self.live.rt && st.tick >= 1 {
             self.rt_logged = true;
-            let text = format!("real-time granted: plant {}; controller {}", describe_rt(self.rt_plant), describe_rt(self.rt_controller));
+            let text = format!(
+                "real-time granted: plant {}; controller {}",
+                describe_rt(self.rt_plant),
+                describe_rt(self.rt_controller)
+            );
             self.event(Level::Info, text);
         }
         if st.flags & (msg::FLAG_MISS | msg::FLAG_DISTURBANCE_MISS) != 0 && st.tick > 0 {
@@ -180,9 +189,13 @@ impl<'a> Ledger<'a> {
             self.faults.safe_state_entries += 1;
             if self.faults.first_safe_state_tick.is_none() {
                 self.faults.first_safe_state_tick = Some(st.tick);
-                self.faults.last_control_before_safe_state = self.last_state.map(|p| p.applied_control_tick).filter(|&t| t != u64::MAX);
+                self.faults.last_control_before_safe_state =
+                    self.last_state.map(|p| p.applied_control_tick).filter(|&t| t != u64::MAX);
             }
-            line = Some(format!("plant entered its safe state at tick {} after {} consecutive misses", st.tick, self.live.miss_limit));
+            line = Some(format!(
+                "plant entered its safe state at tick {} after {} consecutive misses",
+                st.tick, self.live.miss_limit
+            ));
         }
         self.safe = safe;
         let last = st.flags & msg::FLAG_FINAL != 0;
@@ -221,14 +234,26 @@ impl<'a> Ledger<'a> {
             let (k, t) = (prev.tick, exp.time_of(prev.tick));
             // The first of a run of misses or overruns is an event; the rest are counts.
             if st.flags & msg::FLAG_MISS != 0 && !self.in_miss_run {
-                r.event(k, t, Level::Warn, format!("deadline miss: no control for tick {k} within the budget (input held)"));
+                r.event(
+                    k,
+                    t,
+                    Level::Warn,
+                    format!("deadline miss: no control for tick {k} within the budget (input held)"),
+                );
             }
             if st.flags & msg::FLAG_DISTURBANCE_MISS != 0 {
                 r.event(k, t, Level::Warn, format!("disturbance for tick {k} missed its deadline"));
             }
             if st.flags & msg::FLAG_OVERRUN != 0 && !self.in_overrun_run {
                 let late = st.prev_wake_lateness_ns as f64 / 1e6;
-                r.event(k, t, Level::Warn, format!("overrun: the plant woke {late:.1} ms late at tick {k} (host stall); catching up tick by tick"));
+                r.event(
+                    k,
+                    t,
+                    Level::Warn,
+                    format!(
+                        "overrun: the plant woke {late:.1} ms late at tick {k} (host stall); catching up tick by tick"
+                    ),
+                );
             }
             if st.rejected > self.rejected_seen {
                 r.event(k, t, Level::Warn, format!("control for tick {k} rejected (non-finite or beyond --max-force)"));

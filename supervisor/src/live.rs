@@ -10,12 +10,12 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use common::bus::{self, Svc};
-use iceoryx2::port::subscriber::Subscriber;
 use common::clock::{describe_rt, now_ns};
 use common::config::Experiment;
 use common::live::{ClockMode, Spec};
 use common::model::V3;
 use common::msg::{self, Control, Disturbance, State};
+use iceoryx2::port::subscriber::Subscriber;
 
 use crate::cli::{LiveArgs, Restart, RunArgs};
 use crate::histograms::Kind;
@@ -109,7 +109,12 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
         let stop = stop.clone();
         ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).map_err(|e| format!("signal handler: {e}"))?;
     }
-    let start = format!("live start: {}; {} clock, wait {}, run id {run_id}", crate::sim_cmd::exp_line(exp), kebab(&live.clock), kebab(&live.wait));
+    let start = format!(
+        "live start: {}; {} clock, wait {}, run id {run_id}",
+        crate::sim_cmd::exp_line(exp),
+        kebab(&live.clock),
+        kebab(&live.wait)
+    );
     let (trace, recorder) = args.open_outputs(exp, true, start)?;
     // Whatever a crashed earlier run with this id left behind goes first.
     bus::remove_run_files(&run_id);
@@ -150,7 +155,8 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
     let mut last_status = 0u64;
     let status = indicatif::ProgressBar::new(exp.ticks());
     status.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} tick {pos}/{len} [{elapsed}] {msg}").expect("valid template"),
+        indicatif::ProgressStyle::with_template("{spinner} tick {pos}/{len} [{elapsed}] {msg}")
+            .expect("valid template"),
     );
 
     loop {
@@ -186,11 +192,18 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
         let at = last_tick(&ledger.last_state);
         if let Some(s) = plant.poll() {
             let code = if s.code() == Some(5) { exit::WATCHDOG } else { exit::PLANT_DIED };
-            let why = if s.code() == Some(5) { "its lockstep watchdog fired (see its message above)".to_owned() } else { describe(s) };
+            let why = if s.code() == Some(5) {
+                "its lockstep watchdog fired (see its message above)".to_owned()
+            } else {
+                describe(s)
+            };
             fault = Some(Fault { code, message: format!("plant {why} at tick {at}") });
         } else if let (Some(s), Some(Restart::Controller)) = (controller.poll(), live_args.restart) {
             if restarts >= MAX_RESTARTS {
-                fault = Some(Fault { code: exit::CONTROLLER_DIED, message: format!("controller {} at tick {at}, after {restarts} restarts", describe(s)) });
+                fault = Some(Fault {
+                    code: exit::CONTROLLER_DIED,
+                    message: format!("controller {} at tick {at}, after {restarts} restarts", describe(s)),
+                });
             } else {
                 restarts += 1;
                 let text = format!("controller {} at tick {at}: restarting it (restart {restarts})", describe(s));
@@ -210,12 +223,29 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                     Some(k) if ledger.safe => format!("; plant in its safe state at tick {k}"),
                     _ => String::new(),
                 };
-                fault = Some(Fault { code: exit::CONTROLLER_DIED, message: format!("controller {} at tick {}{safe}", died.2, died.1) });
+                fault = Some(Fault {
+                    code: exit::CONTROLLER_DIED,
+                    message: format!("controller {} at tick {}{safe}", died.2, died.1),
+                });
             }
-        } else if now.saturating_sub(last_progress) > hang_ns.max(if ledger.last_state.is_none() { 20_000_000_000 } else { 0 }) {
-            fault = Some(Fault { code: exit::HUNG, message: format!("no state sample for {} ms after tick {at}: plant hung", live_args.hang_timeout_ms) });
-        } else if ledger.last_state.is_some() && now.saturating_sub(last_control) > hang_ns && now.saturating_sub(last_progress) < hang_ns {
-            fault = Some(Fault { code: exit::HUNG, message: format!("no control sample for {} ms while the plant runs (tick {at}): controller hung", live_args.hang_timeout_ms) });
+        } else if now.saturating_sub(last_progress)
+            > hang_ns.max(if ledger.last_state.is_none() { 20_000_000_000 } else { 0 })
+        {
+            fault = Some(Fault {
+                code: exit::HUNG,
+                message: format!("no state sample for {} ms after tick {at}: plant hung", live_args.hang_timeout_ms),
+            });
+        } else if ledger.last_state.is_some()
+            && now.saturating_sub(last_control) > hang_ns
+            && now.saturating_sub(last_progress) < hang_ns
+        {
+            fault = Some(Fault {
+                code: exit::HUNG,
+                message: format!(
+                    "no control sample for {} ms while the plant runs (tick {at}): controller hung",
+                    live_args.hang_timeout_ms
+                ),
+            });
         }
         if fault.is_some() {
             break;
@@ -228,7 +258,10 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
             plant.signal(libc::SIGTERM);
         }
         if stopping_since.is_some_and(|since| now - since > 3_000_000_000) {
-            fault = Some(Fault { code: exit::HUNG, message: "the plant did not finish within 3 s of the stop request".into() });
+            fault = Some(Fault {
+                code: exit::HUNG,
+                message: "the plant did not finish within 3 s of the stop request".into(),
+            });
             break;
         }
         if now - last_status > 100_000_000 {
@@ -237,8 +270,17 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<i32
                 status.set_position(st.tick);
                 let elapsed = (now - started) as f64 * 1e-9;
                 let t = &ledger.timing;
-                let p99 = if t.count(Kind::SenseToActuate) > 0 { t.percentile(Kind::SenseToActuate, 99.0) as f64 / 1e3 } else { 0.0 };
-                status.set_message(format!("{:.0} ticks/s  misses {}  p99 sense→actuate {:.1} µs", st.tick as f64 / elapsed, st.misses, p99));
+                let p99 = if t.count(Kind::SenseToActuate) > 0 {
+                    t.percentile(Kind::SenseToActuate, 99.0) as f64 / 1e3
+                } else {
+                    0.0
+                };
+                status.set_message(format!(
+                    "{:.0} ticks/s  misses {}  p99 sense→actuate {:.1} µs",
+                    st.tick as f64 / elapsed,
+                    st.misses,
+                    p99
+                ));
             }
         }
         // Notified per tick only when a disturbance is owed; otherwise this is the pace
@@ -374,4 +416,3 @@ fn drain_controls(sub: &Subscriber<Svc, Control, ()>, ledger: &mut Ledger) -> Re
 fn last_tick(s: &Option<State>) -> String {
     s.map(|s| s.tick.to_string()).unwrap_or_else(|| "(before the first)".into())
 }
-

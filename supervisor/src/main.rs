@@ -41,7 +41,9 @@ fn main() {
         Some(Command::BenchPeer { peer }) => exit_with(
             match peer {
                 BenchPeer::Pingpong { run_id, wait } => bench::pingpong::echo(run_id, *wait),
-                BenchPeer::SocketController { socket, spec } => common::live::Spec::from_json(spec).and_then(|s| bench::socket::controller(socket, &s)),
+                BenchPeer::SocketController { socket, spec } => {
+                    common::live::Spec::from_json(spec).and_then(|s| bench::socket::controller(socket, &s))
+                }
             }
             .map(|()| 0),
         ),

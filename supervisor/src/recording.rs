@@ -13,7 +13,8 @@ use common::config::Experiment;
 use common::control::LawKind;
 use common::trace::TraceRow;
 use rerun::blueprint::{
-    BarChartView, Blueprint, BlueprintPanel, ContainerLike, Grid, SelectionPanel, Tabs, TextLogView, TimePanel, TimeSeriesView, Vertical,
+    BarChartView, Blueprint, BlueprintPanel, ContainerLike, Grid, SelectionPanel, Tabs, TextLogView, TimePanel,
+    TimeSeriesView, Vertical,
 };
 use rerun::{BarChart, RecordingStream, Scalars, SeriesLines, TextLog, TimeColumn};
 
@@ -172,7 +173,12 @@ impl Recorder {
         drop(self.tx.take());
         match self.handle.take().map(|h| h.join()) {
             Some(Ok(report)) => report,
-            _ => Report { path: String::new(), rows: 0, complete: false, error: Some("the recorder thread panicked".into()) },
+            _ => Report {
+                path: String::new(),
+                rows: 0,
+                complete: false,
+                error: Some("the recorder thread panicked".into()),
+            },
         }
     }
 }
@@ -199,7 +205,8 @@ fn blueprint(kind: LawKind, live: bool) -> Blueprint {
     let ts = |name: &str, contents: &[&str]| -> ContainerLike {
         TimeSeriesView::new(name).with_contents(contents.iter().map(|c| c.to_string())).into()
     };
-    let estimates = if kind == LawKind::SingleInput { "Estimates ĥ, α̂ vs truth" } else { "Parameter estimates â vs truth" };
+    let estimates =
+        if kind == LawKind::SingleInput { "Estimates ĥ, α̂ vs truth" } else { "Parameter estimates â vs truth" };
     let mut views = vec![
         ts("States vs desired (Fig. 3, 6)", &[STATE, REFERENCE]),
         ts("Tracking error (Fig. 4, 7)", &[ERROR]),
@@ -226,7 +233,9 @@ fn blueprint(kind: LawKind, live: bool) -> Blueprint {
         .with_auto_views(false)
         .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
         .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
-        .with_time_panel(TimePanel::new().with_timeline(TICK).with_play_state(PlayState::Paused).with_state(PanelState::Collapsed))
+        .with_time_panel(
+            TimePanel::new().with_timeline(TICK).with_play_state(PlayState::Paused).with_state(PanelState::Collapsed),
+        )
 }
 
 fn record(stream: RecordingStream, rx: Receiver<Msg>, exp: &Experiment, path: String) -> Report {
@@ -273,7 +282,15 @@ fn record(stream: RecordingStream, rx: Receiver<Msg>, exp: &Experiment, path: St
 
 fn log_static(stream: &RecordingStream, exp: &Experiment) -> Result<(), String> {
     let names = series_names(exp.controller);
-    let paths = [entity::STATE, entity::REFERENCE, entity::ERROR, entity::TAU, entity::SLIDING, entity::ESTIMATE, entity::TRUTH];
+    let paths = [
+        entity::STATE,
+        entity::REFERENCE,
+        entity::ERROR,
+        entity::TAU,
+        entity::SLIDING,
+        entity::ESTIMATE,
+        entity::TRUTH,
+    ];
     for (path, n) in paths.iter().zip(names.iter()) {
         stream.log_static(*path, &SeriesLines::new().with_names(n.clone())).map_err(|e| e.to_string())?;
     }
@@ -313,7 +330,11 @@ fn log_rows(
     send(entity::ERROR, 3, v3(&|r| r.error().into()))?;
     send(entity::TAU, 3, v3(&|r| r.tau.into()))?;
     send(entity::DISTURBANCE, 3, v3(&|r| r.d.into()))?;
-    send(entity::SLIDING, n_s, rows.iter().flat_map(|(r, _)| r.s.iter().take(n_s).copied().collect::<Vec<_>>()).collect())?;
+    send(
+        entity::SLIDING,
+        n_s,
+        rows.iter().flat_map(|(r, _)| r.s.iter().take(n_s).copied().collect::<Vec<_>>()).collect(),
+    )?;
     let k = truth.len();
     send(entity::ESTIMATE, k, rows.iter().flat_map(|(r, _)| r.estimates[..k].to_vec()).collect())?;
     send(entity::TRUTH, k, rows.iter().flat_map(|_| truth.to_vec()).collect())?;

@@ -37,11 +37,21 @@ pub fn run(args: &RunArgs, exp: &Experiment) -> Result<(), String> {
     }
     let tracking = metrics.summary();
     let recording = recorder.map(|mut r| {
-        r.event(tracking.ticks.saturating_sub(1), exp.time_of(tracking.ticks.saturating_sub(1)), Level::Info, "sim end");
+        r.event(
+            tracking.ticks.saturating_sub(1),
+            exp.time_of(tracking.ticks.saturating_sub(1)),
+            Level::Info,
+            "sim end",
+        );
         r.finish()
     });
     let mut out = std::io::stdout().lock();
-    let _ = writeln!(out, "sim: {} ({:.0} ticks/s in this process)", exp_line(exp), tracking.ticks as f64 / elapsed.max(1e-9));
+    let _ = writeln!(
+        out,
+        "sim: {} ({:.0} ticks/s in this process)",
+        exp_line(exp),
+        tracking.ticks as f64 / elapsed.max(1e-9)
+    );
     let _ = writeln!(out, "{}", plant_line(exp));
     let _ = tracking.print(&mut out);
     if let Some(r) = &recording {
@@ -79,5 +89,11 @@ pub fn plant_json(exp: &Experiment) -> serde_json::Value {
 /// One line with the derived geometry.
 pub fn plant_line(exp: &Experiment) -> String {
     let g = exp.plant.geometry();
-    format!("plant                l1 = {:.6} m, l2 = {:.6} m, I_CM = {:.6} kg·m² (l_a from {})", g.l1, g.l2, g.i_cm, kebab(&exp.plant.l_a_from))
+    format!(
+        "plant                l1 = {:.6} m, l2 = {:.6} m, I_CM = {:.6} kg·m² (l_a from {})",
+        g.l1,
+        g.l2,
+        g.i_cm,
+        kebab(&exp.plant.l_a_from)
+    )
 }

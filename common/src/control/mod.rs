@@ -75,13 +75,10 @@ impl LawKind {
     /// Trace/recording column names of the estimates.
     pub fn estimate_names(self) -> &'static [&'static str] {
         match self {
-            LawKind::MultiInput | LawKind::Robust => &[
-                "ahat1", "ahat2", "ahat3", "ahat4", "ahat5", "ahat6", "ahat7", "ahat8", "ahat9",
-                "ahat10",
-            ],
-            LawKind::SingleInput => {
-                &["hhat", "alphahat1", "alphahat2", "alphahat3", "alphahat4", "alphahat5"]
+            LawKind::MultiInput | LawKind::Robust => {
+                &["ahat1", "ahat2", "ahat3", "ahat4", "ahat5", "ahat6", "ahat7", "ahat8", "ahat9", "ahat10"]
             }
+            LawKind::SingleInput => &["hhat", "alphahat1", "alphahat2", "alphahat3", "alphahat4", "alphahat5"],
         }
     }
 

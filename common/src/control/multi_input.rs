@@ -6,7 +6,7 @@
 use nalgebra::SVector;
 
 use super::{ControlLaw, ControlOutput, Measurement, MAX_ESTIMATES};
-use crate::model::{param_vector, regressor, Params, V3, N_PARAMS};
+use crate::model::{param_vector, regressor, Params, N_PARAMS, V3};
 use crate::trajectory::Trajectory;
 
 /// Gains shared by IV.A and IV.B.

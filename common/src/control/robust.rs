@@ -4,7 +4,7 @@
 
 use super::multi_input::{lyapunov_multi, Gains, MultiInput};
 use super::{ControlLaw, ControlOutput, Measurement, MAX_ESTIMATES};
-use crate::model::{Params, V3, N_PARAMS};
+use crate::model::{Params, N_PARAMS, V3};
 use crate::trajectory::Trajectory;
 
 /// The boundary layer `s_Δ = s − φ sat(s/φ)` of eq (15), component-wise: zero inside

@@ -9,7 +9,7 @@
 //! `e''` needs `x''`; the plant reports its measured acceleration with each state.
 
 use super::{ControlLaw, ControlOutput, Measurement, MAX_ESTIMATES};
-use crate::model::{companion_signals, Params, V3, N_COMPANION};
+use crate::model::{companion_signals, Params, N_COMPANION, V3};
 use crate::trajectory::Trajectory;
 
 /// Number of IV.C estimates: `ĥ` and `α̂_1..α̂_5`.

@@ -105,7 +105,14 @@ pub fn cyclictest(rate: f64, seconds: f64, rt: bool) -> Option<Result<Cyclictest
     let exe = ["/usr/bin/cyclictest", "/usr/sbin/cyclictest"].into_iter().find(|p| std::path::Path::new(p).exists())?;
     let interval = (1e6 / rate).round().max(1.0) as u64;
     let loops = (seconds * rate).round().max(1.0) as u64;
-    let mut args = vec!["-q".to_string(), "-t1".into(), "-m".into(), format!("-i{interval}"), format!("-l{loops}"), "-h10000".into()];
+    let mut args = vec![
+        "-q".to_string(),
+        "-t1".into(),
+        "-m".into(),
+        format!("-i{interval}"),
+        format!("-l{loops}"),
+        "-h10000".into(),
+    ];
     if rt {
         args.push("-p80".into());
     }

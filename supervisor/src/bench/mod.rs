@@ -73,13 +73,27 @@ impl Stats {
     fn of(h: &Histogram<u64>) -> Stats {
         let r = crate::histograms::Row::of("", h);
         let us = |ns: u64| ns as f64 / 1e3;
-        Stats { count: r.count, p50_us: us(r.p50_ns), p90_us: us(r.p90_ns), p99_us: us(r.p99_ns), p999_us: us(r.p999_ns), max_us: us(r.max_ns) }
+        Stats {
+            count: r.count,
+            p50_us: us(r.p50_ns),
+            p90_us: us(r.p90_ns),
+            p99_us: us(r.p99_ns),
+            p999_us: us(r.p999_ns),
+            max_us: us(r.max_ns),
+        }
     }
 
     /// From a histogram row of a supervisor summary.
     fn of_summary(row: &serde_json::Value) -> Stats {
         let us = |k: &str| row[k].as_f64().unwrap_or(0.0) / 1e3;
-        Stats { count: row["count"].as_u64().unwrap_or(0), p50_us: us("p50_ns"), p90_us: us("p90_ns"), p99_us: us("p99_ns"), p999_us: us("p999_ns"), max_us: us("max_ns") }
+        Stats {
+            count: row["count"].as_u64().unwrap_or(0),
+            p50_us: us("p50_ns"),
+            p90_us: us("p90_ns"),
+            p99_us: us("p99_ns"),
+            p999_us: us("p999_ns"),
+            max_us: us("max_ns"),
+        }
     }
 }
 
@@ -175,7 +189,11 @@ pub struct Report {
 
 fn machine_info() -> MachineInfo {
     let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let kernel = std::process::Command::new("uname").arg("-sr").output().map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned()).unwrap_or_default();
+    let kernel = std::process::Command::new("uname")
+        .arg("-sr")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+        .unwrap_or_default();
     let load_average = std::fs::read_to_string("/proc/loadavg").map(|s| s.trim().to_owned()).unwrap_or_default();
     MachineInfo { cpus, kernel, load_average }
 }
@@ -203,7 +221,10 @@ fn live_run(args: &[String]) -> Result<serde_json::Value, String> {
 }
 
 fn hist_row<'a>(summary: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
-    summary["histograms"].as_array().and_then(|a| a.iter().find(|h| h["name"] == name)).unwrap_or(&serde_json::Value::Null)
+    summary["histograms"]
+        .as_array()
+        .and_then(|a| a.iter().find(|h| h["name"] == name))
+        .unwrap_or(&serde_json::Value::Null)
 }
 
 /// The user's experiment flags for a child run: written as an experiment TOML file
@@ -219,7 +240,11 @@ fn experiment_flags(args: &ExperimentArgs) -> Result<Vec<String>, String> {
 }
 
 fn ratio(a: f64, b: f64) -> f64 {
-    if b > 0.0 { a / b } else { f64::NAN }
+    if b > 0.0 {
+        a / b
+    } else {
+        f64::NAN
+    }
 }
 
 /// Runs the benchmark; prints the tables and writes the JSON.
@@ -240,25 +265,34 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
         common::config::check_writable("--socket-trace", p).map_err(|e| e.to_string())?;
     }
     let rate = args.experiment.rate.unwrap_or(1000.0);
-    let exp = ExperimentArgs { duration: Some(args.ticks as f64 / rate), ..args.experiment.clone() }.resolve().map_err(|e| e.to_string())?;
+    let exp = ExperimentArgs { duration: Some(args.ticks as f64 / rate), ..args.experiment.clone() }
+        .resolve()
+        .map_err(|e| e.to_string())?;
     let machine = machine_info();
     let mut out = std::io::stdout().lock();
     let _ = writeln!(out, "bench: {} CPUs, {}, load {}", machine.cpus, machine.kernel, machine.load_average);
-    let _ = writeln!(out, "loop: {}, {} ticks per configuration (lockstep)", crate::sim_cmd::exp_line(&exp), exp.ticks());
+    let _ =
+        writeln!(out, "loop: {}, {} ticks per configuration (lockstep)", crate::sim_cmd::exp_line(&exp), exp.ticks());
 
     let mut round_trip = Vec::new();
     for &wait in &args.waits {
         let w = crate::sim_cmd::kebab(&wait);
         let mut loop_args: Vec<String> = experiment_flags(&args.experiment)?;
-        loop_args.extend(["--clock", "lockstep", "--wait", &w, "--rate", &rate.to_string(), "--duration", &exp.duration.to_string()].map(String::from));
+        loop_args.extend(
+            ["--clock", "lockstep", "--wait", &w, "--rate", &rate.to_string(), "--duration", &exp.duration.to_string()]
+                .map(String::from),
+        );
         loop_args.extend(["--run-id".into(), format!("bench{}-{w}", std::process::id())]);
         let summary = live_run(&loop_args)?;
         let loop_stats = Stats::of_summary(hist_row(&summary, "sense_to_actuate"));
-        let floor = pingpong::lead(&format!("benchpp{}-{w}", std::process::id()), exp.ticks(), 1000.min(exp.ticks()), wait)?;
+        let floor =
+            pingpong::lead(&format!("benchpp{}-{w}", std::process::id()), exp.ticks(), 1000.min(exp.ticks()), wait)?;
         common::bus::remove_run_files(&format!("benchpp{}-{w}", std::process::id()));
         let floor = Stats::of(&floor);
         let mut trace = match (&args.socket_trace, wait) {
-            (Some(p), WaitMode::Event) => Some(common::trace::TraceWriter::create(p, exp.controller).map_err(|e| e.to_string())?),
+            (Some(p), WaitMode::Event) => {
+                Some(common::trace::TraceWriter::create(p, exp.controller).map_err(|e| e.to_string())?)
+            }
             _ => None,
         };
         let mut trace_err = None;
@@ -288,11 +322,29 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
         });
     }
     let _ = writeln!(out, "\nround trip, sense → actuate [µs]");
-    let _ = writeln!(out, "{:<34} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}", "configuration", "count", "p50", "p90", "p99", "p99.9", "max");
+    let _ = writeln!(
+        out,
+        "{:<34} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}",
+        "configuration", "count", "p50", "p90", "p99", "p99.9", "max"
+    );
     for r in &round_trip {
         let w = crate::sim_cmd::kebab(&r.wait);
-        for (name, s) in [("loop over iceoryx2", &r.loop_iceoryx2), ("floor: iceoryx2 ping-pong", &r.floor_pingpong), ("baseline: loop over Unix socket", &r.socket_loop)] {
-            let _ = writeln!(out, "{:<34} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1}", format!("{name} ({w})"), s.count, s.p50_us, s.p90_us, s.p99_us, s.p999_us, s.max_us);
+        for (name, s) in [
+            ("loop over iceoryx2", &r.loop_iceoryx2),
+            ("floor: iceoryx2 ping-pong", &r.floor_pingpong),
+            ("baseline: loop over Unix socket", &r.socket_loop),
+        ] {
+            let _ = writeln!(
+                out,
+                "{:<34} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1}",
+                format!("{name} ({w})"),
+                s.count,
+                s.p50_us,
+                s.p90_us,
+                s.p99_us,
+                s.p999_us,
+                s.max_us
+            );
         }
         let _ = writeln!(
             out,
@@ -318,7 +370,12 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, String>
     let _ = writeln!(
         out,
         "  gaps ≥10 µs: {} (≥100 µs {}, ≥1 ms {}, ≥10 ms {}), not run {:.3} % of the time, longest {:.1} µs",
-        sp.stalls, sp.stalls_over_100us, sp.stalls_over_1ms, sp.stalls_over_10ms, 100.0 * sp.stalled_fraction, sp.max_gap_us
+        sp.stalls,
+        sp.stalls_over_100us,
+        sp.stalls_over_1ms,
+        sp.stalls_over_10ms,
+        100.0 * sp.stalled_fraction,
+        sp.max_gap_us
     );
     let mut cyclic: Vec<(f64, bool, Option<host::Cyclictest>)> = Vec::new();
     for &rate in &args.rates {
@@ -347,7 +404,9 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, String>
         for (wait, rt, record) in configs {
             let w = crate::sim_cmd::kebab(&wait);
             let mut a: Vec<String> = experiment_flags(&args.experiment)?;
-            a.extend(["--rate", &rate.to_string(), "--duration", &args.seconds.to_string(), "--wait", &w].map(String::from));
+            a.extend(
+                ["--rate", &rate.to_string(), "--duration", &args.seconds.to_string(), "--wait", &w].map(String::from),
+            );
             a.extend(["--run-id".into(), format!("benchrt{}", std::process::id())]);
             // A run where the host stalls must not end as "hung": the figures are the point.
             a.extend(["--miss-limit".into(), u32::MAX.to_string(), "--hang-timeout-ms".into(), "10000".into()]);
@@ -368,7 +427,11 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, String>
                 wait,
                 rt,
                 record,
-                rt_granted: format!("plant {}; controller {}", s["rt_granted"]["plant"].as_str().unwrap_or(""), s["rt_granted"]["controller"].as_str().unwrap_or("")),
+                rt_granted: format!(
+                    "plant {}; controller {}",
+                    s["rt_granted"]["plant"].as_str().unwrap_or(""),
+                    s["rt_granted"]["controller"].as_str().unwrap_or("")
+                ),
                 ticks,
                 wake_lateness: Stats::of_summary(hist_row(&s, "wake_lateness")),
                 period_jitter: Stats::of_summary(hist_row(&s, "period_jitter")),
@@ -387,17 +450,43 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, String>
     let _ = writeln!(
         out,
         "{:>6} {:<18} {:>7} {:>7} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>10} {:>10}",
-        "rate", "config", "wake50", "wake99", "wakeMax", "jit99", "s→a50", "s→a99", "miss %", "overrun %", "stall>bud %", "cyclic50/99"
+        "rate",
+        "config",
+        "wake50",
+        "wake99",
+        "wakeMax",
+        "jit99",
+        "s→a50",
+        "s→a99",
+        "miss %",
+        "overrun %",
+        "stall>bud %",
+        "cyclic50/99"
     );
     for r in &runs {
-        let cfg = format!("{}{}{}", crate::sim_cmd::kebab(&r.wait), if r.rt { " --rt" } else { "" }, if r.record { " --record" } else { "" });
-        let cyc = r.cyclictest.as_ref().map(|c| format!("{:.0}/{:.0}", c.p50_us, c.p99_us)).unwrap_or_else(|| "n/a".into());
+        let cfg = format!(
+            "{}{}{}",
+            crate::sim_cmd::kebab(&r.wait),
+            if r.rt { " --rt" } else { "" },
+            if r.record { " --record" } else { "" }
+        );
+        let cyc =
+            r.cyclictest.as_ref().map(|c| format!("{:.0}/{:.0}", c.p50_us, c.p99_us)).unwrap_or_else(|| "n/a".into());
         let _ = writeln!(
             out,
             "{:>6} {:<18} {:>7.1} {:>7.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1} {:>9.3} {:>9.3} {:>10.3} {:>10}",
-            r.rate, cfg, r.wake_lateness.p50_us, r.wake_lateness.p99_us, r.wake_lateness.max_us, r.period_jitter.p99_us,
-            r.sense_to_actuate.p50_us, r.sense_to_actuate.p99_us, 100.0 * r.miss_rate, 100.0 * r.overrun_rate,
-            100.0 * r.host_stall_rate_over_budget, cyc
+            r.rate,
+            cfg,
+            r.wake_lateness.p50_us,
+            r.wake_lateness.p99_us,
+            r.wake_lateness.max_us,
+            r.period_jitter.p99_us,
+            r.sense_to_actuate.p50_us,
+            r.sense_to_actuate.p99_us,
+            100.0 * r.miss_rate,
+            100.0 * r.overrun_rate,
+            100.0 * r.host_stall_rate_over_budget,
+            cyc
         );
     }
     for r in runs.iter().filter(|r| r.rt).take(1) {
