@@ -7,12 +7,16 @@
 //! on (notifications coalesce; the receiver drains its subscribers after every wake-up).
 
 use std::fmt::Debug;
+use std::time::Duration;
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+
+use crate::config::ConfigError;
+use crate::live::WaitMode;
 
 /// The transport: inter-process, ports are not `Send` (create each on its own thread).
 pub type Svc = ipc::Service;
@@ -34,21 +38,32 @@ pub const INBOX_SUPERVISOR: &str = "cmm/inbox/supervisor";
 /// real-time and may fall behind by this many ticks without losing any.
 pub const BUFFER: usize = 4096;
 
-/// An error from the bus, as text for the user (which port, what failed).
-pub type BusError = String;
+/// An error from the bus: which port or operation, and iceoryx2's own word for it.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("iceoryx2: {what}: {detail}")]
+pub struct BusError {
+    /// The service, port or operation.
+    pub what: String,
+    /// iceoryx2's error.
+    pub detail: String,
+}
 
 fn err(what: &str, e: impl Debug) -> BusError {
-    format!("iceoryx2: {what}: {e:?}")
+    BusError { what: what.to_owned(), detail: format!("{e:?}") }
 }
 
 /// Checks a run id: it becomes part of file names in `/dev/shm`.
-pub fn validate_run_id(id: &str) -> Result<(), String> {
+pub fn validate_run_id(id: &str) -> Result<(), ConfigError> {
     let ok =
         !id.is_empty() && id.len() <= 32 && id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_');
     if ok {
         Ok(())
     } else {
-        Err(format!("invalid --run-id = {id}: expected 1 to 32 characters of [A-Za-z0-9_-]"))
+        Err(ConfigError {
+            field: "--run-id".into(),
+            value: id.into(),
+            accepted: "1 to 32 characters of [A-Za-z0-9_-]".into(),
+        })
     }
 }
 
@@ -134,7 +149,7 @@ fn retry_after_cleanup<R>(node: &Node<Svc>, mut open: impl FnMut() -> Result<R, 
             }
         }
     }
-    Err(last.unwrap_or_default())
+    Err(last.expect("five attempts were made"))
 }
 
 /// Removes what dead nodes of this run left behind.
@@ -148,7 +163,7 @@ pub fn sweep_dead_nodes(cfg: &Config) {
 }
 
 /// A publisher on `name`.
-pub fn publisher<T: Debug + ZeroCopySend + 'static>(
+fn publisher<T: Debug + ZeroCopySend + 'static>(
     node: &Node<Svc>,
     name: &str,
 ) -> Result<Publisher<Svc, T, ()>, BusError> {
@@ -156,7 +171,7 @@ pub fn publisher<T: Debug + ZeroCopySend + 'static>(
 }
 
 /// A subscriber on `name` with the full buffer.
-pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
+fn subscriber<T: Debug + ZeroCopySend + 'static>(
     node: &Node<Svc>,
     name: &str,
 ) -> Result<Subscriber<Svc, T, ()>, BusError> {
@@ -164,48 +179,22 @@ pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
 }
 
 /// A notifier of the inbox `name`.
-pub fn notifier(node: &Node<Svc>, name: &str) -> Result<Notifier<Svc>, BusError> {
+fn notifier(node: &Node<Svc>, name: &str) -> Result<Notifier<Svc>, BusError> {
     event(node, name)?.notifier_builder().create().map_err(|e| err(name, e))
 }
 
 /// The listener of the inbox `name`.
-pub fn listener(node: &Node<Svc>, name: &str) -> Result<Listener<Svc>, BusError> {
+fn listener(node: &Node<Svc>, name: &str) -> Result<Listener<Svc>, BusError> {
     event(node, name)?.listener_builder().create().map_err(|e| err(name, e))
 }
 
-/// Publishes one sample (copied into shared memory) and notifies each inbox.
-#[inline]
-pub fn send<T: Debug + ZeroCopySend + Copy>(
-    publisher: &Publisher<Svc, T, ()>,
-    value: T,
-    inboxes: &[&Notifier<Svc>],
-) -> Result<(), BusError> {
-    let sample = publisher.loan_uninit().map_err(|e| err("loan", e))?;
-    sample.write_payload(value).send().map_err(|e| err("send", e))?;
-    for n in inboxes {
-        n.notify().map_err(|e| err("notify", e))?;
-    }
-    Ok(())
-}
-
-/// Takes the oldest waiting sample off `sub`, copied out (the shared-memory sample is
-/// released at once).
-#[inline]
-pub fn receive<T: Debug + ZeroCopySend + Copy>(sub: &Subscriber<Svc, T, ()>) -> Result<Option<T>, BusError> {
-    match sub.receive() {
-        Ok(Some(s)) => Ok(Some(*s.payload())),
-        Ok(None) => Ok(None),
-        Err(e) => Err(err("receive", e)),
-    }
-}
-
 /// Blocks on an inbox until it is notified or `timeout` passes, then consumes the
-/// notifications. The wait is a `ppoll` on the listener's socket with a nanosecond
+/// notifications (the event half of [`Endpoint::wait`]). The wait is a `ppoll` on the listener's socket with a nanosecond
 /// timeout: iceoryx2's own `timed_wait` rounds timeouts up to kernel ticks (ms), which
 /// would turn every deadline miss into a multi-millisecond overrun of the plant. A
 /// signal interrupting the wait is a normal wake-up (the caller checks its stop flag).
 #[inline]
-pub fn wait(inbox: &Listener<Svc>, timeout: std::time::Duration) -> Result<(), BusError> {
+fn wait_event(inbox: &Listener<Svc>, timeout: Duration) -> Result<(), BusError> {
     // SAFETY: the descriptor stays valid for the lifetime of the listener we borrow.
     let fd = unsafe { inbox.file_descriptor().native_handle() };
     let mut pfd = libc::pollfd { fd, events: libc::POLLIN, revents: 0 };
@@ -222,14 +211,124 @@ pub fn wait(inbox: &Listener<Svc>, timeout: std::time::Duration) -> Result<(), B
     Ok(())
 }
 
+/// One process's presence on the bus: its node, its inbox (what everyone who sends to
+/// it notifies) and its wait strategy. Every wait of every process goes through
+/// [`Endpoint::wait`].
+pub struct Endpoint {
+    node: Node<Svc>,
+    inbox: Listener<Svc>,
+    wait: WaitMode,
+}
+
+impl Endpoint {
+    /// Joins run `run_id` as node `name`, listening on the inbox `inbox`.
+    pub fn open(run_id: &str, name: &str, inbox: &str, wait: WaitMode) -> Result<Endpoint, BusError> {
+        let node = node(&config(run_id)?, name)?;
+        let inbox = listener(&node, inbox)?;
+        Ok(Endpoint { node, inbox, wait })
+    }
+
+    /// The node (for the run's service queries).
+    pub fn node(&self) -> &Node<Svc> {
+        &self.node
+    }
+
+    /// A publisher on `service` that notifies the inboxes `notify` after each sample, in
+    /// this order (see [`Outlet::send_notifying`]).
+    pub fn outlet<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        service: &str,
+        notify: &[&str],
+    ) -> Result<Outlet<T>, BusError> {
+        let publisher = publisher::<T>(&self.node, service)?;
+        let notifiers = notify.iter().map(|n| notifier(&self.node, n)).collect::<Result<Vec<_>, _>>()?;
+        Ok(Outlet { publisher, notifiers })
+    }
+
+    /// A subscriber on `service` with the full buffer.
+    pub fn inlet<T: Debug + ZeroCopySend + Copy + 'static>(&self, service: &str) -> Result<Inlet<T>, BusError> {
+        Ok(Inlet { subscriber: subscriber::<T>(&self.node, service)? })
+    }
+
+    /// Waits for the next notification of this endpoint's inbox, at most `timeout`.
+    /// Spinning returns at once (the caller polls its inlets again); event-driven blocks
+    /// on the inbox. Either way the caller drains its inlets afterwards: a wake-up says
+    /// only that something may have arrived.
+    #[inline]
+    pub fn wait(&self, timeout: Duration) -> Result<(), BusError> {
+        match self.wait {
+            WaitMode::Spin => {
+                std::hint::spin_loop();
+                Ok(())
+            }
+            WaitMode::Event => wait_event(&self.inbox, timeout),
+        }
+    }
+
+    /// Number of subscribers of the pub-sub service `service`.
+    pub fn subscribers<T: Debug + ZeroCopySend + 'static>(&self, service: &str) -> Result<usize, BusError> {
+        subscribers::<T>(&self.node, service)
+    }
+
+    /// Number of publishers of the pub-sub service `service`.
+    pub fn publishers<T: Debug + ZeroCopySend + 'static>(&self, service: &str) -> Result<usize, BusError> {
+        publishers::<T>(&self.node, service)
+    }
+}
+
+/// A publisher with the inboxes of its receivers: one sample out, its receivers woken.
+pub struct Outlet<T: Debug + ZeroCopySend + Copy + 'static> {
+    publisher: Publisher<Svc, T, ()>,
+    notifiers: Vec<Notifier<Svc>>,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
+    /// Publishes `value` and notifies every inbox.
+    #[inline]
+    pub fn send(&self, value: T) -> Result<(), BusError> {
+        self.send_notifying(value, self.notifiers.len())
+    }
+
+    /// Publishes `value` and notifies only the first `n` inboxes: a receiver that
+    /// drains at its own pace is not woken every tick (it would take a core away from
+    /// the loop).
+    #[inline]
+    pub fn send_notifying(&self, value: T, n: usize) -> Result<(), BusError> {
+        let sample = self.publisher.loan_uninit().map_err(|e| err("loan", e))?;
+        sample.write_payload(value).send().map_err(|e| err("send", e))?;
+        for notifier in self.notifiers.iter().take(n) {
+            notifier.notify().map_err(|e| err("notify", e))?;
+        }
+        Ok(())
+    }
+}
+
+/// A subscriber whose samples are copied out (the shared-memory sample is released at
+/// once).
+pub struct Inlet<T: Debug + ZeroCopySend + Copy + 'static> {
+    subscriber: Subscriber<Svc, T, ()>,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
+    /// The oldest waiting sample, if any.
+    #[inline]
+    pub fn receive(&self) -> Result<Option<T>, BusError> {
+        match self.subscriber.receive() {
+            Ok(Some(s)) => Ok(Some(*s.payload())),
+            Ok(None) => Ok(None),
+            Err(e) => Err(err("receive", e)),
+        }
+    }
+}
+
 /// Number of subscribers of a pub-sub service / listeners of an event service: how the
 /// plant knows everyone is connected before tick 0.
-pub fn subscribers<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, name: &str) -> Result<usize, BusError> {
+fn subscribers<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, name: &str) -> Result<usize, BusError> {
     Ok(pubsub::<T>(node, name)?.dynamic_config().number_of_subscribers())
 }
 
 /// Number of publishers of a pub-sub service.
-pub fn publishers<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, name: &str) -> Result<usize, BusError> {
+fn publishers<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, name: &str) -> Result<usize, BusError> {
     Ok(pubsub::<T>(node, name)?.dynamic_config().number_of_publishers())
 }
 

@@ -1,8 +1,6 @@
-//! Time and the real-time habits of the loop processes: a monotonic nanosecond clock
-//! comparable across processes, absolute-deadline sleep, and the `--rt` setup (CPU
-//! affinity, `SCHED_FIFO`, `mlockall`, 1 ns timer slack), reporting what was granted.
-
-use crate::msg::{RT_AFFINITY, RT_FIFO, RT_MLOCK, RT_TIMERSLACK};
+//! Time of the loop processes: a monotonic nanosecond clock comparable across
+//! processes, absolute-deadline sleep, and checked conversions of user durations to ns.
+//! (`--rt` is in `rt`.)
 
 /// `CLOCK_MONOTONIC` now [ns].
 #[inline]
@@ -32,66 +30,32 @@ pub fn sleep_until_ns(deadline: u64) {
     }
 }
 
-/// What a process asks for with `--rt`.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct RtRequest {
-    /// Pin to this CPU.
-    pub cpu: Option<usize>,
-    /// `SCHED_FIFO` priority (1..=99).
-    pub fifo_priority: Option<i32>,
-    /// Lock all pages (no page faults in the loop).
-    pub mlock: bool,
-    /// Timer slack 1 ns (the default 50 µs slack would delay every wake-up).
-    pub min_timer_slack: bool,
-}
+/// The longest duration a user may give in milliseconds (`--watchdog-ms`,
+/// `--hang-timeout-ms`): a day. Anything longer is a typo, and the bound keeps every
+/// deadline computed from it far from `u64` overflow.
+pub const MAX_USER_MS: u64 = 86_400_000;
 
-/// Applies `req` to the calling thread/process; returns the `RT_*` bits actually granted
-/// (an unprivileged process typically gets affinity and timer slack only).
-pub fn apply_rt(req: &RtRequest) -> u32 {
-    let mut granted = 0;
-    // SAFETY: the libc calls below take plain values or pointers to locals.
-    unsafe {
-        if let Some(cpu) = req.cpu {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(cpu, &mut set);
-            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0 {
-                granted |= RT_AFFINITY;
-            }
-        }
-        if req.min_timer_slack && libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) == 0 {
-            granted |= RT_TIMERSLACK;
-        }
-        if req.mlock && libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) == 0 {
-            granted |= RT_MLOCK;
-        }
-        if let Some(prio) = req.fifo_priority {
-            let param = libc::sched_param { sched_priority: prio };
-            if libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 {
-                granted |= RT_FIFO;
-            }
-        }
+/// `ms` in nanoseconds, or `None` when it is 0 or beyond [`MAX_USER_MS`] (the caller
+/// turns that into an input error naming its flag).
+pub fn user_ms_to_ns(ms: u64) -> Option<u64> {
+    if ms == 0 || ms > MAX_USER_MS {
+        return None;
     }
-    granted
-}
-
-/// Human-readable `RT_*` bits.
-pub fn describe_rt(bits: u32) -> String {
-    let names: Vec<&str> =
-        [(RT_AFFINITY, "affinity"), (RT_FIFO, "SCHED_FIFO"), (RT_MLOCK, "mlockall"), (RT_TIMERSLACK, "timerslack=1ns")]
-            .iter()
-            .filter(|(b, _)| bits & b != 0)
-            .map(|(_, n)| *n)
-            .collect();
-    if names.is_empty() {
-        "none".to_owned()
-    } else {
-        names.join(", ")
-    }
+    ms.checked_mul(1_000_000)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn user_durations_convert_exactly_or_not_at_all() {
+        assert_eq!(user_ms_to_ns(1), Some(1_000_000));
+        assert_eq!(user_ms_to_ns(MAX_USER_MS), Some(MAX_USER_MS * 1_000_000));
+        assert_eq!(user_ms_to_ns(0), None);
+        assert_eq!(user_ms_to_ns(MAX_USER_MS + 1), None);
+        assert_eq!(user_ms_to_ns(u64::MAX), None, "would wrap when multiplied");
+    }
 
     #[test]
     fn absolute_sleep_never_wakes_early_and_the_clock_is_monotonic() {

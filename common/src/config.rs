@@ -375,6 +375,43 @@ impl Experiment {
         1.0 / self.rate
     }
 
+    /// `T` in nanoseconds, rounded: the one conversion every process uses for
+    /// deadlines, jitter and naps (rate ≤ 1e6 Hz, so `T` ≥ 1000 ns).
+    pub fn period_ns(&self) -> u64 {
+        (self.period() * 1e9).round() as u64
+    }
+
+    /// Checks an experiment that did not come from [`ExperimentArgs::resolve`] (a child's
+    /// `--spec`): it is resolved again from its own values, so it gets exactly the flags'
+    /// validation, and must come back unchanged.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let args = ExperimentArgs {
+            controller: Some(self.controller),
+            disturbance: Some(self.disturbance),
+            profile: Some(self.profile),
+            seed: Some(self.seed),
+            duration: Some(self.duration),
+            rate: Some(self.rate),
+            substeps: Some(self.substeps),
+            initial_estimate: Some(EstimateSpec::Explicit(self.initial_estimate.clone())),
+            start: Some(self.start),
+            trajectory: Some(self.trajectory),
+            lambda: Some(self.lambda),
+            kd: Some(self.kd.to_vec()),
+            gamma: Some(self.gamma.clone()),
+            phi: Some(self.phi),
+            k: Some(self.k),
+            belt_hardening: Some(self.belt_hardening),
+            projection: Some(self.projection),
+            plant: Some(self.plant.clone()),
+        };
+        if args.resolve()? == *self {
+            Ok(())
+        } else {
+            Err(bad("--spec", "(experiment)", "an experiment as the supervisor resolves it"))
+        }
+    }
+
     /// Number of ticks `N = round(duration × rate)`; the run covers `t_0 .. t_{N−1}`.
     pub fn ticks(&self) -> u64 {
         (self.duration * self.rate).round() as u64

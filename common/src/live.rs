@@ -3,7 +3,6 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::clock::RtRequest;
 use crate::config::{ConfigError, Experiment};
 
 /// How the plant keeps time.
@@ -25,6 +24,9 @@ pub enum WaitMode {
     /// Busy-poll (lowest latency, but only with a core of its own).
     Spin,
 }
+
+/// What `--watchdog-ms` and `--hang-timeout-ms` accept.
+pub const MS_ACCEPTED: &str = "an integer in 1..=86400000 [ms] (at most a day)";
 
 /// Live-run options, validated.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -68,39 +70,16 @@ impl LiveOptions {
         if !(self.max_force.is_finite() && self.max_force > 0.0) {
             return Err(bad("--max-force", self.max_force.to_string(), "a finite force > 0 [N]"));
         }
-        if self.watchdog_ms == 0 {
-            return Err(bad("--watchdog-ms", "0".into(), "an integer ≥ 1 [ms]"));
+        if crate::clock::user_ms_to_ns(self.watchdog_ms).is_none() {
+            return Err(bad("--watchdog-ms", self.watchdog_ms.to_string(), MS_ACCEPTED));
         }
         Ok(())
     }
 
-    /// What a loop process asks for under `--rt`: a CPU, SCHED_FIFO `priority`,
-    /// mlockall, 1 ns timer slack.
-    ///
-    /// CPU placement follows the wait strategy. Event-driven, plant and controller take
-    /// turns (one always waits for the other), so both go on the last CPU: a wake-up on
-    /// the same core is a few µs, across cores of an idle VM it is an IPI to a halted
-    /// vCPU (~70 µs measured here). Spinning, each needs a core of its own: the plant
-    /// on the last CPU, the controller on the one before. CPU 0 is left to the
-    /// supervisor and the rest of the machine where there are more than two.
-    pub fn rt_request(&self, role: Role, priority: i32) -> RtRequest {
-        let n_cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-        let last = n_cpus - 1;
-        let cpu = match (self.wait, role) {
-            (WaitMode::Event, _) | (WaitMode::Spin, Role::Plant) => last,
-            (WaitMode::Spin, Role::Controller) => last.saturating_sub(1),
-        };
-        RtRequest { cpu: Some(cpu), fifo_priority: Some(priority), mlock: true, min_timer_slack: true }
+    /// The lockstep watchdog [ns] (validated: never wraps).
+    pub fn watchdog_ns(&self) -> u64 {
+        crate::clock::user_ms_to_ns(self.watchdog_ms).unwrap_or(u64::MAX)
     }
-}
-
-/// The two loop processes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Role {
-    /// `plant`.
-    Plant,
-    /// `controller`.
-    Controller,
 }
 
 /// What a child process is started with.
@@ -122,18 +101,56 @@ impl Spec {
         serde_json::to_string(self).expect("a spec always serialises")
     }
 
-    /// The spec a child was started with (`<role> --spec JSON`), or a one-line error.
-    pub fn from_args(role: &str) -> Result<Spec, String> {
+    /// The spec a child was started with (`<role> --spec JSON`), validated like every
+    /// other input: a hand-written spec gets the same one-line errors as the flags.
+    pub fn from_args() -> Result<Spec, ConfigError> {
         let args: Vec<String> = std::env::args().collect();
         match args.iter().position(|a| a == "--spec").and_then(|i| args.get(i + 1)) {
-            Some(json) => Spec::from_json(json).map_err(|e| format!("{role}: {e}")),
-            None => Err(format!("{role}: missing --spec JSON (the {role} is started by `supervisor`)")),
+            Some(json) => Spec::from_json(json),
+            None => Err(ConfigError {
+                field: "--spec".into(),
+                value: "(missing)".into(),
+                accepted: "the JSON the supervisor passes (this process is started by `supervisor`)".into(),
+            }),
         }
     }
 
-    /// Parses [`Spec::to_json`].
-    pub fn from_json(s: &str) -> Result<Spec, String> {
-        serde_json::from_str(s).map_err(|e| format!("invalid --spec: expected the JSON the supervisor passes ({e})"))
+    /// Parses [`Spec::to_json`] and validates every field.
+    pub fn from_json(s: &str) -> Result<Spec, ConfigError> {
+        let spec: Spec = serde_json::from_str(s).map_err(|e| ConfigError {
+            field: "--spec".into(),
+            value: abbreviate(s),
+            accepted: format!("the JSON the supervisor passes ({e})"),
+        })?;
+        spec.validate()?;
+        Ok(spec)
+    }
+
+    /// Checks every field as the supervisor's flags are checked.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        crate::bus::validate_run_id(&self.run_id)?;
+        self.experiment.validate()?;
+        self.live.validate()?;
+        if let Some(est) = &self.resume_estimates {
+            if est.iter().any(|v| !v.is_finite()) {
+                let value = est.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",");
+                return Err(ConfigError {
+                    field: "--spec resume_estimates".into(),
+                    value,
+                    accepted: "finite estimates".into(),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// At most 60 characters of `s`, for an error line.
+fn abbreviate(s: &str) -> String {
+    let one_line = s.replace('\n', " ");
+    match one_line.char_indices().nth(60) {
+        Some((i, _)) => format!("{}…", &one_line[..i]),
+        None => one_line,
     }
 }
 

@@ -1,7 +1,9 @@
 //! The samples the processes exchange over iceoryx2. Every payload is `#[repr(C)]`,
 //! `ZeroCopySend`, and carries a versioned type name, so a stale binary fails to connect
-//! instead of misreading. Stamps are `CLOCK_MONOTONIC` nanoseconds (comparable across
-//! processes on one host); a stamp of 0 means "not measured".
+//! instead of misreading. They are also `bytemuck::Pod` (checked at compile time: no
+//! padding, every bit pattern valid), so a byte view of them needs no `unsafe`. Stamps
+//! are `CLOCK_MONOTONIC` nanoseconds (comparable across processes on one host); a stamp
+//! of 0 means "not measured".
 
 use iceoryx2::prelude::*;
 
@@ -17,17 +19,8 @@ pub const FLAG_OVERRUN: u32 = 1 << 3;
 /// Plant flag: the run is over; this sample only closes the previous tick.
 pub const FLAG_FINAL: u32 = 1 << 4;
 
-/// Real-time settings actually granted to a process (bit set).
-pub const RT_AFFINITY: u32 = 1;
-/// `SCHED_FIFO` granted.
-pub const RT_FIFO: u32 = 1 << 1;
-/// `mlockall` granted.
-pub const RT_MLOCK: u32 = 1 << 2;
-/// Timer slack of 1 ns granted.
-pub const RT_TIMERSLACK: u32 = 1 << 3;
-
 /// `State_k`: the plant at `t_k`, and what happened over the previous tick.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[repr(C)]
 #[type_name("cmm::State/v2")]
 pub struct State {
@@ -50,7 +43,7 @@ pub struct State {
     pub applied_control_tick: u64,
     /// `FLAG_*` bits.
     pub flags: u32,
-    /// `RT_*` bits granted to the plant.
+    /// `rt::RT_*` bits granted to the plant.
     pub rt_granted: u32,
     /// When this sample was published.
     pub publish_ns: u64,
@@ -75,7 +68,7 @@ pub struct State {
 }
 
 /// `Control_k`: the controller's answer to `State_k`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[repr(C)]
 #[type_name("cmm::Control/v2")]
 pub struct Control {
@@ -95,14 +88,14 @@ pub struct Control {
     pub state_latency_ns: u64,
     /// When this sample was published (stamped just before sending).
     pub publish_ns: u64,
-    /// `RT_*` bits granted to the controller.
+    /// `rt::RT_*` bits granted to the controller.
     pub rt_granted: u32,
     /// Padding, always 0 (keeps the layout explicit).
     pub reserved: u32,
 }
 
 /// `Disturbance_k`: the supervisor's `d_k = d(q_k, q'_k, t_k)`, `‖d_k‖₂ ≤ D`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[repr(C)]
 #[type_name("cmm::Disturbance/v1")]
 pub struct Disturbance {

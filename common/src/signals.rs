@@ -32,6 +32,12 @@ pub fn stop_requested() -> bool {
     STOP.load(Ordering::Relaxed)
 }
 
+/// The pid of the process that started us (to tell later whether it is gone).
+pub fn parent_pid() -> libc::pid_t {
+    // SAFETY: getppid has no preconditions.
+    unsafe { libc::getppid() }
+}
+
 /// Whether the process that started us is gone (we were re-parented).
 pub fn parent_gone(original_parent: libc::pid_t) -> bool {
     // SAFETY: getppid has no preconditions.

@@ -4,46 +4,46 @@
 //! as `supervisor sim`.
 //!
 //! Started by the supervisor: `controller --spec JSON`. Waits event-driven by default,
-//! or busy-polls with the spec's `wait = spin`. Exit codes: 0 done or stopped, 2 bad
-//! arguments, 3 bus failure.
+//! or busy-polls with the spec's `wait = spin`. Exits with `common::exit::Exit`: success
+//! (done or stopped), bad input (the spec), internal (bus).
 
 use std::process::ExitCode;
+use std::time::Duration;
 
-use common::bus;
-use common::clock::{apply_rt, now_ns};
+use common::bus::{self, Endpoint};
+use common::clock::{now_ns, sleep_until_ns};
 use common::control::{ControlLaw, Measurement};
+use common::error::Error;
+use common::exit::Exit;
 use common::live::{ClockMode, Spec, WaitMode};
 use common::model::V3;
 use common::msg::{self, Control, State};
+use common::rt::{self, Role};
+use common::signals;
+
+/// Longest block in an inbox wait: a stop request or a dead parent is seen this often.
+const WAIT_SLICE: Duration = Duration::from_millis(50);
 
 fn main() -> ExitCode {
-    common::signals::install_child_handlers();
-    let spec = match Spec::from_args("controller") {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("{e}");
-            return ExitCode::from(2);
-        }
-    };
-    match run(&spec) {
-        Ok(()) => ExitCode::SUCCESS,
+    signals::install_child_handlers();
+    match Spec::from_args().map_err(Error::from).and_then(|spec| run(&spec)) {
+        Ok(()) => Exit::Success.into(),
         Err(e) => {
             eprintln!("controller: {e}");
-            ExitCode::from(3)
+            e.exit().into()
         }
     }
 }
 
-fn run(spec: &Spec) -> Result<(), String> {
+fn run(spec: &Spec) -> Result<(), Error> {
     let exp = &spec.experiment;
-    let rt_granted = if spec.live.rt { apply_rt(&spec.live.rt_request(common::live::Role::Controller, 80)) } else { 0 };
-    let cfg = bus::config(&spec.run_id)?;
-    let node = bus::node(&cfg, "controller")?;
-    let state_sub = bus::subscriber::<State>(&node, bus::STATE)?;
-    let control_pub = bus::publisher::<Control>(&node, bus::CONTROL)?;
-    let inbox = bus::listener(&node, bus::INBOX_CONTROLLER)?;
-    let to_plant = bus::notifier(&node, bus::INBOX_PLANT)?;
-    let parent = unsafe { libc::getppid() };
+    let rt_granted = rt::setup(spec.live.rt, Role::Controller, spec.live.wait);
+    let bus = Endpoint::open(&spec.run_id, "controller", bus::INBOX_CONTROLLER, spec.live.wait)?;
+    let states = bus.inlet::<State>(bus::STATE)?;
+    // Only the plant waits for controls; the supervisor collects them when it closes a
+    // tick, so its inbox is not notified.
+    let control_out = bus.outlet::<Control>(bus::CONTROL, &[bus::INBOX_PLANT])?;
+    let parent = signals::parent_pid();
     // A SCHED_FIFO thread that spins without pause is throttled by the kernel for 5 %
     // of every second (sched_rt_runtime_us = 950000), and every tick in those 50 ms is a
     // deadline miss. So a spinning real-time controller on a realtime clock sleeps
@@ -51,7 +51,7 @@ fn run(spec: &Spec) -> Result<(), String> {
     // there. The plant publishes State_k at origin + k·T + its wake lateness; the
     // earliest publish seen, minus k·T, estimates the origin of that grid. The guard is a
     // quarter period, at least 30 µs.
-    let period_ns = (exp.period() * 1e9) as u64;
+    let period_ns = exp.period_ns();
     let nap = spec.live.wait == WaitMode::Spin && spec.live.rt && spec.live.clock == ClockMode::Realtime;
     let guard_ns = (period_ns / 4).max(30_000);
     let mut origin = u64::MAX;
@@ -69,7 +69,7 @@ fn run(spec: &Spec) -> Result<(), String> {
         law.set_estimates(&before);
     }
     loop {
-        while let Some(state) = bus::receive(&state_sub)? {
+        while let Some(state) = states.receive()? {
             let receive_ns = now_ns();
             if state.flags & msg::FLAG_FINAL != 0 {
                 return Ok(());
@@ -96,26 +96,18 @@ fn run(spec: &Spec) -> Result<(), String> {
                 rt_granted,
                 reserved: 0,
             };
-            // Only the plant waits for this; the supervisor collects controls when it
-            // closes a tick.
-            bus::send(&control_pub, control, &[&to_plant])?;
+            control_out.send(control)?;
             if nap && period_ns > guard_ns {
-                origin = origin.min(state.publish_ns - state.tick * period_ns);
-                let wake = origin + (state.tick + 1) * period_ns - guard_ns;
+                origin = origin.min(state.publish_ns.saturating_sub(state.tick.saturating_mul(period_ns)));
+                let wake = origin.saturating_add((state.tick + 1).saturating_mul(period_ns)) - guard_ns;
                 if wake > now_ns() {
-                    common::clock::sleep_until_ns(wake);
+                    sleep_until_ns(wake);
                 }
             }
         }
-        if common::signals::stop_requested() || common::signals::parent_gone(parent) {
+        if signals::stop_requested() || signals::parent_gone(parent) {
             return Ok(());
         }
-        match spec.live.wait {
-            WaitMode::Spin => std::hint::spin_loop(),
-            WaitMode::Event => {
-                // Bounded so that a stop request or a dead parent is noticed.
-                bus::wait(&inbox, std::time::Duration::from_millis(50))?;
-            }
-        }
+        bus.wait(WAIT_SLICE)?;
     }
 }

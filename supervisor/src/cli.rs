@@ -68,7 +68,7 @@ pub enum Restart {
 
 impl LiveArgs {
     /// The validated live options and the run id.
-    pub fn resolve(&self) -> Result<(LiveOptions, String), String> {
+    pub fn resolve(&self) -> Result<(LiveOptions, String), ConfigError> {
         let live = LiveOptions {
             clock: self.clock,
             budget: self.budget,
@@ -78,13 +78,18 @@ impl LiveArgs {
             rt: self.rt,
             max_force: self.max_force,
         };
-        live.validate().map_err(|e| e.to_string())?;
-        if self.hang_timeout_ms == 0 {
-            return Err("invalid --hang-timeout-ms = 0: expected an integer ≥ 1 [ms]".into());
+        live.validate()?;
+        let bad = |field: &str, value: String, accepted: &str| ConfigError {
+            field: field.into(),
+            value,
+            accepted: accepted.into(),
+        };
+        if common::clock::user_ms_to_ns(self.hang_timeout_ms).is_none() {
+            return Err(bad("--hang-timeout-ms", self.hang_timeout_ms.to_string(), common::live::MS_ACCEPTED));
         }
         if let Some(dir) = &self.histograms {
             if dir.exists() && !dir.is_dir() {
-                return Err(format!("invalid --histograms = {}: expected a directory", dir.display()));
+                return Err(bad("--histograms", dir.display().to_string(), "a directory"));
             }
             let probe = if dir.exists() {
                 dir.clone()
@@ -94,9 +99,10 @@ impl LiveArgs {
                     .unwrap_or_else(|| PathBuf::from("."))
             };
             if !probe.is_dir() {
-                return Err(format!(
-                    "invalid --histograms = {}: expected a directory that exists or can be created",
-                    dir.display()
+                return Err(bad(
+                    "--histograms",
+                    dir.display().to_string(),
+                    "a directory that exists or can be created",
                 ));
             }
         }
@@ -184,11 +190,11 @@ pub type Outputs = (Option<common::trace::TraceWriter<std::fs::File>>, Option<cr
 impl RunArgs {
     /// Creates the trace file and starts the recording (with a first event saying
     /// `start`), before anything runs.
-    pub fn open_outputs(&self, exp: &Experiment, live: bool, start: String) -> Result<Outputs, String> {
+    pub fn open_outputs(&self, exp: &Experiment, live: bool, start: String) -> Result<Outputs, common::error::Error> {
         let trace = match &self.trace {
             Some(p) => Some(
                 common::trace::TraceWriter::create(p, exp.controller)
-                    .map_err(|e| format!("--trace {}: {e}", p.display()))?,
+                    .map_err(|e| common::error::Error::io(format!("--trace {}", p.display()), e))?,
             ),
             None => None,
         };

@@ -5,13 +5,13 @@
 
 use std::collections::VecDeque;
 
-use common::clock::describe_rt;
 use common::config::Experiment;
 use common::control::{ControlLaw, ControlOutput, Law, Measurement, MAX_ESTIMATES};
 use common::live::{ClockMode, LiveOptions};
 use common::metrics::Metrics;
 use common::model::{Params, V3};
 use common::msg::{self, Control, State};
+use common::rt::describe as describe_rt;
 use common::trace::TraceWriter;
 
 use crate::histograms::{Kind, Timing};
@@ -265,7 +265,7 @@ impl<'a> Ledger<'a> {
         if self.live.clock == ClockMode::Realtime {
             self.timing.record(Kind::WakeLateness, st.prev_wake_lateness_ns.max(0) as u64);
             if prev.prev_wake_ns > 0 && st.prev_wake_ns > prev.prev_wake_ns {
-                let period = (exp.period() * 1e9) as i64;
+                let period = exp.period_ns() as i64;
                 let jitter = (st.prev_wake_ns - prev.prev_wake_ns) as i64 - period;
                 self.timing.record(Kind::PeriodJitter, jitter.unsigned_abs());
             }

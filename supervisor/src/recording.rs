@@ -117,19 +117,19 @@ const BATCH: usize = 250;
 
 impl Recorder {
     /// Opens `path` (failing fast if it cannot be created) and starts the thread.
-    pub fn start(path: &Path, exp: &Experiment, live: bool) -> Result<Recorder, String> {
+    pub fn start(path: &Path, exp: &Experiment, live: bool) -> Result<Recorder, common::error::Error> {
         let stream = rerun::RecordingStreamBuilder::new("cmm-loop")
             .enabled(true)
             .with_blueprint(blueprint(exp.controller, live))
             .save(path)
-            .map_err(|e| format!("--record {}: {e}", path.display()))?;
+            .map_err(|e| common::error::Error::Internal(format!("--record {}: {e}", path.display())))?;
         let (tx, rx) = channel();
         let exp = exp.clone();
         let path_s = path.display().to_string();
         let handle = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || record(stream, rx, &exp, path_s))
-            .map_err(|e| format!("recorder thread: {e}"))?;
+            .map_err(|e| common::error::Error::io("start the recorder thread", e))?;
         Ok(Recorder { tx: Some(tx), handle: Some(handle), batch: Vec::with_capacity(BATCH) })
     }
 

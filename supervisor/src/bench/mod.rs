@@ -19,6 +19,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 use common::config::ExperimentArgs;
+use common::error::Error;
 use common::live::WaitMode;
 use hdrhistogram::Histogram;
 use serde::Serialize;
@@ -199,11 +200,11 @@ fn machine_info() -> MachineInfo {
 }
 
 /// Runs `supervisor <args>` (this executable) and returns its summary JSON.
-fn live_run(args: &[String]) -> Result<serde_json::Value, String> {
+fn live_run(args: &[String]) -> Result<serde_json::Value, Error> {
     let dir = std::env::temp_dir().join(format!("cmm-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
+    std::fs::create_dir_all(&dir).map_err(|e| Error::Internal(e.to_string()))?;
     let summary = dir.join("run.json");
-    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let exe = std::env::current_exe().map_err(|e| Error::Internal(e.to_string()))?;
     let out = std::process::Command::new(exe)
         .args(args)
         .arg("--summary")
@@ -211,13 +212,17 @@ fn live_run(args: &[String]) -> Result<serde_json::Value, String> {
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())
         .output()
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| Error::Internal(e.to_string()))?;
     if !out.status.success() {
-        return Err(format!("supervisor {}: {}", args.join(" "), String::from_utf8_lossy(&out.stderr).trim()));
+        return Err(Error::Internal(format!(
+            "supervisor {}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr).trim()
+        )));
     }
-    let text = std::fs::read_to_string(&summary).map_err(|e| e.to_string())?;
+    let text = std::fs::read_to_string(&summary).map_err(|e| Error::Internal(e.to_string()))?;
     let _ = std::fs::remove_dir_all(&dir);
-    serde_json::from_str(&text).map_err(|e| e.to_string())
+    serde_json::from_str(&text).map_err(|e| Error::Internal(e.to_string()))
 }
 
 fn hist_row<'a>(summary: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
@@ -230,12 +235,12 @@ fn hist_row<'a>(summary: &'a serde_json::Value, name: &str) -> &'a serde_json::V
 /// The user's experiment flags for a child run: written as an experiment TOML file
 /// (same keys as the flags), so every flag the bench was given reaches the live runs
 /// exactly as it reaches the in-process floor and baseline.
-fn experiment_flags(args: &ExperimentArgs) -> Result<Vec<String>, String> {
+fn experiment_flags(args: &ExperimentArgs) -> Result<Vec<String>, Error> {
     let dir = std::env::temp_dir().join(format!("cmm-bench-exp-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
+    std::fs::create_dir_all(&dir).map_err(|e| Error::Internal(e.to_string()))?;
     let path = dir.join("experiment.toml");
-    let text = toml::to_string(args).map_err(|e| format!("experiment as TOML: {e}"))?;
-    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let text = toml::to_string(args).map_err(|e| Error::Internal(format!("experiment as TOML: {e}")))?;
+    std::fs::write(&path, text).map_err(|e| Error::io(path.display().to_string(), e))?;
     Ok(vec!["--config".into(), path.display().to_string()])
 }
 
@@ -247,36 +252,39 @@ fn ratio(a: f64, b: f64) -> f64 {
     }
 }
 
+/// An input error of a bench flag.
+fn bad(field: &str, value: String, accepted: &str) -> Error {
+    common::config::ConfigError { field: field.into(), value, accepted: accepted.into() }.into()
+}
+
 /// Runs the benchmark; prints the tables and writes the JSON.
-pub fn run(args: &BenchArgs) -> Result<(), String> {
+pub fn run(args: &BenchArgs) -> Result<(), Error> {
     if args.ticks == 0 {
-        return Err("invalid --ticks = 0: expected an integer ≥ 1".into());
+        return Err(bad("--ticks", "0".into(), "an integer ≥ 1"));
     }
     if !(args.seconds.is_finite() && args.seconds > 0.0) {
-        return Err(format!("invalid --seconds = {}: expected a finite number > 0", args.seconds));
+        return Err(bad("--seconds", args.seconds.to_string(), "a finite number > 0"));
     }
     if let Some(r) = args.rates.iter().find(|r| !(r.is_finite() && **r > 0.0 && **r <= 1e6)) {
-        return Err(format!("invalid --rates = {r}: expected rates in (0, 1e6] Hz"));
+        return Err(bad("--rates", r.to_string(), "rates in (0, 1e6] Hz"));
     }
     if let Some(p) = &args.json {
-        common::config::check_writable("--json", p).map_err(|e| e.to_string())?;
+        common::config::check_writable("--json", p)?;
     }
     if let Some(p) = &args.socket_trace {
-        common::config::check_writable("--socket-trace", p).map_err(|e| e.to_string())?;
+        common::config::check_writable("--socket-trace", p)?;
     }
     let rate = args.experiment.rate.unwrap_or(1000.0);
-    let exp = ExperimentArgs { duration: Some(args.ticks as f64 / rate), ..args.experiment.clone() }
-        .resolve()
-        .map_err(|e| e.to_string())?;
+    let exp = ExperimentArgs { duration: Some(args.ticks as f64 / rate), ..args.experiment.clone() }.resolve()?;
     let machine = machine_info();
     let mut out = std::io::stdout().lock();
     let _ = writeln!(out, "bench: {} CPUs, {}, load {}", machine.cpus, machine.kernel, machine.load_average);
     let _ =
-        writeln!(out, "loop: {}, {} ticks per configuration (lockstep)", crate::sim_cmd::exp_line(&exp), exp.ticks());
+        writeln!(out, "loop: {}, {} ticks per configuration (lockstep)", crate::report::exp_line(&exp), exp.ticks());
 
     let mut round_trip = Vec::new();
     for &wait in &args.waits {
-        let w = crate::sim_cmd::kebab(&wait);
+        let w = crate::report::kebab(&wait);
         let mut loop_args: Vec<String> = experiment_flags(&args.experiment)?;
         loop_args.extend(
             ["--clock", "lockstep", "--wait", &w, "--rate", &rate.to_string(), "--duration", &exp.duration.to_string()]
@@ -290,9 +298,9 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
         common::bus::remove_run_files(&format!("benchpp{}-{w}", std::process::id()));
         let floor = Stats::of(&floor);
         let mut trace = match (&args.socket_trace, wait) {
-            (Some(p), WaitMode::Event) => {
-                Some(common::trace::TraceWriter::create(p, exp.controller).map_err(|e| e.to_string())?)
-            }
+            (Some(p), WaitMode::Event) => Some(
+                common::trace::TraceWriter::create(p, exp.controller).map_err(|e| Error::Internal(e.to_string()))?,
+            ),
             _ => None,
         };
         let mut trace_err = None;
@@ -304,10 +312,10 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
             }
         })?;
         if let Some(t) = trace.as_mut() {
-            t.flush().map_err(|e| e.to_string())?;
+            t.flush().map_err(|e| Error::Internal(e.to_string()))?;
         }
         if let Some(e) = trace_err {
-            return Err(format!("--socket-trace: {e}"));
+            return Err(Error::Internal(format!("--socket-trace: {e}")));
         }
         let sock = Stats::of(&sock);
         round_trip.push(RoundTrip {
@@ -328,7 +336,7 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
         "configuration", "count", "p50", "p90", "p99", "p99.9", "max"
     );
     for r in &round_trip {
-        let w = crate::sim_cmd::kebab(&r.wait);
+        let w = crate::report::kebab(&r.wait);
         for (name, s) in [
             ("loop over iceoryx2", &r.loop_iceoryx2),
             ("floor: iceoryx2 ping-pong", &r.floor_pingpong),
@@ -358,12 +366,12 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
     let report = Report { machine, experiment: exp, round_trip, hard_rate };
     if let Some(p) = &args.json {
         let text = serde_json::to_string_pretty(&report).expect("report serialises");
-        std::fs::write(p, text + "\n").map_err(|e| format!("--json {}: {e}", p.display()))?;
+        std::fs::write(p, text + "\n").map_err(|e| Error::Internal(format!("--json {}: {e}", p.display())))?;
     }
     Ok(())
 }
 
-fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, String> {
+fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> {
     let _ = writeln!(out, "\nhost: a spinning thread for {} s", args.seconds);
     let (stall_profile, stall_hist) = host::stall_profile(args.seconds);
     let sp = &stall_profile;
@@ -402,7 +410,7 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, String>
     let rrd_dir = std::env::temp_dir().join(format!("cmm-bench-rrd-{}", std::process::id()));
     for &rate in &args.rates {
         for (wait, rt, record) in configs {
-            let w = crate::sim_cmd::kebab(&wait);
+            let w = crate::report::kebab(&wait);
             let mut a: Vec<String> = experiment_flags(&args.experiment)?;
             a.extend(
                 ["--rate", &rate.to_string(), "--duration", &args.seconds.to_string(), "--wait", &w].map(String::from),
@@ -414,7 +422,7 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, String>
                 a.push("--rt".into());
             }
             if record {
-                std::fs::create_dir_all(&rrd_dir).map_err(|e| e.to_string())?;
+                std::fs::create_dir_all(&rrd_dir).map_err(|e| Error::Internal(e.to_string()))?;
                 a.extend(["--record".into(), rrd_dir.join("run.rrd").display().to_string()]);
             }
             let s = live_run(&a)?;
@@ -466,7 +474,7 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, String>
     for r in &runs {
         let cfg = format!(
             "{}{}{}",
-            crate::sim_cmd::kebab(&r.wait),
+            crate::report::kebab(&r.wait),
             if r.rt { " --rt" } else { "" },
             if r.record { " --record" } else { "" }
         );

@@ -9,6 +9,7 @@ use std::os::unix::net::{UnixListener, UnixStream};
 use common::clock::now_ns;
 use common::config::Experiment;
 use common::control::{ControlLaw, Measurement};
+use common::error::Error;
 use common::live::WaitMode;
 use common::machine::Machine;
 use common::model::V3;
@@ -16,16 +17,10 @@ use common::msg::{Control, State};
 use common::trace::TraceRow;
 use hdrhistogram::Histogram;
 
-/// The bytes of a `#[repr(C)]` sample (all-number fields, no padding holes read).
-fn bytes<T: Copy>(v: &T) -> &[u8] {
-    // SAFETY: T is a plain #[repr(C)] struct of numbers; we only read its bytes.
-    unsafe { std::slice::from_raw_parts((v as *const T).cast::<u8>(), std::mem::size_of::<T>()) }
-}
-
-fn read_sample<T: Copy + Default>(s: &mut UnixStream, wait: WaitMode) -> std::io::Result<T> {
-    let mut v = T::default();
-    // SAFETY: every bit pattern is a valid value of these all-number structs.
-    let buf = unsafe { std::slice::from_raw_parts_mut((&mut v as *mut T).cast::<u8>(), std::mem::size_of::<T>()) };
+/// Reads one sample's bytes (a `Pod` sample: every bit pattern is a valid value).
+fn read_sample<T: bytemuck::Pod>(s: &mut UnixStream, wait: WaitMode) -> std::io::Result<T> {
+    let mut v = T::zeroed();
+    let buf = bytemuck::bytes_of_mut(&mut v);
     let mut got = 0;
     while got < buf.len() {
         match s.read(&mut buf[got..]) {
@@ -41,12 +36,12 @@ fn read_sample<T: Copy + Default>(s: &mut UnixStream, wait: WaitMode) -> std::io
 
 /// Runs the experiment's loop for `exp.ticks()` ticks with the law in a peer process;
 /// returns the sense → actuate round trips [ns] and the trace rows.
-pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) -> Result<Histogram<u64>, String> {
+pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) -> Result<Histogram<u64>, Error> {
     let dir = std::env::temp_dir().join(format!("cmm-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
-    let path = dir.join(format!("loop-{}.sock", crate::sim_cmd::kebab(&wait)));
+    std::fs::create_dir_all(&dir).map_err(|e| Error::Internal(e.to_string()))?;
+    let path = dir.join(format!("loop-{}.sock", crate::report::kebab(&wait)));
     let _ = std::fs::remove_file(&path);
-    let listener = UnixListener::bind(&path).map_err(|e| format!("bind {}: {e}", path.display()))?;
+    let listener = UnixListener::bind(&path).map_err(|e| Error::Internal(format!("bind {}: {e}", path.display())))?;
     let spec = common::live::Spec {
         run_id: "socket".into(),
         experiment: exp.clone(),
@@ -61,15 +56,15 @@ pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) ->
         },
         resume_estimates: None,
     };
-    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let exe = std::env::current_exe().map_err(|e| Error::Internal(e.to_string()))?;
     let mut peer = std::process::Command::new(exe)
         .args(["bench-peer", "socket-controller", "--socket"])
         .arg(&path)
         .args(["--spec", &spec.to_json()])
         .spawn()
-        .map_err(|e| format!("cannot start the socket controller: {e}"))?;
-    let (mut stream, _) = listener.accept().map_err(|e| e.to_string())?;
-    stream.set_nonblocking(wait == WaitMode::Spin).map_err(|e| e.to_string())?;
+        .map_err(|e| Error::Internal(format!("cannot start the socket controller: {e}")))?;
+    let (mut stream, _) = listener.accept().map_err(|e| Error::Internal(e.to_string()))?;
+    stream.set_nonblocking(wait == WaitMode::Spin).map_err(|e| Error::Internal(e.to_string()))?;
     let truth = exp.params();
     let law = exp.law(); // only for the Lyapunov column; the peer runs the real one
     let dt = exp.period();
@@ -84,11 +79,11 @@ pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) ->
         st.ddq = x.ddq.into();
         let t0 = now_ns();
         st.publish_ns = t0;
-        stream.write_all(bytes(&st)).map_err(|e| format!("socket write: {e}"))?;
-        let c: Control = read_sample(&mut stream, wait).map_err(|e| format!("socket read: {e}"))?;
+        stream.write_all(bytemuck::bytes_of(&st)).map_err(|e| Error::Internal(format!("socket write: {e}")))?;
+        let c: Control = read_sample(&mut stream, wait).map_err(|e| Error::Internal(format!("socket read: {e}")))?;
         h.saturating_record((now_ns() - t0).max(1));
         if c.tick != k {
-            return Err(format!("socket loop out of order: tick {k}, answer {}", c.tick));
+            return Err(Error::Internal(format!("socket loop out of order: tick {k}, answer {}", c.tick)));
         }
         let out = common::control::ControlOutput { tau: V3::from(c.tau), s: V3::from(c.s), estimates: c.estimates };
         sink(&common::sim::trace_row(&law, &truth, exp, k, &x, &out, V3::zeros()));
@@ -101,10 +96,11 @@ pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) ->
 }
 
 /// The controller peer (`supervisor bench-peer socket-controller`).
-pub fn controller(path: &std::path::Path, spec: &common::live::Spec) -> Result<(), String> {
+pub fn controller(path: &std::path::Path, spec: &common::live::Spec) -> Result<(), Error> {
     common::signals::install_child_handlers();
-    let mut stream = UnixStream::connect(path).map_err(|e| format!("connect {}: {e}", path.display()))?;
-    stream.set_nonblocking(spec.live.wait == WaitMode::Spin).map_err(|e| e.to_string())?;
+    let mut stream =
+        UnixStream::connect(path).map_err(|e| Error::Internal(format!("connect {}: {e}", path.display())))?;
+    stream.set_nonblocking(spec.live.wait == WaitMode::Spin).map_err(|e| Error::Internal(e.to_string()))?;
     let exp = &spec.experiment;
     let mut law = exp.law();
     let dt = exp.period();
@@ -112,7 +108,7 @@ pub fn controller(path: &std::path::Path, spec: &common::live::Spec) -> Result<(
         let st: State = match read_sample(&mut stream, spec.live.wait) {
             Ok(s) => s,
             Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => return Ok(()),
-            Err(e) => return Err(e.to_string()),
+            Err(e) => return Err(Error::io("socket read", e)),
         };
         let receive_ns = now_ns();
         let x = Measurement { q: V3::from(st.q), dq: V3::from(st.dq), ddq: V3::from(st.ddq) };
@@ -128,6 +124,6 @@ pub fn controller(path: &std::path::Path, spec: &common::live::Spec) -> Result<(
             publish_ns: now_ns(),
             ..Control::default()
         };
-        stream.write_all(bytes(&c)).map_err(|e| e.to_string())?;
+        stream.write_all(bytemuck::bytes_of(&c)).map_err(|e| Error::Internal(e.to_string()))?;
     }
 }

@@ -1,0 +1,139 @@
+//! `--rt`, in one place: what a loop process asks for (CPU placement by role and wait
+//! strategy, `SCHED_FIFO` at [`FIFO_PRIORITY`], `mlockall`, 1 ns timer slack), applying
+//! it, and the bits that report what was granted.
+
+use crate::live::WaitMode;
+
+/// Real-time settings actually granted to a process (bit set, carried in the samples).
+pub const RT_AFFINITY: u32 = 1;
+/// `SCHED_FIFO` granted.
+pub const RT_FIFO: u32 = 1 << 1;
+/// `mlockall` granted.
+pub const RT_MLOCK: u32 = 1 << 2;
+/// Timer slack of 1 ns granted.
+pub const RT_TIMERSLACK: u32 = 1 << 3;
+
+/// The `SCHED_FIFO` priority of the loop processes (and of cyclictest in the bench, so
+/// the two are compared at the same priority). Below the kernel's threaded IRQs (50 is
+/// their default; 80 is above them, which is what a hard loop wants on a quiet host).
+pub const FIFO_PRIORITY: i32 = 80;
+
+/// The two loop processes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// `plant`.
+    Plant,
+    /// `controller`.
+    Controller,
+}
+
+/// What a process asks for with `--rt`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RtRequest {
+    /// Pin to this CPU.
+    pub cpu: Option<usize>,
+    /// `SCHED_FIFO` priority (1..=99).
+    pub fifo_priority: Option<i32>,
+    /// Lock all pages (no page faults in the loop).
+    pub mlock: bool,
+    /// Timer slack 1 ns (the default 50 µs slack would delay every wake-up).
+    pub min_timer_slack: bool,
+}
+
+impl RtRequest {
+    /// What `role` asks for with the wait strategy `wait` on a host with `n_cpus`.
+    ///
+    /// CPU placement follows the wait strategy. Event-driven, plant and controller take
+    /// turns (one always waits for the other), so both go on the last CPU: a wake-up on
+    /// the same core is a few µs, across cores of an idle VM it is an IPI to a halted
+    /// vCPU (~70 µs measured here). Spinning, each needs a core of its own: the plant
+    /// on the last CPU, the controller on the one before. CPU 0 is left to the
+    /// supervisor and the rest of the machine where there are more than two.
+    pub fn for_role(role: Role, wait: WaitMode, n_cpus: usize) -> RtRequest {
+        let last = n_cpus.max(1) - 1;
+        let cpu = match (wait, role) {
+            (WaitMode::Event, _) | (WaitMode::Spin, Role::Plant) => last,
+            (WaitMode::Spin, Role::Controller) => last.saturating_sub(1),
+        };
+        RtRequest { cpu: Some(cpu), fifo_priority: Some(FIFO_PRIORITY), mlock: true, min_timer_slack: true }
+    }
+}
+
+/// Sets the calling process up for `role` when `enabled` (the `--rt` flag); returns the
+/// `RT_*` bits actually granted (0 when not enabled).
+pub fn setup(enabled: bool, role: Role, wait: WaitMode) -> u32 {
+    if !enabled {
+        return 0;
+    }
+    let n_cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    apply(&RtRequest::for_role(role, wait, n_cpus))
+}
+
+/// Applies `req` to the calling thread/process; returns the `RT_*` bits actually granted
+/// (an unprivileged process typically gets affinity and timer slack only).
+pub fn apply(req: &RtRequest) -> u32 {
+    let mut granted = 0;
+    // SAFETY: the libc calls below take plain values or pointers to locals.
+    unsafe {
+        if let Some(cpu) = req.cpu {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0 {
+                granted |= RT_AFFINITY;
+            }
+        }
+        if req.min_timer_slack && libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) == 0 {
+            granted |= RT_TIMERSLACK;
+        }
+        if req.mlock && libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) == 0 {
+            granted |= RT_MLOCK;
+        }
+        if let Some(prio) = req.fifo_priority {
+            let param = libc::sched_param { sched_priority: prio };
+            if libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 {
+                granted |= RT_FIFO;
+            }
+        }
+    }
+    granted
+}
+
+/// Human-readable `RT_*` bits.
+pub fn describe(bits: u32) -> String {
+    let names: Vec<&str> =
+        [(RT_AFFINITY, "affinity"), (RT_FIFO, "SCHED_FIFO"), (RT_MLOCK, "mlockall"), (RT_TIMERSLACK, "timerslack=1ns")]
+            .iter()
+            .filter(|(b, _)| bits & b != 0)
+            .map(|(_, n)| *n)
+            .collect();
+    if names.is_empty() {
+        "none".to_owned()
+    } else {
+        names.join(", ")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn event_driven_loops_share_a_core_and_spinners_get_one_each() {
+        for n in [2, 4, 8] {
+            let p = RtRequest::for_role(Role::Plant, WaitMode::Event, n);
+            let c = RtRequest::for_role(Role::Controller, WaitMode::Event, n);
+            assert_eq!((p.cpu, c.cpu), (Some(n - 1), Some(n - 1)));
+            let p = RtRequest::for_role(Role::Plant, WaitMode::Spin, n);
+            let c = RtRequest::for_role(Role::Controller, WaitMode::Spin, n);
+            assert_eq!((p.cpu, c.cpu), (Some(n - 1), Some(n - 2)));
+            assert_eq!(p.fifo_priority, Some(FIFO_PRIORITY));
+        }
+        assert_eq!(RtRequest::for_role(Role::Controller, WaitMode::Spin, 1).cpu, Some(0));
+    }
+
+    #[test]
+    fn describe_names_each_granted_bit() {
+        assert_eq!(describe(0), "none");
+        assert_eq!(describe(RT_AFFINITY | RT_MLOCK), "affinity, mlockall");
+    }
+}

@@ -1,0 +1,189 @@
+//! What a run tells its user at the end, in one place: the printed summary and the
+//! machine-readable `--summary FILE.json` of `sim` and of live runs, the fault line,
+//! and the names of experiment values as the command line spells them.
+
+use std::io::Write;
+use std::path::Path;
+
+use common::config::Experiment;
+use common::error::Error;
+use common::exit::Exit;
+use common::live::LiveOptions;
+use common::metrics::Metrics;
+use common::rt;
+
+use crate::cli::{LiveArgs, RunArgs};
+use crate::ledger::Ledger;
+use crate::recording::{Level, Recorder};
+use crate::supervision::Fault;
+
+/// The name a value has on the command line and in files (its serde name).
+pub fn kebab<T: serde::Serialize>(v: &T) -> String {
+    serde_json::to_value(v).ok().and_then(|j| j.as_str().map(str::to_owned)).unwrap_or_default()
+}
+
+/// One line naming the experiment.
+pub fn exp_line(exp: &Experiment) -> String {
+    format!(
+        "{} law, D = {}, {} profile, {} Hz for {} s",
+        kebab(&exp.controller),
+        exp.disturbance,
+        kebab(&exp.profile),
+        exp.rate,
+        exp.duration
+    )
+}
+
+/// The derived geometry and parameters, for the summary (Table I leaves l1, l2, I_CM out).
+pub fn plant_json(exp: &Experiment) -> serde_json::Value {
+    serde_json::json!({ "geometry": exp.plant.geometry(), "a": exp.params().a })
+}
+
+/// One line with the derived geometry.
+pub fn plant_line(exp: &Experiment) -> String {
+    let g = exp.plant.geometry();
+    format!(
+        "plant                l1 = {:.6} m, l2 = {:.6} m, I_CM = {:.6} kg·m² (l_a from {})",
+        g.l1,
+        g.l2,
+        g.i_cm,
+        kebab(&exp.plant.l_a_from)
+    )
+}
+
+/// Writes `json` to `path`, pretty-printed.
+pub fn write_json(path: &Path, json: &serde_json::Value) -> Result<(), Error> {
+    let text = serde_json::to_string_pretty(json).expect("summary serialises");
+    std::fs::write(path, text + "\n").map_err(|e| Error::io(format!("--summary {}", path.display()), e))
+}
+
+/// The end of `supervisor sim`: closes the recording, prints, writes the summary.
+pub fn sim(
+    args: &RunArgs,
+    exp: &Experiment,
+    metrics: &Metrics,
+    recorder: Option<Recorder>,
+    ticks_per_s: f64,
+) -> Result<(), Error> {
+    let tracking = metrics.summary();
+    let last = tracking.ticks.saturating_sub(1);
+    let recording = recorder.map(|mut r| {
+        r.event(last, exp.time_of(last), Level::Info, "sim end");
+        r.finish()
+    });
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "sim: {} ({ticks_per_s:.0} ticks/s in this process)", exp_line(exp));
+    let _ = writeln!(out, "{}", plant_line(exp));
+    let _ = tracking.print(&mut out);
+    if let Some(r) = &recording {
+        let _ = writeln!(out, "{}", crate::recording::describe(r));
+    }
+    if let Some(p) = &args.summary {
+        let json = serde_json::json!({ "mode": "sim", "experiment": exp, "plant": plant_json(exp), "tracking": tracking, "recording": recording });
+        write_json(p, &json)?;
+    }
+    Ok(())
+}
+
+/// The end of a live run: closes trace and recording, prints the timing table, the
+/// misses and the tracking, writes the summary and the histograms; the exit code.
+#[allow(clippy::too_many_arguments)]
+pub fn live(
+    args: &RunArgs,
+    live_args: &LiveArgs,
+    exp: &Experiment,
+    live: &LiveOptions,
+    run_id: &str,
+    mut ledger: Ledger,
+    fault: Option<Fault>,
+    stopped_by_signal: bool,
+    restarts: u32,
+) -> Result<Exit, Error> {
+    let trace_error = ledger.finish_trace();
+    let tracking = ledger.metrics.summary();
+    let last = ledger.last_state.unwrap_or_default();
+    let recording = ledger.recorder.take().map(|mut r| {
+        let k = tracking.ticks.saturating_sub(1);
+        match &fault {
+            Some(f) => r.event(k, exp.time_of(k), Level::Error, format!("fault: {f}")),
+            None => r.event(k, exp.time_of(k), Level::Info, format!("end after {} ticks", tracking.ticks)),
+        }
+        r.histograms(ledger.timing.bars());
+        r.finish()
+    });
+    let timing = &ledger.timing;
+    let (rt_plant, rt_controller) = (rt::describe(ledger.rt_plant), rt::describe(ledger.rt_controller));
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(
+        out,
+        "live: {} law, D = {}, {} Hz, {} clock, wait {}, run id {}{}",
+        kebab(&exp.controller),
+        exp.disturbance,
+        exp.rate,
+        kebab(&live.clock),
+        kebab(&live.wait),
+        run_id,
+        if stopped_by_signal { " (stopped early by signal)" } else { "" }
+    );
+    if live.rt {
+        let _ = writeln!(out, "real-time granted: plant {rt_plant}; controller {rt_controller}");
+    }
+    let _ = timing.print(&mut out);
+    let f = &ledger.faults;
+    let _ = writeln!(
+        out,
+        "deadline misses      {} control ({:.3} %), {} disturbance, longest run {}, overruns {}, safe-state entries {}, rejected controls {}, controller restarts {}",
+        last.misses,
+        100.0 * last.misses as f64 / tracking.ticks.max(1) as f64,
+        last.disturbance_misses,
+        last.longest_miss_run,
+        last.overruns,
+        f.safe_state_entries,
+        last.rejected,
+        restarts
+    );
+    let _ = writeln!(out, "{}", plant_line(exp));
+    let _ = tracking.print(&mut out);
+    if let Some(r) = &recording {
+        let _ = writeln!(out, "{}", crate::recording::describe(r));
+    }
+    if let Some(f) = &fault {
+        eprintln!("error: {f}");
+    }
+    if let Some(p) = &args.summary {
+        let json = serde_json::json!({
+            "mode": "live",
+            "run_id": run_id,
+            "experiment": exp,
+            "plant": plant_json(exp),
+            "live": live,
+            "stopped_by_signal": stopped_by_signal,
+            "fault": fault.as_ref().map(|f| serde_json::json!({"code": f.exit().code(), "message": f.to_string()})),
+            "misses": {
+                "control": last.misses,
+                "disturbance": last.disturbance_misses,
+                "longest_run": last.longest_miss_run,
+                "overruns": last.overruns,
+                "safe_state_entries": f.safe_state_entries,
+                "first_miss_tick": f.first_miss_tick,
+                "first_safe_state_tick": f.first_safe_state_tick,
+                "last_control_before_safe_state": f.last_control_before_safe_state,
+                "rejected_controls": last.rejected,
+                "controller_restarts": restarts,
+            },
+            "rt_granted": { "plant": rt_plant, "controller": rt_controller },
+            "histograms": timing.rows(),
+            "max_applied_disturbance_norm": ledger.max_applied_d,
+            "tracking": tracking,
+            "recording": recording,
+        });
+        write_json(p, &json)?;
+    }
+    if let Some(dir) = &live_args.histograms {
+        timing.write_hgrm(dir).map_err(|e| Error::io(format!("--histograms {}", dir.display()), e))?;
+    }
+    if let Some(e) = trace_error {
+        return Err(Error::io("--trace: writing failed", e));
+    }
+    Ok(fault.map(|f| f.exit()).unwrap_or(Exit::Success))
+}

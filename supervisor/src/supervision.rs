@@ -1,0 +1,387 @@
+//! The supervisor's policy over its children, as a pure state machine: from what it
+//! observes at one instant (who has exited and how, when the last state and control
+//! came, whether the plant is in its safe state, whether a stop was asked for) it
+//! decides to go on, restart the controller, ask the plant to finish, or end the run
+//! with a typed [`Fault`]. Time comes in as plain ns, so tests script timelines.
+
+use std::fmt;
+
+use common::exit::Exit;
+
+/// How a child ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChildEnd {
+    /// It exited with this code.
+    Code(i32),
+    /// A signal killed it.
+    Signal(i32),
+}
+
+impl ChildEnd {
+    /// From the OS status.
+    pub fn of(status: std::process::ExitStatus) -> ChildEnd {
+        use std::os::unix::process::ExitStatusExt;
+        match (status.code(), status.signal()) {
+            (Some(c), _) => ChildEnd::Code(c),
+            (None, Some(s)) => ChildEnd::Signal(s),
+            _ => ChildEnd::Code(-1),
+        }
+    }
+
+    /// The child's own `Exit`, if it exited with one of ours.
+    pub fn exit(self) -> Option<Exit> {
+        match self {
+            ChildEnd::Code(c) => Exit::from_code(c),
+            ChildEnd::Signal(_) => None,
+        }
+    }
+}
+
+impl fmt::Display for ChildEnd {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ChildEnd::Code(c) => write!(f, "exited with code {c}"),
+            ChildEnd::Signal(s) => write!(f, "was killed by signal {s}"),
+        }
+    }
+}
+
+/// The newest tick seen, for messages (`None`: before the first state).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct At(pub Option<u64>);
+
+impl fmt::Display for At {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.0 {
+            Some(k) => write!(f, "{k}"),
+            None => f.write_str("(before the first)"),
+        }
+    }
+}
+
+/// Why a run ended early; each has its exit code.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum Fault {
+    /// The plant process ended on its own.
+    #[error("plant {end} at tick {at}")]
+    PlantDied {
+        /// How.
+        end: ChildEnd,
+        /// The newest tick.
+        at: At,
+    },
+    /// The plant's lockstep watchdog fired (it said which input it missed).
+    #[error("plant: its lockstep watchdog fired at tick {at} (see its message above)")]
+    Watchdog {
+        /// The newest tick.
+        at: At,
+    },
+    /// The controller died (and was not, or no longer, restarted).
+    #[error("controller {end} at tick {at}{}", died_suffix(.safe_at, .restarts))]
+    ControllerDied {
+        /// How.
+        end: ChildEnd,
+        /// The tick at which it was found dead.
+        at: At,
+        /// Where the plant entered its safe state, if it did.
+        safe_at: Option<u64>,
+        /// Restarts before this death.
+        restarts: u32,
+    },
+    /// No state sample for the hang timeout.
+    #[error("no state sample for {ms} ms after tick {at}: plant hung")]
+    PlantHung {
+        /// The hang timeout.
+        ms: u64,
+        /// The newest tick.
+        at: At,
+    },
+    /// States flow but no control sample for the hang timeout.
+    #[error("no control sample for {ms} ms while the plant runs (tick {at}): controller hung")]
+    ControllerHung {
+        /// The hang timeout.
+        ms: u64,
+        /// The newest tick.
+        at: At,
+    },
+    /// A stop was requested but the plant did not finish.
+    #[error("the plant did not finish within {} s of the stop request", STOP_GRACE_NS / 1_000_000_000)]
+    StopTimeout,
+}
+
+/// What follows "controller ... at tick k" in its fault line.
+fn died_suffix(safe_at: &Option<u64>, restarts: &u32) -> String {
+    let safe = safe_at.map(|k| format!("; plant in its safe state at tick {k}")).unwrap_or_default();
+    let restarts = if *restarts > 0 { format!(", after {restarts} restarts") } else { String::new() };
+    safe + &restarts
+}
+
+impl Fault {
+    /// The supervisor's exit code for this fault.
+    pub fn exit(&self) -> Exit {
+        match self {
+            Fault::PlantDied { .. } => Exit::PlantDied,
+            Fault::Watchdog { .. } => Exit::Watchdog,
+            Fault::ControllerDied { .. } => Exit::ControllerDied,
+            Fault::PlantHung { .. } | Fault::ControllerHung { .. } | Fault::StopTimeout => Exit::Hung,
+        }
+    }
+}
+
+/// How long the plant may take to finish after a stop request.
+pub const STOP_GRACE_NS: u64 = 3_000_000_000;
+/// Before the first state the plant is still connecting: this long counts as no hang.
+pub const FIRST_STATE_GRACE_NS: u64 = 20_000_000_000;
+/// A controller that keeps dying is not restarted for ever.
+pub const MAX_RESTARTS: u32 = 5;
+
+/// What the supervisor sees at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation {
+    /// Now [ns].
+    pub now_ns: u64,
+    /// The plant's end, if it has exited.
+    pub plant: Option<ChildEnd>,
+    /// The controller's end, if it has exited.
+    pub controller: Option<ChildEnd>,
+    /// The newest tick.
+    pub at: At,
+    /// When the last state arrived (or the run started).
+    pub last_state_ns: u64,
+    /// When the last control arrived (or the run / the last restart started).
+    pub last_control_ns: u64,
+    /// Whether the newest state says the plant is in its safe state.
+    pub plant_safe: bool,
+    /// Where the plant first entered its safe state.
+    pub first_safe_tick: Option<u64>,
+    /// Ctrl-C or SIGTERM reached the supervisor.
+    pub stop_requested: bool,
+}
+
+/// What to do now.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Decision {
+    /// Go on.
+    Continue,
+    /// The stop request was just seen: ask the plant to finish its tick and close.
+    StopPlant,
+    /// Start the controller again (this is restart number `n`).
+    RestartController {
+        /// 1-based.
+        n: u32,
+        /// How the old one ended.
+        end: ChildEnd,
+    },
+    /// End the run.
+    Fault(Fault),
+}
+
+/// The policy's configuration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WatchConfig {
+    /// A child silent this long is hung [ns].
+    pub hang_ns: u64,
+    /// The hang timeout as the user gave it [ms], for messages.
+    pub hang_ms: u64,
+    /// `--restart controller`.
+    pub restart_controller: bool,
+    /// Lockstep clock (no deadlines, so no safe state to wait for).
+    pub lockstep: bool,
+    /// After the controller died, how long to keep the loop open for the plant to
+    /// reach its safe state [ns].
+    pub safe_state_grace_ns: u64,
+}
+
+/// The supervision state machine.
+#[derive(Debug, Clone)]
+pub struct Watch {
+    cfg: WatchConfig,
+    restarts: u32,
+    controller_died: Option<(u64, At, ChildEnd)>,
+    stopping_since: Option<u64>,
+}
+
+impl Watch {
+    /// A run that has just started.
+    pub fn new(cfg: WatchConfig) -> Self {
+        Watch { cfg, restarts: 0, controller_died: None, stopping_since: None }
+    }
+
+    /// Controller restarts so far.
+    pub fn restarts(&self) -> u32 {
+        self.restarts
+    }
+
+    /// Whether a stop request was seen.
+    pub fn stopping(&self) -> bool {
+        self.stopping_since.is_some()
+    }
+
+    /// Decides at `o.now_ns`.
+    pub fn check(&mut self, o: &Observation) -> Decision {
+        let now = o.now_ns;
+        if let Some(end) = o.plant {
+            return Decision::Fault(match end.exit() {
+                Some(Exit::Watchdog) => Fault::Watchdog { at: o.at },
+                _ => Fault::PlantDied { end, at: o.at },
+            });
+        }
+        if let Some(end) = o.controller {
+            if self.cfg.restart_controller && self.restarts < MAX_RESTARTS {
+                self.restarts += 1;
+                return Decision::RestartController { n: self.restarts, end };
+            }
+            // Keep the loop open until the plant reports its safe state (realtime), so
+            // the outputs show how the plant took the loss; lockstep has no deadlines.
+            let (since, at, end) = *self.controller_died.get_or_insert((now, o.at, end));
+            if self.cfg.lockstep || o.plant_safe || now.saturating_sub(since) > self.cfg.safe_state_grace_ns {
+                let safe_at = if o.plant_safe { o.first_safe_tick } else { None };
+                return Decision::Fault(Fault::ControllerDied { end, at, safe_at, restarts: self.restarts });
+            }
+            return Decision::Continue;
+        }
+        let state_silence = now.saturating_sub(o.last_state_ns);
+        let first_grace = if o.at.0.is_none() { FIRST_STATE_GRACE_NS } else { 0 };
+        if state_silence > self.cfg.hang_ns.max(first_grace) {
+            return Decision::Fault(Fault::PlantHung { ms: self.cfg.hang_ms, at: o.at });
+        }
+        if o.at.0.is_some()
+            && now.saturating_sub(o.last_control_ns) > self.cfg.hang_ns
+            && state_silence < self.cfg.hang_ns
+        {
+            return Decision::Fault(Fault::ControllerHung { ms: self.cfg.hang_ms, at: o.at });
+        }
+        match self.stopping_since {
+            None if o.stop_requested => {
+                self.stopping_since = Some(now);
+                Decision::StopPlant
+            }
+            Some(since) if now.saturating_sub(since) > STOP_GRACE_NS => Decision::Fault(Fault::StopTimeout),
+            _ => Decision::Continue,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+
+    fn watch(restart: bool, lockstep: bool) -> Watch {
+        Watch::new(WatchConfig {
+            hang_ns: 500 * MS,
+            hang_ms: 500,
+            restart_controller: restart,
+            lockstep,
+            safe_state_grace_ns: 300 * MS,
+        })
+    }
+
+    /// A healthy run at `now`: state and control both just in, tick 100.
+    fn healthy(now: u64) -> Observation {
+        Observation {
+            now_ns: now,
+            plant: None,
+            controller: None,
+            at: At(Some(100)),
+            last_state_ns: now,
+            last_control_ns: now,
+            plant_safe: false,
+            first_safe_tick: None,
+            stop_requested: false,
+        }
+    }
+
+    #[test]
+    fn a_healthy_run_goes_on() {
+        let mut w = watch(false, false);
+        for t in 0..100 {
+            assert_eq!(w.check(&healthy(t * MS)), Decision::Continue);
+        }
+    }
+
+    #[test]
+    fn the_plants_own_exit_code_says_whether_it_died_or_its_watchdog_fired() {
+        let mut w = watch(false, true);
+        let o = Observation { plant: Some(ChildEnd::Code(i32::from(Exit::Watchdog.code()))), ..healthy(0) };
+        let Decision::Fault(f) = w.check(&o) else { panic!() };
+        assert_eq!(f.exit(), Exit::Watchdog);
+        let o = Observation { plant: Some(ChildEnd::Signal(9)), ..healthy(0) };
+        let Decision::Fault(f) = w.check(&o) else { panic!() };
+        assert_eq!(f.exit(), Exit::PlantDied);
+        assert_eq!(f.to_string(), "plant was killed by signal 9 at tick 100");
+    }
+
+    #[test]
+    fn a_dead_controller_keeps_the_loop_open_until_the_safe_state_or_the_grace() {
+        let mut w = watch(false, false);
+        let dead = |now, safe| Observation {
+            controller: Some(ChildEnd::Signal(9)),
+            plant_safe: safe,
+            first_safe_tick: safe.then_some(110),
+            ..healthy(now)
+        };
+        assert_eq!(w.check(&dead(0, false)), Decision::Continue);
+        assert_eq!(w.check(&dead(10 * MS, false)), Decision::Continue);
+        let Decision::Fault(f) = w.check(&dead(20 * MS, true)) else { panic!("the safe state ends the wait") };
+        assert_eq!(f.exit(), Exit::ControllerDied);
+        assert_eq!(f.to_string(), "controller was killed by signal 9 at tick 100; plant in its safe state at tick 110");
+        // Without a safe state: the grace runs out.
+        let mut w = watch(false, false);
+        assert_eq!(w.check(&dead(0, false)), Decision::Continue);
+        assert_eq!(w.check(&dead(300 * MS, false)), Decision::Continue);
+        assert!(matches!(
+            w.check(&dead(301 * MS, false)),
+            Decision::Fault(Fault::ControllerDied { safe_at: None, .. })
+        ));
+        // Lockstep has no safe state to wait for.
+        let mut w = watch(false, true);
+        assert!(matches!(w.check(&dead(0, false)), Decision::Fault(_)));
+    }
+
+    #[test]
+    fn restarts_are_bounded() {
+        let mut w = watch(true, false);
+        let dead = Observation { controller: Some(ChildEnd::Code(1)), ..healthy(0) };
+        for n in 1..=MAX_RESTARTS {
+            assert_eq!(w.check(&dead), Decision::RestartController { n, end: ChildEnd::Code(1) });
+        }
+        assert_eq!(w.check(&dead), Decision::Continue, "the sixth death waits for the safe state");
+        let Decision::Fault(f) = w.check(&Observation { now_ns: 400 * MS, ..dead }) else { panic!() };
+        assert_eq!(f.to_string(), format!("controller exited with code 1 at tick 100, after {MAX_RESTARTS} restarts"));
+    }
+
+    #[test]
+    fn silence_is_a_hang_of_whoever_is_silent() {
+        let mut w = watch(false, false);
+        // States stop: the plant hangs.
+        let o = Observation { last_state_ns: 0, last_control_ns: 0, ..healthy(500 * MS + 1) };
+        assert!(matches!(w.check(&o), Decision::Fault(Fault::PlantHung { .. })));
+        // States flow, controls stop: the controller hangs.
+        let mut w = watch(false, false);
+        let o = Observation { last_control_ns: 0, ..healthy(500 * MS + 1) };
+        assert!(matches!(w.check(&o), Decision::Fault(Fault::ControllerHung { .. })));
+        assert_eq!(Fault::ControllerHung { ms: 500, at: At(None) }.exit(), Exit::Hung);
+        // Exactly at the timeout is not yet a hang.
+        let mut w = watch(false, false);
+        let o = Observation { last_control_ns: 0, ..healthy(500 * MS) };
+        assert_eq!(w.check(&o), Decision::Continue);
+        // Before the first state the plant gets its connection time.
+        let o = Observation { at: At(None), last_state_ns: 0, last_control_ns: 0, ..healthy(10_000 * MS) };
+        assert_eq!(w.check(&o), Decision::Continue);
+        let o = Observation { now_ns: FIRST_STATE_GRACE_NS + 1, ..o };
+        assert!(matches!(w.check(&o), Decision::Fault(Fault::PlantHung { at: At(None), .. })));
+    }
+
+    #[test]
+    fn a_stop_request_asks_the_plant_once_then_times_out() {
+        let mut w = watch(false, false);
+        let stop = |now| Observation { stop_requested: true, ..healthy(now) };
+        assert_eq!(w.check(&stop(0)), Decision::StopPlant);
+        assert!(w.stopping());
+        assert_eq!(w.check(&stop(MS)), Decision::Continue);
+        assert_eq!(w.check(&stop(STOP_GRACE_NS)), Decision::Continue);
+        assert_eq!(w.check(&stop(STOP_GRACE_NS + 1)), Decision::Fault(Fault::StopTimeout));
+    }
+}
