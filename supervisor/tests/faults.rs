@@ -2,11 +2,13 @@
 //! on (exit codes, messages, safe state, nothing left behind). Serialized with the other
 //! end-to-end tests.
 
+mod support;
+
 use std::path::Path;
 use std::process::{Child, Stdio};
 use std::time::Duration;
 
-use cmm_loop::{alive, command, scratch, serial, shm_files, supervisor, wait_for_children};
+use support::{alive, command, scratch, serial, shm_files, supervisor, wait_for_children};
 
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).expect("summary written")).expect("valid JSON")
@@ -249,4 +251,122 @@ fn hung_controller_is_detected() {
     assert!(shm_files("t-hung").is_empty());
     let s = json(&dir.join("run.json"));
     assert!(s["misses"]["safe_state_entries"].as_u64().unwrap() >= 1, "the plant went safe meanwhile");
+}
+
+/// Stderr of a finished child.
+fn stderr_of(child: &mut Child) -> String {
+    let mut err = String::new();
+    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+    err
+}
+
+/// An internal error of the supervisor in the middle of a run (injected through its
+/// test hook) ends the run with exit 1, and the run guard still stops and reaps both
+/// children and removes every file of the run.
+#[test]
+fn an_internal_error_mid_run_leaves_nothing_behind() {
+    let _g = serial();
+    let dir = scratch("an_internal_error_mid_run_leaves_nothing_behind");
+    let mut sup = command("supervisor")
+        .env("CMM_TEST_INTERNAL_ERROR_AT_TICK", "1500")
+        .args(["--run-id", "t-internal", "--duration", "30", "--disturbance", "10"])
+        .args(["--trace", dir.join("run.csv").to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let kids = wait_for_children(sup.id(), 2, || !shm_files("t-internal").is_empty());
+    assert_eq!(kids.len(), 2, "plant and controller started");
+    let status = sup.wait().unwrap();
+    let err = stderr_of(&mut sup);
+    assert_eq!(status.code(), Some(1), "{err}");
+    assert!(err.contains("injected internal error at tick 1500"), "{err}");
+    for k in &kids {
+        assert!(!alive(*k), "child {k} outlived the supervisor's error");
+    }
+    assert!(shm_files("t-internal").is_empty(), "{:?}", shm_files("t-internal"));
+    assert!(!Path::new("/tmp/cmm-loop/runs/t-internal.lock").exists(), "the claim is released");
+}
+
+/// While a run holds its id, a second run with the same id is refused (one line naming
+/// the id and the holder, exit 2) without touching the first, which completes.
+#[test]
+fn a_second_run_with_a_live_runs_id_is_refused() {
+    let _g = serial();
+    let dir = scratch("a_second_run_with_a_live_runs_id_is_refused");
+    let mut first = start("t-same-id", &dir, &["--duration", "3"]);
+    let kids = wait_for_children(first.id(), 2, || !shm_files("t-same-id").is_empty());
+    assert_eq!(kids.len(), 2);
+    let second = supervisor(&["--run-id", "t-same-id", "--duration", "1"]);
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert_eq!(second.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains("--run-id = t-same-id") && err.contains(&first.id().to_string()), "{err}");
+    let status = first.wait().unwrap();
+    assert!(status.success(), "the first run was disturbed: {}", stderr_of(&mut first));
+    let (_, rows) = common::trace::read(&dir.join("run.csv")).unwrap();
+    assert_eq!(rows.len(), 3000, "the first run is complete");
+    assert!(shm_files("t-same-id").is_empty());
+}
+
+/// A SIGKILLed supervisor with the default run id (`cmm<pid>`, which no later run will
+/// have) leaves its files; the next run, whatever its id, removes them.
+#[test]
+fn the_next_run_removes_what_a_killed_default_id_run_left() {
+    let _g = serial();
+    let dir = scratch("the_next_run_removes_what_a_killed_default_id_run_left");
+    let mut sup = command("supervisor")
+        .args(["--duration", "60", "--trace", dir.join("run.csv").to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let id = format!("cmm{}", sup.id());
+    let kids = wait_for_children(sup.id(), 2, || {
+        std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false)
+    });
+    kill(sup.id(), libc::SIGKILL);
+    let _ = sup.wait();
+    for k in &kids {
+        assert!(gone_within(*k, Duration::from_secs(2)), "children follow their parent");
+    }
+    assert!(!shm_files(&id).is_empty(), "the killed run left files (else this test proves nothing)");
+    let out = supervisor(&["--run-id", "t-after-kill", "--clock", "lockstep", "--duration", "0.1"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(shm_files(&id).is_empty(), "{:?}", shm_files(&id));
+}
+
+/// A hand-written `--spec` gets the validation every flag gets: one line naming the
+/// field, exit 2, for both children (a short Γ used to panic on a slice length).
+#[test]
+fn a_hand_written_spec_is_validated() {
+    let exp = common::config::ExperimentArgs::default().resolve().unwrap();
+    let live = common::live::LiveOptions {
+        clock: common::live::ClockMode::Lockstep,
+        budget: 0.8,
+        miss_limit: 10,
+        watchdog_ms: 2000,
+        wait: common::live::WaitMode::Event,
+        rt: false,
+        max_force: 1e7,
+    };
+    let spec = common::live::Spec { run_id: "t-spec".into(), experiment: exp, live, resume_estimates: None };
+    let mut json: serde_json::Value = serde_json::from_str(&spec.to_json()).unwrap();
+    json["experiment"]["gamma"] = serde_json::json!([1.0, 2.0, 3.0]);
+    let bad_gamma = json.to_string();
+    let mut json: serde_json::Value = serde_json::from_str(&spec.to_json()).unwrap();
+    json["live"]["watchdog_ms"] = serde_json::json!(u64::MAX);
+    let bad_watchdog = json.to_string();
+    for child in ["plant", "controller"] {
+        for (spec, field) in
+            [(bad_gamma.as_str(), "--gamma"), (bad_watchdog.as_str(), "--watchdog-ms"), ("{", "--spec")]
+        {
+            let out = command(child).args(["--spec", spec]).output().unwrap();
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{child} {field}: {err}");
+            assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+            assert!(err.contains(field), "{child}: {err}");
+        }
+        assert!(shm_files("t-spec").is_empty());
+    }
 }

@@ -1,9 +1,11 @@
 //! `supervisor sim` end to end: outputs, bit-exact traces, and bad input.
 
-use cmm_loop::{scratch, supervisor};
+mod support;
+
 use common::config::ExperimentArgs;
 use common::control::LawKind;
 use common::trace::{self, TraceRow};
+use support::{scratch, supervisor};
 
 fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()

@@ -2,10 +2,12 @@
 //! iceoryx2. Every test takes the machine-wide lock (`serial`), so two loops never share
 //! the 2 cores.
 
+mod support;
+
 use std::path::Path;
 use std::process::Stdio;
 
-use cmm_loop::{alive, children_of, command, scratch, serial, shm_files, supervisor, wait_for_children};
+use support::{alive, children_of, command, scratch, serial, shm_files, supervisor, wait_for_children};
 
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).expect("summary written")).expect("valid JSON")
@@ -183,6 +185,9 @@ fn bad_live_options_start_nothing() {
         (vec!["--miss-limit", "0"], "--miss-limit"),
         (vec!["--run-id", "a/b"], "--run-id"),
         (vec!["--clock", "wallclock"], "--clock"),
+        // Would wrap when turned into ns (and fire the watchdog at tick 0).
+        (vec!["--clock", "lockstep", "--watchdog-ms", "18446744073709551615"], "--watchdog-ms"),
+        (vec!["--hang-timeout-ms", "86400001"], "--hang-timeout-ms"),
     ] {
         let dir = scratch("bad_live_options_start_nothing");
         let trace = dir.join("never.csv");

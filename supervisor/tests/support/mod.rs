@@ -1,20 +1,53 @@
-//! Helpers for the end-to-end tests in `tests/`: where the real binaries are, and a
-//! scratch directory per test.
+//! Support of the end-to-end tests (each test file says `mod support;`): where the real
+//! binaries are (and that they are not older than the sources), a scratch directory
+//! per test, the machine-wide lock that serializes tests running processes, and
+//! process inspection through /proc.
 
-use std::path::PathBuf;
+#![allow(dead_code)] // each test file uses a different part
+
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::time::SystemTime;
 
-/// The directory holding the workspace's binaries (`target/<profile>`), found from the
-/// running test executable (`target/<profile>/deps/<test>`).
+/// The directory holding the workspace's binaries: where cargo put `supervisor`
+/// (`plant` and `controller` are built beside it).
 pub fn bin_dir() -> PathBuf {
-    let exe = std::env::current_exe().expect("test executable path");
-    exe.parent().and_then(|d| d.parent()).expect("target/<profile>").to_path_buf()
+    Path::new(env!("CARGO_BIN_EXE_supervisor")).parent().expect("target/<profile>").to_path_buf()
+}
+
+/// The newest modification time of the Rust sources binary `name` is built from
+/// (`common` and its own package: cargo relinks it exactly when one of these changed).
+fn newest_source(name: &str) -> SystemTime {
+    fn walk(dir: &Path, newest: &mut SystemTime) {
+        let Ok(rd) = std::fs::read_dir(dir) else { return };
+        for e in rd.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(&p, newest);
+            } else if p.extension().is_some_and(|x| x == "rs") {
+                if let Ok(t) = e.metadata().and_then(|m| m.modified()) {
+                    *newest = (*newest).max(t);
+                }
+            }
+        }
+    }
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root");
+    let mut newest = SystemTime::UNIX_EPOCH;
+    for member in ["common/src", &format!("{name}/src")] {
+        walk(&root.join(member), &mut newest);
+    }
+    newest
 }
 
 /// A command for one of the workspace's binaries (`supervisor`, `plant`, `controller`).
+/// Panics when the binary is missing or older than a source: `cargo test -p supervisor`
+/// alone rebuilds only `supervisor`, and a stale `plant` would test yesterday's code.
 pub fn command(name: &str) -> Command {
     let path = bin_dir().join(name);
-    assert!(path.exists(), "{} is not built: run `cargo build --release --workspace` first", path.display());
+    let build = "run `cargo build --release --workspace --all-targets` first (scripts/test.sh does)";
+    let built = std::fs::metadata(&path).and_then(|m| m.modified());
+    let Ok(built) = built else { panic!("{} is not built: {build}", path.display()) };
+    assert!(built >= newest_source(name), "{} is older than its sources: {build}", path.display());
     Command::new(path)
 }
 

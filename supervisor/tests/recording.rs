@@ -2,13 +2,15 @@
 //! against the trace of the same run; files are also checked with the official
 //! `rerun rrd verify` (the `rerun` CLI from `pip install rerun-sdk==0.36.3`).
 
+mod support;
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 use std::process::Stdio;
 
-use cmm_loop::{alive, command, scratch, serial, shm_files, supervisor, wait_for_children};
 use rerun::external::re_log_encoding::DecoderApp;
 use rerun::log::{Chunk, LogMsg};
+use support::{alive, command, scratch, serial, shm_files, supervisor, wait_for_children};
 
 /// What a recording holds: per entity, the rows on the `tick` timeline with their
 /// scalars; the timelines seen; the number of text-log rows.

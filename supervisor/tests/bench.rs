@@ -2,7 +2,9 @@
 //! the socket baseline computes the same trace as the iceoryx2 loop (both equal `sim`),
 //! so the comparison is between equal work. No timing is asserted.
 
-use cmm_loop::{scratch, serial, supervisor};
+mod support;
+
+use support::{scratch, serial, supervisor};
 
 fn keys(v: &serde_json::Value, want: &[&str], at: &str) {
     for k in want {
