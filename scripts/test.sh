@@ -12,8 +12,12 @@ fi
 "$venv/bin/rerun" analytics disable > /dev/null 2>&1 || true
 export PATH="$venv/bin:$PATH"
 
+# Habits first (seconds): formatting, then clippy with warnings as errors (the
+# workspace lints include clippy::undocumented_unsafe_blocks).
+cargo fmt --all --check
 # --all-targets: build with the same feature set as `cargo test` (dev-dependencies
 # included), so the dependencies are compiled once and the binaries the end-to-end
 # tests run are the ones the tests were built with.
 cargo build --release --workspace --all-targets --locked
+cargo clippy --release --workspace --all-targets --locked -- -D warnings
 cargo test --release --workspace --locked

@@ -403,7 +403,7 @@ impl Experiment {
             k: Some(self.k),
             belt_hardening: Some(self.belt_hardening),
             projection: Some(self.projection),
-            plant: Some(self.plant.clone()),
+            plant: Some(self.plant),
         };
         if args.resolve()? == *self {
             Ok(())

@@ -97,8 +97,11 @@ impl<W: Write> TraceWriter<W> {
     }
 }
 
+/// A trace read back: the header and every row as numbers.
+pub type Table = (Vec<String>, Vec<Vec<f64>>);
+
 /// Reads a trace back: the header and every row as numbers (`tick` as f64 too).
-pub fn read(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>), Box<dyn std::error::Error>> {
+pub fn read(path: &Path) -> Result<Table, Box<dyn std::error::Error>> {
     let mut rd = csv::Reader::from_path(path)?;
     let header = rd.headers()?.iter().map(str::to_owned).collect();
     let mut rows = Vec::new();

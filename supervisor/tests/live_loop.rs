@@ -106,7 +106,7 @@ fn realtime_run_keeps_the_grid_and_matches_sim_until_a_miss() {
             let first_diff = live_lines.iter().zip(&sim_lines).position(|(a, b)| a != b);
             if let Some(line) = first_diff {
                 // Line 0 is the header, line k + 1 is tick k.
-                assert!(line as u64 >= m + 1, "trace differs at tick {} before the first miss at {m}", line - 1);
+                assert!(line as u64 > m, "trace differs at tick {} before the first miss at {m}", line - 1);
             }
         }
     }
@@ -160,6 +160,7 @@ fn ctrl_c_stops_everything_cleanly() {
     let kids = wait_for_children(pid, 2, || std::fs::metadata(&csv).map(|m| m.len() > 10_000).unwrap_or(false));
     assert_eq!(kids.len(), 2, "plant and controller should be running");
     std::thread::sleep(std::time::Duration::from_millis(300));
+    // SAFETY: a signal to the supervisor this test spawned.
     unsafe { libc::kill(pid as i32, libc::SIGINT) };
     let out = child.wait_with_output().unwrap();
     assert!(out.status.success(), "exit {:?}: {}", out.status, String::from_utf8_lossy(&out.stderr));
@@ -236,6 +237,7 @@ fn killed_controller_puts_the_plant_in_its_safe_state() {
         .copied()
         .find(|k| std::fs::read_to_string(format!("/proc/{k}/comm")).map(|c| c.trim() == "controller").unwrap_or(false))
         .expect("controller process");
+    // SAFETY: a signal to a child of the supervisor this test spawned.
     unsafe { libc::kill(controller as i32, libc::SIGKILL) };
     let out = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);

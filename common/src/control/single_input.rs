@@ -62,6 +62,7 @@ impl SingleInput {
     }
 
     /// Eq (27) at the output of a tick: `V = ½|h| s² + ½γ⁻¹(h̃² + Σ α̃_i²)`.
+    #[allow(clippy::needless_range_loop)] // the sum of eq (27), index by index
     pub fn lyapunov(&self, truth: &Params, out: &ControlOutput) -> f64 {
         let c = truth.companion().as_vector();
         let s = out.s[0];
@@ -76,6 +77,7 @@ impl SingleInput {
 
 impl ControlLaw for SingleInput {
     #[inline]
+    #[allow(clippy::needless_range_loop)] // eqs (25), (26) term by term: est[i + 1] pairs with f[i]
     fn step(&mut self, t: f64, x: &Measurement, dt: f64) -> ControlOutput {
         let d = self.trajectory.at(t);
         let x_d = [d.q[0], d.dq[0], d.ddq[0], d.dddq[0]];
