@@ -4,7 +4,7 @@
 //! single-input companion form of eq (20).
 //!
 //! Coordinates are ordered `q = [x, θ, x3]`. The plant is the matrix form (3)–(6); the
-//! literal third line of eq (1) drops the reaction to `τ1` (see MODEL-NOTES) and is not
+//! literal third line of eq (1) drops the reaction to `τ1` (see docs/MODEL-NOTES.md) and is not
 //! used. Everything here is pure: plain values in, plain values out.
 
 use nalgebra::{Complex, Matrix3, SMatrix, SVector, Vector3};
@@ -27,7 +27,7 @@ pub type InputMatrix = SMatrix<f64, 6, 3>;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum LaFrom {
-    /// `l_a` measured from end A (belt 1); the reading MODEL-NOTES uses.
+    /// `l_a` measured from end A (belt 1); the reading docs/MODEL-NOTES.md uses.
     EndA,
     /// `l_a` measured from the beam's centre towards B.
     Center,

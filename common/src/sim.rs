@@ -1,4 +1,4 @@
-//! The whole loop in one process, following the loop contract of DESIGN.md exactly: the
+//! The whole loop in one process, following the loop contract of docs/DESIGN.md exactly: the
 //! reference that the multi-process runs must reproduce bit for bit.
 
 use crate::config::Experiment;

@@ -1,4 +1,4 @@
-//! The per-tick trace: one row per tick, the columns of DESIGN.md, written as CSV with
+//! The per-tick trace: one row per tick, the columns of docs/DESIGN.md, written as CSV with
 //! floats in Rust's shortest round-trip form (`{}`), so they read back to the same bits.
 
 use std::io::Write;

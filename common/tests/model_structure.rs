@@ -138,7 +138,7 @@ fn numerator_matches_the_state_space_transfer_function() {
 fn force_to_position_is_minimum_phase() {
     let zeros = nominal().f_to_x_zeros();
     assert!(zeros.iter().all(|z| z.re < 0.0), "zeros {zeros:?}");
-    // A complex pair sits almost on the rotational pole pair (MODEL-NOTES): lightly
+    // A complex pair sits almost on the rotational pole pair (docs/MODEL-NOTES.md): lightly
     // damped, so the internal dynamics ring but stay bounded.
     assert_eq!(zeros.iter().filter(|z| z.im.abs() > 1e-9).count(), 2);
 }

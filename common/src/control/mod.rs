@@ -1,7 +1,7 @@
 //! The paper's three adaptive laws behind one small trait.
 //!
 //! Each law is a pure, allocation-free step: `(t_k, x_k)` in, `u_k` out, then the
-//! internal forward-Euler update `â_{k+1} = â_k + T·â̇_k` (the loop contract of DESIGN.md).
+//! internal forward-Euler update `â_{k+1} = â_k + T·â̇_k` (the loop contract of docs/DESIGN.md).
 //! Lyapunov functions are evaluated with the true parameters, which only the simulation
 //! knows, so they are free functions of the output, not part of the step.
 

@@ -2,7 +2,7 @@
 //!
 //! Companion form `h x''' + Σ α_i f_i = u` (eq 20, five terms, see `model::Companion`),
 //! `e = x − x_d`, `s = e'' + 2λe' + λ²e = x'' − x_r''` (eq 21) with the **third**-derivative
-//! reference `x_r''' = x_d''' − 2λ e'' − λ² e'` (the dots lost in (20)–(24), MODEL-NOTES),
+//! reference `x_r''' = x_d''' − 2λ e'' − λ² e'` (the dots lost in (20)–(24), docs/MODEL-NOTES.md),
 //! `u = Σ α̂_i f_i + ĥ x_r''' − k s` and the adaptation of eq (26):
 //! `ĥ' = −γ sgn(h) s x_r'''`, `α̂_i' = −γ sgn(h) s f_i`, giving `V' = −sgn(h) k s²` (eq 27).
 //!
@@ -27,7 +27,7 @@ pub struct SingleGains {
 }
 
 impl SingleGains {
-    /// The paper gives none; these track `sin² t` well (MODEL-NOTES).
+    /// The paper gives none; these track `sin² t` well (docs/MODEL-NOTES.md).
     pub const DEFAULT: SingleGains = SingleGains { lambda: 20.0, k: 5000.0, gamma: 1000.0 };
 }
 
