@@ -23,6 +23,7 @@ pub mod rt;
 pub mod run_claim;
 pub mod signals;
 pub mod sim;
+pub mod timing_faults;
 pub mod trace;
 pub mod trajectory;
 

@@ -5,6 +5,8 @@ use crate::config::Experiment;
 use crate::control::{ControlLaw, ControlOutput, Law, Measurement};
 use crate::machine::Machine;
 use crate::model::{Params, V3};
+use crate::plant_policy::{Counters, PlantPolicy, PolicyConfig};
+use crate::timing_faults::TimingFaults;
 use crate::trace::TraceRow;
 
 /// Assembles the trace row of tick `k` (shared with the live supervisor, so that both
@@ -34,23 +36,122 @@ pub fn trace_row(
     }
 }
 
-/// Runs `exp` to the end, handing each tick's row to `sink`.
+/// Runs `exp` to the end, handing each tick's row to `sink`: [`run_with_faults`] with
+/// every sample on time.
+pub fn run(exp: &Experiment, sink: impl FnMut(&TraceRow)) {
+    run_with_faults(exp, &TimingFaults::none(), sink);
+}
+
+/// Runs `exp` to the end with the scripted timing `faults`; returns the plant policy's
+/// counters.
 ///
 /// Tick `k`: the plant's measurement of `x_k`; the law computes `u_k` from `(t_k, x_k)`
-/// and `â_k`, then updates `â_{k+1} = â_k + T â̇_k`; the disturbance `d_k = d(q_k, q'_k,
-/// t_k)`; the plant integrates `x_{k+1}` with `u_k + d_k` held over the step.
-pub fn run(exp: &Experiment, mut sink: impl FnMut(&TraceRow)) {
+/// and `â_k`, then updates `â_{k+1} = â_k + T â̇_k` (undone while the plant is in its
+/// safe state, as the controller process does); the disturbance `d_k = d(q_k, q'_k,
+/// t_k)`; the plant policy decides what is applied (the samples arrive on time unless
+/// `faults` loses them); the plant integrates `x_{k+1}` with it held over the step.
+/// The row shows what was applied, and `s` and the estimates of the control applied
+/// (the previous ones while none is), exactly as the live supervisor's ledger does.
+pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl FnMut(&TraceRow)) -> Counters {
     let truth = exp.params();
     let dt = exp.period();
+    let period_ns = exp.period_ns();
     let mut machine = Machine::new(truth, exp.initial_state(), dt, exp.substeps);
     let mut law = exp.law();
     let disturbance = exp.disturbance();
+    let mut policy = PlantPolicy::new(PolicyConfig {
+        miss_limit: faults.miss_limit,
+        max_force: f64::INFINITY,
+        needs_disturbance: disturbance.is_some(),
+        lockstep: false,
+    });
+    let mut shown = (V3::zeros(), law.estimates());
     for k in 0..exp.ticks() {
         let t = exp.time_of(k);
         let x = machine.measurement();
+        let frozen = policy.safe().then(|| law.estimates());
         let out = law.step(t, &x, dt);
+        if let Some(before) = frozen {
+            law.set_estimates(&before);
+        }
         let d = disturbance.map_or(V3::zeros(), |d| d.eval(&x.q, &x.dq, t));
-        sink(&trace_row(&law, &truth, exp, k, &x, &out, d));
-        machine.step(&out.tau, &d);
+        let publish = k.saturating_mul(period_ns);
+        policy.open(k, publish, publish.saturating_add(period_ns), 0, period_ns);
+        if !faults.lost_controls.contains(k) {
+            policy.control(k, out.tau.into(), publish);
+        }
+        if disturbance.is_some() && !faults.lost_disturbances.contains(k) {
+            policy.disturbance(k, d.into(), publish);
+        }
+        let applied = policy.close(false).expect("a realtime policy never faults");
+        if applied.control_tick == k {
+            shown = (out.s, out.estimates);
+        }
+        let row = ControlOutput { tau: applied.tau, s: shown.0, estimates: shown.1 };
+        sink(&trace_row(&law, &truth, exp, k, &x, &row, applied.d));
+        machine.step(&applied.tau, &applied.d);
+    }
+    policy.counters()
+}
+
+#[cfg(test)]
+#[allow(clippy::needless_range_loop)] // rows are compared tick by tick
+mod tests {
+    use super::*;
+    use crate::config::ExperimentArgs;
+    use crate::timing_faults::TickSet;
+
+    fn rows(exp: &Experiment, faults: &TimingFaults) -> (Vec<TraceRow>, Counters) {
+        let mut v = Vec::new();
+        let c = run_with_faults(exp, faults, |r| v.push(*r));
+        (v, c)
+    }
+
+    fn faults(controls: &str, disturbances: &str) -> TimingFaults {
+        let set = |s: &str| if s.is_empty() { TickSet::default() } else { TickSet::parse("x", s).unwrap() };
+        TimingFaults { lost_controls: set(controls), lost_disturbances: set(disturbances), miss_limit: 10 }
+    }
+
+    #[test]
+    fn lost_controls_are_held_then_the_safe_state_zeroes_the_force_until_three_fresh() {
+        let exp = ExperimentArgs { duration: Some(0.3), ..Default::default() }.resolve().unwrap();
+        let (clean, c0) = rows(&exp, &TimingFaults::none());
+        assert_eq!(c0, Counters::default());
+        // Three lost: the force of tick 99 is held over 100..=102, and the physics departs.
+        let (r, c) = rows(&exp, &faults("100..103", ""));
+        assert_eq!((c.misses, c.longest_miss_run), (3, 3));
+        assert_eq!(&r[..100], &clean[..100], "identical up to the first loss");
+        for k in 100..103 {
+            assert_eq!(r[k].tau, clean[99].tau, "tick {k} holds the last force");
+        }
+        assert_ne!(r[103].q, clean[103].q, "a held force changes the motion");
+        // Fifteen lost with --miss-limit 10: the tenth miss (tick 109) enters the safe
+        // state; ticks 115, 116, 117 are fresh and the third is applied again.
+        let (r, c) = rows(&exp, &faults("100..115", ""));
+        assert_eq!(c.misses, 15);
+        for k in 100..109 {
+            assert_eq!(r[k].tau, clean[99].tau, "tick {k}: held");
+        }
+        for k in 109..117 {
+            assert_eq!(r[k].tau, V3::zeros(), "tick {k}: safe state");
+        }
+        assert_ne!(r[117].tau, V3::zeros(), "tick 117: recovered");
+        for k in 109..117 {
+            assert_eq!(r[k].estimates, clean[99].estimates, "tick {k}: the estimates of the last applied control");
+        }
+    }
+
+    #[test]
+    fn a_lost_disturbance_is_held_and_counted_apart() {
+        let exp =
+            ExperimentArgs { duration: Some(0.2), disturbance: Some(10.0), ..Default::default() }.resolve().unwrap();
+        let (clean, _) = rows(&exp, &TimingFaults::none());
+        let (r, c) = rows(&exp, &faults("", "50..=52"));
+        assert_eq!((c.disturbance_misses, c.misses), (3, 0));
+        assert_eq!(&r[..50], &clean[..50]);
+        for k in 50..=52 {
+            assert_eq!(r[k].d, clean[49].d, "tick {k} holds d_49");
+        }
+        assert_ne!(r[53].q, clean[53].q);
     }
 }

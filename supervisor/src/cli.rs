@@ -116,7 +116,7 @@ impl LiveArgs {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// The whole loop in one process: the reference the live processes reproduce.
-    Sim(RunArgs),
+    Sim(SimArgs),
     /// Latency benchmark: the loop against the iceoryx2 floor and a socket baseline,
     /// then hard-rate runs against cyclictest and the host's stalls.
     Bench(crate::bench::BenchArgs),
@@ -145,6 +145,45 @@ pub enum BenchPeer {
         #[arg(long)]
         spec: String,
     },
+}
+
+/// `supervisor sim`: the experiment, its outputs, and scripted timing faults that go
+/// through the live plant's own policy.
+#[derive(Debug, Clone, Args)]
+pub struct SimArgs {
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// Ticks whose control sample misses its deadline (K, A..B, A..=B, comma-separated):
+    /// the plant holds, counts, and after --miss-limit in a row enters its safe state
+    #[arg(long, value_name = "TICKS")]
+    pub lose_controls: Option<String>,
+    /// Ticks whose disturbance sample misses its deadline (held, counted)
+    #[arg(long, value_name = "TICKS")]
+    pub lose_disturbances: Option<String>,
+    /// Consecutive control misses that put the plant in its safe state
+    #[arg(long, default_value_t = 10)]
+    pub miss_limit: u32,
+}
+
+impl SimArgs {
+    /// The scripted timing faults, validated.
+    pub fn faults(&self) -> Result<common::timing_faults::TimingFaults, ConfigError> {
+        use common::timing_faults::{TickSet, TimingFaults};
+        if self.miss_limit == 0 {
+            return Err(ConfigError {
+                field: "--miss-limit".into(),
+                value: "0".into(),
+                accepted: "an integer ≥ 1".into(),
+            });
+        }
+        let set =
+            |field: &str, v: &Option<String>| v.as_deref().map_or(Ok(TickSet::default()), |t| TickSet::parse(field, t));
+        Ok(TimingFaults {
+            lost_controls: set("--lose-controls", &self.lose_controls)?,
+            lost_disturbances: set("--lose-disturbances", &self.lose_disturbances)?,
+            miss_limit: self.miss_limit,
+        })
+    }
 }
 
 /// What every run takes: the experiment and where its outputs go.

@@ -29,8 +29,9 @@ fn run(cli: &cli::Cli) -> Result<Exit, Error> {
         }
         .map(|()| Exit::Success),
         Some(Command::Sim(args)) => {
-            let exp = args.resolve()?;
-            sim_cmd::run(args, &exp).map(|()| Exit::Success)
+            let exp = args.run.resolve()?;
+            let faults = args.faults()?;
+            sim_cmd::run(&args.run, &exp, &faults).map(|()| Exit::Success)
         }
         None => {
             // Every input is checked before anything starts.

@@ -10,6 +10,7 @@ use common::error::Error;
 use common::exit::Exit;
 use common::live::LiveOptions;
 use common::metrics::Metrics;
+use common::plant_policy::Counters;
 use common::rt;
 
 use crate::cli::{LiveArgs, RunArgs};
@@ -64,6 +65,7 @@ pub fn sim(
     metrics: &Metrics,
     recorder: Option<Recorder>,
     ticks_per_s: f64,
+    scripted: Option<Counters>,
 ) -> Result<(), Error> {
     let tracking = metrics.summary();
     let last = tracking.ticks.saturating_sub(1);
@@ -73,13 +75,23 @@ pub fn sim(
     });
     let mut out = std::io::stdout().lock();
     let _ = writeln!(out, "sim: {} ({ticks_per_s:.0} ticks/s in this process)", exp_line(exp));
+    if let Some(c) = &scripted {
+        let _ = writeln!(
+            out,
+            "scripted misses      {} control (longest run {}), {} disturbance",
+            c.misses, c.longest_miss_run, c.disturbance_misses
+        );
+    }
     let _ = writeln!(out, "{}", plant_line(exp));
     let _ = tracking.print(&mut out);
     if let Some(r) = &recording {
         let _ = writeln!(out, "{}", crate::recording::describe(r));
     }
     if let Some(p) = &args.summary {
-        let json = serde_json::json!({ "mode": "sim", "experiment": exp, "plant": plant_json(exp), "tracking": tracking, "recording": recording });
+        let misses = scripted.map(|c| {
+            serde_json::json!({ "control": c.misses, "disturbance": c.disturbance_misses, "longest_run": c.longest_miss_run })
+        });
+        let json = serde_json::json!({ "mode": "sim", "experiment": exp, "plant": plant_json(exp), "scripted_misses": misses, "tracking": tracking, "recording": recording });
         write_json(p, &json)?;
     }
     Ok(())

@@ -3,17 +3,18 @@
 use common::config::Experiment;
 use common::error::Error;
 use common::metrics::Metrics;
+use common::timing_faults::TimingFaults;
 
 use crate::cli::RunArgs;
 use crate::report;
 
 /// Runs the experiment in this process.
-pub fn run(args: &RunArgs, exp: &Experiment) -> Result<(), Error> {
+pub fn run(args: &RunArgs, exp: &Experiment, faults: &TimingFaults) -> Result<(), Error> {
     let (mut trace, mut recorder) = args.open_outputs(exp, false, format!("sim start: {}", report::exp_line(exp)))?;
     let mut metrics = Metrics::new(exp);
     let mut write_error = None;
     let started = std::time::Instant::now();
-    common::sim::run(exp, |row| {
+    let counters = common::sim::run_with_faults(exp, faults, |row| {
         metrics.add(row);
         if let Some(r) = recorder.as_mut() {
             r.row(row, None);
@@ -34,5 +35,6 @@ pub fn run(args: &RunArgs, exp: &Experiment) -> Result<(), Error> {
         return Err(Error::io("--trace: writing failed", e));
     }
     let ticks_per_s = metrics.summary().ticks as f64 / elapsed.max(1e-9);
-    report::sim(args, exp, &metrics, recorder, ticks_per_s)
+    let scripted = (!faults.lost_controls.is_empty() || !faults.lost_disturbances.is_empty()).then_some(counters);
+    report::sim(args, exp, &metrics, recorder, ticks_per_s, scripted)
 }

@@ -1,0 +1,93 @@
+//! Timing faults scripted into `supervisor sim`: ticks whose control or disturbance
+//! sample does not reach the plant in time. `sim` hands them to the same
+//! `plant_policy` the live plant uses, so a scripted miss holds, counts, enters and
+//! leaves the safe state exactly as a real one does.
+
+use std::ops::Range;
+
+use crate::config::ConfigError;
+
+/// A set of ticks, as half-open ranges (`--lose-controls 100..120,500`).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct TickSet {
+    ranges: Vec<Range<u64>>,
+}
+
+impl TickSet {
+    /// Whether tick `k` is in the set.
+    #[inline]
+    pub fn contains(&self, k: u64) -> bool {
+        self.ranges.iter().any(|r| r.contains(&k))
+    }
+
+    /// Whether the set is empty.
+    pub fn is_empty(&self) -> bool {
+        self.ranges.is_empty()
+    }
+
+    /// Parses `K`, `A..B` (half-open) and `A..=B`, comma-separated; `field` names the flag
+    /// in the error.
+    pub fn parse(field: &str, text: &str) -> Result<TickSet, ConfigError> {
+        let bad = || ConfigError {
+            field: field.into(),
+            value: text.into(),
+            accepted: "ticks as K, A..B (A < B) or A..=B (A <= B), comma-separated".into(),
+        };
+        let mut ranges = Vec::new();
+        for part in text.split(',').map(str::trim) {
+            let num = |s: &str| s.trim().parse::<u64>().map_err(|_| bad());
+            let r = if let Some((a, b)) = part.split_once("..=") {
+                let (a, b) = (num(a)?, num(b)?);
+                if a > b || b == u64::MAX {
+                    return Err(bad());
+                }
+                a..b + 1
+            } else if let Some((a, b)) = part.split_once("..") {
+                let (a, b) = (num(a)?, num(b)?);
+                if a >= b {
+                    return Err(bad());
+                }
+                a..b
+            } else {
+                let k = num(part)?;
+                k..k.checked_add(1).ok_or_else(bad)?
+            };
+            ranges.push(r);
+        }
+        Ok(TickSet { ranges })
+    }
+}
+
+/// What `sim` loses, and the policy's miss limit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TimingFaults {
+    /// Ticks whose `Control_k` misses its deadline.
+    pub lost_controls: TickSet,
+    /// Ticks whose `Disturbance_k` misses its deadline.
+    pub lost_disturbances: TickSet,
+    /// Consecutive control misses that enter the safe state (`--miss-limit`).
+    pub miss_limit: u32,
+}
+
+impl TimingFaults {
+    /// No faults: every sample on time.
+    pub fn none() -> Self {
+        TimingFaults { lost_controls: TickSet::default(), lost_disturbances: TickSet::default(), miss_limit: 10 }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tick_sets_parse_every_form_and_reject_the_rest() {
+        let s = TickSet::parse("--lose-controls", "3, 10..12,20..=21").unwrap();
+        let got: Vec<u64> = (0..30).filter(|&k| s.contains(k)).collect();
+        assert_eq!(got, vec![3, 10, 11, 20, 21]);
+        for bad in ["", "a", "5..5", "6..2", "3..=2", "1,,2", "-1", "18446744073709551615"] {
+            let e = TickSet::parse("--lose-controls", bad).unwrap_err();
+            assert_eq!(e.field, "--lose-controls", "{bad}");
+        }
+    }
+}
