@@ -8,7 +8,7 @@ use std::path::Path;
 use std::process::{Child, Stdio};
 use std::time::Duration;
 
-use support::{alive, command, scratch, serial, shm_files, supervisor, wait_for_children};
+use support::{alive, command, longer_than, scratch, serial, shm_files, supervisor, wait_for_children};
 
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).expect("summary written")).expect("valid JSON")
@@ -54,9 +54,7 @@ fn restarted_controller_rejoins_and_the_run_completes() {
     // A miss limit of 5 (5 ms) makes a re-spawn (exec, node, ports: tens of ms) show as a
     // safe-state outage, while host stalls that long are rare.
     let sup = start("t-restart", &dir, &["--duration", "3", "--restart", "controller", "--miss-limit", "5"]);
-    let kids = wait_for_children(sup.id(), 2, || {
-        std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 400_000).unwrap_or(false)
-    });
+    let kids = wait_for_children(sup.id(), 2, || longer_than(dir.join("run.csv"), 400_000));
     let old = named(&kids, "controller");
     kill(old, libc::SIGKILL);
     let out = sup.wait_with_output().unwrap();
@@ -100,9 +98,7 @@ fn stopped_and_continued_controller_costs_misses_but_no_safe_state() {
     // A limit of 1000 misses at 1 kHz: a 150 ms stop is ~150 periods, far below it.
     // (Not a lower rate: below ~250 Hz the paper's law is unstable from rest.)
     let sup = start("t-sigstop", &dir, &["--duration", "3", "--miss-limit", "1000"]);
-    let kids = wait_for_children(sup.id(), 2, || {
-        std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false)
-    });
+    let kids = wait_for_children(sup.id(), 2, || longer_than(dir.join("run.csv"), 20_000));
     let ctl = named(&kids, "controller");
     kill(ctl, libc::SIGSTOP);
     std::thread::sleep(Duration::from_millis(150));
@@ -122,9 +118,7 @@ fn killed_plant_is_reported_and_cleaned_up() {
     let _g = serial();
     let dir = scratch("killed_plant_is_reported_and_cleaned_up");
     let sup = start("t-kill-plant", &dir, &["--duration", "60"]);
-    let kids = wait_for_children(sup.id(), 2, || {
-        std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false)
-    });
+    let kids = wait_for_children(sup.id(), 2, || longer_than(dir.join("run.csv"), 20_000));
     kill(named(&kids, "plant"), libc::SIGKILL);
     let out = sup.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
@@ -145,9 +139,7 @@ fn children_exit_when_the_supervisor_is_killed() {
     let _g = serial();
     let dir = scratch("children_exit_when_the_supervisor_is_killed");
     let mut sup = start("t-kill-supervisor", &dir, &["--duration", "60"]);
-    let kids = wait_for_children(sup.id(), 2, || {
-        std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false)
-    });
+    let kids = wait_for_children(sup.id(), 2, || longer_than(dir.join("run.csv"), 20_000));
     assert_eq!(kids.len(), 2);
     kill(sup.id(), libc::SIGKILL);
     let _ = sup.wait();
@@ -176,9 +168,7 @@ fn a_run_after_killing_everything_starts_cleanly() {
     let _g = serial();
     let dir = scratch("a_run_after_killing_everything_starts_cleanly");
     let mut sup = start("t-kill-all", &dir, &["--duration", "60", "--disturbance", "10"]);
-    let kids = wait_for_children(sup.id(), 2, || {
-        std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false)
-    });
+    let kids = wait_for_children(sup.id(), 2, || longer_than(dir.join("run.csv"), 20_000));
     for k in &kids {
         kill(*k, libc::SIGKILL);
     }
@@ -237,9 +227,7 @@ fn hung_controller_is_detected() {
     let _g = serial();
     let dir = scratch("hung_controller_is_detected");
     let sup = start("t-hung", &dir, &["--duration", "60", "--hang-timeout-ms", "300"]);
-    let kids = wait_for_children(sup.id(), 2, || {
-        std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false)
-    });
+    let kids = wait_for_children(sup.id(), 2, || longer_than(dir.join("run.csv"), 20_000));
     kill(named(&kids, "controller"), libc::SIGSTOP);
     let out = sup.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
@@ -322,9 +310,7 @@ fn the_next_run_removes_what_a_killed_default_id_run_left() {
         .spawn()
         .unwrap();
     let id = format!("cmm{}", sup.id());
-    let kids = wait_for_children(sup.id(), 2, || {
-        std::fs::metadata(dir.join("run.csv")).map(|m| m.len() > 20_000).unwrap_or(false)
-    });
+    let kids = wait_for_children(sup.id(), 2, || longer_than(dir.join("run.csv"), 20_000));
     kill(sup.id(), libc::SIGKILL);
     let _ = sup.wait();
     for k in &kids {

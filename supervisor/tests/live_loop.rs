@@ -7,7 +7,7 @@ mod support;
 use std::path::Path;
 use std::process::Stdio;
 
-use support::{alive, children_of, command, scratch, serial, shm_files, supervisor, wait_for_children};
+use support::{alive, children_of, command, longer_than, scratch, serial, shm_files, supervisor, wait_for_children};
 
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).expect("summary written")).expect("valid JSON")
@@ -157,7 +157,7 @@ fn ctrl_c_stops_everything_cleanly() {
         .unwrap();
     let pid = child.id();
     // Wait until the loop runs (children up, rows flowing).
-    let kids = wait_for_children(pid, 2, || std::fs::metadata(&csv).map(|m| m.len() > 10_000).unwrap_or(false));
+    let kids = wait_for_children(pid, 2, || longer_than(&csv, 10_000));
     assert_eq!(kids.len(), 2, "plant and controller should be running");
     std::thread::sleep(std::time::Duration::from_millis(300));
     // SAFETY: a signal to the supervisor this test spawned.

@@ -10,7 +10,7 @@ use std::process::Stdio;
 
 use rerun::external::re_log_encoding::DecoderApp;
 use rerun::log::{Chunk, LogMsg};
-use support::{alive, command, scratch, serial, shm_files, supervisor, wait_for_children};
+use support::{alive, command, longer_than, scratch, serial, shm_files, supervisor, wait_for_children};
 
 /// What a recording holds: per entity, the rows on the `tick` timeline with their
 /// scalars; the timelines seen; the number of text-log rows.
@@ -196,8 +196,7 @@ fn ctrl_c_leaves_a_complete_recording() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let kids =
-        wait_for_children(child.id(), 2, || std::fs::metadata(&rrd_path).map(|m| m.len() > 200_000).unwrap_or(false));
+    let kids = wait_for_children(child.id(), 2, || longer_than(&rrd_path, 200_000));
     // SAFETY: a signal to the child we spawned.
     unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
     let out = child.wait_with_output().unwrap();

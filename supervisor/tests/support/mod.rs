@@ -126,3 +126,8 @@ pub fn wait_for_children(parent: u32, n: usize, ready: impl Fn() -> bool) -> Vec
     }
     kids
 }
+
+/// Whether the file at `path` exists and is longer than `bytes` (a run's trace has begun).
+pub fn longer_than(path: impl AsRef<Path>, bytes: u64) -> bool {
+    std::fs::metadata(path).map(|m| m.len() > bytes).unwrap_or(false)
+}
