@@ -31,8 +31,11 @@ pub const DISTURBANCE: &str = "cmm/disturbance";
 pub const INBOX_PLANT: &str = "cmm/inbox/plant";
 /// The controller's inbox (notified by the plant).
 pub const INBOX_CONTROLLER: &str = "cmm/inbox/controller";
-/// The supervisor's inbox (notified by the plant when the supervisor owes a disturbance).
+/// The supervisor's inbox (notified by the plant with its closing sample; the supervisor
+/// otherwise drains at its own pace).
 pub const INBOX_SUPERVISOR: &str = "cmm/inbox/supervisor";
+/// The disturbance injector's inbox (notified by the plant every tick when `D > 0`).
+pub const INBOX_INJECTOR: &str = "cmm/inbox/injector";
 
 /// Samples a subscriber can hold before the oldest is overwritten. The supervisor is not
 /// real-time and may fall behind by this many ticks without losing any.
@@ -106,7 +109,7 @@ pub fn pubsub<T: Debug + ZeroCopySend + 'static>(
         node.service_builder(&service_name(name)?)
             .publish_subscribe::<T>()
             .max_publishers(4)
-            .max_subscribers(4)
+            .max_subscribers(6)
             .max_nodes(8)
             .history_size(0)
             .subscriber_max_buffer_size(BUFFER)

@@ -25,6 +25,8 @@ pub enum Role {
     Plant,
     /// `controller`.
     Controller,
+    /// The supervisor's disturbance injector thread.
+    Injector,
 }
 
 /// What a process asks for with `--rt`.
@@ -46,16 +48,22 @@ impl RtRequest {
     /// CPU placement follows the wait strategy. Event-driven, plant and controller take
     /// turns (one always waits for the other), so both go on the last CPU: a wake-up on
     /// the same core is a few µs, across cores of an idle VM it is an IPI to a halted
-    /// vCPU (~70 µs measured here). Spinning, each needs a core of its own: the plant
-    /// on the last CPU, the controller on the one before. CPU 0 is left to the
-    /// supervisor and the rest of the machine where there are more than two.
+    /// vCPU (~70 µs measured here). The disturbance injector answers the same states, so
+    /// event-driven it joins them. Spinning, each needs a core of its own: the plant on
+    /// the last CPU, the controller on the one before, the injector on the one before
+    /// that when there are three or more; on two CPUs it shares the controller's CPU one
+    /// priority below it, so the controller always answers first and the injector runs
+    /// while the controller naps. CPU 0 is left to the supervisor's other threads and
+    /// the rest of the machine where there are more than two (or three, spinning).
     pub fn for_role(role: Role, wait: WaitMode, n_cpus: usize) -> RtRequest {
         let last = n_cpus.max(1) - 1;
-        let cpu = match (wait, role) {
-            (WaitMode::Event, _) | (WaitMode::Spin, Role::Plant) => last,
-            (WaitMode::Spin, Role::Controller) => last.saturating_sub(1),
+        let (cpu, priority) = match (wait, role) {
+            (WaitMode::Event, _) | (WaitMode::Spin, Role::Plant) => (last, FIFO_PRIORITY),
+            (WaitMode::Spin, Role::Controller) => (last.saturating_sub(1), FIFO_PRIORITY),
+            (WaitMode::Spin, Role::Injector) if n_cpus >= 3 => (last - 2, FIFO_PRIORITY),
+            (WaitMode::Spin, Role::Injector) => (last.saturating_sub(1), FIFO_PRIORITY - 1),
         };
-        RtRequest { cpu: Some(cpu), fifo_priority: Some(FIFO_PRIORITY), mlock: true, min_timer_slack: true }
+        RtRequest { cpu: Some(cpu), fifo_priority: Some(priority), mlock: true, min_timer_slack: true }
     }
 }
 
@@ -129,6 +137,17 @@ mod tests {
             assert_eq!(p.fifo_priority, Some(FIFO_PRIORITY));
         }
         assert_eq!(RtRequest::for_role(Role::Controller, WaitMode::Spin, 1).cpu, Some(0));
+    }
+
+    #[test]
+    fn the_injector_joins_the_loop_event_driven_and_gets_its_own_core_spinning_where_there_is_one() {
+        assert_eq!(RtRequest::for_role(Role::Injector, WaitMode::Event, 2).cpu, Some(1));
+        let i = RtRequest::for_role(Role::Injector, WaitMode::Spin, 4);
+        assert_eq!((i.cpu, i.fifo_priority), (Some(1), Some(FIFO_PRIORITY)));
+        let i = RtRequest::for_role(Role::Injector, WaitMode::Spin, 2);
+        let c = RtRequest::for_role(Role::Controller, WaitMode::Spin, 2);
+        assert_eq!(i.cpu, c.cpu, "two CPUs: beside the controller");
+        assert!(i.fifo_priority < c.fifo_priority, "... and below it");
     }
 
     #[test]

@@ -15,7 +15,7 @@ use common::clock::{now_ns, sleep_until_ns};
 use common::control::{ControlLaw, Measurement};
 use common::error::Error;
 use common::exit::Exit;
-use common::live::{ClockMode, Spec, WaitMode};
+use common::live::{Nap, Spec};
 use common::model::V3;
 use common::msg::{self, Control, State};
 use common::rt::{self, Role};
@@ -44,17 +44,8 @@ fn run(spec: &Spec) -> Result<(), Error> {
     // tick, so its inbox is not notified.
     let control_out = bus.outlet::<Control>(bus::CONTROL, &[bus::INBOX_PLANT])?;
     let parent = signals::parent_pid();
-    // A SCHED_FIFO thread that spins without pause is throttled by the kernel for 5 %
-    // of every second (sched_rt_runtime_us = 950000), and every tick in those 50 ms is a
-    // deadline miss. So a spinning real-time controller on a realtime clock sleeps
-    // after each answer until shortly before the next state is due, and spins only from
-    // there. The plant publishes State_k at origin + k·T + its wake lateness; the
-    // earliest publish seen, minus k·T, estimates the origin of that grid. The guard is a
-    // quarter period, at least 30 µs.
-    let period_ns = exp.period_ns();
-    let nap = spec.live.wait == WaitMode::Spin && spec.live.rt && spec.live.clock == ClockMode::Realtime;
-    let guard_ns = (period_ns / 4).max(30_000);
-    let mut origin = u64::MAX;
+    // Spinning under --rt on a realtime clock, rest between ticks (see `Nap`).
+    let mut nap = spec.live.naps().then(|| Nap::new(exp.period_ns()));
     let mut law = exp.law();
     if let Some(est) = &spec.resume_estimates {
         law.set_estimates(est);
@@ -97,9 +88,7 @@ fn run(spec: &Spec) -> Result<(), Error> {
                 reserved: 0,
             };
             control_out.send(control)?;
-            if nap && period_ns > guard_ns {
-                origin = origin.min(state.publish_ns.saturating_sub(state.tick.saturating_mul(period_ns)));
-                let wake = origin.saturating_add((state.tick + 1).saturating_mul(period_ns)) - guard_ns;
+            if let Some(wake) = nap.as_mut().and_then(|n| n.wake_after(state.tick, state.publish_ns)) {
                 if wake > now_ns() {
                     sleep_until_ns(wake);
                 }

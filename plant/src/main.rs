@@ -66,19 +66,32 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
     let live = &spec.live;
     let rt_granted = rt::setup(live.rt, Role::Plant, live.wait);
     let bus = Endpoint::open(&spec.run_id, "plant", bus::INBOX_PLANT, live.wait)?;
-    let state_out = bus.outlet::<State>(bus::STATE, &[bus::INBOX_CONTROLLER, bus::INBOX_SUPERVISOR])?;
     let needs_disturbance = exp.disturbance().is_some();
+    // Inbox order matters (`send_notifying`): those on the critical path first, every
+    // tick; the supervisor's main thread drains at its own pace and is woken only by
+    // the closing sample. The controller before the injector: on a 2-vCPU VM without
+    // --rt whoever is notified second pays about one more cross-CPU wake-up (measured
+    // both ways: ~36 µs p50 first, ~65 µs second); with --rt all three share a CPU and
+    // the order costs nothing (docs/REALTIME.md).
+    let inboxes: &[&str] = if needs_disturbance {
+        &[bus::INBOX_CONTROLLER, bus::INBOX_INJECTOR, bus::INBOX_SUPERVISOR]
+    } else {
+        &[bus::INBOX_CONTROLLER, bus::INBOX_SUPERVISOR]
+    };
+    let state_out = bus.outlet::<State>(bus::STATE, inboxes)?;
+    let critical = inboxes.len() - 1;
     let inputs = Inputs {
         control: bus.inlet::<Control>(bus::CONTROL)?,
         disturbance: if needs_disturbance { Some(bus.inlet::<Disturbance>(bus::DISTURBANCE)?) } else { None },
     };
     let parent = signals::parent_pid();
 
-    // Tick 0 only once everyone listens: controller and supervisor subscribed, their
-    // publishers up. Otherwise the first samples would go to nobody.
+    // Tick 0 only once everyone listens: controller, supervisor (and its injector)
+    // subscribed, their publishers up. Otherwise the first samples would go to nobody.
+    let readers = inboxes.len();
     let connect_deadline = now_ns() + CONNECT_TIMEOUT_NS;
     loop {
-        let ready = bus.subscribers::<State>(bus::STATE)? >= 2
+        let ready = bus.subscribers::<State>(bus::STATE)? >= readers
             && bus.publishers::<Control>(bus::CONTROL)? >= 1
             && (!needs_disturbance || bus.publishers::<Disturbance>(bus::DISTURBANCE)? >= 1);
         if ready {
@@ -146,10 +159,7 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
             overruns: c.overruns,
             rejected: c.rejected,
         };
-        // The supervisor is on the critical path only when it owes a disturbance; else it
-        // drains at its own pace, and waking it every tick would only take a core away
-        // from the loop. Inbox order: controller, supervisor.
-        state_out.send_notifying(state, if needs_disturbance || last { 2 } else { 1 })?;
+        state_out.send_notifying(state, if last { inboxes.len() } else { critical })?;
         if last {
             return Ok(Exit::Success);
         }

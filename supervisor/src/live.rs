@@ -9,19 +9,19 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use common::bus::{self, Endpoint, Inlet, Outlet};
+use common::bus::{self, Endpoint, Inlet};
 use common::clock::{now_ns, user_ms_to_ns};
 use common::config::Experiment;
 use common::error::Error;
 use common::exit::Exit;
 use common::live::{ClockMode, LiveOptions, Spec, WaitMode};
-use common::model::V3;
-use common::msg::{self, Control, Disturbance, State};
+use common::msg::{Control, State};
 use common::run_claim::RunClaim;
 
 use crate::children::Proc;
 use crate::cli::{LiveArgs, Restart, RunArgs};
 use crate::histograms::Kind;
+use crate::injector::{Injector, InjectorReport};
 use crate::ledger::Ledger;
 use crate::recording::Level;
 use crate::report;
@@ -32,27 +32,27 @@ use crate::supervision::{At, Decision, Fault, Observation, Watch, WatchConfig};
 /// (`CMM_TEST_INTERNAL_ERROR_AT_TICK=N`), so a test can check that such an error leaves
 /// nothing behind. Read once, at the start of a run.
 const INJECT_ERROR_ENV: &str = "CMM_TEST_INTERNAL_ERROR_AT_TICK";
+/// Test hook: the supervisor's main thread stalls once, after tick N, for MS
+/// milliseconds (`CMM_TEST_STALL_SUPERVISOR=N:MS`), standing for a slow trace or
+/// recording, so a test can check that the disturbance injector keeps answering.
+const STALL_ENV: &str = "CMM_TEST_STALL_SUPERVISOR";
 
-/// The supervisor's ports.
+/// The supervisor's ports, and the disturbance injector's thread (with ports of its own).
 pub struct SupervisorBus {
     endpoint: Endpoint,
     states: Inlet<State>,
     controls: Inlet<Control>,
-    disturbance: Option<Outlet<Disturbance>>,
+    injector: Option<Injector>,
 }
 
 impl SupervisorBus {
-    fn open(run_id: &str, owes_disturbance: bool) -> Result<Self, Error> {
-        // The supervisor always blocks on its inbox: it is not a spinner.
+    fn open(run_id: &str, exp: &Experiment, live: LiveOptions) -> Result<Self, Error> {
+        // The main thread always blocks on its inbox: it is not a loop participant.
         let endpoint = Endpoint::open(run_id, "supervisor", bus::INBOX_SUPERVISOR, WaitMode::Event)?;
         Ok(SupervisorBus {
             states: endpoint.inlet::<State>(bus::STATE)?,
             controls: endpoint.inlet::<Control>(bus::CONTROL)?,
-            disturbance: if owes_disturbance {
-                Some(endpoint.outlet::<Disturbance>(bus::DISTURBANCE, &[bus::INBOX_PLANT])?)
-            } else {
-                None
-            },
+            injector: if exp.disturbance().is_some() { Some(Injector::start(run_id, exp, live)?) } else { None },
             endpoint,
         })
     }
@@ -96,14 +96,20 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
     let mut guard = spawn(claim, &run_id, exp, live)?;
     let mut ledger = Ledger::new(exp, live, trace, recorder);
     let ended = supervise(&mut guard, &mut ledger, exp, live, live_args, &run_id, &stop)?;
-    shut_down(&mut guard, &mut ledger, ended.fault.is_some())?;
+    let injector = shut_down(&mut guard, &mut ledger, ended.fault.is_some())?;
     drop(guard);
-    report::live(args, live_args, exp, &live, &run_id, ledger, ended.fault, ended.stopped_by_signal, ended.restarts)
+    let ended = report::Ended {
+        fault: ended.fault,
+        stopped_by_signal: ended.stopped_by_signal,
+        restarts: ended.restarts,
+        injector,
+    };
+    report::live(args, live_args, exp, &live, &run_id, ledger, ended)
 }
 
 /// Opens the supervisor's ports and starts both children under a guard.
 fn spawn(claim: RunClaim, run_id: &str, exp: &Experiment, live: LiveOptions) -> Result<RunGuard<SupervisorBus>, Error> {
-    let mut guard = RunGuard::new(claim, SupervisorBus::open(run_id, exp.disturbance().is_some())?);
+    let mut guard = RunGuard::new(claim, SupervisorBus::open(run_id, exp, live)?);
     let spec = Spec { run_id: run_id.to_owned(), experiment: exp.clone(), live, resume_estimates: None };
     guard.plant = Some(Proc::spawn("plant", &spec.to_json())?);
     guard.controller = Some(Proc::spawn("controller", &spec.to_json())?);
@@ -120,8 +126,11 @@ fn supervise(
     run_id: &str,
     stop: &AtomicBool,
 ) -> Result<Ended, Error> {
-    let disturbance = exp.disturbance();
     let inject_at: Option<u64> = std::env::var(INJECT_ERROR_ENV).ok().and_then(|v| v.parse().ok());
+    let mut stall: Option<(u64, u64)> = std::env::var(STALL_ENV).ok().and_then(|v| {
+        let (k, ms) = v.split_once(':')?;
+        Some((k.parse().ok()?, ms.parse().ok()?))
+    });
     let mut watch = Watch::new(WatchConfig {
         hang_ns: user_ms_to_ns(live_args.hang_timeout_ms).unwrap_or(u64::MAX),
         hang_ms: live_args.hang_timeout_ms,
@@ -138,18 +147,15 @@ fn supervise(
             .expect("valid template"),
     );
     let fault = loop {
-        // 1. Drain states: the disturbance first (it is on the plant's critical path),
-        //    then every control published before the state, then close its tick.
+        // 1. Drain states: every control published before the state, then close its
+        //    tick. (The disturbance was answered by the injector thread long ago.)
+        if let Some(e) = guard.bus.as_mut().and_then(|b| b.injector.as_mut()).and_then(Injector::failed) {
+            return Err(e);
+        }
         let bus = guard.bus();
         let mut finished = false;
         while let Some(st) = bus.states.receive()? {
             last_state = now_ns();
-            if let (Some(d), Some(out)) = (&disturbance, &bus.disturbance) {
-                if st.flags & msg::FLAG_FINAL == 0 {
-                    let dk = d.eval(&V3::from(st.q), &V3::from(st.dq), exp.time_of(st.tick));
-                    out.send(Disturbance { tick: st.tick, d: dk.into() })?;
-                }
-            }
             if bus.drain_controls(ledger)? {
                 last_control = now_ns();
             }
@@ -158,6 +164,11 @@ fn supervise(
                 status.println(line);
             }
             finished |= last;
+            if let Some((k, ms)) = stall.filter(|&(k, _)| st.tick >= k) {
+                status.println(format!("{STALL_ENV}: stalling the main thread for {ms} ms after tick {k}"));
+                std::thread::sleep(Duration::from_millis(ms));
+                stall = None;
+            }
             if inject_at.is_some_and(|k| st.tick >= k) {
                 return Err(Error::Internal(format!(
                     "injected internal error at tick {} ({INJECT_ERROR_ENV})",
@@ -236,7 +247,11 @@ fn supervise(
 /// the controller, which leaves on the final sample or on SIGTERM. A control that
 /// missed the last tick's deadline can still be on its way after the closing state:
 /// what the controller sends is collected until it has left.
-fn shut_down(guard: &mut RunGuard<SupervisorBus>, ledger: &mut Ledger, faulted: bool) -> Result<(), Error> {
+fn shut_down(
+    guard: &mut RunGuard<SupervisorBus>,
+    ledger: &mut Ledger,
+    faulted: bool,
+) -> Result<Option<InjectorReport>, Error> {
     let plant_ok = match guard.plant.as_mut() {
         Some(p) => {
             if faulted {
@@ -246,7 +261,11 @@ fn shut_down(guard: &mut RunGuard<SupervisorBus>, ledger: &mut Ledger, faulted: 
         }
         None => false,
     };
-    let Some(controller) = guard.controller.as_mut() else { return Ok(()) };
+    let injector = match guard.bus.as_mut().and_then(|b| b.injector.take()) {
+        Some(i) => Some(i.finish()?),
+        None => None,
+    };
+    let Some(controller) = guard.controller.as_mut() else { return Ok(injector) };
     if faulted || !plant_ok {
         controller.signal(libc::SIGTERM);
     }
@@ -261,5 +280,5 @@ fn shut_down(guard: &mut RunGuard<SupervisorBus>, ledger: &mut Ledger, faulted: 
     }
     bus.drain_controls(ledger)?;
     controller.reap(REAP_TIMEOUT);
-    Ok(())
+    Ok(injector)
 }

@@ -6,6 +6,7 @@ mod bench;
 mod children;
 mod cli;
 mod histograms;
+mod injector;
 mod ledger;
 mod live;
 mod recording;

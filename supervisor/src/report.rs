@@ -14,6 +14,7 @@ use common::plant_policy::Counters;
 use common::rt;
 
 use crate::cli::{LiveArgs, RunArgs};
+use crate::injector::InjectorReport;
 use crate::ledger::Ledger;
 use crate::recording::{Level, Recorder};
 use crate::supervision::Fault;
@@ -97,9 +98,20 @@ pub fn sim(
     Ok(())
 }
 
+/// How a live run ended.
+pub struct Ended {
+    /// Why it ended early, if it did.
+    pub fault: Option<Fault>,
+    /// Ctrl-C or SIGTERM ended it.
+    pub stopped_by_signal: bool,
+    /// Controller restarts.
+    pub restarts: u32,
+    /// What the disturbance injector did (`D > 0`).
+    pub injector: Option<InjectorReport>,
+}
+
 /// The end of a live run: closes trace and recording, prints the timing table, the
 /// misses and the tracking, writes the summary and the histograms; the exit code.
-#[allow(clippy::too_many_arguments)]
 pub fn live(
     args: &RunArgs,
     live_args: &LiveArgs,
@@ -107,10 +119,10 @@ pub fn live(
     live: &LiveOptions,
     run_id: &str,
     mut ledger: Ledger,
-    fault: Option<Fault>,
-    stopped_by_signal: bool,
-    restarts: u32,
+    ended: Ended,
 ) -> Result<Exit, Error> {
+    let Ended { fault, stopped_by_signal, restarts, injector } = ended;
+    let rt_injector = injector.map(|i| rt::describe(i.rt_granted));
     let trace_error = ledger.finish_trace();
     let tracking = ledger.metrics.summary();
     let last = ledger.last_state.unwrap_or_default();
@@ -138,7 +150,8 @@ pub fn live(
         if stopped_by_signal { " (stopped early by signal)" } else { "" }
     );
     if live.rt {
-        let _ = writeln!(out, "real-time granted: plant {rt_plant}; controller {rt_controller}");
+        let inj = rt_injector.as_ref().map(|r| format!("; injector {r}")).unwrap_or_default();
+        let _ = writeln!(out, "real-time granted: plant {rt_plant}; controller {rt_controller}{inj}");
     }
     let _ = timing.print(&mut out);
     let f = &ledger.faults;
@@ -183,7 +196,8 @@ pub fn live(
                 "rejected_controls": last.rejected,
                 "controller_restarts": restarts,
             },
-            "rt_granted": { "plant": rt_plant, "controller": rt_controller },
+            "rt_granted": { "plant": rt_plant, "controller": rt_controller, "injector": rt_injector },
+            "disturbances_sent": injector.map(|i| i.answered),
             "histograms": timing.rows(),
             "max_applied_disturbance_norm": ledger.max_applied_d,
             "tracking": tracking,

@@ -356,3 +356,31 @@ fn a_hand_written_spec_is_validated() {
         assert!(shm_files("t-spec").is_empty());
     }
 }
+
+/// The disturbance injector is a loop participant of its own: while the supervisor's
+/// main thread (trace, ledger, recorder, status) stalls for 1.5 s, the injector keeps
+/// answering, so the plant does not hold a stale `d` for those 1500 ticks. (Before it
+/// had its own thread, every tick of the stall was a disturbance miss.)
+#[test]
+fn the_injector_keeps_answering_while_the_supervisor_stalls() {
+    let _g = serial();
+    let dir = scratch("the_injector_keeps_answering_while_the_supervisor_stalls");
+    let mut sup = command("supervisor")
+        .env("CMM_TEST_STALL_SUPERVISOR", "500:1500")
+        .args(["--run-id", "t-stall", "--duration", "3", "--disturbance", "10"])
+        .args(["--trace", dir.join("run.csv").to_str().unwrap(), "--summary", dir.join("run.json").to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let status = sup.wait().unwrap();
+    let err = stderr_of(&mut sup);
+    assert!(status.success(), "{err}");
+    let s = json(&dir.join("run.json"));
+    let dist_misses = s["misses"]["disturbance"].as_u64().unwrap();
+    assert!(dist_misses < 150, "{dist_misses} disturbance misses: the stall reached the injector");
+    assert_eq!(s["disturbances_sent"].as_u64(), Some(3000), "every state was answered");
+    let (_, rows) = common::trace::read(&dir.join("run.csv")).unwrap();
+    assert_eq!(rows.len(), 3000, "the trace is complete after the stall");
+    assert!(shm_files("t-stall").is_empty());
+}

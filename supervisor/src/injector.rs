@@ -1,0 +1,117 @@
+//! The disturbance injector: a real-time participant of the loop on a thread of its own.
+//! For every `State_k` it answers `Disturbance_k = d(q_k, q'_k, t_k)` and does nothing
+//! else: its own node, subscriber, publisher and inbox; no ledger, trace, recorder,
+//! status or supervision work, and no lock shared with them (it owns everything it
+//! touches; the only shared value is an atomic stop flag). It waits with the run's
+//! `--wait` strategy (spinning: with the controller's nap under `--rt`) and `--rt`
+//! places it like a loop process (`rt::Role::Injector`).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use common::bus::{self, Endpoint};
+use common::clock::{now_ns, sleep_until_ns};
+use common::config::Experiment;
+use common::error::Error;
+use common::live::{LiveOptions, Nap};
+use common::model::V3;
+use common::msg::{self, Disturbance, State};
+use common::rt::{self, Role};
+
+/// Longest block in an inbox wait: the stop flag is seen at least this often.
+const WAIT_SLICE: Duration = Duration::from_millis(10);
+
+/// What the injector did, for the summary.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct InjectorReport {
+    /// Disturbance samples sent.
+    pub answered: u64,
+    /// `rt::RT_*` bits granted to its thread.
+    pub rt_granted: u32,
+}
+
+/// The running injector thread; stopping and joining it is its `Drop`.
+pub struct Injector {
+    stop: Arc<AtomicBool>,
+    handle: Option<JoinHandle<Result<InjectorReport, Error>>>,
+    ended: Option<Result<InjectorReport, Error>>,
+}
+
+impl Injector {
+    /// Starts the injector of run `run_id` for `exp` (which must have `D > 0`).
+    pub fn start(run_id: &str, exp: &Experiment, live: LiveOptions) -> Result<Injector, Error> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let (run_id, exp, flag) = (run_id.to_owned(), exp.clone(), stop.clone());
+        let handle = std::thread::Builder::new()
+            .name("injector".into())
+            .spawn(move || serve(&run_id, &exp, live, &flag))
+            .map_err(|e| Error::io("start the injector thread", e))?;
+        Ok(Injector { stop, handle: Some(handle), ended: None })
+    }
+
+    fn join(&mut self) {
+        if let Some(h) = self.handle.take() {
+            self.ended = Some(h.join().unwrap_or_else(|_| Err(Error::Internal("the injector thread panicked".into()))));
+        }
+    }
+
+    /// The injector's internal error, once it has ended with one (taken: asked once).
+    pub fn failed(&mut self) -> Option<Error> {
+        if self.handle.as_ref().is_some_and(|h| h.is_finished()) {
+            self.join();
+        }
+        match self.ended.take() {
+            Some(Err(e)) => Some(e),
+            other => {
+                self.ended = other;
+                None
+            }
+        }
+    }
+
+    /// Stops the thread (if it has not ended on the closing sample) and joins it.
+    pub fn finish(mut self) -> Result<InjectorReport, Error> {
+        self.stop.store(true, Ordering::Relaxed);
+        self.join();
+        self.ended.take().unwrap_or(Ok(InjectorReport::default()))
+    }
+}
+
+impl Drop for Injector {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        self.join();
+    }
+}
+
+/// The thread: answers every state until the closing sample or the stop flag.
+fn serve(run_id: &str, exp: &Experiment, live: LiveOptions, stop: &AtomicBool) -> Result<InjectorReport, Error> {
+    let rt_granted = rt::setup(live.rt, Role::Injector, live.wait);
+    let disturbance = exp.disturbance().expect("the injector runs only when D > 0");
+    let bus = Endpoint::open(run_id, "injector", bus::INBOX_INJECTOR, live.wait)?;
+    let states = bus.inlet::<State>(bus::STATE)?;
+    let out = bus.outlet::<Disturbance>(bus::DISTURBANCE, &[bus::INBOX_PLANT])?;
+    let mut nap = live.naps().then(|| Nap::new(exp.period_ns()));
+    let mut report = InjectorReport { answered: 0, rt_granted };
+    loop {
+        while let Some(st) = states.receive()? {
+            if st.flags & msg::FLAG_FINAL != 0 {
+                return Ok(report);
+            }
+            let d = disturbance.eval(&V3::from(st.q), &V3::from(st.dq), exp.time_of(st.tick));
+            out.send(Disturbance { tick: st.tick, d: d.into() })?;
+            report.answered += 1;
+            if let Some(wake) = nap.as_mut().and_then(|n| n.wake_after(st.tick, st.publish_ns)) {
+                if wake > now_ns() {
+                    sleep_until_ns(wake);
+                }
+            }
+        }
+        if stop.load(Ordering::Relaxed) {
+            return Ok(report);
+        }
+        bus.wait(WAIT_SLICE)?;
+    }
+}
