@@ -22,11 +22,14 @@ pub enum Exit {
     Watchdog = 6,
     /// A child whose supervisor is gone stopped actuating and left.
     Orphaned = 7,
+    /// Realtime: the plant fell further behind its schedule than `--max-lag-ms`: this
+    /// machine cannot keep the rate asked for.
+    RateNotKept = 8,
 }
 
 impl Exit {
     /// Every code, for tables and tests.
-    pub const ALL: [Exit; 8] = [
+    pub const ALL: [Exit; 9] = [
         Exit::Success,
         Exit::Internal,
         Exit::BadInput,
@@ -35,6 +38,7 @@ impl Exit {
         Exit::Hung,
         Exit::Watchdog,
         Exit::Orphaned,
+        Exit::RateNotKept,
     ];
 
     /// The process exit status.

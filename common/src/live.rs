@@ -46,6 +46,32 @@ pub struct LiveOptions {
     /// Control values beyond this magnitude (or non-finite) are rejected by the plant
     /// and count as a miss [N].
     pub max_force: f64,
+    /// Realtime: the plant sleeps to this long before each deadline, then spins to it
+    /// (0: plain sleep) [µs].
+    pub wake_spin_us: u64,
+    /// Realtime: how far behind its schedule the plant may fall before the run stops
+    /// because the rate cannot be kept [ms].
+    pub max_lag_ms: u64,
+}
+
+/// What `--wake-spin-us` accepts.
+pub const WAKE_SPIN_MAX_US: u64 = 1_000_000;
+
+impl Default for LiveOptions {
+    /// The supervisor's flag defaults.
+    fn default() -> Self {
+        LiveOptions {
+            clock: ClockMode::Realtime,
+            budget: 0.8,
+            miss_limit: 10,
+            watchdog_ms: 2000,
+            wait: WaitMode::Event,
+            rt: false,
+            max_force: 1e7,
+            wake_spin_us: 80,
+            max_lag_ms: 200,
+        }
+    }
 }
 
 impl LiveOptions {
@@ -72,6 +98,12 @@ impl LiveOptions {
         }
         if crate::clock::user_ms_to_ns(self.watchdog_ms).is_none() {
             return Err(bad("--watchdog-ms", self.watchdog_ms.to_string(), MS_ACCEPTED));
+        }
+        if self.wake_spin_us > WAKE_SPIN_MAX_US {
+            return Err(bad("--wake-spin-us", self.wake_spin_us.to_string(), "an integer in 0..=1000000 [µs]"));
+        }
+        if crate::clock::user_ms_to_ns(self.max_lag_ms).is_none() {
+            return Err(bad("--max-lag-ms", self.max_lag_ms.to_string(), MS_ACCEPTED));
         }
         Ok(())
     }
@@ -224,7 +256,7 @@ mod tests {
             }
             .resolve()
             .unwrap();
-            let live = LiveOptions { clock: ClockMode::Realtime, budget: 0.8, miss_limit: 10, watchdog_ms: 2000, wait: WaitMode::Event, rt: false, max_force: 1e7 };
+            let live = LiveOptions::default();
             let spec = Spec { run_id: "x".into(), experiment: exp, live, resume_estimates: Some([f * 0.1; crate::control::MAX_ESTIMATES]) };
             let back = Spec::from_json(&spec.to_json()).unwrap();
             prop_assert_eq!(back.to_json(), spec.to_json());

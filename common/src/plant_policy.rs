@@ -334,6 +334,33 @@ impl Schedule {
         (now_ns < due).then_some(due)
     }
 
+    /// How to wait for tick `k` at `now_ns` with a spin margin: sleep until
+    /// `deadline − margin_ns` (if that is still ahead), then spin until the deadline (if
+    /// that is still ahead). A timer that fires up to `margin_ns` late then still wakes
+    /// the plant on its deadline; the price is up to `margin_ns` of CPU per period.
+    pub fn wake_plan(&self, k: u64, now_ns: u64, margin_ns: u64) -> WakePlan {
+        let due = self.deadline(k);
+        let sleep_to = due.saturating_sub(margin_ns);
+        WakePlan { sleep_until: (now_ns < sleep_to).then_some(sleep_to), spin_until: (now_ns < due).then_some(due) }
+    }
+
+    /// Whether a wake-up `lateness_ns` late is further behind than `max_lag_ns`: the rate
+    /// is not being kept, and catching up tick by tick would never end.
+    pub fn too_far_behind(lateness_ns: i64, max_lag_ns: u64) -> bool {
+        lateness_ns > 0 && lateness_ns as u64 > max_lag_ns
+    }
+}
+
+/// How the plant waits for its next deadline ([`Schedule::wake_plan`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WakePlan {
+    /// Sleep (absolute) until then, if set.
+    pub sleep_until: Option<u64>,
+    /// Then spin until then, if set.
+    pub spin_until: Option<u64>,
+}
+
+impl Schedule {
     /// How late a wake-up at `now_ns` is for tick `k` [ns] (negative: early).
     pub fn lateness(&self, k: u64, now_ns: u64) -> i64 {
         now_ns as i64 - self.deadline(k) as i64
@@ -572,6 +599,28 @@ mod tests {
         assert_eq!(p.counters().overruns, 3);
         assert_eq!(slept, vec![4, 5, 6, 7]);
         assert_eq!(p.counters().misses, 0);
+    }
+
+    #[test]
+    fn the_wake_plan_sleeps_to_the_margin_then_spins_to_the_deadline() {
+        let s = Schedule { start_ns: 10 * T, period_ns: T };
+        let due = s.deadline(3);
+        let p = s.wake_plan(3, due - 500_000, 80_000);
+        assert_eq!(p, WakePlan { sleep_until: Some(due - 80_000), spin_until: Some(due) });
+        // Inside the margin: spin only; past the deadline: neither (run late, back to back).
+        assert_eq!(s.wake_plan(3, due - 10_000, 80_000), WakePlan { sleep_until: None, spin_until: Some(due) });
+        assert_eq!(s.wake_plan(3, due + 1, 80_000), WakePlan { sleep_until: None, spin_until: None });
+        // No margin: the plain sleep.
+        assert_eq!(s.wake_plan(3, due - 500_000, 0), WakePlan { sleep_until: Some(due), spin_until: Some(due) });
+        // A margin beyond the period spins the whole way.
+        assert_eq!(s.wake_plan(3, due - 500_000, 2 * T).sleep_until, None);
+    }
+
+    #[test]
+    fn falling_behind_is_measured_against_the_bound() {
+        assert!(!Schedule::too_far_behind(-5, 100));
+        assert!(!Schedule::too_far_behind(100, 100));
+        assert!(Schedule::too_far_behind(101, 100));
     }
 
     #[test]

@@ -6,7 +6,8 @@
 //!
 //! Started by the supervisor: `plant --spec JSON`. Exits with `common::exit::Exit`:
 //! success (done or stopped), bad input (the spec), internal (bus), watchdog (a lockstep
-//! input never came), orphaned (the supervisor is gone).
+//! input never came), orphaned (the supervisor is gone), rate not kept (further behind
+//! its schedule than `--max-lag-ms`).
 
 use std::process::ExitCode;
 use std::time::Duration;
@@ -114,6 +115,8 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
         lockstep,
     });
     let period_ns = exp.period_ns();
+    let spin_margin_ns = live.wake_spin_us.saturating_mul(1000);
+    let max_lag_ns = live.max_lag_ms.saturating_mul(1_000_000);
     let window_ns = if lockstep { live.watchdog_ns() } else { live.budget_ns(exp.period()) };
     let schedule = Schedule { start_ns: now_ns() + 2 * period_ns.max(1_000_000), period_ns };
     let mut machine = Machine::new(exp.params(), exp.initial_state(), exp.period(), exp.substeps);
@@ -127,12 +130,29 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
         let (wake, lateness) = if lockstep {
             (now_ns(), 0)
         } else {
-            if let Some(until) = schedule.sleep_before(k, now_ns()) {
+            let plan = schedule.wake_plan(k, now_ns(), spin_margin_ns);
+            if let Some(until) = plan.sleep_until {
                 sleep_until_ns(until);
+            }
+            if let Some(until) = plan.spin_until {
+                while now_ns() < until {
+                    std::hint::spin_loop();
+                }
             }
             let now = now_ns();
             (now, schedule.lateness(k, now))
         };
+        if !lockstep && Schedule::too_far_behind(lateness, max_lag_ns) && !last {
+            let elapsed = (wake - schedule.start_ns) as f64 * 1e-9;
+            eprintln!(
+                "plant: {:.1} ms behind schedule at tick {k} (--max-lag-ms {}): asked {} Hz, this machine sustained {:.0} Hz",
+                lateness as f64 / 1e6,
+                live.max_lag_ms,
+                exp.rate,
+                k as f64 / elapsed.max(1e-9)
+            );
+            return Ok(Exit::RateNotKept);
+        }
         let x = machine.measurement();
         let (held_tau, held_d, applied_control_tick) = policy.held();
         let c = policy.counters();

@@ -50,6 +50,14 @@ pub struct LiveArgs {
     /// Control forces beyond this (or non-finite) are rejected and count as misses [N]
     #[arg(long, default_value_t = 1e7, allow_negative_numbers = true)]
     pub max_force: f64,
+    /// Realtime: the plant sleeps to this long before each deadline, then spins to it,
+    /// so it wakes on time (0: plain sleep; costs up to this much CPU per period) [µs]
+    #[arg(long, default_value_t = 80)]
+    pub wake_spin_us: u64,
+    /// Realtime: a plant more than this far behind its schedule stops the run: the
+    /// rate cannot be kept on this machine [ms]
+    #[arg(long, default_value_t = 200)]
+    pub max_lag_ms: u64,
     /// Write each timing histogram as DIR/<name>.hgrm (HdrHistogram percentile
     /// distribution, µs)
     #[arg(long, value_name = "DIR")]
@@ -77,6 +85,8 @@ impl LiveArgs {
             wait: self.wait,
             rt: self.rt,
             max_force: self.max_force,
+            wake_spin_us: self.wake_spin_us,
+            max_lag_ms: self.max_lag_ms,
         };
         live.validate()?;
         let bad = |field: &str, value: String, accepted: &str| ConfigError {
@@ -265,5 +275,17 @@ pub fn parse() -> Cli {
             eprintln!("{line}");
             std::process::exit(2);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_flags_defaults_are_the_live_options_defaults() {
+        let cli = Cli::try_parse_from(["supervisor"]).unwrap();
+        let (live, _) = cli.live.resolve().unwrap();
+        assert_eq!(live, LiveOptions::default());
     }
 }

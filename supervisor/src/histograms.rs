@@ -96,6 +96,11 @@ impl Timing {
         self.hists[kind as usize].len()
     }
 
+    /// The largest value of one histogram [ns].
+    pub fn max(&self, kind: Kind) -> u64 {
+        self.hists[kind as usize].max()
+    }
+
     /// p-th percentile of one histogram [ns].
     pub fn percentile(&self, kind: Kind, p: f64) -> u64 {
         self.hists[kind as usize].value_at_percentile(p)

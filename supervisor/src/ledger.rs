@@ -84,6 +84,8 @@ pub struct Ledger<'a> {
     pub rt_plant: u32,
     /// `RT_*` bits the controller reported.
     pub rt_controller: u32,
+    /// When the plant published its first state.
+    first_publish_ns: Option<u64>,
 }
 
 impl<'a> Ledger<'a> {
@@ -119,6 +121,17 @@ impl<'a> Ledger<'a> {
             max_applied_d: 0.0,
             rt_plant: 0,
             rt_controller: 0,
+            first_publish_ns: None,
+        }
+    }
+
+    /// Ticks per second of the plant's states so far (its first to its newest publish).
+    pub fn sustained_rate(&self) -> f64 {
+        match (self.first_publish_ns, self.last_state) {
+            (Some(first), Some(last)) if last.publish_ns > first => {
+                last.tick as f64 / ((last.publish_ns - first) as f64 * 1e-9)
+            }
+            _ => 0.0,
         }
     }
 
@@ -157,6 +170,7 @@ impl<'a> Ledger<'a> {
     /// sample.
     pub fn take_state(&mut self, st: State) -> (Option<String>, bool) {
         self.rt_plant = st.rt_granted;
+        self.first_publish_ns.get_or_insert(st.publish_ns);
         if let Some(prev) = self.pending.take() {
             self.close(&prev, &st);
         }

@@ -195,6 +195,7 @@ fn supervise(
             plant_safe: ledger.safe,
             first_safe_tick: ledger.faults.first_safe_state_tick,
             stop_requested: stop.load(Ordering::SeqCst),
+            rate_hz: (exp.rate.round() as u64, ledger.sustained_rate().round() as u64),
         };
         match watch.check(&observation) {
             Decision::Continue => {}

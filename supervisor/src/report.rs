@@ -14,6 +14,7 @@ use common::plant_policy::Counters;
 use common::rt;
 
 use crate::cli::{LiveArgs, RunArgs};
+use crate::histograms::Kind;
 use crate::injector::InjectorReport;
 use crate::ledger::Ledger;
 use crate::recording::{Level, Recorder};
@@ -167,6 +168,15 @@ pub fn live(
         last.rejected,
         restarts
     );
+    let max_behind_ms =
+        if timing.count(Kind::WakeLateness) > 0 { timing.max(Kind::WakeLateness) as f64 / 1e6 } else { 0.0 };
+    if last.overruns > 0 {
+        let _ = writeln!(
+            out,
+            "behind schedule      {} ticks started more than a period late; at most {:.3} ms behind (bound --max-lag-ms {})",
+            last.overruns, max_behind_ms, live.max_lag_ms
+        );
+    }
     let _ = writeln!(out, "{}", plant_line(exp));
     let _ = tracking.print(&mut out);
     if let Some(r) = &recording {
@@ -196,6 +206,7 @@ pub fn live(
                 "rejected_controls": last.rejected,
                 "controller_restarts": restarts,
             },
+            "behind_schedule": { "ticks_more_than_a_period_late": last.overruns, "max_ms": max_behind_ms, "bound_ms": live.max_lag_ms, "sustained_hz": ledger.sustained_rate() },
             "rt_granted": { "plant": rt_plant, "controller": rt_controller, "injector": rt_injector },
             "disturbances_sent": injector.map(|i| i.answered),
             "histograms": timing.rows(),

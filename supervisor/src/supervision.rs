@@ -104,6 +104,16 @@ pub enum Fault {
         /// The newest tick.
         at: At,
     },
+    /// The plant fell further behind its schedule than `--max-lag-ms`.
+    #[error("the rate cannot be kept: plant too far behind its schedule at tick {at}; asked {asked_hz} Hz, sustained {sustained_hz} Hz")]
+    RateNotKept {
+        /// The newest tick.
+        at: At,
+        /// The rate asked for [Hz].
+        asked_hz: u64,
+        /// Ticks per second the plant actually ran [Hz].
+        sustained_hz: u64,
+    },
     /// A stop was requested but the plant did not finish.
     #[error("the plant did not finish within {} s of the stop request", STOP_GRACE_NS / 1_000_000_000)]
     StopTimeout,
@@ -122,6 +132,7 @@ impl Fault {
         match self {
             Fault::PlantDied { .. } => Exit::PlantDied,
             Fault::Watchdog { .. } => Exit::Watchdog,
+            Fault::RateNotKept { .. } => Exit::RateNotKept,
             Fault::ControllerDied { .. } => Exit::ControllerDied,
             Fault::PlantHung { .. } | Fault::ControllerHung { .. } | Fault::StopTimeout => Exit::Hung,
         }
@@ -156,6 +167,8 @@ pub struct Observation {
     pub first_safe_tick: Option<u64>,
     /// Ctrl-C or SIGTERM reached the supervisor.
     pub stop_requested: bool,
+    /// The rate asked for and the rate the plant's states came at so far [Hz].
+    pub rate_hz: (u64, u64),
 }
 
 /// What to do now.
@@ -223,6 +236,9 @@ impl Watch {
         if let Some(end) = o.plant {
             return Decision::Fault(match end.exit() {
                 Some(Exit::Watchdog) => Fault::Watchdog { at: o.at },
+                Some(Exit::RateNotKept) => {
+                    Fault::RateNotKept { at: o.at, asked_hz: o.rate_hz.0, sustained_hz: o.rate_hz.1 }
+                }
                 _ => Fault::PlantDied { end, at: o.at },
             });
         }
@@ -290,6 +306,7 @@ mod tests {
             plant_safe: false,
             first_safe_tick: None,
             stop_requested: false,
+            rate_hz: (1000, 1000),
         }
     }
 
@@ -307,6 +324,14 @@ mod tests {
         let o = Observation { plant: Some(ChildEnd::Code(i32::from(Exit::Watchdog.code()))), ..healthy(0) };
         let Decision::Fault(f) = w.check(&o) else { panic!() };
         assert_eq!(f.exit(), Exit::Watchdog);
+        let o = Observation {
+            plant: Some(ChildEnd::Code(i32::from(Exit::RateNotKept.code()))),
+            rate_hz: (10_000, 6_500),
+            ..healthy(0)
+        };
+        let Decision::Fault(f) = w.check(&o) else { panic!() };
+        assert_eq!(f.exit(), Exit::RateNotKept);
+        assert!(f.to_string().contains("asked 10000 Hz, sustained 6500 Hz"), "{f}");
         let o = Observation { plant: Some(ChildEnd::Signal(9)), ..healthy(0) };
         let Decision::Fault(f) = w.check(&o) else { panic!() };
         assert_eq!(f.exit(), Exit::PlantDied);

@@ -327,15 +327,7 @@ fn the_next_run_removes_what_a_killed_default_id_run_left() {
 #[test]
 fn a_hand_written_spec_is_validated() {
     let exp = common::config::ExperimentArgs::default().resolve().unwrap();
-    let live = common::live::LiveOptions {
-        clock: common::live::ClockMode::Lockstep,
-        budget: 0.8,
-        miss_limit: 10,
-        watchdog_ms: 2000,
-        wait: common::live::WaitMode::Event,
-        rt: false,
-        max_force: 1e7,
-    };
+    let live = common::live::LiveOptions { clock: common::live::ClockMode::Lockstep, ..Default::default() };
     let spec = common::live::Spec { run_id: "t-spec".into(), experiment: exp, live, resume_estimates: None };
     let mut json: serde_json::Value = serde_json::from_str(&spec.to_json()).unwrap();
     json["experiment"]["gamma"] = serde_json::json!([1.0, 2.0, 3.0]);

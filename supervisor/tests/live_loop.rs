@@ -254,3 +254,33 @@ fn killed_controller_puts_the_plant_in_its_safe_state() {
     }
     assert!(shm_files(run_id).is_empty(), "left in /dev/shm: {:?}", shm_files(run_id));
 }
+
+/// A rate this machine cannot keep (100 kHz: one round trip over iceoryx2 takes longer
+/// than the 10 µs period) is an outcome: the plant falls behind by more than
+/// `--max-lag-ms` and the run stops with its own exit code, naming the rate asked and
+/// the rate sustained; nothing is left behind.
+#[test]
+fn a_rate_that_cannot_be_kept_stops_the_run() {
+    let _g = serial();
+    let dir = scratch("a_rate_that_cannot_be_kept_stops_the_run");
+    let out = supervisor(&[
+        "--run-id",
+        "t-rate",
+        "--rate",
+        "100000",
+        "--duration",
+        "20",
+        "--max-lag-ms",
+        "50",
+        "--summary",
+        dir.join("run.json").to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(i32::from(common::exit::Exit::RateNotKept.code())), "{err}");
+    assert!(err.contains("asked 100000 Hz") && err.contains("sustained"), "{err}");
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("run.json")).unwrap()).unwrap();
+    let sustained = s["behind_schedule"]["sustained_hz"].as_f64().unwrap();
+    assert!(sustained > 0.0 && sustained < 100_000.0, "{sustained}");
+    assert!(s["behind_schedule"]["max_ms"].as_f64().unwrap() > 50.0);
+    assert!(shm_files("t-rate").is_empty());
+}

@@ -45,15 +45,7 @@ pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) ->
     let spec = common::live::Spec {
         run_id: "socket".into(),
         experiment: exp.clone(),
-        live: common::live::LiveOptions {
-            clock: common::live::ClockMode::Lockstep,
-            budget: 0.8,
-            miss_limit: 10,
-            watchdog_ms: 2000,
-            wait,
-            rt: false,
-            max_force: 1e7,
-        },
+        live: common::live::LiveOptions { clock: common::live::ClockMode::Lockstep, wait, ..Default::default() },
         resume_estimates: None,
     };
     let exe = std::env::current_exe().map_err(|e| Error::Internal(e.to_string()))?;
