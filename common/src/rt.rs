@@ -50,11 +50,12 @@ impl RtRequest {
     /// the same core is a few µs, across cores of an idle VM it is an IPI to a halted
     /// vCPU (~70 µs measured here). The disturbance injector answers the same states, so
     /// event-driven it joins them. Spinning, each needs a core of its own: the plant on
-    /// the last CPU, the controller on the one before, the injector on the one before
-    /// that when there are three or more; on two CPUs it shares the controller's CPU one
-    /// priority below it, so the controller always answers first and the injector runs
-    /// while the controller naps. CPU 0 is left to the supervisor's other threads and
-    /// the rest of the machine where there are more than two (or three, spinning).
+    /// the last CPU, the controller on the one before, the injector (spinning too) on the
+    /// one before that when there are three or more; on two CPUs it shares the
+    /// controller's CPU one priority below it and waits event-driven
+    /// ([`injector_wait`]): two spinners on one CPU would starve each other. CPU 0 is
+    /// left to the supervisor's other threads and the rest of the machine where there
+    /// are more than two (or three, spinning).
     pub fn for_role(role: Role, wait: WaitMode, n_cpus: usize) -> RtRequest {
         let last = n_cpus.max(1) - 1;
         let (cpu, priority) = match (wait, role) {
@@ -64,6 +65,15 @@ impl RtRequest {
             (WaitMode::Spin, Role::Injector) => (last.saturating_sub(1), FIFO_PRIORITY - 1),
         };
         RtRequest { cpu: Some(cpu), fifo_priority: Some(priority), mlock: true, min_timer_slack: true }
+    }
+}
+
+/// How the disturbance injector waits for `wait` on a host with `n_cpus`: spinning only
+/// where it gets a core of its own (three or more CPUs), event-driven otherwise.
+pub fn injector_wait(wait: WaitMode, n_cpus: usize) -> WaitMode {
+    match wait {
+        WaitMode::Spin if n_cpus >= 3 => WaitMode::Spin,
+        _ => WaitMode::Event,
     }
 }
 
@@ -148,6 +158,9 @@ mod tests {
         let c = RtRequest::for_role(Role::Controller, WaitMode::Spin, 2);
         assert_eq!(i.cpu, c.cpu, "two CPUs: beside the controller");
         assert!(i.fifo_priority < c.fifo_priority, "... and below it");
+        assert_eq!(injector_wait(WaitMode::Spin, 2), WaitMode::Event, "... not spinning");
+        assert_eq!(injector_wait(WaitMode::Spin, 3), WaitMode::Spin);
+        assert_eq!(injector_wait(WaitMode::Event, 8), WaitMode::Event);
     }
 
     #[test]

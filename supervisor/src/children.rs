@@ -45,6 +45,15 @@ impl Proc {
         }
     }
 
+    /// CPU time it has used so far, user + system [s], from `/proc/<pid>/stat` (readable
+    /// until it is reaped, so also for a child that has just exited). `None` once reaped.
+    pub fn cpu_seconds(&self) -> Option<f64> {
+        if self.end.is_some() {
+            return None;
+        }
+        cpu_seconds_of(&format!("/proc/{}/stat", self.child.id()))
+    }
+
     /// Waits up to `timeout` for it to exit, then kills it; how it ended.
     pub fn reap(&mut self, timeout: Duration) -> Option<ChildEnd> {
         let until = Instant::now() + timeout;
@@ -56,5 +65,34 @@ impl Proc {
             self.end = self.child.wait().ok().map(ChildEnd::of);
         }
         self.end
+    }
+}
+
+/// User + system CPU time [s] in a `/proc/.../stat` file (fields 14 and 15, clock ticks).
+pub fn cpu_seconds_of(stat_path: &str) -> Option<f64> {
+    let stat = std::fs::read_to_string(stat_path).ok()?;
+    // Fields after the parenthesised command name start at field 3.
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
+    Some(ticks as f64 / hz)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cpu_time_of_a_busy_process_grows() {
+        let before = cpu_seconds_of("/proc/self/stat").unwrap();
+        let t0 = std::time::Instant::now();
+        let mut x = 0u64;
+        while t0.elapsed() < Duration::from_millis(200) {
+            x = std::hint::black_box(x.wrapping_add(1));
+        }
+        let after = cpu_seconds_of("/proc/self/stat").unwrap();
+        assert!(after >= before + 0.05, "{before} -> {after}");
     }
 }

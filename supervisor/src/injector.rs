@@ -15,7 +15,7 @@ use common::bus::{self, Endpoint};
 use common::clock::{now_ns, sleep_until_ns};
 use common::config::Experiment;
 use common::error::Error;
-use common::live::{LiveOptions, Nap};
+use common::live::{LiveOptions, Nap, WaitMode};
 use common::model::V3;
 use common::msg::{self, Disturbance, State};
 use common::rt::{self, Role};
@@ -24,12 +24,14 @@ use common::rt::{self, Role};
 const WAIT_SLICE: Duration = Duration::from_millis(10);
 
 /// What the injector did, for the summary.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct InjectorReport {
     /// Disturbance samples sent.
     pub answered: u64,
     /// `rt::RT_*` bits granted to its thread.
     pub rt_granted: u32,
+    /// CPU time of its thread [s].
+    pub cpu_seconds: f64,
 }
 
 /// The running injector thread; stopping and joining it is its `Drop`.
@@ -88,17 +90,23 @@ impl Drop for Injector {
 
 /// The thread: answers every state until the closing sample or the stop flag.
 fn serve(run_id: &str, exp: &Experiment, live: LiveOptions, stop: &AtomicBool) -> Result<InjectorReport, Error> {
+    let n_cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let wait = rt::injector_wait(live.wait, n_cpus);
     let rt_granted = rt::setup(live.rt, Role::Injector, live.wait);
     let disturbance = exp.disturbance().expect("the injector runs only when D > 0");
-    let bus = Endpoint::open(run_id, "injector", bus::INBOX_INJECTOR, live.wait)?;
+    let bus = Endpoint::open(run_id, "injector", bus::INBOX_INJECTOR, wait)?;
     let states = bus.inlet::<State>(bus::STATE)?;
     let out = bus.outlet::<Disturbance>(bus::DISTURBANCE, &[bus::INBOX_PLANT])?;
-    let mut nap = live.naps().then(|| Nap::new(exp.period_ns()));
-    let mut report = InjectorReport { answered: 0, rt_granted };
+    let mut nap = (live.naps() && wait == WaitMode::Spin).then(|| Nap::new(exp.period_ns()));
+    let mut report = InjectorReport { answered: 0, rt_granted, cpu_seconds: 0.0 };
+    let done = |mut r: InjectorReport| {
+        r.cpu_seconds = thread_cpu_seconds();
+        Ok(r)
+    };
     loop {
         while let Some(st) = states.receive()? {
             if st.flags & msg::FLAG_FINAL != 0 {
-                return Ok(report);
+                return done(report);
             }
             let d = disturbance.eval(&V3::from(st.q), &V3::from(st.dq), exp.time_of(st.tick));
             out.send(Disturbance { tick: st.tick, d: d.into() })?;
@@ -110,8 +118,16 @@ fn serve(run_id: &str, exp: &Experiment, live: LiveOptions, stop: &AtomicBool) -
             }
         }
         if stop.load(Ordering::Relaxed) {
-            return Ok(report);
+            return done(report);
         }
         bus.wait(WAIT_SLICE)?;
     }
+}
+
+/// CPU time of the calling thread [s].
+fn thread_cpu_seconds() -> f64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes into the timespec we own.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }

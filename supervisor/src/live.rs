@@ -24,7 +24,7 @@ use crate::histograms::Kind;
 use crate::injector::{Injector, InjectorReport};
 use crate::ledger::Ledger;
 use crate::recording::Level;
-use crate::report;
+use crate::report::{self, CpuSeconds};
 use crate::run_guard::{RunGuard, REAP_TIMEOUT};
 use crate::supervision::{At, Decision, Fault, Observation, Watch, WatchConfig};
 
@@ -96,13 +96,15 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
     let mut guard = spawn(claim, &run_id, exp, live)?;
     let mut ledger = Ledger::new(exp, live, trace, recorder);
     let ended = supervise(&mut guard, &mut ledger, exp, live, live_args, &run_id, &stop)?;
-    let injector = shut_down(&mut guard, &mut ledger, ended.fault.is_some())?;
+    let Shutdown { injector, mut cpu } = shut_down(&mut guard, &mut ledger, ended.fault.is_some())?;
     drop(guard);
+    cpu.supervisor = crate::children::cpu_seconds_of("/proc/self/stat").map(|all| all - cpu.injector.unwrap_or(0.0));
     let ended = report::Ended {
         fault: ended.fault,
         stopped_by_signal: ended.stopped_by_signal,
         restarts: ended.restarts,
         injector,
+        cpu,
     };
     report::live(args, live_args, exp, &live, &run_id, ledger, ended)
 }
@@ -248,11 +250,8 @@ fn supervise(
 /// the controller, which leaves on the final sample or on SIGTERM. A control that
 /// missed the last tick's deadline can still be on its way after the closing state:
 /// what the controller sends is collected until it has left.
-fn shut_down(
-    guard: &mut RunGuard<SupervisorBus>,
-    ledger: &mut Ledger,
-    faulted: bool,
-) -> Result<Option<InjectorReport>, Error> {
+fn shut_down(guard: &mut RunGuard<SupervisorBus>, ledger: &mut Ledger, faulted: bool) -> Result<Shutdown, Error> {
+    let mut cpu = CpuSeconds { plant: guard.plant.as_ref().and_then(Proc::cpu_seconds), ..Default::default() };
     let plant_ok = match guard.plant.as_mut() {
         Some(p) => {
             if faulted {
@@ -262,11 +261,17 @@ fn shut_down(
         }
         None => false,
     };
-    let injector = match guard.bus.as_mut().and_then(|b| b.injector.take()) {
-        Some(i) => Some(i.finish()?),
-        None => None,
+    // The injector last: a spinning real-time controller on its CPU would starve it, and
+    // joining a starved thread would never return.
+    let finish_injector = |guard: &mut RunGuard<SupervisorBus>, mut cpu: CpuSeconds| -> Result<Shutdown, Error> {
+        let injector = match guard.bus.as_mut().and_then(|b| b.injector.take()) {
+            Some(i) => Some(i.finish()?),
+            None => None,
+        };
+        cpu.injector = injector.map(|i| i.cpu_seconds);
+        Ok(Shutdown { injector, cpu })
     };
-    let Some(controller) = guard.controller.as_mut() else { return Ok(injector) };
+    let Some(controller) = guard.controller.as_mut() else { return finish_injector(guard, cpu) };
     if faulted || !plant_ok {
         controller.signal(libc::SIGTERM);
     }
@@ -274,6 +279,7 @@ fn shut_down(
     let bus = guard.bus.as_ref().expect("open until the guard drops");
     loop {
         bus.drain_controls(ledger)?;
+        cpu.controller = controller.cpu_seconds().or(cpu.controller);
         if controller.poll().is_some() || std::time::Instant::now() > until {
             break;
         }
@@ -281,5 +287,11 @@ fn shut_down(
     }
     bus.drain_controls(ledger)?;
     controller.reap(REAP_TIMEOUT);
-    Ok(injector)
+    finish_injector(guard, cpu)
+}
+
+/// What the shutdown learnt.
+struct Shutdown {
+    injector: Option<InjectorReport>,
+    cpu: CpuSeconds,
 }

@@ -99,6 +99,19 @@ pub fn sim(
     Ok(())
 }
 
+/// CPU time each part of a live run used [s] (`None`: not measured).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct CpuSeconds {
+    /// The plant process.
+    pub plant: Option<f64>,
+    /// The controller process (the last one, after restarts).
+    pub controller: Option<f64>,
+    /// The disturbance injector thread.
+    pub injector: Option<f64>,
+    /// The supervisor's other threads (main, recorder).
+    pub supervisor: Option<f64>,
+}
+
 /// How a live run ended.
 pub struct Ended {
     /// Why it ended early, if it did.
@@ -109,6 +122,8 @@ pub struct Ended {
     pub restarts: u32,
     /// What the disturbance injector did (`D > 0`).
     pub injector: Option<InjectorReport>,
+    /// CPU time of each part.
+    pub cpu: CpuSeconds,
 }
 
 /// The end of a live run: closes trace and recording, prints the timing table, the
@@ -122,7 +137,7 @@ pub fn live(
     mut ledger: Ledger,
     ended: Ended,
 ) -> Result<Exit, Error> {
-    let Ended { fault, stopped_by_signal, restarts, injector } = ended;
+    let Ended { fault, stopped_by_signal, restarts, injector, cpu } = ended;
     let rt_injector = injector.map(|i| rt::describe(i.rt_granted));
     let trace_error = ledger.finish_trace();
     let tracking = ledger.metrics.summary();
@@ -177,6 +192,16 @@ pub fn live(
             last.overruns, max_behind_ms, live.max_lag_ms
         );
     }
+    let s = |v: Option<f64>| v.map(|v| format!("{v:.2} s")).unwrap_or_else(|| "–".into());
+    let _ = writeln!(
+        out,
+        "cpu time             plant {}, controller {}, injector {}, supervisor {} (run of {:.2} s)",
+        s(cpu.plant),
+        s(cpu.controller),
+        s(cpu.injector),
+        s(cpu.supervisor),
+        tracking.ticks as f64 * exp.period()
+    );
     let _ = writeln!(out, "{}", plant_line(exp));
     let _ = tracking.print(&mut out);
     if let Some(r) = &recording {
@@ -209,6 +234,7 @@ pub fn live(
             "behind_schedule": { "ticks_more_than_a_period_late": last.overruns, "max_ms": max_behind_ms, "bound_ms": live.max_lag_ms, "sustained_hz": ledger.sustained_rate() },
             "rt_granted": { "plant": rt_plant, "controller": rt_controller, "injector": rt_injector },
             "disturbances_sent": injector.map(|i| i.answered),
+            "cpu_seconds": cpu,
             "histograms": timing.rows(),
             "max_applied_disturbance_norm": ledger.max_applied_d,
             "tracking": tracking,
