@@ -38,6 +38,12 @@ pub struct RtRequest {
     pub fifo_priority: Option<i32>,
     /// Lock all pages (no page faults in the loop).
     pub mlock: bool,
+    /// ... and every page mapped later (`MCL_FUTURE`). Not for the injector: it shares
+    /// the supervisor process, whose main thread keeps allocating (trace, ledger,
+    /// recorder), and with `MCL_FUTURE` each new mapping waits for per-CPU kernel work
+    /// that a spinning SCHED_FIFO thread on that CPU starves (seen here: the main
+    /// thread stuck in uninterruptible sleep).
+    pub mlock_future: bool,
     /// Timer slack 1 ns (the default 50 µs slack would delay every wake-up).
     pub min_timer_slack: bool,
 }
@@ -52,8 +58,10 @@ impl RtRequest {
     /// event-driven it joins them. Spinning, each needs a core of its own: the plant on
     /// the last CPU, the controller on the one before, the injector (spinning too) on the
     /// one before that when there are three or more; on two CPUs it shares the
-    /// controller's CPU one priority below it and waits event-driven
-    /// ([`injector_wait`]): two spinners on one CPU would starve each other. CPU 0 is
+    /// controller's CPU and waits event-driven ([`injector_wait`]) one priority above
+    /// it: blocked, it takes nothing from the spinning controller, and woken it
+    /// preempts it for the microsecond it needs. (Below it, a controller spinning for
+    /// its first state starved the injector before it had even connected.) CPU 0 is
     /// left to the supervisor's other threads and the rest of the machine where there
     /// are more than two (or three, spinning).
     pub fn for_role(role: Role, wait: WaitMode, n_cpus: usize) -> RtRequest {
@@ -62,9 +70,10 @@ impl RtRequest {
             (WaitMode::Event, _) | (WaitMode::Spin, Role::Plant) => (last, FIFO_PRIORITY),
             (WaitMode::Spin, Role::Controller) => (last.saturating_sub(1), FIFO_PRIORITY),
             (WaitMode::Spin, Role::Injector) if n_cpus >= 3 => (last - 2, FIFO_PRIORITY),
-            (WaitMode::Spin, Role::Injector) => (last.saturating_sub(1), FIFO_PRIORITY - 1),
+            (WaitMode::Spin, Role::Injector) => (last.saturating_sub(1), FIFO_PRIORITY + 1),
         };
-        RtRequest { cpu: Some(cpu), fifo_priority: Some(priority), mlock: true, min_timer_slack: true }
+        let mlock_future = role != Role::Injector;
+        RtRequest { cpu: Some(cpu), fifo_priority: Some(priority), mlock: true, mlock_future, min_timer_slack: true }
     }
 }
 
@@ -103,7 +112,8 @@ pub fn apply(req: &RtRequest) -> u32 {
         if req.min_timer_slack && libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) == 0 {
             granted |= RT_TIMERSLACK;
         }
-        if req.mlock && libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) == 0 {
+        let future = if req.mlock_future { libc::MCL_FUTURE } else { 0 };
+        if req.mlock && libc::mlockall(libc::MCL_CURRENT | future) == 0 {
             granted |= RT_MLOCK;
         }
         if let Some(prio) = req.fifo_priority {
@@ -157,7 +167,7 @@ mod tests {
         let i = RtRequest::for_role(Role::Injector, WaitMode::Spin, 2);
         let c = RtRequest::for_role(Role::Controller, WaitMode::Spin, 2);
         assert_eq!(i.cpu, c.cpu, "two CPUs: beside the controller");
-        assert!(i.fifo_priority < c.fifo_priority, "... and below it");
+        assert!(i.fifo_priority > c.fifo_priority, "... above it, since it blocks");
         assert_eq!(injector_wait(WaitMode::Spin, 2), WaitMode::Event, "... not spinning");
         assert_eq!(injector_wait(WaitMode::Spin, 3), WaitMode::Spin);
         assert_eq!(injector_wait(WaitMode::Event, 8), WaitMode::Event);

@@ -92,11 +92,13 @@ impl Drop for Injector {
 fn serve(run_id: &str, exp: &Experiment, live: LiveOptions, stop: &AtomicBool) -> Result<InjectorReport, Error> {
     let n_cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let wait = rt::injector_wait(live.wait, n_cpus);
-    let rt_granted = rt::setup(live.rt, Role::Injector, live.wait);
     let disturbance = exp.disturbance().expect("the injector runs only when D > 0");
     let bus = Endpoint::open(run_id, "injector", bus::INBOX_INJECTOR, wait)?;
     let states = bus.inlet::<State>(bus::STATE)?;
     let out = bus.outlet::<Disturbance>(bus::DISTURBANCE, &[bus::INBOX_PLANT])?;
+    // Connected first, then real-time: on a CPU shared with a spinning thread it must
+    // not wait for CPU time before the plant can see it.
+    let rt_granted = rt::setup(live.rt, Role::Injector, live.wait);
     let mut nap = (live.naps() && wait == WaitMode::Spin).then(|| Nap::new(exp.period_ns()));
     let mut report = InjectorReport { answered: 0, rt_granted, cpu_seconds: 0.0 };
     let done = |mut r: InjectorReport| {

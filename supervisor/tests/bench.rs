@@ -51,10 +51,14 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
                 "loop_over_floor_p99",
                 "socket_over_loop_p50",
                 "socket_over_loop_p99",
+                "loop_with_disturbance",
+                "disturbance_latency",
+                "disturbance_over_control_p50",
+                "disturbance_over_control_p99",
             ],
             "round_trip",
         );
-        for part in ["loop_iceoryx2", "floor_pingpong", "socket_loop"] {
+        for part in ["loop_iceoryx2", "floor_pingpong", "socket_loop", "loop_with_disturbance", "disturbance_latency"] {
             keys(&r[part], &STATS, part);
             assert_eq!(r[part]["count"], 2000, "{part}: one sample per tick");
             let s = &r[part];
@@ -109,7 +113,11 @@ fn bench_hard_rate_part_reports_every_figure() {
         "stall_profile",
     );
     let runs = hr["runs"].as_array().unwrap();
-    assert_eq!(runs.len(), 5, "event, event --rt, spin --rt, event --record, event --rt --record");
+    assert_eq!(
+        runs.len(),
+        6,
+        "event, event --rt, event --rt with plain sleep, spin --rt, event --record, event --rt --record"
+    );
     for r in runs {
         keys(
             r,
@@ -123,6 +131,12 @@ fn bench_hard_rate_part_reports_every_figure() {
                 "wake_lateness",
                 "period_jitter",
                 "sense_to_actuate",
+                "disturbance_latency",
+                "disturbance_misses",
+                "disturbance_miss_rate",
+                "disturbance_over_control_p50",
+                "cpu_seconds",
+                "wake_spin_us",
                 "misses",
                 "miss_rate",
                 "overruns",
@@ -132,9 +146,11 @@ fn bench_hard_rate_part_reports_every_figure() {
             ],
             "run",
         );
-        for part in ["wake_lateness", "period_jitter", "sense_to_actuate"] {
+        for part in ["wake_lateness", "period_jitter", "sense_to_actuate", "disturbance_latency"] {
             keys(&r[part], &STATS, part);
         }
+        keys(&r["cpu_seconds"], &["plant", "controller", "injector", "supervisor"], "cpu_seconds");
+        assert!(r["cpu_seconds"]["plant"].as_f64().unwrap() > 0.0, "the plant ran");
         assert_eq!(r["ticks"], 300);
         assert_eq!(r["wake_lateness"]["count"], 300);
     }

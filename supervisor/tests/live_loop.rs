@@ -52,6 +52,14 @@ fn lockstep_is_byte_identical_to_sim() {
             assert!(live_trace == reference, "{name}: the lockstep trace differs from sim");
         }
     }
+    // Every profile's d(q, q', t) reaches the plant through the injector unchanged.
+    for profile in ["smooth", "belt", "random"] {
+        let exp = ["--disturbance", "10", "--profile", profile, "--duration", "1"];
+        let (out, live_trace, _) =
+            live(&dir, profile, &format!("t-lockstep-{profile}"), &[&exp[..], &["--clock", "lockstep"]].concat());
+        assert!(out.status.success(), "{profile}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(live_trace == sim_trace(&dir, profile, &exp), "{profile}: the lockstep trace differs from sim");
+    }
     // The wait strategy changes how samples are waited for, never what is computed.
     let exp = ["--disturbance", "10", "--duration", "1"];
     let (out, live_trace, _) =

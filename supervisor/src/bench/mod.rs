@@ -48,6 +48,10 @@ pub struct BenchArgs {
     /// Write the figures as JSON
     #[arg(long, value_name = "FILE.json")]
     pub json: Option<PathBuf>,
+    /// Disturbance bound D of the hard-rate runs (the main job; the round trip measures
+    /// both D = 0 and this) [N]
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    pub hard_rate_disturbance: f64,
     /// Write the socket baseline's trace (to compare with `sim`)
     #[arg(long, value_name = "FILE.csv")]
     pub socket_trace: Option<PathBuf>,
@@ -117,6 +121,14 @@ pub struct RoundTrip {
     pub socket_over_loop_p50: f64,
     /// socket / loop at p99.
     pub socket_over_loop_p99: f64,
+    /// The full loop with `D > 0`: sense → control held.
+    pub loop_with_disturbance: Stats,
+    /// ... and sense → disturbance held (the injector's answer).
+    pub disturbance_latency: Stats,
+    /// disturbance latency / sense → actuate (both with `D > 0`) at p50.
+    pub disturbance_over_control_p50: f64,
+    /// ... at p99.
+    pub disturbance_over_control_p99: f64,
 }
 
 /// One realtime run.
@@ -140,6 +152,20 @@ pub struct HardRateRun {
     pub period_jitter: Stats,
     /// Sense → actuate.
     pub sense_to_actuate: Stats,
+    /// Sense → disturbance held.
+    pub disturbance_latency: Stats,
+    /// disturbance latency / sense → actuate at p50.
+    pub disturbance_over_control_p50: f64,
+    /// ... at p99.
+    pub disturbance_over_control_p99: f64,
+    /// Disturbance deadline misses.
+    pub disturbance_misses: u64,
+    /// Disturbance misses / ticks.
+    pub disturbance_miss_rate: f64,
+    /// CPU time of plant, controller, injector, supervisor [s] (the run's summary).
+    pub cpu_seconds: serde_json::Value,
+    /// The plant's wake spin margin [µs] (0: plain sleep).
+    pub wake_spin_us: u64,
     /// Control deadline misses.
     pub misses: u64,
     /// Misses / ticks.
@@ -293,6 +319,12 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
         loop_args.extend(["--run-id".into(), format!("bench{}-{w}", std::process::id())]);
         let summary = live_run(&loop_args)?;
         let loop_stats = Stats::of_summary(hist_row(&summary, "sense_to_actuate"));
+        // The same loop with the injector on the critical path.
+        let d = if exp.disturbance > 0.0 { exp.disturbance } else { args.hard_rate_disturbance.max(1.0) };
+        loop_args.extend(["--disturbance".into(), d.to_string()]);
+        let with_d = live_run(&loop_args)?;
+        let loop_with_disturbance = Stats::of_summary(hist_row(&with_d, "sense_to_actuate"));
+        let disturbance_latency = Stats::of_summary(hist_row(&with_d, "disturbance_latency"));
         let floor =
             pingpong::lead(&format!("benchpp{}-{w}", std::process::id()), exp.ticks(), 1000.min(exp.ticks()), wait)?;
         common::bus::remove_run_files(&format!("benchpp{}-{w}", std::process::id()));
@@ -327,6 +359,10 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             loop_iceoryx2: loop_stats,
             floor_pingpong: floor,
             socket_loop: sock,
+            disturbance_over_control_p50: ratio(disturbance_latency.p50_us, loop_with_disturbance.p50_us),
+            disturbance_over_control_p99: ratio(disturbance_latency.p99_us, loop_with_disturbance.p99_us),
+            loop_with_disturbance,
+            disturbance_latency,
         });
     }
     let _ = writeln!(out, "\nround trip, sense → actuate [µs]");
@@ -341,6 +377,8 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             ("loop over iceoryx2", &r.loop_iceoryx2),
             ("floor: iceoryx2 ping-pong", &r.floor_pingpong),
             ("baseline: loop over Unix socket", &r.socket_loop),
+            ("loop with D > 0", &r.loop_with_disturbance),
+            ("  its disturbance latency", &r.disturbance_latency),
         ] {
             let _ = writeln!(
                 out,
@@ -356,8 +394,13 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
         }
         let _ = writeln!(
             out,
-            "  ratios ({w}): loop/floor p50 {:.2}, p99 {:.2}; socket/loop p50 {:.2}, p99 {:.2}",
-            r.loop_over_floor_p50, r.loop_over_floor_p99, r.socket_over_loop_p50, r.socket_over_loop_p99
+            "  ratios ({w}): loop/floor p50 {:.2}, p99 {:.2}; socket/loop p50 {:.2}, p99 {:.2}; disturbance/control p50 {:.2}, p99 {:.2}",
+            r.loop_over_floor_p50,
+            r.loop_over_floor_p99,
+            r.socket_over_loop_p50,
+            r.socket_over_loop_p99,
+            r.disturbance_over_control_p50,
+            r.disturbance_over_control_p99
         );
     }
 
@@ -400,18 +443,26 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
         }
     }
     let mut runs = Vec::new();
+    // (wait, --rt, --record, --wake-spin-us): the plant's default margin, and once the
+    // plain sleep, so the table shows what the spin buys and costs.
+    let default_spin = common::live::LiveOptions::default().wake_spin_us;
     let configs = [
-        (WaitMode::Event, false, false),
-        (WaitMode::Event, true, false),
-        (WaitMode::Spin, true, false),
-        (WaitMode::Event, false, true),
-        (WaitMode::Event, true, true),
+        (WaitMode::Event, false, false, default_spin),
+        (WaitMode::Event, true, false, default_spin),
+        (WaitMode::Event, true, false, 0),
+        (WaitMode::Spin, true, false, default_spin),
+        (WaitMode::Event, false, true, default_spin),
+        (WaitMode::Event, true, true, default_spin),
     ];
     let rrd_dir = std::env::temp_dir().join(format!("cmm-bench-rrd-{}", std::process::id()));
     for &rate in &args.rates {
-        for (wait, rt, record) in configs {
+        for (wait, rt, record, wake_spin_us) in configs {
             let w = crate::report::kebab(&wait);
             let mut a: Vec<String> = experiment_flags(&args.experiment)?;
+            if args.experiment.disturbance.is_none() {
+                a.extend(["--disturbance".into(), args.hard_rate_disturbance.to_string()]);
+            }
+            a.extend(["--wake-spin-us".into(), wake_spin_us.to_string()]);
             a.extend(
                 ["--rate", &rate.to_string(), "--duration", &args.seconds.to_string(), "--wait", &w].map(String::from),
             );
@@ -428,6 +479,9 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
             let s = live_run(&a)?;
             let ticks = s["tracking"]["ticks"].as_u64().unwrap_or(0);
             let misses = s["misses"]["control"].as_u64().unwrap_or(0);
+            let disturbance_misses = s["misses"]["disturbance"].as_u64().unwrap_or(0);
+            let sense_to_actuate = Stats::of_summary(hist_row(&s, "sense_to_actuate"));
+            let disturbance_latency = Stats::of_summary(hist_row(&s, "disturbance_latency"));
             let overruns = s["misses"]["overruns"].as_u64().unwrap_or(0);
             let budget_ns = (0.8 * 1e9 / rate) as u64;
             runs.push(HardRateRun {
@@ -443,7 +497,14 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
                 ticks,
                 wake_lateness: Stats::of_summary(hist_row(&s, "wake_lateness")),
                 period_jitter: Stats::of_summary(hist_row(&s, "period_jitter")),
-                sense_to_actuate: Stats::of_summary(hist_row(&s, "sense_to_actuate")),
+                disturbance_over_control_p50: ratio(disturbance_latency.p50_us, sense_to_actuate.p50_us),
+                disturbance_over_control_p99: ratio(disturbance_latency.p99_us, sense_to_actuate.p99_us),
+                sense_to_actuate,
+                disturbance_latency,
+                disturbance_misses,
+                disturbance_miss_rate: ratio(disturbance_misses as f64, ticks as f64),
+                cpu_seconds: s["cpu_seconds"].clone(),
+                wake_spin_us,
                 misses,
                 miss_rate: ratio(misses as f64, ticks as f64),
                 overruns,
@@ -457,44 +518,54 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
     let _ = writeln!(out, "\nhard rate, {} s per run [µs]; cyclictest at the same rate and priority", args.seconds);
     let _ = writeln!(
         out,
-        "{:>6} {:<18} {:>7} {:>7} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>10} {:>10}",
+        "{:>6} {:<26} {:>7} {:>7} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8} {:>8} {:>9} {:>10} {:>11}",
         "rate",
         "config",
         "wake50",
         "wake99",
         "wakeMax",
-        "jit99",
         "s→a50",
         "s→a99",
+        "d50",
+        "d99",
         "miss %",
+        "dmiss %",
         "overrun %",
         "stall>bud %",
-        "cyclic50/99"
+        "cyclic50/99",
+        "cpu p/c/i/s %"
     );
     for r in &runs {
         let cfg = format!(
-            "{}{}{}",
+            "{}{}{}{}",
             crate::report::kebab(&r.wait),
             if r.rt { " --rt" } else { "" },
-            if r.record { " --record" } else { "" }
+            if r.record { " --record" } else { "" },
+            if r.wake_spin_us == 0 { " spin 0" } else { "" }
         );
         let cyc =
             r.cyclictest.as_ref().map(|c| format!("{:.0}/{:.0}", c.p50_us, c.p99_us)).unwrap_or_else(|| "n/a".into());
+        let secs = r.ticks as f64 / r.rate;
+        let pct = |k: &str| r.cpu_seconds[k].as_f64().map(|c| format!("{:.0}", 100.0 * c / secs)).unwrap_or("-".into());
+        let cpu = format!("{}/{}/{}/{}", pct("plant"), pct("controller"), pct("injector"), pct("supervisor"));
         let _ = writeln!(
             out,
-            "{:>6} {:<18} {:>7.1} {:>7.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1} {:>9.3} {:>9.3} {:>10.3} {:>10}",
+            "{:>6} {:<26} {:>7.1} {:>7.1} {:>8.1} {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>7.3} {:>8.3} {:>8.3} {:>9.3} {:>10} {:>11}",
             r.rate,
             cfg,
             r.wake_lateness.p50_us,
             r.wake_lateness.p99_us,
             r.wake_lateness.max_us,
-            r.period_jitter.p99_us,
             r.sense_to_actuate.p50_us,
             r.sense_to_actuate.p99_us,
+            r.disturbance_latency.p50_us,
+            r.disturbance_latency.p99_us,
             100.0 * r.miss_rate,
+            100.0 * r.disturbance_miss_rate,
             100.0 * r.overrun_rate,
             100.0 * r.host_stall_rate_over_budget,
-            cyc
+            cyc,
+            cpu
         );
     }
     for r in runs.iter().filter(|r| r.rt).take(1) {
