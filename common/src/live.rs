@@ -46,8 +46,8 @@ pub struct LiveOptions {
     /// Control values beyond this magnitude (or non-finite) are rejected by the plant
     /// and count as a miss [N].
     pub max_force: f64,
-    /// Realtime: the plant sleeps to this long before each deadline, then spins to it
-    /// (0: plain sleep) [µs].
+    /// Realtime with `rt`: the plant sleeps to this long (at most T/4) before each
+    /// deadline, then spins to it (0, or no `rt`: plain sleep) [µs].
     pub wake_spin_us: u64,
     /// Realtime: how far behind its schedule the plant may fall before the run stops
     /// because the rate cannot be kept [ms].

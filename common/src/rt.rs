@@ -64,14 +64,20 @@ impl RtRequest {
     /// its first state starved the injector before it had even connected.) CPU 0 is
     /// left to the supervisor's other threads and the rest of the machine where there
     /// are more than two (or three, spinning).
-    pub fn for_role(role: Role, wait: WaitMode, n_cpus: usize) -> RtRequest {
-        let last = n_cpus.max(1) - 1;
-        let (cpu, priority) = match (wait, role) {
+    ///
+    /// `cpus` are the CPUs the process may use (its affinity mask, ascending): "last"
+    /// is the highest of them, so `taskset -c 0,5-7 supervisor --rt` puts the loop on
+    /// 5–7 (docs/REALTIME.md).
+    pub fn for_role(role: Role, wait: WaitMode, cpus: &[usize]) -> RtRequest {
+        let n_cpus = cpus.len().max(1);
+        let last = n_cpus - 1;
+        let (index, priority) = match (wait, role) {
             (WaitMode::Event, _) | (WaitMode::Spin, Role::Plant) => (last, FIFO_PRIORITY),
             (WaitMode::Spin, Role::Controller) => (last.saturating_sub(1), FIFO_PRIORITY),
             (WaitMode::Spin, Role::Injector) if n_cpus >= 3 => (last - 2, FIFO_PRIORITY),
             (WaitMode::Spin, Role::Injector) => (last.saturating_sub(1), FIFO_PRIORITY + 1),
         };
+        let cpu = cpus.get(index).copied().unwrap_or(index);
         let mlock_future = role != Role::Injector;
         RtRequest { cpu: Some(cpu), fifo_priority: Some(priority), mlock: true, mlock_future, min_timer_slack: true }
     }
@@ -92,8 +98,21 @@ pub fn setup(enabled: bool, role: Role, wait: WaitMode) -> u32 {
     if !enabled {
         return 0;
     }
-    let n_cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    apply(&RtRequest::for_role(role, wait, n_cpus))
+    apply(&RtRequest::for_role(role, wait, &allowed_cpus()))
+}
+
+/// The CPUs this process may run on (its affinity mask), ascending.
+pub fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; sched_getaffinity fills it.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    // SAFETY: pid 0 is the calling thread; the size is that of the set we pass.
+    let ok = unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) } == 0;
+    let n = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    if !ok {
+        return (0..n).collect();
+    }
+    // SAFETY: CPU_ISSET reads the set we own, for indices below CPU_SETSIZE.
+    (0..libc::CPU_SETSIZE as usize).filter(|&c| unsafe { libc::CPU_ISSET(c, &set) }).collect()
 }
 
 /// Applies `req` to the calling thread/process; returns the `RT_*` bits actually granted
@@ -148,24 +167,37 @@ mod tests {
     #[test]
     fn event_driven_loops_share_a_core_and_spinners_get_one_each() {
         for n in [2, 4, 8] {
-            let p = RtRequest::for_role(Role::Plant, WaitMode::Event, n);
-            let c = RtRequest::for_role(Role::Controller, WaitMode::Event, n);
+            let cpus: Vec<usize> = (0..n).collect();
+            let p = RtRequest::for_role(Role::Plant, WaitMode::Event, &cpus);
+            let c = RtRequest::for_role(Role::Controller, WaitMode::Event, &cpus);
             assert_eq!((p.cpu, c.cpu), (Some(n - 1), Some(n - 1)));
-            let p = RtRequest::for_role(Role::Plant, WaitMode::Spin, n);
-            let c = RtRequest::for_role(Role::Controller, WaitMode::Spin, n);
+            let p = RtRequest::for_role(Role::Plant, WaitMode::Spin, &cpus);
+            let c = RtRequest::for_role(Role::Controller, WaitMode::Spin, &cpus);
             assert_eq!((p.cpu, c.cpu), (Some(n - 1), Some(n - 2)));
             assert_eq!(p.fifo_priority, Some(FIFO_PRIORITY));
         }
-        assert_eq!(RtRequest::for_role(Role::Controller, WaitMode::Spin, 1).cpu, Some(0));
+        assert_eq!(RtRequest::for_role(Role::Controller, WaitMode::Spin, &[0]).cpu, Some(0));
+    }
+
+    #[test]
+    fn placement_stays_inside_the_affinity_mask() {
+        // `taskset -c 0,5-7`: the loop goes on the isolated 5-7, never on 1-4.
+        let cpus = [0, 5, 6, 7];
+        let at = |r, w| RtRequest::for_role(r, w, &cpus).cpu.unwrap();
+        assert_eq!(at(Role::Plant, WaitMode::Spin), 7);
+        assert_eq!(at(Role::Controller, WaitMode::Spin), 6);
+        assert_eq!(at(Role::Injector, WaitMode::Spin), 5);
+        assert_eq!(at(Role::Injector, WaitMode::Event), 7);
+        assert!(!allowed_cpus().is_empty());
     }
 
     #[test]
     fn the_injector_joins_the_loop_event_driven_and_gets_its_own_core_spinning_where_there_is_one() {
-        assert_eq!(RtRequest::for_role(Role::Injector, WaitMode::Event, 2).cpu, Some(1));
-        let i = RtRequest::for_role(Role::Injector, WaitMode::Spin, 4);
+        assert_eq!(RtRequest::for_role(Role::Injector, WaitMode::Event, &[0, 1]).cpu, Some(1));
+        let i = RtRequest::for_role(Role::Injector, WaitMode::Spin, &[0, 1, 2, 3]);
         assert_eq!((i.cpu, i.fifo_priority), (Some(1), Some(FIFO_PRIORITY)));
-        let i = RtRequest::for_role(Role::Injector, WaitMode::Spin, 2);
-        let c = RtRequest::for_role(Role::Controller, WaitMode::Spin, 2);
+        let i = RtRequest::for_role(Role::Injector, WaitMode::Spin, &[0, 1]);
+        let c = RtRequest::for_role(Role::Controller, WaitMode::Spin, &[0, 1]);
         assert_eq!(i.cpu, c.cpu, "two CPUs: beside the controller");
         assert!(i.fifo_priority > c.fifo_priority, "... above it, since it blocks");
         assert_eq!(injector_wait(WaitMode::Spin, 2), WaitMode::Event, "... not spinning");

@@ -50,8 +50,9 @@ pub struct LiveArgs {
     /// Control forces beyond this (or non-finite) are rejected and count as misses [N]
     #[arg(long, default_value_t = 1e7, allow_negative_numbers = true)]
     pub max_force: f64,
-    /// Realtime: the plant sleeps to this long before each deadline, then spins to it,
-    /// so it wakes on time (0: plain sleep; costs up to this much CPU per period) [µs]
+    /// Realtime with --rt: the plant sleeps to this long (at most a quarter period)
+    /// before each deadline, then spins to it, so it wakes on time (0: plain sleep;
+    /// costs up to this much CPU per period) [µs]
     #[arg(long, default_value_t = 80)]
     pub wake_spin_us: u64,
     /// Realtime: a plant more than this far behind its schedule stops the run: the

@@ -90,8 +90,7 @@ impl Drop for Injector {
 
 /// The thread: answers every state until the closing sample or the stop flag.
 fn serve(run_id: &str, exp: &Experiment, live: LiveOptions, stop: &AtomicBool) -> Result<InjectorReport, Error> {
-    let n_cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let wait = rt::injector_wait(live.wait, n_cpus);
+    let wait = rt::injector_wait(live.wait, rt::allowed_cpus().len());
     let disturbance = exp.disturbance().expect("the injector runs only when D > 0");
     let bus = Endpoint::open(run_id, "injector", bus::INBOX_INJECTOR, wait)?;
     let states = bus.inlet::<State>(bus::STATE)?;
