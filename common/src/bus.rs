@@ -191,26 +191,37 @@ fn listener(node: &Node<Svc>, name: &str) -> Result<Listener<Svc>, BusError> {
     event(node, name)?.listener_builder().create().map_err(|e| err(name, e))
 }
 
-/// Blocks on an inbox until it is notified or `timeout` passes, then consumes the
-/// notifications (the event half of [`Endpoint::wait`]). The wait is a `ppoll` on the listener's socket with a nanosecond
-/// timeout: iceoryx2's own `timed_wait` rounds timeouts up to kernel ticks (ms), which
-/// would turn every deadline miss into a multi-millisecond overrun of the plant. A
-/// signal interrupting the wait is a normal wake-up (the caller checks its stop flag).
+/// Blocks on an inbox until it is notified or `timeout` passes (the event half of
+/// [`Endpoint::wait`]).
+///
+/// Notifications are consumed *before* blocking, and a pending one returns at once:
+/// iceoryx2's event coalesces (a notifier whose event id is still marked pending sends
+/// no datagram), so a mark left set after its datagram was read would make every later
+/// notification silent, and a `ppoll` on the socket would sleep its whole timeout each
+/// tick. Seen here: a lockstep run with two notifiers on the plant's inbox fell to one
+/// tick per 10 ms after some 10^4 ticks. Consuming first resets the marks; anything
+/// pending means "drain your inlets", and after that every notification sends a
+/// datagram, which the `ppoll` sees. The `ppoll` has a nanosecond timeout: iceoryx2's
+/// own `timed_wait` rounds timeouts up to kernel ticks (ms), which would turn every
+/// deadline miss into a multi-millisecond overrun of the plant. A signal interrupting
+/// the wait is a normal wake-up (the caller checks its stop flag).
 #[inline]
 fn wait_event(inbox: &Listener<Svc>, timeout: Duration) -> Result<(), BusError> {
+    let mut pending = false;
+    match inbox.try_wait(|_| pending = true) {
+        Ok(_) | Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => {}
+        Err(e) => return Err(err("inbox wait", e)),
+    }
+    if pending {
+        return Ok(());
+    }
     // SAFETY: the descriptor stays valid for the lifetime of the listener we borrow.
     let fd = unsafe { inbox.file_descriptor().native_handle() };
     let mut pfd = libc::pollfd { fd, events: libc::POLLIN, revents: 0 };
     let ts =
         libc::timespec { tv_sec: timeout.as_secs() as libc::time_t, tv_nsec: timeout.subsec_nanos() as libc::c_long };
     // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
-    let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
-    if rc > 0 {
-        match inbox.try_wait(|_| {}) {
-            Ok(_) | Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => {}
-            Err(e) => return Err(err("inbox wait", e)),
-        }
-    }
+    unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
     Ok(())
 }
 
