@@ -290,9 +290,9 @@ fn a_rate_that_cannot_be_kept_stops_the_run() {
     let sustained = s["behind_schedule"]["sustained_hz"].as_f64().unwrap();
     assert!(sustained > 0.0 && sustained < 100_000.0, "{sustained}");
     // The summary has the lateness of the ticks that were closed (the one past the
-    // bound never was): late, but within the bound.
+    // bound never was): late, but within the bound (to the histogram's 3 digits).
     let max_ms = s["behind_schedule"]["max_ms"].as_f64().unwrap();
-    assert!(max_ms > 1.0 && max_ms <= 50.0, "{max_ms}");
+    assert!(max_ms > 1.0 && max_ms <= 50.0 * 1.001, "{max_ms}");
     assert!(err.contains("ms behind schedule"), "{err}");
     assert!(shm_files("t-rate").is_empty());
 }
