@@ -119,7 +119,8 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
     // SCHED_FIFO plant on its CPU 80 % of the time and the kernel's RT throttle then
     // stopped it for 50 ms (wake p99 43 ms, 8 % overruns). Without --rt a spinning plant
     // competes with the controller under the normal scheduler: at 10 kHz, D = 0, 73 %
-    // misses against 0.6 % with the plain sleep (BENCHMARKS.md).
+    // misses against 0.6 % with the plain sleep (measured on the 2-vCPU VM of
+    // BENCHMARKS.md: `supervisor --rate 10000 --duration 5 --wake-spin-us 80 | 0`).
     let spin_margin_ns = if live.rt { live.wake_spin_us.saturating_mul(1000).min(period_ns / 4) } else { 0 };
     let max_lag_ns = live.max_lag_ms.saturating_mul(1_000_000);
     let window_ns = if lockstep { live.watchdog_ns() } else { live.budget_ns(exp.period()) };
