@@ -149,6 +149,11 @@ pub enum BenchPeer {
         #[arg(long, value_enum)]
         wait: WaitMode,
     },
+    /// Echo of the ping-pong floor over the semaphore event.
+    PingpongSemaphore {
+        #[arg(long)]
+        run_id: String,
+    },
     /// Controller of the socket baseline.
     SocketController {
         #[arg(long)]

@@ -24,6 +24,7 @@ fn run(cli: &cli::Cli) -> Result<Exit, Error> {
         Some(Command::Bench(b)) => bench::run(b).map(|()| Exit::Success),
         Some(Command::BenchPeer { peer }) => match peer {
             BenchPeer::Pingpong { run_id, wait } => bench::pingpong::echo(run_id, *wait),
+            BenchPeer::PingpongSemaphore { run_id } => bench::sem_floor::echo(run_id),
             BenchPeer::SocketController { socket, spec } => {
                 bench::socket::controller(socket, &common::live::Spec::from_json(spec)?)
             }

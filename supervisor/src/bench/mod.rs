@@ -12,6 +12,7 @@
 
 pub mod host;
 pub mod pingpong;
+pub mod sem_floor;
 pub mod socket;
 
 use std::io::Write;
@@ -113,6 +114,10 @@ pub struct RoundTrip {
     pub floor_pingpong: Stats,
     /// The loop over a Unix domain socket.
     pub socket_loop: Stats,
+    /// The ping-pong floor with a shared-memory semaphore as the event (event waits only).
+    pub floor_pingpong_semaphore: Option<Stats>,
+    /// Share of a core its leader used (the semaphore's timed wait polls).
+    pub floor_pingpong_semaphore_cpu: Option<f64>,
     /// loop / floor at p50.
     pub loop_over_floor_p50: f64,
     /// loop / floor at p99.
@@ -329,6 +334,15 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             pingpong::lead(&format!("benchpp{}-{w}", std::process::id()), exp.ticks(), 1000.min(exp.ticks()), wait)?;
         common::bus::remove_run_files(&format!("benchpp{}-{w}", std::process::id()));
         let floor = Stats::of(&floor);
+        let (floor_pingpong_semaphore, floor_pingpong_semaphore_cpu) = if wait == WaitMode::Event {
+            let id = format!("benchsem{}", std::process::id());
+            let r = sem_floor::lead(&id, exp.ticks(), 1000.min(exp.ticks()));
+            common::bus::remove_run_files(&id);
+            let (h, cpu) = r?;
+            (Some(Stats::of(&h)), Some(cpu))
+        } else {
+            (None, None)
+        };
         let mut trace = match (&args.socket_trace, wait) {
             (Some(p), WaitMode::Event) => Some(
                 common::trace::TraceWriter::create(p, exp.controller).map_err(|e| Error::Internal(e.to_string()))?,
@@ -358,6 +372,8 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             socket_over_loop_p99: ratio(sock.p99_us, loop_stats.p99_us),
             loop_iceoryx2: loop_stats,
             floor_pingpong: floor,
+            floor_pingpong_semaphore,
+            floor_pingpong_semaphore_cpu,
             socket_loop: sock,
             disturbance_over_control_p50: ratio(disturbance_latency.p50_us, loop_with_disturbance.p50_us),
             disturbance_over_control_p99: ratio(disturbance_latency.p99_us, loop_with_disturbance.p99_us),
@@ -373,13 +389,16 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     );
     for r in &round_trip {
         let w = crate::report::kebab(&r.wait);
+        let sem = r.floor_pingpong_semaphore.clone();
         for (name, s) in [
-            ("loop over iceoryx2", &r.loop_iceoryx2),
-            ("floor: iceoryx2 ping-pong", &r.floor_pingpong),
-            ("baseline: loop over Unix socket", &r.socket_loop),
-            ("loop with D > 0", &r.loop_with_disturbance),
-            ("  its disturbance latency", &r.disturbance_latency),
+            ("loop over iceoryx2", Some(&r.loop_iceoryx2)),
+            ("floor: iceoryx2 ping-pong", Some(&r.floor_pingpong)),
+            ("floor, semaphore event", sem.as_ref()),
+            ("baseline: loop over Unix socket", Some(&r.socket_loop)),
+            ("loop with D > 0", Some(&r.loop_with_disturbance)),
+            ("  its disturbance latency", Some(&r.disturbance_latency)),
         ] {
+            let Some(s) = s else { continue };
             let _ = writeln!(
                 out,
                 "{:<34} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1}",
@@ -402,6 +421,13 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             r.disturbance_over_control_p50,
             r.disturbance_over_control_p99
         );
+        if let Some(cpu) = r.floor_pingpong_semaphore_cpu {
+            let _ = writeln!(
+                out,
+                "  semaphore floor: its leader used {:.0} % of a core (the timed wait polls)",
+                100.0 * cpu
+            );
+        }
     }
 
     let hard_rate = if args.skip_hard_rate { None } else { Some(hard_rate(args, &mut out)?) };
