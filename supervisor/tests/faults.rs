@@ -53,7 +53,11 @@ fn restarted_controller_rejoins_and_the_run_completes() {
     let dir = scratch("restarted_controller_rejoins_and_the_run_completes");
     // A miss limit of 5 (5 ms) makes a re-spawn (exec, node, ports: tens of ms) show as a
     // safe-state outage, while host stalls that long are rare.
-    let sup = start("t-restart", &dir, &["--duration", "3", "--restart", "controller", "--miss-limit", "5"]);
+    let sup = start(
+        "t-restart",
+        &dir,
+        &["--duration", "3", "--disturbance", "10", "--restart", "controller", "--miss-limit", "5"],
+    );
     let kids = wait_for_children(sup.id(), 2, || longer_than(dir.join("run.csv"), 400_000));
     let old = named(&kids, "controller");
     kill(old, libc::SIGKILL);

@@ -230,7 +230,7 @@ fn killed_controller_puts_the_plant_in_its_safe_state() {
     let sum = dir.join("run.json");
     let run_id = "t-kill-controller";
     let child = command("supervisor")
-        .args(["--run-id", run_id, "--duration", "60", "--miss-limit", "10"])
+        .args(["--run-id", run_id, "--duration", "60", "--disturbance", "10", "--miss-limit", "10"])
         .args(["--summary", sum.to_str().unwrap()])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
