@@ -25,11 +25,14 @@ pub enum Exit {
     /// Realtime: the plant fell further behind its schedule than `--max-lag-ms`: this
     /// machine cannot keep the rate asked for.
     RateNotKept = 8,
+    /// The run diverged: state non-finite or beyond `divergence::STATE_BOUND`, or
+    /// estimates non-finite. Outputs are complete up to that tick.
+    Diverged = 9,
 }
 
 impl Exit {
     /// Every code, for tables and tests.
-    pub const ALL: [Exit; 9] = [
+    pub const ALL: [Exit; 10] = [
         Exit::Success,
         Exit::Internal,
         Exit::BadInput,
@@ -39,6 +42,7 @@ impl Exit {
         Exit::Watchdog,
         Exit::Orphaned,
         Exit::RateNotKept,
+        Exit::Diverged,
     ];
 
     /// The process exit status.

@@ -10,6 +10,7 @@ pub mod clock;
 pub mod config;
 pub mod control;
 pub mod disturbance;
+pub mod divergence;
 pub mod error;
 pub mod exit;
 pub mod integrate;

@@ -3,6 +3,7 @@
 
 use crate::config::Experiment;
 use crate::control::{ControlLaw, ControlOutput, Law, Measurement};
+use crate::divergence::{self, Divergence};
 use crate::machine::Machine;
 use crate::model::{Params, V3};
 use crate::plant_policy::{Counters, PlantPolicy, PolicyConfig};
@@ -36,10 +37,19 @@ pub fn trace_row(
     }
 }
 
-/// Runs `exp` to the end, handing each tick's row to `sink`: [`run_with_faults`] with
-/// every sample on time.
-pub fn run(exp: &Experiment, sink: impl FnMut(&TraceRow)) {
-    run_with_faults(exp, &TimingFaults::none(), sink);
+/// How a `sim` run ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outcome {
+    /// The plant policy's counters.
+    pub counters: Counters,
+    /// The tick at which the run diverged (the rows end just before it), and what diverged.
+    pub diverged: Option<(u64, Divergence)>,
+}
+
+/// Runs `exp` to the end (or its divergence), handing each tick's row to `sink`:
+/// [`run_with_faults`] with every sample on time.
+pub fn run(exp: &Experiment, sink: impl FnMut(&TraceRow)) -> Outcome {
+    run_with_faults(exp, &TimingFaults::none(), sink)
 }
 
 /// Runs `exp` to the end with the scripted timing `faults`; returns the plant policy's
@@ -52,7 +62,9 @@ pub fn run(exp: &Experiment, sink: impl FnMut(&TraceRow)) {
 /// `faults` loses them); the plant integrates `x_{k+1}` with it held over the step.
 /// The row shows what was applied, and `s` and the estimates of the control applied
 /// (the previous ones while none is), exactly as the live supervisor's ledger does.
-pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl FnMut(&TraceRow)) -> Counters {
+/// A run that diverges (`divergence`) stops at the first tick whose state or estimates
+/// diverged; the trace ends with the tick before it, as a live run's does.
+pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl FnMut(&TraceRow)) -> Outcome {
     let truth = exp.params();
     let dt = exp.period();
     let period_ns = exp.period_ns();
@@ -61,7 +73,7 @@ pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl F
     let disturbance = exp.disturbance();
     let mut policy = PlantPolicy::new(PolicyConfig {
         miss_limit: faults.miss_limit,
-        max_force: f64::INFINITY,
+        max_force: faults.max_force,
         needs_disturbance: disturbance.is_some(),
         lockstep: false,
     });
@@ -69,6 +81,10 @@ pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl F
     for k in 0..exp.ticks() {
         let t = exp.time_of(k);
         let x = machine.measurement();
+        // As the live plant: a diverged state ends the run before its tick (no row).
+        if let Some(d) = divergence::check_state(&x.q, &x.dq) {
+            return Outcome { counters: policy.counters(), diverged: Some((k, d)) };
+        }
         let frozen = policy.safe().then(|| law.estimates());
         let out = law.step(t, &x, dt);
         if let Some(before) = frozen {
@@ -87,11 +103,14 @@ pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl F
         if applied.control_tick == k {
             shown = (out.s, out.estimates);
         }
+        if let Some(d) = divergence::check_estimates(&out.estimates) {
+            return Outcome { counters: policy.counters(), diverged: Some((k, d)) };
+        }
         let row = ControlOutput { tau: applied.tau, s: shown.0, estimates: shown.1 };
         sink(&trace_row(&law, &truth, exp, k, &x, &row, applied.d));
         machine.step(&applied.tau, &applied.d);
     }
-    policy.counters()
+    Outcome { counters: policy.counters(), diverged: None }
 }
 
 #[cfg(test)]
@@ -103,13 +122,30 @@ mod tests {
 
     fn rows(exp: &Experiment, faults: &TimingFaults) -> (Vec<TraceRow>, Counters) {
         let mut v = Vec::new();
-        let c = run_with_faults(exp, faults, |r| v.push(*r));
+        let c = run_with_faults(exp, faults, |r| v.push(*r)).counters;
         (v, c)
+    }
+
+    #[test]
+    fn a_diverging_run_stops_at_the_first_tick_beyond_the_bound() {
+        // 10 Hz: the paper's IV.A is unstable there (it needs about 250 Hz).
+        let exp = ExperimentArgs { rate: Some(10.0), duration: Some(10.0), ..Default::default() }.resolve().unwrap();
+        let mut v = Vec::new();
+        let o = run(&exp, |r| v.push(*r));
+        let (k, d) = o.diverged.expect("diverges");
+        assert_eq!(v.len() as u64, k, "the rows end with the tick before the divergence");
+        for r in &v {
+            assert!(divergence::check_state(&r.q, &r.dq).is_none(), "tick {}: diverged before", r.tick);
+        }
+        assert!(d.value.abs() > divergence::STATE_BOUND || !d.value.is_finite(), "{d}");
+        // The paper's rate does not diverge.
+        let exp = ExperimentArgs { duration: Some(2.0), ..Default::default() }.resolve().unwrap();
+        assert_eq!(run(&exp, |_| {}).diverged, None);
     }
 
     fn faults(controls: &str, disturbances: &str) -> TimingFaults {
         let set = |s: &str| if s.is_empty() { TickSet::default() } else { TickSet::parse("x", s).unwrap() };
-        TimingFaults { lost_controls: set(controls), lost_disturbances: set(disturbances), miss_limit: 10 }
+        TimingFaults { lost_controls: set(controls), lost_disturbances: set(disturbances), ..TimingFaults::none() }
     }
 
     #[test]

@@ -67,12 +67,21 @@ pub struct TimingFaults {
     pub lost_disturbances: TickSet,
     /// Consecutive control misses that enter the safe state (`--miss-limit`).
     pub miss_limit: u32,
+    /// Control components beyond this (or non-finite) are rejected, as the live plant
+    /// does (`--max-force`) [N].
+    pub max_force: f64,
 }
 
 impl TimingFaults {
     /// No faults: every sample on time.
     pub fn none() -> Self {
-        TimingFaults { lost_controls: TickSet::default(), lost_disturbances: TickSet::default(), miss_limit: 10 }
+        let live = crate::live::LiveOptions::default();
+        TimingFaults {
+            lost_controls: TickSet::default(),
+            lost_disturbances: TickSet::default(),
+            miss_limit: live.miss_limit,
+            max_force: live.max_force,
+        }
     }
 }
 

@@ -160,6 +160,9 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
             return Ok(Exit::RateNotKept);
         }
         let x = machine.measurement();
+        // A diverged state ends the run with this, its closing sample.
+        let diverged = common::divergence::check_state(&x.q, &x.dq);
+        let last = last || diverged.is_some();
         let (held_tau, held_d, applied_control_tick) = policy.held();
         let c = policy.counters();
         let publish_ns = now_ns();
@@ -186,6 +189,10 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
             rejected: c.rejected,
         };
         state_out.send_notifying(state, if last { inboxes.len() } else { critical })?;
+        if let Some(d) = diverged {
+            eprintln!("plant: diverged at tick {k}, t = {:.6} s: {d}", exp.time_of(k));
+            return Ok(Exit::Diverged);
+        }
         if last {
             return Ok(Exit::Success);
         }

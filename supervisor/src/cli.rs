@@ -179,6 +179,10 @@ pub struct SimArgs {
     /// Consecutive control misses that put the plant in its safe state
     #[arg(long, default_value_t = 10)]
     pub miss_limit: u32,
+    /// Control forces beyond this (or non-finite) are rejected and count as misses, as
+    /// in the live plant [N]
+    #[arg(long, default_value_t = 1e7, allow_negative_numbers = true)]
+    pub max_force: f64,
 }
 
 impl SimArgs {
@@ -198,6 +202,7 @@ impl SimArgs {
             lost_controls: set("--lose-controls", &self.lose_controls)?,
             lost_disturbances: set("--lose-disturbances", &self.lose_disturbances)?,
             miss_limit: self.miss_limit,
+            max_force: self.max_force,
         })
     }
 }

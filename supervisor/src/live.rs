@@ -26,7 +26,7 @@ use crate::ledger::Ledger;
 use crate::recording::Level;
 use crate::report::{self, CpuSeconds};
 use crate::run_guard::{RunGuard, REAP_TIMEOUT};
-use crate::supervision::{At, Decision, Fault, Observation, Watch, WatchConfig};
+use crate::supervision::{At, ChildEnd, Decision, Fault, Observation, Watch, WatchConfig};
 
 /// Test hook: the supervisor fails with an internal error once it has seen this tick
 /// (`CMM_TEST_INTERNAL_ERROR_AT_TICK=N`), so a test can check that such an error leaves
@@ -96,8 +96,12 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
     let mut guard = spawn(claim, &run_id, exp, live)?;
     let mut ledger = Ledger::new(exp, live, trace, recorder);
     let ended = supervise(&mut guard, &mut ledger, exp, live, live_args, &run_id, &stop)?;
-    let Shutdown { injector, mut cpu } = shut_down(&mut guard, &mut ledger, ended.fault.is_some())?;
+    let Shutdown { injector, mut cpu, plant_end } = shut_down(&mut guard, &mut ledger, ended.fault.is_some())?;
     drop(guard);
+    // A plant that diverged closed the run with its final sample, then said so in its code.
+    let diverged = (plant_end.and_then(ChildEnd::exit) == Some(Exit::Diverged))
+        .then(|| Fault::Diverged { at: At(ledger.last_state.map(|s| s.tick)) });
+    let ended = Ended { fault: ended.fault.or(diverged), ..ended };
     cpu.supervisor = crate::children::cpu_seconds_of("/proc/self/stat").map(|all| all - cpu.injector.unwrap_or(0.0));
     let ended = report::Ended {
         fault: ended.fault,
@@ -252,15 +256,16 @@ fn supervise(
 /// what the controller sends is collected until it has left.
 fn shut_down(guard: &mut RunGuard<SupervisorBus>, ledger: &mut Ledger, faulted: bool) -> Result<Shutdown, Error> {
     let mut cpu = CpuSeconds { plant: guard.plant.as_ref().and_then(Proc::cpu_seconds), ..Default::default() };
-    let plant_ok = match guard.plant.as_mut() {
+    let plant_end = match guard.plant.as_mut() {
         Some(p) => {
             if faulted {
                 p.signal(libc::SIGTERM);
             }
-            p.reap(REAP_TIMEOUT).and_then(|e| e.exit()) == Some(Exit::Success)
+            p.reap(REAP_TIMEOUT)
         }
-        None => false,
+        None => None,
     };
+    let plant_ok = plant_end.and_then(ChildEnd::exit) == Some(Exit::Success);
     // The injector last: a spinning real-time controller on its CPU would starve it, and
     // joining a starved thread would never return.
     let finish_injector = |guard: &mut RunGuard<SupervisorBus>, mut cpu: CpuSeconds| -> Result<Shutdown, Error> {
@@ -269,7 +274,7 @@ fn shut_down(guard: &mut RunGuard<SupervisorBus>, ledger: &mut Ledger, faulted: 
             None => None,
         };
         cpu.injector = injector.map(|i| i.cpu_seconds);
-        Ok(Shutdown { injector, cpu })
+        Ok(Shutdown { injector, cpu, plant_end })
     };
     let Some(controller) = guard.controller.as_mut() else { return finish_injector(guard, cpu) };
     if faulted || !plant_ok {
@@ -294,4 +299,5 @@ fn shut_down(guard: &mut RunGuard<SupervisorBus>, ledger: &mut Ledger, faulted: 
 struct Shutdown {
     injector: Option<InjectorReport>,
     cpu: CpuSeconds,
+    plant_end: Option<ChildEnd>,
 }

@@ -33,7 +33,7 @@ fn run(cli: &cli::Cli) -> Result<Exit, Error> {
         Some(Command::Sim(args)) => {
             let exp = args.run.resolve()?;
             let faults = args.faults()?;
-            sim_cmd::run(&args.run, &exp, &faults).map(|()| Exit::Success)
+            sim_cmd::run(&args.run, &exp, &faults)
         }
         None => {
             // Every input is checked before anything starts.

@@ -6,6 +6,7 @@ use std::io::Write;
 use std::path::Path;
 
 use common::config::Experiment;
+use common::divergence::Divergence;
 use common::error::Error;
 use common::exit::Exit;
 use common::live::LiveOptions;
@@ -68,11 +69,16 @@ pub fn sim(
     recorder: Option<Recorder>,
     ticks_per_s: f64,
     scripted: Option<Counters>,
-) -> Result<(), Error> {
+    diverged: Option<(u64, Divergence)>,
+) -> Result<Exit, Error> {
     let tracking = metrics.summary();
     let last = tracking.ticks.saturating_sub(1);
+    let diverged_line = diverged.map(|(k, d)| format!("diverged at tick {k}, t = {:.6} s: {d}", exp.time_of(k)));
     let recording = recorder.map(|mut r| {
-        r.event(last, exp.time_of(last), Level::Info, "sim end");
+        match &diverged_line {
+            Some(line) => r.event(last, exp.time_of(last), Level::Error, line.clone()),
+            None => r.event(last, exp.time_of(last), Level::Info, "sim end"),
+        }
         r.finish()
     });
     let mut out = std::io::stdout().lock();
@@ -93,10 +99,17 @@ pub fn sim(
         let misses = scripted.map(|c| {
             serde_json::json!({ "control": c.misses, "disturbance": c.disturbance_misses, "longest_run": c.longest_miss_run })
         });
-        let json = serde_json::json!({ "mode": "sim", "experiment": exp, "plant": plant_json(exp), "scripted_misses": misses, "tracking": tracking, "recording": recording });
+        let diverged = diverged.map(|(k, d)| {
+            serde_json::json!({ "tick": k, "t": exp.time_of(k), "what": d.what, "value": d.value.to_string() })
+        });
+        let json = serde_json::json!({ "mode": "sim", "experiment": exp, "plant": plant_json(exp), "scripted_misses": misses, "diverged": diverged, "tracking": tracking, "recording": recording });
         write_json(p, &json)?;
     }
-    Ok(())
+    if let Some(line) = diverged_line {
+        eprintln!("error: {line}");
+        return Ok(Exit::Diverged);
+    }
+    Ok(Exit::Success)
 }
 
 /// CPU time each part of a live run used [s] (`None`: not measured).

@@ -9,12 +9,12 @@ use crate::cli::RunArgs;
 use crate::report;
 
 /// Runs the experiment in this process.
-pub fn run(args: &RunArgs, exp: &Experiment, faults: &TimingFaults) -> Result<(), Error> {
+pub fn run(args: &RunArgs, exp: &Experiment, faults: &TimingFaults) -> Result<common::exit::Exit, Error> {
     let (mut trace, mut recorder) = args.open_outputs(exp, false, format!("sim start: {}", report::exp_line(exp)))?;
     let mut metrics = Metrics::new(exp);
     let mut write_error = None;
     let started = std::time::Instant::now();
-    let counters = common::sim::run_with_faults(exp, faults, |row| {
+    let outcome = common::sim::run_with_faults(exp, faults, |row| {
         metrics.add(row);
         if let Some(r) = recorder.as_mut() {
             r.row(row, None);
@@ -35,6 +35,7 @@ pub fn run(args: &RunArgs, exp: &Experiment, faults: &TimingFaults) -> Result<()
         return Err(Error::io("--trace: writing failed", e));
     }
     let ticks_per_s = metrics.summary().ticks as f64 / elapsed.max(1e-9);
-    let scripted = (!faults.lost_controls.is_empty() || !faults.lost_disturbances.is_empty()).then_some(counters);
-    report::sim(args, exp, &metrics, recorder, ticks_per_s, scripted)
+    let scripted =
+        (!faults.lost_controls.is_empty() || !faults.lost_disturbances.is_empty()).then_some(outcome.counters);
+    report::sim(args, exp, &metrics, recorder, ticks_per_s, scripted, outcome.diverged)
 }

@@ -114,6 +114,12 @@ pub enum Fault {
         /// Ticks per second the plant actually ran [Hz].
         sustained_hz: u64,
     },
+    /// The plant's state diverged (non-finite or beyond `divergence::STATE_BOUND`).
+    #[error("the run diverged at tick {at} (the plant's line above says what)")]
+    Diverged {
+        /// The newest tick.
+        at: At,
+    },
     /// A stop was requested but the plant did not finish.
     #[error("the plant did not finish within {} s of the stop request", STOP_GRACE_NS / 1_000_000_000)]
     StopTimeout,
@@ -133,6 +139,7 @@ impl Fault {
             Fault::PlantDied { .. } => Exit::PlantDied,
             Fault::Watchdog { .. } => Exit::Watchdog,
             Fault::RateNotKept { .. } => Exit::RateNotKept,
+            Fault::Diverged { .. } => Exit::Diverged,
             Fault::ControllerDied { .. } => Exit::ControllerDied,
             Fault::PlantHung { .. } | Fault::ControllerHung { .. } | Fault::StopTimeout => Exit::Hung,
         }
@@ -236,6 +243,7 @@ impl Watch {
         if let Some(end) = o.plant {
             return Decision::Fault(match end.exit() {
                 Some(Exit::Watchdog) => Fault::Watchdog { at: o.at },
+                Some(Exit::Diverged) => Fault::Diverged { at: o.at },
                 Some(Exit::RateNotKept) => {
                     Fault::RateNotKept { at: o.at, asked_hz: o.rate_hz.0, sustained_hz: o.rate_hz.1 }
                 }

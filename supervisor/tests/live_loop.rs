@@ -296,3 +296,47 @@ fn a_rate_that_cannot_be_kept_stops_the_run() {
     assert!(err.contains("ms behind schedule"), "{err}");
     assert!(shm_files("t-rate").is_empty());
 }
+
+/// A diverging run (10 Hz: the paper's law is unstable below ~250 Hz) is an outcome: sim
+/// and a lockstep live run both stop at the same first tick beyond the bound with their
+/// own exit code and one line saying what diverged, and write the same, complete trace
+/// up to it.
+#[test]
+fn a_diverging_run_stops_the_same_way_in_sim_and_live() {
+    let _g = serial();
+    let dir = scratch("a_diverging_run_stops_the_same_way_in_sim_and_live");
+    let (sim_csv, live_csv, summary) = (dir.join("sim.csv"), dir.join("live.csv"), dir.join("sim.json"));
+    let diverged = i32::from(common::exit::Exit::Diverged.code());
+    let sim = supervisor(&[
+        "sim",
+        "--rate",
+        "10",
+        "--trace",
+        sim_csv.to_str().unwrap(),
+        "--summary",
+        summary.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&sim.stderr);
+    assert_eq!(sim.status.code(), Some(diverged), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains("diverged at tick") && err.contains("bound"), "{err}");
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    let k = s["diverged"]["tick"].as_u64().unwrap();
+    let (_, rows) = common::trace::read(&sim_csv).unwrap();
+    assert_eq!(rows.len() as u64, k, "the trace ends with the tick before the divergence");
+    let live = supervisor(&[
+        "--run-id",
+        "t-diverge",
+        "--rate",
+        "10",
+        "--clock",
+        "lockstep",
+        "--trace",
+        live_csv.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&live.stderr);
+    assert_eq!(live.status.code(), Some(diverged), "{err}");
+    assert!(err.contains(&format!("plant: diverged at tick {k},")), "{err}");
+    assert!(std::fs::read(&live_csv).unwrap() == std::fs::read(&sim_csv).unwrap(), "live and sim traces differ");
+    assert!(shm_files("t-diverge").is_empty());
+}
