@@ -326,18 +326,12 @@ impl Schedule {
         self.start_ns.saturating_add(k.saturating_mul(self.period_ns))
     }
 
-    /// Where to sleep until before tick `k` at `now_ns`: `None` when its deadline has
-    /// passed. A plant that fell behind therefore runs the late ticks back to back, no
-    /// tick skipped, until it is on schedule again.
-    pub fn sleep_before(&self, k: u64, now_ns: u64) -> Option<u64> {
-        let due = self.deadline(k);
-        (now_ns < due).then_some(due)
-    }
-
     /// How to wait for tick `k` at `now_ns` with a spin margin: sleep until
     /// `deadline − margin_ns` (if that is still ahead), then spin until the deadline (if
     /// that is still ahead). A timer that fires up to `margin_ns` late then still wakes
     /// the plant on its deadline; the price is up to `margin_ns` of CPU per period.
+    /// Past the deadline neither: a plant that fell behind runs the late ticks back to
+    /// back, no tick skipped, until it is on schedule again.
     pub fn wake_plan(&self, k: u64, now_ns: u64, margin_ns: u64) -> WakePlan {
         let due = self.deadline(k);
         let sleep_to = due.saturating_sub(margin_ns);
@@ -584,7 +578,7 @@ mod tests {
         let mut now = s.start_ns + 3 * T + T / 2;
         let mut slept = Vec::new();
         for k in 0..8 {
-            if let Some(until) = s.sleep_before(k, now) {
+            if let Some(until) = s.wake_plan(k, now, 0).sleep_until {
                 slept.push(k);
                 now = until;
             }

@@ -12,7 +12,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use common::bus::{self, Endpoint};
-use common::clock::{now_ns, sleep_until_ns};
+use common::clock::{now_ns, sleep_until_ns, thread_cpu_ns};
 use common::config::Experiment;
 use common::error::Error;
 use common::live::{LiveOptions, Nap, WaitMode};
@@ -101,7 +101,7 @@ fn serve(run_id: &str, exp: &Experiment, live: LiveOptions, stop: &AtomicBool) -
     let mut nap = (live.naps() && wait == WaitMode::Spin).then(|| Nap::new(exp.period_ns()));
     let mut report = InjectorReport { answered: 0, rt_granted, cpu_seconds: 0.0 };
     let done = |mut r: InjectorReport| {
-        r.cpu_seconds = thread_cpu_seconds();
+        r.cpu_seconds = thread_cpu_ns() as f64 * 1e-9;
         Ok(r)
     };
     loop {
@@ -123,12 +123,4 @@ fn serve(run_id: &str, exp: &Experiment, live: LiveOptions, stop: &AtomicBool) -
         }
         bus.wait(WAIT_SLICE)?;
     }
-}
-
-/// CPU time of the calling thread [s].
-fn thread_cpu_seconds() -> f64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: clock_gettime writes into the timespec we own.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }

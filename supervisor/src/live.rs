@@ -21,7 +21,7 @@ use common::run_claim::RunClaim;
 use crate::children::Proc;
 use crate::cli::{LiveArgs, Restart, RunArgs};
 use crate::histograms::Kind;
-use crate::injector::{Injector, InjectorReport};
+use crate::injector::Injector;
 use crate::ledger::Ledger;
 use crate::recording::Level;
 use crate::report::{self, CpuSeconds};
@@ -68,13 +68,6 @@ impl SupervisorBus {
     }
 }
 
-/// How the supervision ended.
-struct Ended {
-    fault: Option<Fault>,
-    stopped_by_signal: bool,
-    restarts: u32,
-}
-
 /// Runs the live loop; returns the exit code.
 pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exit, Error> {
     let (live, run_id) = live_args.resolve()?;
@@ -95,21 +88,15 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
     let (trace, recorder) = args.open_outputs(exp, true, start)?;
     let mut guard = spawn(claim, &run_id, exp, live)?;
     let mut ledger = Ledger::new(exp, live, trace, recorder);
-    let ended = supervise(&mut guard, &mut ledger, exp, live, live_args, &run_id, &stop)?;
-    let Shutdown { injector, mut cpu, plant_end } = shut_down(&mut guard, &mut ledger, ended.fault.is_some())?;
+    let mut ended = supervise(&mut guard, &mut ledger, exp, live, live_args, &run_id, &stop)?;
+    let plant_end = shut_down(&mut guard, &mut ledger, &mut ended)?;
     drop(guard);
     // A plant that diverged closed the run with its final sample, then said so in its code.
-    let diverged = (plant_end.and_then(ChildEnd::exit) == Some(Exit::Diverged))
-        .then(|| Fault::Diverged { at: At(ledger.last_state.map(|s| s.tick)) });
-    let ended = Ended { fault: ended.fault.or(diverged), ..ended };
-    cpu.supervisor = crate::children::cpu_seconds_of("/proc/self/stat").map(|all| all - cpu.injector.unwrap_or(0.0));
-    let ended = report::Ended {
-        fault: ended.fault,
-        stopped_by_signal: ended.stopped_by_signal,
-        restarts: ended.restarts,
-        injector,
-        cpu,
-    };
+    if ended.fault.is_none() && plant_end.and_then(ChildEnd::exit) == Some(Exit::Diverged) {
+        ended.fault = Some(Fault::Diverged { at: At(ledger.last_state.map(|s| s.tick)) });
+    }
+    ended.cpu.supervisor =
+        crate::children::cpu_seconds_of("/proc/self/stat").map(|all| all - ended.cpu.injector.unwrap_or(0.0));
     report::live(args, live_args, exp, &live, &run_id, ledger, ended)
 }
 
@@ -122,7 +109,8 @@ fn spawn(claim: RunClaim, run_id: &str, exp: &Experiment, live: LiveOptions) -> 
     Ok(guard)
 }
 
-/// The supervisor's loop: until the final state, a fault, or an internal error.
+/// The supervisor's loop: until the final state, a fault, or an internal error. The
+/// injector's report and the CPU times are filled in by [`shut_down`].
 fn supervise(
     guard: &mut RunGuard<SupervisorBus>,
     ledger: &mut Ledger,
@@ -131,7 +119,7 @@ fn supervise(
     live_args: &LiveArgs,
     run_id: &str,
     stop: &AtomicBool,
-) -> Result<Ended, Error> {
+) -> Result<report::Ended, Error> {
     let inject_at: Option<u64> = std::env::var(INJECT_ERROR_ENV).ok().and_then(|v| v.parse().ok());
     let mut stall: Option<(u64, u64)> = std::env::var(STALL_ENV).ok().and_then(|v| {
         let (k, ms) = v.split_once(':')?;
@@ -242,20 +230,34 @@ fn supervise(
                 ));
             }
         }
-        // Notified per tick only when a disturbance is owed; otherwise this is the pace
-        // at which the supervisor drains (1 ms: at 10 kHz ten samples, far from BUFFER).
+        // The main thread is not notified per tick (only by the closing sample): this is
+        // the pace at which it drains (1 ms: at 10 kHz ten samples, far from BUFFER).
         guard.bus().endpoint.wait(Duration::from_millis(1))?;
     };
     status.finish_and_clear();
-    Ok(Ended { fault, stopped_by_signal: watch.stopping(), restarts: watch.restarts() })
+    Ok(report::Ended {
+        fault,
+        stopped_by_signal: watch.stopping(),
+        restarts: watch.restarts(),
+        injector: None,
+        cpu: CpuSeconds::default(),
+    })
 }
 
 /// Ends the run in order: the plant first (its last sample is out or it is gone), then
-/// the controller, which leaves on the final sample or on SIGTERM. A control that
+/// the controller, which leaves on the final sample or on SIGTERM (a control that
 /// missed the last tick's deadline can still be on its way after the closing state:
-/// what the controller sends is collected until it has left.
-fn shut_down(guard: &mut RunGuard<SupervisorBus>, ledger: &mut Ledger, faulted: bool) -> Result<Shutdown, Error> {
-    let mut cpu = CpuSeconds { plant: guard.plant.as_ref().and_then(Proc::cpu_seconds), ..Default::default() };
+/// what the controller sends is collected until it has left), and the injector last: a
+/// spinning real-time controller on its CPU would starve it, and joining a starved
+/// thread would never return. Fills in the CPU times and the injector's report; returns
+/// how the plant ended.
+fn shut_down(
+    guard: &mut RunGuard<SupervisorBus>,
+    ledger: &mut Ledger,
+    ended: &mut report::Ended,
+) -> Result<Option<ChildEnd>, Error> {
+    let faulted = ended.fault.is_some();
+    ended.cpu.plant = guard.plant.as_ref().and_then(Proc::cpu_seconds);
     let plant_end = match guard.plant.as_mut() {
         Some(p) => {
             if faulted {
@@ -265,39 +267,27 @@ fn shut_down(guard: &mut RunGuard<SupervisorBus>, ledger: &mut Ledger, faulted: 
         }
         None => None,
     };
-    let plant_ok = plant_end.and_then(ChildEnd::exit) == Some(Exit::Success);
-    // The injector last: a spinning real-time controller on its CPU would starve it, and
-    // joining a starved thread would never return.
-    let finish_injector = |guard: &mut RunGuard<SupervisorBus>, mut cpu: CpuSeconds| -> Result<Shutdown, Error> {
-        let injector = match guard.bus.as_mut().and_then(|b| b.injector.take()) {
-            Some(i) => Some(i.finish()?),
-            None => None,
-        };
-        cpu.injector = injector.map(|i| i.cpu_seconds);
-        Ok(Shutdown { injector, cpu, plant_end })
-    };
-    let Some(controller) = guard.controller.as_mut() else { return finish_injector(guard, cpu) };
-    if faulted || !plant_ok {
-        controller.signal(libc::SIGTERM);
-    }
-    let until = std::time::Instant::now() + REAP_TIMEOUT;
-    let bus = guard.bus.as_ref().expect("open until the guard drops");
-    loop {
-        bus.drain_controls(ledger)?;
-        cpu.controller = controller.cpu_seconds().or(cpu.controller);
-        if controller.poll().is_some() || std::time::Instant::now() > until {
-            break;
+    if let Some(controller) = guard.controller.as_mut() {
+        if faulted || plant_end.and_then(ChildEnd::exit) != Some(Exit::Success) {
+            controller.signal(libc::SIGTERM);
         }
-        std::thread::sleep(Duration::from_millis(1));
+        let until = std::time::Instant::now() + REAP_TIMEOUT;
+        let bus = guard.bus.as_ref().expect("open until the guard drops");
+        loop {
+            bus.drain_controls(ledger)?;
+            ended.cpu.controller = controller.cpu_seconds().or(ended.cpu.controller);
+            if controller.poll().is_some() || std::time::Instant::now() > until {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        bus.drain_controls(ledger)?;
+        controller.reap(REAP_TIMEOUT);
     }
-    bus.drain_controls(ledger)?;
-    controller.reap(REAP_TIMEOUT);
-    finish_injector(guard, cpu)
-}
-
-/// What the shutdown learnt.
-struct Shutdown {
-    injector: Option<InjectorReport>,
-    cpu: CpuSeconds,
-    plant_end: Option<ChildEnd>,
+    if let Some(injector) = guard.bus.as_mut().and_then(|b| b.injector.take()) {
+        let report = injector.finish()?;
+        ended.cpu.injector = Some(report.cpu_seconds);
+        ended.injector = Some(report);
+    }
+    Ok(plant_end)
 }

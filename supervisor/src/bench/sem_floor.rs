@@ -14,7 +14,7 @@
 use core::fmt::Debug;
 use std::time::Duration;
 
-use common::clock::now_ns;
+use common::clock::{now_ns, thread_cpu_ns};
 use common::error::Error;
 use common::msg::{Control, State};
 use hdrhistogram::Histogram;
@@ -133,14 +133,6 @@ impl<Out: Debug + ZeroCopySend + Copy + 'static, In: Debug + ZeroCopySend + Copy
             }
         }
     }
-}
-
-/// CPU time of the calling thread [ns].
-fn thread_cpu_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: clock_gettime writes into the timespec we own.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 /// The leader: `n` round trips after `warmup`: the round-trip times in ns, and the share
