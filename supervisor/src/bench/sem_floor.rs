@@ -70,6 +70,24 @@ struct Ends<Out: Debug + ZeroCopySend + 'static, In: Debug + ZeroCopySend + 'sta
     inbox: iceoryx2::port::listener::Listener<SemIpc>,
 }
 
+fn service_name(n: &str) -> Result<ServiceName, Error> {
+    ServiceName::new(n).map_err(|x| e(n, x))
+}
+
+/// The floor's publish-subscribe service `name` for `T` (no history, safe overflow).
+fn pubsub<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<SemIpc>,
+    name: &str,
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<SemIpc, T, ()>, Error> {
+    node.service_builder(&service_name(name)?)
+        .publish_subscribe::<T>()
+        .history_size(0)
+        .subscriber_max_buffer_size(16)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|x| e(name, x))
+}
+
 fn open<Out: Debug + ZeroCopySend + Copy + 'static, In: Debug + ZeroCopySend + Copy + 'static>(
     run_id: &str,
     name: &str,
@@ -85,25 +103,10 @@ fn open<Out: Debug + ZeroCopySend + Copy + 'static, In: Debug + ZeroCopySend + C
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<SemIpc>()
         .map_err(|x| e("node", x))?;
-    let pubsub = |n: &str| ServiceName::new(n).map_err(|x| e(n, x));
-    let out_svc = node
-        .service_builder(&pubsub(out)?)
-        .publish_subscribe::<Out>()
-        .history_size(0)
-        .subscriber_max_buffer_size(16)
-        .enable_safe_overflow(true)
-        .open_or_create()
-        .map_err(|x| e(out, x))?;
-    let in_svc = node
-        .service_builder(&pubsub(inp)?)
-        .publish_subscribe::<In>()
-        .history_size(0)
-        .subscriber_max_buffer_size(16)
-        .enable_safe_overflow(true)
-        .open_or_create()
-        .map_err(|x| e(inp, x))?;
-    let peer_svc = node.service_builder(&pubsub(peer)?).event().open_or_create().map_err(|x| e(peer, x))?;
-    let own_svc = node.service_builder(&pubsub(own)?).event().open_or_create().map_err(|x| e(own, x))?;
+    let out_svc = pubsub::<Out>(&node, out)?;
+    let in_svc = pubsub::<In>(&node, inp)?;
+    let event = |n: &str| node.service_builder(&service_name(n)?).event().open_or_create().map_err(|x| e(n, x));
+    let (peer_svc, own_svc) = (event(peer)?, event(own)?);
     Ok(Ends {
         out: out_svc.publisher_builder().create().map_err(|x| e("publisher", x))?,
         inp: in_svc.subscriber_builder().create().map_err(|x| e("subscriber", x))?,
