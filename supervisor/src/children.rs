@@ -54,6 +54,14 @@ impl Proc {
         cpu_seconds_of(&format!("/proc/{}/stat", self.child.id()))
     }
 
+    /// Resident set size [KiB]; `None` once reaped.
+    pub fn rss_kib(&self) -> Option<u64> {
+        if self.end.is_some() {
+            return None;
+        }
+        crate::progress::rss_kib_of(&format!("/proc/{}/status", self.child.id()))
+    }
+
     /// Waits up to `timeout` for it to exit, then kills it; how it ended.
     pub fn reap(&mut self, timeout: Duration) -> Option<ChildEnd> {
         let until = Instant::now() + timeout;

@@ -63,6 +63,11 @@ pub struct LiveArgs {
     /// distribution, µs)
     #[arg(long, value_name = "DIR")]
     pub histograms: Option<PathBuf>,
+    /// Every SECONDS of the run, one `progress key=value ...` line on stderr: this
+    /// interval's ticks, misses (and rates), disturbance misses, overruns, the RSS of each
+    /// process and the recording's size (for long runs and soaks; see scripts/soak.sh)
+    #[arg(long, value_name = "SECONDS")]
+    pub progress: Option<f64>,
     /// Re-spawn this child when it dies; it rejoins and resumes from its last estimates
     #[arg(long, value_enum)]
     pub restart: Option<Restart>,
@@ -95,6 +100,11 @@ impl LiveArgs {
             value,
             accepted: accepted.into(),
         };
+        if let Some(p) = self.progress {
+            if !(p.is_finite() && (0.1..=86_400.0).contains(&p)) {
+                return Err(bad("--progress", p.to_string(), "seconds in 0.1..=86400"));
+            }
+        }
         if common::clock::user_ms_to_ns(self.hang_timeout_ms).is_none() {
             return Err(bad("--hang-timeout-ms", self.hang_timeout_ms.to_string(), common::live::MS_ACCEPTED));
         }

@@ -23,7 +23,8 @@ use crate::cli::{LiveArgs, Restart, RunArgs};
 use crate::histograms::Kind;
 use crate::injector::Injector;
 use crate::ledger::Ledger;
-use crate::recording::Level;
+use crate::progress::{Counts, Progress, Sizes};
+use crate::recording::{Level, Recorder};
 use crate::report::{self, CpuSeconds};
 use crate::run_guard::{RunGuard, REAP_TIMEOUT};
 use crate::supervision::{At, ChildEnd, Decision, Fault, Observation, Watch, WatchConfig};
@@ -135,6 +136,7 @@ fn supervise(
     let mut spec = Spec { run_id: run_id.to_owned(), experiment: exp.clone(), live, resume_estimates: None };
     let started = now_ns();
     let (mut last_state, mut last_control, mut last_status) = (started, started, 0u64);
+    let mut progress = live_args.progress.map(|secs| Progress::new((secs * 1e9) as u64, started));
     let status = indicatif::ProgressBar::new(exp.ticks());
     status.set_style(
         indicatif::ProgressStyle::with_template("{spinner} tick {pos}/{len} [{elapsed}] {msg}")
@@ -209,6 +211,17 @@ fn supervise(
                 spec.resume_estimates = ledger.last_published_estimates();
                 guard.controller = Some(Proc::spawn("controller", &spec.to_json())?);
                 last_control = now;
+            }
+        }
+        if let (Some(p), Some(st)) = (progress.as_mut(), &ledger.last_state) {
+            if let Some(interval) = p.due(now, Counts::of(st)) {
+                let sizes = Sizes {
+                    supervisor_kib: crate::progress::rss_kib_of("/proc/self/status"),
+                    plant_kib: guard.plant.as_ref().and_then(Proc::rss_kib),
+                    controller_kib: guard.controller.as_ref().and_then(Proc::rss_kib),
+                    recording_bytes: ledger.recorder.as_ref().and_then(Recorder::bytes_on_disk),
+                };
+                status.suspend(|| eprintln!("{}", crate::progress::line(&interval, &sizes)));
             }
         }
         if now - last_status > 100_000_000 {

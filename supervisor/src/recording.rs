@@ -2,8 +2,17 @@
 //!
 //! Rerun is only ever called from the recorder's own thread: the loop hands it batches of
 //! rows over a channel, and the thread logs each batch column-wise (`send_columns`), so a
-//! slow disk or a stalling logger never reaches the loop. The file is complete (footer
-//! written) when the thread drops the last stream at [`Recorder::finish`].
+//! slow disk or a stalling logger never reaches the loop. The file is complete (end-of-stream
+//! marker written) when the thread drops the last stream at [`Recorder::finish`].
+//!
+//! Memory and size stay constant per tick, whatever the length of the run:
+//! - no RRD footer while the loop runs: its manifest keeps every chunk's metadata in
+//!   memory until the end (rerun#12623), so a long recorded run grew without bound; the
+//!   footer is added after the loop (`crate::rrd_footer`);
+//! - a batch is one second of ticks (one chunk per entity per second), so the fixed
+//!   per-chunk cost of the encoding is spread over many rows;
+//! - what is constant over the run (the true parameters, the bound D) is logged at the
+//!   first and last tick of each batch only: the viewer draws the same flat line.
 
 use std::path::Path;
 use std::sync::mpsc::{channel, Receiver, Sender};
@@ -37,14 +46,16 @@ pub mod entity {
     pub const SLIDING: &str = "/controller/s";
     /// Estimates used for `u_k`.
     pub const ESTIMATE: &str = "/estimate/a";
-    /// Their true values.
+    /// Their true values (constants: logged at batch edges only).
     pub const TRUTH: &str = "/truth/a";
     /// Lyapunov function.
     pub const LYAPUNOV: &str = "/lyapunov/V";
     /// `d_k`.
     pub const DISTURBANCE: &str = "/disturbance/d";
-    /// `‖d_k‖₂` against the bound D.
+    /// `‖d_k‖₂`.
     pub const DISTURBANCE_NORM: &str = "/disturbance/norm";
+    /// The bound D (a constant: logged at batch edges only).
+    pub const DISTURBANCE_BOUND: &str = "/disturbance/bound";
     /// Per-tick timing of a live run [µs].
     pub const TIMING: &str = "/timing/latency";
     /// Events.
@@ -99,7 +110,7 @@ pub struct Report {
     pub path: String,
     /// Rows logged.
     pub rows: u64,
-    /// Every row made it and the footer was written.
+    /// Every row made it and the footer was written after them.
     pub complete: bool,
     /// What went wrong, if anything.
     pub error: Option<String>,
@@ -110,33 +121,51 @@ pub struct Recorder {
     tx: Option<Sender<Msg>>,
     handle: Option<JoinHandle<Report>>,
     batch: Vec<(TraceRow, Option<TickTiming>)>,
+    batch_rows: usize,
+    path: std::path::PathBuf,
 }
 
-/// Rows per batch: at 1 kHz about 0.25 s, so chunks stay few and large.
-const BATCH: usize = 250;
+/// Rows per batch: one second of ticks, at most this many (the loop holds one batch).
+const MAX_BATCH: usize = 10_000;
+
+/// One second of ticks at `rate_hz`, within `1..=MAX_BATCH`.
+fn batch_rows(rate_hz: f64) -> usize {
+    (rate_hz.round() as usize).clamp(1, MAX_BATCH)
+}
 
 impl Recorder {
     /// Opens `path` (failing fast if it cannot be created) and starts the thread.
     pub fn start(path: &Path, exp: &Experiment, live: bool) -> Result<Recorder, common::error::Error> {
+        let fail =
+            |e: &dyn std::fmt::Display| common::error::Error::Internal(format!("--record {}: {e}", path.display()));
+        let sink = rerun::sink::FileSink::with_options(path, rerun::sink::FileSinkOptions { write_footer: false })
+            .map_err(|e| fail(&e))?;
         let stream = rerun::RecordingStreamBuilder::new("cmm-loop")
             .enabled(true)
             .with_blueprint(blueprint(exp.controller, live))
-            .save(path)
-            .map_err(|e| common::error::Error::Internal(format!("--record {}: {e}", path.display())))?;
+            .set_sinks((sink,))
+            .map_err(|e| fail(&e))?;
         let (tx, rx) = channel();
+        let batch_rows = batch_rows(exp.rate);
         let exp = exp.clone();
         let path_s = path.display().to_string();
         let handle = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || record(stream, rx, &exp, path_s))
             .map_err(|e| common::error::Error::io("start the recorder thread", e))?;
-        Ok(Recorder { tx: Some(tx), handle: Some(handle), batch: Vec::with_capacity(BATCH) })
+        Ok(Recorder {
+            tx: Some(tx),
+            handle: Some(handle),
+            batch: Vec::with_capacity(batch_rows),
+            batch_rows,
+            path: path.to_owned(),
+        })
     }
 
     /// Queues one tick (sent in batches).
     pub fn row(&mut self, row: &TraceRow, timing: Option<TickTiming>) {
         self.batch.push((*row, timing));
-        if self.batch.len() >= BATCH {
+        if self.batch.len() >= self.batch_rows {
             self.flush();
         }
     }
@@ -144,15 +173,21 @@ impl Recorder {
     /// Hands what is queued to the thread.
     pub fn flush(&mut self) {
         if !self.batch.is_empty() {
-            let rows = std::mem::replace(&mut self.batch, Vec::with_capacity(BATCH));
+            let rows = std::mem::replace(&mut self.batch, Vec::with_capacity(self.batch_rows));
             self.send(Msg::Rows(rows));
         }
     }
 
     /// Logs an event at tick `tick`.
     pub fn event(&mut self, tick: u64, t: f64, level: Level, text: impl Into<String>) {
-        self.flush();
+        // No flush: the timelines order rows and events, and a flush per event would
+        // turn a run with many misses into many small chunks.
         self.send(Msg::Event { tick, t, level, text: text.into() });
+    }
+
+    /// What the file holds so far [bytes] (`None` if it cannot be read).
+    pub fn bytes_on_disk(&self) -> Option<u64> {
+        std::fs::metadata(&self.path).ok().map(|m| m.len())
     }
 
     /// Logs the final histograms.
@@ -214,7 +249,7 @@ fn blueprint(kind: LawKind, live: bool) -> Blueprint {
         ts(estimates, &[ESTIMATE, TRUTH]),
         ts("Lyapunov function V", &[LYAPUNOV]),
         ts("Sliding variable s", &[SLIDING]),
-        ts("Disturbance d and ‖d‖₂ vs D", &[DISTURBANCE, DISTURBANCE_NORM]),
+        ts("Disturbance d and ‖d‖₂ vs D", &[DISTURBANCE, DISTURBANCE_NORM, DISTURBANCE_BOUND]),
     ];
     if live {
         views.push(ts("Timing [µs]", &[TIMING]));
@@ -275,8 +310,13 @@ fn record(stream: RecordingStream, rx: Receiver<Msg>, exp: &Experiment, path: St
     if let Err(e) = stream.flush_blocking() {
         fail(&mut report, format!("flush: {e}"));
     }
-    // Dropping the last stream writes the footer.
+    // Dropping the last stream closes the file; then the footer, unless rows are missing.
     drop(stream);
+    if report.complete {
+        if let Err(e) = crate::rrd_footer::add(Path::new(&report.path)) {
+            fail(&mut report, e);
+        }
+    }
     report
 }
 
@@ -294,10 +334,11 @@ fn log_static(stream: &RecordingStream, exp: &Experiment) -> Result<(), String> 
     for (path, n) in paths.iter().zip(names.iter()) {
         stream.log_static(*path, &SeriesLines::new().with_names(n.clone())).map_err(|e| e.to_string())?;
     }
-    let statics: [(&str, Vec<&str>); 4] = [
+    let statics: [(&str, Vec<&str>); 5] = [
         (entity::LYAPUNOV, vec!["V"]),
         (entity::DISTURBANCE, vec!["d1 [N]", "d2 [N·m]", "d3 [N]"]),
-        (entity::DISTURBANCE_NORM, vec!["‖d‖₂ [N]", "bound D [N]"]),
+        (entity::DISTURBANCE_NORM, vec!["‖d‖₂ [N]"]),
+        (entity::DISTURBANCE_BOUND, vec!["bound D [N]"]),
         (entity::TIMING, vec!["wake lateness", "sense → actuate", "controller compute"]),
     ];
     for (path, n) in statics {
@@ -324,6 +365,22 @@ fn log_rows(
         let cols = Scalars::new(values).columns(std::iter::repeat_n(k, n)).map_err(|e| e.to_string())?;
         stream.send_columns(path, times(), cols).map_err(|e| e.to_string())
     };
+    // A constant: at the batch's first and last tick (once if the batch has one row).
+    let edges: Vec<&TraceRow> = match rows {
+        [] => vec![],
+        [only] => vec![&only.0],
+        [first, .., last] => vec![&first.0, &last.0],
+    };
+    let send_constant = |path: &str, value: &[f64]| -> Result<(), String> {
+        let edge_times = [
+            TimeColumn::new_sequence(TICK, edges.iter().map(|r| r.tick as i64)),
+            TimeColumn::new_duration_secs(SIM_TIME, edges.iter().map(|r| r.t)),
+        ];
+        let values = edges.iter().flat_map(|_| value.iter().copied()).collect::<Vec<f64>>();
+        let cols =
+            Scalars::new(values).columns(std::iter::repeat_n(value.len(), edges.len())).map_err(|e| e.to_string())?;
+        stream.send_columns(path, edge_times, cols).map_err(|e| e.to_string())
+    };
     let v3 = |f: &dyn Fn(&TraceRow) -> [f64; 3]| rows.iter().flat_map(|(r, _)| f(r)).collect::<Vec<f64>>();
     send(entity::STATE, 3, v3(&|r| r.q.into()))?;
     send(entity::REFERENCE, 3, v3(&|r| r.q_des.into()))?;
@@ -337,9 +394,10 @@ fn log_rows(
     )?;
     let k = truth.len();
     send(entity::ESTIMATE, k, rows.iter().flat_map(|(r, _)| r.estimates[..k].to_vec()).collect())?;
-    send(entity::TRUTH, k, rows.iter().flat_map(|_| truth.to_vec()).collect())?;
+    send_constant(entity::TRUTH, truth)?;
     send(entity::LYAPUNOV, 1, rows.iter().map(|(r, _)| r.v).collect())?;
-    send(entity::DISTURBANCE_NORM, 2, rows.iter().flat_map(|(r, _)| [r.d.norm(), bound]).collect())?;
+    send(entity::DISTURBANCE_NORM, 1, rows.iter().map(|(r, _)| r.d.norm()).collect())?;
+    send_constant(entity::DISTURBANCE_BOUND, &[bound])?;
     if rows.iter().all(|(_, t)| t.is_some()) {
         let us = |ns: u64| ns as f64 / 1e3;
         let timing = rows

@@ -157,12 +157,49 @@ fn bench_hard_rate_part_reports_every_figure() {
     assert!(runs.iter().any(|r| r["record"] == true) && runs.iter().any(|r| r["rt"] == true));
 }
 
+/// `--host-only`: the stall profile and each rate's stalls over its budget, no loop run.
+#[test]
+fn bench_host_only_measures_the_host_and_runs_no_loop() {
+    let _g = serial();
+    let dir = scratch("bench_host_only_measures_the_host_and_runs_no_loop");
+    let json = dir.join("bench.json");
+    let out = supervisor(&[
+        "bench",
+        "--host-only",
+        "--rates",
+        "1000,2000",
+        "--seconds",
+        "0.3",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["round_trip"].as_array().map(Vec::len), Some(0));
+    let hr = &v["hard_rate"];
+    assert_eq!(hr["runs"].as_array().map(Vec::len), Some(0));
+    let at = hr["host_stalls_over_budget"].as_array().unwrap();
+    assert_eq!(at.len(), 2);
+    for (h, rate) in at.iter().zip([1000.0, 2000.0]) {
+        keys(h, &["rate", "budget_us", "per_tick"], "host_stalls_over_budget");
+        assert_eq!(h["rate"], rate);
+        assert_eq!(h["budget_us"].as_f64(), Some(0.8e6 / rate), "the default budget, 0.8 T");
+        let p = h["per_tick"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&p), "{p}");
+    }
+    // A longer budget can only see fewer (or as many) stalls: per second, 1 kHz's 800 µs
+    // budget counts a subset of 2 kHz's 400 µs one.
+    let per_s = |h: &serde_json::Value| h["per_tick"].as_f64().unwrap() * h["rate"].as_f64().unwrap();
+    assert!(per_s(&at[0]) <= per_s(&at[1]));
+}
+
 #[test]
 fn bench_rejects_bad_input() {
     for (args, field) in [
         (vec!["bench", "--ticks", "0"], "--ticks"),
         (vec!["bench", "--rates", "0"], "--rates"),
         (vec!["bench", "--seconds", "-1"], "--seconds"),
+        (vec!["bench", "--host-only", "--skip-hard-rate"], "--skip-hard-rate"),
     ] {
         let out = supervisor(&args);
         let err = String::from_utf8_lossy(&out.stderr);

@@ -197,6 +197,9 @@ fn bad_live_options_start_nothing() {
         // Would wrap when turned into ns (and fire the watchdog at tick 0).
         (vec!["--clock", "lockstep", "--watchdog-ms", "18446744073709551615"], "--watchdog-ms"),
         (vec!["--hang-timeout-ms", "86400001"], "--hang-timeout-ms"),
+        (vec!["--progress", "0"], "--progress"),
+        (vec!["--progress", "NaN"], "--progress"),
+        (vec!["--progress", "86401"], "--progress"),
     ] {
         let dir = scratch("bad_live_options_start_nothing");
         let trace = dir.join("never.csv");

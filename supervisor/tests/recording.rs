@@ -88,18 +88,32 @@ fn verify(path: &Path) {
     );
 }
 
-const PER_TICK: [&str; 10] = [
+const PER_TICK: [&str; 9] = [
     "/plant/q",
     "/reference/q",
     "/error/q",
     "/control/tau",
     "/controller/s",
     "/estimate/a",
-    "/truth/a",
     "/lyapunov/V",
     "/disturbance/d",
     "/disturbance/norm",
 ];
+
+/// Constants of the run, logged at the first and last tick of each batch only (the
+/// viewer draws the same flat line at a fraction of the bytes).
+const CONSTANT: [&str; 2] = ["/truth/a", "/disturbance/bound"];
+
+/// A constant's rows: at least the run's first and last tick, far fewer than one per
+/// tick, every one holding `want`.
+fn assert_constant(rrd: &Rrd, entity: &str, ticks: i64, want: &[f64]) {
+    let rows = &rrd.scalars[entity];
+    assert!(rows.contains_key(&0) && rows.contains_key(&(ticks - 1)), "{entity}: first and last tick");
+    assert!(rows.len() as i64 <= 2 * (ticks / 100 + 1), "{entity}: {} rows for {ticks} ticks", rows.len());
+    for (k, v) in rows {
+        assert_eq!(v, want, "{entity} at tick {k}");
+    }
+}
 
 /// Recorded values equal the trace CSV of the same run, tick for tick and bit for bit;
 /// every per-tick entity has one row per tick on both timelines.
@@ -153,8 +167,11 @@ fn recording_of_a_live_run_matches_its_trace() {
         let est: Vec<f64> = (1..=10).map(|i| r[col(&format!("ahat{i}"))]).collect();
         assert_eq!(bits(&rrd.scalars["/estimate/a"][&k]), bits(&est), "estimates at tick {k}");
         let norm = rrd.scalars["/disturbance/norm"][&k].clone();
-        assert!(norm[0] <= norm[1] && norm[1] == 10.0, "‖d‖ against D at tick {k}: {norm:?}");
+        assert!(norm.len() == 1 && norm[0] <= 10.0, "‖d‖ within D at tick {k}: {norm:?}");
     }
+    assert_constant(&rrd, "/disturbance/bound", 1500, &[10.0]);
+    let truth = common::config::ExperimentArgs::default().resolve().unwrap().params().a.to_vec();
+    assert_constant(&rrd, "/truth/a", 1500, &truth);
     verify(&rrd_path);
 }
 
@@ -176,6 +193,9 @@ fn lockstep_and_sim_recordings_hold_the_same_data() {
     let (a, b) = (decode(&live), decode(&sim));
     for e in PER_TICK {
         assert_eq!(a.scalars.get(e).map(|m| m.len()), Some(1000), "{e}");
+        assert!(a.scalars[e] == b.scalars[e], "{e} differs between lockstep and sim");
+    }
+    for e in CONSTANT {
         assert!(a.scalars[e] == b.scalars[e], "{e} differs between lockstep and sim");
     }
     verify(&live);
@@ -209,6 +229,7 @@ fn ctrl_c_leaves_a_complete_recording() {
     for e in PER_TICK {
         assert_eq!(rrd.scalars[e].len(), ticks, "{e}: every tick recorded");
     }
+    assert_constant(&rrd, "/disturbance/bound", ticks as i64, &[10.0]);
     assert!(rrd.events >= 3, "start, stop request and end are logged");
     for k in kids {
         assert!(!alive(k));

@@ -44,8 +44,12 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     pub seconds: f64,
     /// Only the round-trip part
-    #[arg(long)]
+    #[arg(long, conflicts_with = "host_only")]
     pub skip_hard_rate: bool,
+    /// Only the host's floor: the stall profile and cyclictest at each rate, no loop
+    /// (the reference of a soak: scripts/soak.sh)
+    #[arg(long)]
+    pub host_only: bool,
     /// Write the figures as JSON
     #[arg(long, value_name = "FILE.json")]
     pub json: Option<PathBuf>,
@@ -186,11 +190,30 @@ pub struct HardRateRun {
     pub cyclictest: Option<host::Cyclictest>,
 }
 
+/// The host's stalls against one rate's budget.
+#[derive(Debug, Clone, Serialize)]
+pub struct HostStallsAt {
+    /// Rate [Hz].
+    pub rate: f64,
+    /// The budget, 0.8 of a period (the default `--budget`) [µs].
+    pub budget_us: f64,
+    /// Stalls longer than the budget per tick.
+    pub per_tick: f64,
+}
+
+/// The budget of the hard-rate runs at `rate` (the default `--budget`, 0.8 T) [ns].
+fn budget_ns(rate: f64) -> u64 {
+    (0.8 * 1e9 / rate) as u64
+}
+
 /// The hard-rate part.
 #[derive(Debug, Clone, Serialize)]
 pub struct HardRate {
     /// The spinning thread's stall profile.
     pub stall_profile: host::StallProfile,
+    /// Per rate: the stalls longer than the budget per tick (what the machine alone
+    /// would cost a loop at that rate).
+    pub host_stalls_over_budget: Vec<HostStallsAt>,
     /// Realtime runs.
     pub runs: Vec<HardRateRun>,
 }
@@ -310,11 +333,18 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     let machine = machine_info();
     let mut out = std::io::stdout().lock();
     let _ = writeln!(out, "bench: {} CPUs, {}, load {}", machine.cpus, machine.kernel, machine.load_average);
-    let _ =
-        writeln!(out, "loop: {}, {} ticks per configuration (lockstep)", crate::report::exp_line(&exp), exp.ticks());
+    if !args.host_only {
+        let _ = writeln!(
+            out,
+            "loop: {}, {} ticks per configuration (lockstep)",
+            crate::report::exp_line(&exp),
+            exp.ticks()
+        );
+    }
 
     let mut round_trip = Vec::new();
-    for &wait in &args.waits {
+    let waits: &[WaitMode] = if args.host_only { &[] } else { &args.waits };
+    for &wait in waits {
         let w = crate::report::kebab(&wait);
         let mut loop_args: Vec<String> = experiment_flags(&args.experiment)?;
         loop_args.extend(
@@ -381,12 +411,14 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             disturbance_latency,
         });
     }
-    let _ = writeln!(out, "\nround trip, sense → actuate [µs]");
-    let _ = writeln!(
-        out,
-        "{:<34} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}",
-        "configuration", "count", "p50", "p90", "p99", "p99.9", "max"
-    );
+    if !round_trip.is_empty() {
+        let _ = writeln!(out, "\nround trip, sense → actuate [µs]");
+        let _ = writeln!(
+            out,
+            "{:<34} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}",
+            "configuration", "count", "p50", "p90", "p99", "p99.9", "max"
+        );
+    }
     for r in &round_trip {
         let w = crate::report::kebab(&r.wait);
         let sem = r.floor_pingpong_semaphore.clone();
@@ -468,7 +500,32 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
             cyclic.push((rate, rt, c));
         }
     }
+    let host_stalls_over_budget: Vec<HostStallsAt> = args
+        .rates
+        .iter()
+        .map(|&rate| HostStallsAt {
+            rate,
+            budget_us: budget_ns(rate) as f64 / 1e3,
+            per_tick: sp.rate_over(&stall_hist, budget_ns(rate)) / rate,
+        })
+        .collect();
+    for h in &host_stalls_over_budget {
+        let c = cyclic.iter().find(|c| c.0 == h.rate && c.1).and_then(|c| c.2.as_ref());
+        let cyc =
+            c.map(|c| format!("; cyclictest --rt p50/p99/max {:.0}/{:.0}/{:.0} µs", c.p50_us, c.p99_us, c.max_us));
+        let _ = writeln!(
+            out,
+            "  at {} Hz: stalls > budget ({:.0} µs) {:.4} % of ticks{}",
+            h.rate,
+            h.budget_us,
+            100.0 * h.per_tick,
+            cyc.unwrap_or_default()
+        );
+    }
     let mut runs = Vec::new();
+    if args.host_only {
+        return Ok(HardRate { stall_profile, host_stalls_over_budget, runs });
+    }
     // (wait, --rt, --record, --wake-spin-us): the plant's default margin, and once the
     // plain sleep, so the table shows what the spin buys and costs.
     let default_spin = common::live::LiveOptions::default().wake_spin_us;
@@ -509,7 +566,6 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
             let sense_to_actuate = Stats::of_summary(hist_row(&s, "sense_to_actuate"));
             let disturbance_latency = Stats::of_summary(hist_row(&s, "disturbance_latency"));
             let overruns = s["misses"]["overruns"].as_u64().unwrap_or(0);
-            let budget_ns = (0.8 * 1e9 / rate) as u64;
             runs.push(HardRateRun {
                 rate,
                 wait,
@@ -535,7 +591,7 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
                 miss_rate: ratio(misses as f64, ticks as f64),
                 overruns,
                 overrun_rate: ratio(overruns as f64, ticks as f64),
-                host_stall_rate_over_budget: sp.rate_over(&stall_hist, budget_ns) / rate,
+                host_stall_rate_over_budget: sp.rate_over(&stall_hist, budget_ns(rate)) / rate,
                 cyclictest: cyclic.iter().find(|c| c.0 == rate && c.1 == rt).and_then(|c| c.2.clone()),
             });
         }
@@ -597,5 +653,5 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
     for r in runs.iter().filter(|r| r.rt).take(1) {
         let _ = writeln!(out, "  --rt granted: {}", r.rt_granted);
     }
-    Ok(HardRate { stall_profile, runs })
+    Ok(HardRate { stall_profile, host_stalls_over_budget, runs })
 }
