@@ -39,7 +39,7 @@ while [[ $# -gt 0 ]]; do
 done
 
 cd "$(dirname "$0")/.."
-cargo build --release --workspace --quiet
+cargo build --release --workspace
 target=$(cargo metadata --format-version 1 --no-deps | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
 sup=$target/release/supervisor
 mkdir -p "$out"

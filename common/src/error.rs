@@ -29,6 +29,18 @@ pub enum Error {
         /// The cause.
         source: std::io::Error,
     },
+    /// A process of another build: refused before anything runs.
+    #[error("{program} is from another build: {program} {theirs}, {ours_as} {ours} (build all three together: cargo build --release --workspace)")]
+    BuildMismatch {
+        /// The other process (`plant`, `controller`, `supervisor`).
+        program: String,
+        /// Its build.
+        theirs: String,
+        /// This process.
+        ours_as: String,
+        /// This build.
+        ours: String,
+    },
     /// Anything else that is internal: a broken protocol, a failed recording.
     #[error("{0}")]
     Internal(String),
@@ -38,7 +50,7 @@ impl Error {
     /// The exit code this error ends a process with.
     pub fn exit(&self) -> Exit {
         match self {
-            Error::Input(_) => Exit::BadInput,
+            Error::Input(_) | Error::BuildMismatch { .. } => Exit::BadInput,
             Error::Bus(_) | Error::Io { .. } | Error::Spawn { .. } | Error::Internal(_) => Exit::Internal,
         }
     }

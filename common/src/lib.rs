@@ -27,5 +27,6 @@ pub mod sim;
 pub mod timing_faults;
 pub mod trace;
 pub mod trajectory;
+pub mod version;
 
 pub use nalgebra;

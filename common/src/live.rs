@@ -162,9 +162,30 @@ pub struct Spec {
     pub live: LiveOptions,
     /// A restarted controller resumes from these estimates (the last it published).
     pub resume_estimates: Option<[f64; crate::control::MAX_ESTIMATES]>,
+    /// The supervisor's build ([`crate::version::build`]); a child of another build
+    /// refuses the spec (absent in a spec of a build before this field: refused too).
+    #[serde(default)]
+    pub build: String,
 }
 
 impl Spec {
+    /// The spec of a run of this build.
+    pub fn new(run_id: &str, experiment: Experiment, live: LiveOptions) -> Spec {
+        Spec {
+            run_id: run_id.to_owned(),
+            experiment,
+            live,
+            resume_estimates: None,
+            build: crate::version::build().to_owned(),
+        }
+    }
+
+    /// Refuses a spec written by a supervisor of another build (`ours_as`: this
+    /// process's name, for the message).
+    pub fn check_build(&self, ours_as: &str) -> Result<(), crate::error::Error> {
+        crate::version::check("supervisor", &self.build, ours_as)
+    }
+
     /// One JSON argument; floats round-trip exactly.
     pub fn to_json(&self) -> String {
         serde_json::to_string(self).expect("a spec always serialises")
@@ -257,7 +278,8 @@ mod tests {
             .resolve()
             .unwrap();
             let live = LiveOptions::default();
-            let spec = Spec { run_id: "x".into(), experiment: exp, live, resume_estimates: Some([f * 0.1; crate::control::MAX_ESTIMATES]) };
+            let spec =
+                Spec { resume_estimates: Some([f * 0.1; crate::control::MAX_ESTIMATES]), ..Spec::new("x", exp, live) };
             let back = Spec::from_json(&spec.to_json()).unwrap();
             prop_assert_eq!(back.to_json(), spec.to_json());
             let bits = |s: &Spec| s.experiment.initial_estimate.iter().chain(s.resume_estimates.as_ref().unwrap()).map(|v| v.to_bits()).collect::<Vec<_>>();

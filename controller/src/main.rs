@@ -25,8 +25,15 @@ use common::signals;
 const WAIT_SLICE: Duration = Duration::from_millis(50);
 
 fn main() -> ExitCode {
+    if common::version::asked_for() {
+        println!("{}", common::version::line("controller"));
+        return ExitCode::SUCCESS;
+    }
     signals::install_child_handlers();
-    match Spec::from_args().map_err(Error::from).and_then(|spec| run(&spec)) {
+    match Spec::from_args().map_err(Error::from).and_then(|spec| {
+        spec.check_build("controller")?;
+        run(&spec)
+    }) {
         Ok(()) => Exit::Success.into(),
         Err(e) => {
             eprintln!("controller: {e}");

@@ -30,8 +30,15 @@ const CONNECT_TIMEOUT_NS: u64 = 20_000_000_000;
 const WAIT_SLICE_NS: u64 = 10_000_000;
 
 fn main() -> ExitCode {
+    if common::version::asked_for() {
+        println!("{}", common::version::line("plant"));
+        return ExitCode::SUCCESS;
+    }
     signals::install_child_handlers();
-    let result = Spec::from_args().map_err(Error::from).and_then(|spec| run(&spec));
+    let result = Spec::from_args().map_err(Error::from).and_then(|spec| {
+        spec.check_build("plant")?;
+        run(&spec)
+    });
     match result {
         Ok(exit) => exit.into(),
         Err(e) => {

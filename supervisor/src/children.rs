@@ -9,6 +9,25 @@ use common::error::Error;
 
 use crate::supervision::ChildEnd;
 
+/// Refuses to start a run whose `plant` or `controller` (beside this executable) is of
+/// another build: asks each for `--version` and compares it with this build.
+pub fn check_builds() -> Result<(), Error> {
+    let exe = std::env::current_exe().map_err(|e| Error::io("find own executable", e))?;
+    for name in ["plant", "controller"] {
+        let path = exe.with_file_name(name);
+        let out = Command::new(&path)
+            .arg("--version")
+            .output()
+            .map_err(|source| Error::Spawn { program: path.display().to_string(), source })?;
+        let text = String::from_utf8_lossy(&out.stdout);
+        let line = text.lines().next().unwrap_or("").trim();
+        let theirs = line.strip_prefix(name).map(str::trim).filter(|_| out.status.success()).unwrap_or(line);
+        let theirs = if theirs.is_empty() { "(no version)" } else { theirs };
+        common::version::check(name, theirs, "supervisor")?;
+    }
+    Ok(())
+}
+
 /// One child process.
 #[derive(Debug)]
 pub struct Proc {

@@ -10,7 +10,7 @@ use common::live::{ClockMode, LiveOptions, WaitMode};
 /// cmm-loop supervisor: runs the CMM and its adaptive controller, injects disturbances,
 /// measures the loop and writes what happened.
 #[derive(Debug, Parser)]
-#[command(name = "supervisor", version, args_conflicts_with_subcommands = true)]
+#[command(name = "supervisor", version = common::version::build(), args_conflicts_with_subcommands = true)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Option<Command>,

@@ -78,6 +78,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
         ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
             .map_err(|e| Error::Internal(format!("signal handler: {e}")))?;
     }
+    crate::children::check_builds()?;
     // Refuses an id a live run holds; removes what dead runs left behind.
     let claim = RunClaim::acquire(&run_id)?;
     let start = format!(
@@ -104,7 +105,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
 /// Opens the supervisor's ports and starts both children under a guard.
 fn spawn(claim: RunClaim, run_id: &str, exp: &Experiment, live: LiveOptions) -> Result<RunGuard<SupervisorBus>, Error> {
     let mut guard = RunGuard::new(claim, SupervisorBus::open(run_id, exp, live)?);
-    let spec = Spec { run_id: run_id.to_owned(), experiment: exp.clone(), live, resume_estimates: None };
+    let spec = Spec::new(run_id, exp.clone(), live);
     guard.plant = Some(Proc::spawn("plant", &spec.to_json())?);
     guard.controller = Some(Proc::spawn("controller", &spec.to_json())?);
     Ok(guard)
@@ -133,7 +134,7 @@ fn supervise(
         lockstep: live.clock == ClockMode::Lockstep,
         safe_state_grace_ns: (u64::from(live.miss_limit) + 5).saturating_mul(exp.period_ns()) + 200_000_000,
     });
-    let mut spec = Spec { run_id: run_id.to_owned(), experiment: exp.clone(), live, resume_estimates: None };
+    let mut spec = Spec::new(run_id, exp.clone(), live);
     let started = now_ns();
     let (mut last_state, mut last_control, mut last_status) = (started, started, 0u64);
     let mut progress = live_args.progress.map(|secs| Progress::new((secs * 1e9) as u64, started));

@@ -332,7 +332,7 @@ fn the_next_run_removes_what_a_killed_default_id_run_left() {
 fn a_hand_written_spec_is_validated() {
     let exp = common::config::ExperimentArgs::default().resolve().unwrap();
     let live = common::live::LiveOptions { clock: common::live::ClockMode::Lockstep, ..Default::default() };
-    let spec = common::live::Spec { run_id: "t-spec".into(), experiment: exp, live, resume_estimates: None };
+    let spec = common::live::Spec::new("t-spec", exp, live);
     let mut json: serde_json::Value = serde_json::from_str(&spec.to_json()).unwrap();
     json["experiment"]["gamma"] = serde_json::json!([1.0, 2.0, 3.0]);
     let bad_gamma = json.to_string();

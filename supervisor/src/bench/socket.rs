@@ -42,12 +42,11 @@ pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) ->
     let path = dir.join(format!("loop-{}.sock", crate::report::kebab(&wait)));
     let _ = std::fs::remove_file(&path);
     let listener = UnixListener::bind(&path).map_err(|e| Error::Internal(format!("bind {}: {e}", path.display())))?;
-    let spec = common::live::Spec {
-        run_id: "socket".into(),
-        experiment: exp.clone(),
-        live: common::live::LiveOptions { clock: common::live::ClockMode::Lockstep, wait, ..Default::default() },
-        resume_estimates: None,
-    };
+    let spec = common::live::Spec::new(
+        "socket",
+        exp.clone(),
+        common::live::LiveOptions { clock: common::live::ClockMode::Lockstep, wait, ..Default::default() },
+    );
     let exe = std::env::current_exe().map_err(|e| Error::Internal(e.to_string()))?;
     let mut peer = std::process::Command::new(exe)
         .args(["bench-peer", "socket-controller", "--socket"])
