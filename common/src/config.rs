@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::control::multi_input::{Gains, MultiInput};
+use crate::control::baseline::Baseline;
+use crate::control::multi_input::{GainPreset, Gains, MultiInput};
 use crate::control::robust::Robust;
 use crate::control::single_input::{SingleGains, SingleInput, N_SINGLE};
 use crate::control::{Law, LawKind, MAX_ESTIMATES};
@@ -76,7 +77,8 @@ pub struct ExperimentArgs {
     #[arg(long)]
     pub substeps: Option<u32>,
     /// Initial estimate: a fraction of the truth (0.5) or explicit comma-separated values
-    /// (10 for multi-input/robust, h,α1..α5 for single-input) [default: 0.5]
+    /// (10 for multi-input/robust, the fixed model of computed-torque; h,α1..α5 for
+    /// single-input; pd has none) [default: 0.5]
     #[arg(long, value_name = "F|V1,V2,..", allow_negative_numbers = true)]
     pub initial_estimate: Option<EstimateSpec>,
     /// Initial state [default: rest]
@@ -88,11 +90,17 @@ pub struct ExperimentArgs {
     /// λ of the sliding surface [default: 50; 20 for single-input]
     #[arg(long, allow_negative_numbers = true)]
     pub lambda: Option<f64>,
-    /// Diagonal of K_d: one value (k_d I) or three [default: 20]
+    /// Gain set: `paper` (the paper's λ, K_d, Γ) or `excitation` (K_d = 10 H,
+    /// Γ_i = 1000 / G_ii from the trajectory's excitation; docs/MODEL-NOTES.md); `--kd`
+    /// and `--gamma` override its entries [default: paper]
+    #[arg(long, value_enum)]
+    pub gains: Option<GainPreset>,
+    /// Diagonal of K_d: one value (k_d I) or three [default: 20, or the preset's]
     #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     pub kd: Option<Vec<f64>>,
     /// Adaptation gains: the 10 diagonal entries of Γ (multi-input, robust) or the one γ
-    /// (single-input) [default: 10,2,4,5,5,2,9,7,10,11; 1000 for single-input]
+    /// (single-input); unused by pd and computed-torque [default: 10,2,4,5,5,2,9,7,10,11;
+    /// 1000 for single-input]
     #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     pub gamma: Option<Vec<f64>>,
     /// Boundary layer φ ≥ 0 of the robust law [default: D / min k_d]
@@ -162,6 +170,8 @@ pub struct Experiment {
     pub trajectory: Trajectory,
     /// `λ`.
     pub lambda: f64,
+    /// The gain set `kd` and `gamma` were taken from (before `--kd`, `--gamma`).
+    pub gains: GainPreset,
     /// Diagonal of `K_d` (multi-input laws).
     pub kd: [f64; 3],
     /// Diagonal of `Γ` (multi-input laws) or `[γ]` (IV.C).
@@ -254,6 +264,7 @@ impl ExperimentArgs {
             start: self.start.or(lower.start),
             trajectory: self.trajectory.or(lower.trajectory),
             lambda: self.lambda.or(lower.lambda),
+            gains: self.gains.or(lower.gains),
             kd: self.kd.or(lower.kd),
             gamma: self.gamma.or(lower.gamma),
             phi: self.phi.or(lower.phi),
@@ -290,8 +301,19 @@ impl ExperimentArgs {
             return Err(bad("--substeps", substeps, "an integer in 1..=10000"));
         }
         let lambda = positive("--lambda", self.lambda.unwrap_or(if single { 20.0 } else { 50.0 }))?;
+        let gains = self.gains.unwrap_or(GainPreset::Paper);
+        let trajectory = self.trajectory.unwrap_or(if single { Trajectory::SinSquared } else { Trajectory::Paper });
+        let plant = self.plant.unwrap_or_default();
+        validate_plant(&plant)?;
+        let preset = match gains {
+            GainPreset::Paper => Gains::PAPER,
+            GainPreset::Excitation if single => {
+                return Err(bad("--gains", "excitation", "paper with --controller single-input (its γ is one scalar)"));
+            }
+            GainPreset::Excitation => Gains::excitation(trajectory, &plant.params()),
+        };
         let kd = match self.kd.as_deref() {
-            None => Gains::PAPER.kd.into(),
+            None => preset.kd.into(),
             Some([v]) => [*v; 3],
             Some([a, b, c]) => [*a, *b, *c],
             Some(other) => return Err(bad("--kd", list(other), "one value (k_d I) or three")),
@@ -301,7 +323,7 @@ impl ExperimentArgs {
         }
         let gamma = match self.gamma {
             None if single => vec![SingleGains::DEFAULT.gamma],
-            None => Gains::PAPER.gamma.to_vec(),
+            None => preset.gamma.to_vec(),
             Some(g) => {
                 let n = if single { 1 } else { N_PARAMS };
                 if g.len() != n {
@@ -322,14 +344,21 @@ impl ExperimentArgs {
         let k = positive("--k", self.k.unwrap_or(SingleGains::DEFAULT.k))?;
         let belt_hardening = non_negative("--belt-hardening", self.belt_hardening.unwrap_or(100.0))?;
         let projection = self.projection.unwrap_or(false);
-        if projection && single {
-            return Err(bad("--projection", "true", "the multi-input or robust law (IV.C has no projection here)"));
+        if projection && !matches!(controller, LawKind::MultiInput | LawKind::Robust) {
+            return Err(bad("--projection", "true", "the multi-input or robust law (the others do not adapt â)"));
         }
-        let plant = self.plant.unwrap_or_default();
-        validate_plant(&plant)?;
         let truth = controller.truth(&plant.params());
         let n_est = controller.n_estimates();
-        let initial_estimate = match self.initial_estimate.unwrap_or(EstimateSpec::Fraction(0.5)) {
+        // PD has no model: its â is zero, and nothing else is accepted.
+        let pd = controller == LawKind::Pd;
+        let initial_estimate = match self.initial_estimate.unwrap_or(EstimateSpec::Fraction(if pd { 0.0 } else { 0.5 }))
+        {
+            EstimateSpec::Fraction(f) if pd && f != 0.0 => {
+                return Err(bad("--initial-estimate", f, "none with --controller pd (it has no model: â = 0)"));
+            }
+            EstimateSpec::Explicit(v) if pd && v.iter().any(|x| *x != 0.0) => {
+                return Err(bad("--initial-estimate", list(&v), "none with --controller pd (it has no model: â = 0)"));
+            }
             EstimateSpec::Fraction(f) => {
                 finite("--initial-estimate", f, true, "a finite fraction of the truth or explicit values")?;
                 truth[..n_est].iter().map(|v| f * v).collect()
@@ -356,8 +385,9 @@ impl ExperimentArgs {
             substeps,
             initial_estimate,
             start: self.start.unwrap_or(Start::Rest),
-            trajectory: self.trajectory.unwrap_or(if single { Trajectory::SinSquared } else { Trajectory::Paper }),
+            trajectory,
             lambda,
+            gains,
             kd,
             gamma,
             phi,
@@ -397,6 +427,7 @@ impl Experiment {
             start: Some(self.start),
             trajectory: Some(self.trajectory),
             lambda: Some(self.lambda),
+            gains: Some(self.gains),
             kd: Some(self.kd.to_vec()),
             gamma: Some(self.gamma.clone()),
             phi: Some(self.phi),
@@ -446,6 +477,12 @@ impl Experiment {
                 let mut law = Robust::new(gains(gamma), self.trajectory, self.phi, est);
                 law.inner.projection = self.projection;
                 Law::Robust(law)
+            }
+            LawKind::Pd => Law::Pd(Baseline::pd(gains(gamma), self.trajectory)),
+            LawKind::ComputedTorque => {
+                let mut a0 = [0.0; N_PARAMS];
+                a0.copy_from_slice(&est[..N_PARAMS]);
+                Law::ComputedTorque(Baseline::computed_torque(gains(gamma), self.trajectory, a0))
             }
             LawKind::SingleInput => {
                 let mut e = [0.0; N_SINGLE];

@@ -24,8 +24,9 @@ pub struct PolicyConfig {
     pub miss_limit: u32,
     /// Control components beyond this magnitude (or non-finite) are rejected [N].
     pub max_force: f64,
-    /// Whether a `Disturbance_k` is owed every tick (`D > 0`).
-    pub needs_disturbance: bool,
+    /// The disturbance bound D: a `Disturbance_k` is owed every tick when `D > 0`, and
+    /// one with `‖d‖₂ > D` (beyond round-off) or a non-finite component is rejected.
+    pub disturbance_bound: f64,
     /// Lockstep clock: a missing input at the deadline is a watchdog fault, not a miss.
     pub lockstep: bool,
 }
@@ -43,6 +44,25 @@ pub struct Counters {
     pub overruns: u64,
     /// Control samples rejected (non-finite or beyond `max_force`).
     pub rejected: u64,
+    /// Disturbance samples rejected (non-finite or beyond the bound D); each is a
+    /// disturbance miss too.
+    pub rejected_disturbances: u64,
+}
+
+/// Relative slack on the bound D: the profiles reach `‖d‖₂ = D` exactly up to round-off.
+pub const DISTURBANCE_BOUND_SLACK: f64 = 1e-9;
+
+impl PolicyConfig {
+    /// Whether a `Disturbance_k` is owed every tick.
+    pub fn needs_disturbance(&self) -> bool {
+        self.disturbance_bound > 0.0
+    }
+
+    /// Whether `d` is a disturbance the plant may apply.
+    pub fn disturbance_ok(&self, d: [f64; 3]) -> bool {
+        let norm = V3::from(d).norm();
+        norm.is_finite() && norm <= self.disturbance_bound * (1.0 + DISTURBANCE_BOUND_SLACK)
+    }
 }
 
 /// How the policy classified an arriving sample.
@@ -50,7 +70,8 @@ pub struct Counters {
 pub enum Arrival {
     /// For the open tick, in time and valid: it will be used.
     Fresh,
-    /// For the open tick and in time, but non-finite or beyond `max_force`.
+    /// For the open tick and in time, but non-finite or beyond its bound (`max_force`,
+    /// D): never applied, counted, and it ends the wait (nothing better will come).
     Rejected,
     /// For another tick (a late answer to a tick already closed): dropped.
     Stale,
@@ -119,6 +140,7 @@ struct Window {
     rejected: bool,
     /// `(d, arrival)`.
     disturbance: Option<(V3, u64)>,
+    disturbance_rejected: bool,
 }
 
 /// The plant's policy over a whole run.
@@ -186,9 +208,14 @@ impl PlantPolicy {
 
     /// A `Disturbance` sample for `tick` with value `d` arrived at `at_ns`.
     pub fn disturbance(&mut self, tick: u64, d: [f64; 3], at_ns: u64) -> Arrival {
+        let cfg = self.cfg;
         let Some(w) = self.open.as_mut().filter(|w| w.tick == tick) else { return Arrival::Stale };
         if at_ns > w.deadline_ns {
             return Arrival::Late;
+        }
+        if !cfg.disturbance_ok(d) {
+            w.disturbance_rejected = true;
+            return Arrival::Rejected;
         }
         if w.disturbance.is_some() {
             return Arrival::Duplicate;
@@ -202,7 +229,7 @@ impl PlantPolicy {
     pub fn wait(&self, now_ns: u64) -> Wait {
         let Some(w) = &self.open else { return Wait::Close };
         let control_done = w.control.is_some() || w.rejected;
-        let disturbance_done = !self.cfg.needs_disturbance || w.disturbance.is_some();
+        let disturbance_done = !self.cfg.needs_disturbance() || w.disturbance.is_some() || w.disturbance_rejected;
         if (control_done && disturbance_done) || now_ns >= w.deadline_ns {
             Wait::Close
         } else {
@@ -222,7 +249,7 @@ impl PlantPolicy {
             if w.control.is_none() {
                 return Err(Missing::Control(w.tick));
             }
-            if self.cfg.needs_disturbance && w.disturbance.is_none() {
+            if self.cfg.needs_disturbance() && w.disturbance.is_none() && !w.disturbance_rejected {
                 return Err(Missing::Disturbance(w.tick));
             }
         }
@@ -243,7 +270,7 @@ impl PlantPolicy {
                     self.held_tau = tau;
                     self.control_tick = tick;
                 }
-                at - w.publish_ns
+                at.saturating_sub(w.publish_ns)
             }
             None => {
                 self.counters.misses += 1;
@@ -264,10 +291,13 @@ impl PlantPolicy {
         let disturbance_latency_ns = match w.disturbance {
             Some((d, at)) => {
                 self.held_d = d;
-                at - w.publish_ns
+                at.saturating_sub(w.publish_ns)
             }
             None => {
-                if self.cfg.needs_disturbance {
+                if w.disturbance_rejected {
+                    self.counters.rejected_disturbances += 1;
+                }
+                if self.cfg.needs_disturbance() {
                     self.counters.disturbance_misses += 1;
                     self.flags |= FLAG_DISTURBANCE_MISS;
                 }
@@ -371,7 +401,8 @@ mod tests {
     const D: [f64; 3] = [0.1, 0.0, -0.1];
 
     fn policy(needs_disturbance: bool, lockstep: bool) -> PlantPolicy {
-        PlantPolicy::new(PolicyConfig { miss_limit: 3, max_force: 1e3, needs_disturbance, lockstep })
+        let disturbance_bound = if needs_disturbance { 1.0 } else { 0.0 };
+        PlantPolicy::new(PolicyConfig { miss_limit: 3, max_force: 1e3, disturbance_bound, lockstep })
     }
 
     /// Opens tick `k` published at `k·T`, deadline after the budget, woken on time.
@@ -550,6 +581,28 @@ mod tests {
         assert_eq!(p.flags(), FLAG_DISTURBANCE_MISS);
         assert_eq!(p.counters().disturbance_misses, 1);
         assert_eq!(p.counters().misses, 0, "a disturbance miss is not a control miss");
+    }
+
+    #[test]
+    fn a_disturbance_beyond_d_or_not_finite_is_rejected_counted_and_never_applied() {
+        // D = 1 in these tests; D itself (up to round-off) is accepted.
+        let mut p = policy(true, true);
+        let publish = open(&mut p, 0);
+        p.control(0, U, publish + 1);
+        assert_eq!(p.disturbance(0, [0.6, 0.8, 0.0], publish + 2), Arrival::Fresh, "‖d‖ = D");
+        assert_eq!(p.close(false).unwrap().d, V3::new(0.6, 0.8, 0.0));
+        for (k, bad) in [(1, [0.0, 0.0, 1.0 + 1e-6]), (2, [f64::NAN, 0.0, 0.0]), (3, [f64::INFINITY, 0.0, 0.0])] {
+            let publish = open(&mut p, k);
+            p.control(k, U, publish + 1);
+            assert_eq!(p.disturbance(k, bad, publish + 2), Arrival::Rejected, "{bad:?}");
+            assert_eq!(p.wait(publish + 3), Wait::Close, "an answer, if a bad one");
+            let a = p.close(false).expect("in lockstep a rejected sample is an answer, not a watchdog fault");
+            assert_eq!(a.d, V3::new(0.6, 0.8, 0.0), "the last good d is held");
+            assert_eq!(p.flags(), FLAG_DISTURBANCE_MISS);
+        }
+        assert_eq!(p.counters().rejected_disturbances, 3);
+        assert_eq!(p.counters().disturbance_misses, 3);
+        assert_eq!(p.counters().misses, 0);
     }
 
     #[test]

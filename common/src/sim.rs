@@ -74,7 +74,7 @@ pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl F
     let mut policy = PlantPolicy::new(PolicyConfig {
         miss_limit: faults.miss_limit,
         max_force: faults.max_force,
-        needs_disturbance: disturbance.is_some(),
+        disturbance_bound: exp.disturbance,
         lockstep: false,
     });
     let mut shown = (V3::zeros(), law.estimates());

@@ -68,7 +68,7 @@ fn a_tick_of_every_law_the_machine_and_the_plant_policy_allocates_nothing() {
         assert_eq!(n, 0, "{kind:?}: {n} allocations in 1000 ticks");
     }
     let mut policy =
-        PlantPolicy::new(PolicyConfig { miss_limit: 3, max_force: 1e7, needs_disturbance: true, lockstep: false });
+        PlantPolicy::new(PolicyConfig { miss_limit: 3, max_force: 1e7, disturbance_bound: 10.0, lockstep: false });
     let n = allocations_in(|| {
         for k in 0..1000u64 {
             let publish = k * 1_000_000;

@@ -118,7 +118,7 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
     let mut policy = PlantPolicy::new(PolicyConfig {
         miss_limit: live.miss_limit,
         max_force: live.max_force,
-        needs_disturbance,
+        disturbance_bound: exp.disturbance,
         lockstep,
     });
     let period_ns = exp.period_ns();

@@ -48,6 +48,9 @@ pub struct Faults {
     pub first_safe_state_tick: Option<u64>,
     /// Tick of the last control applied before the first safe state.
     pub last_control_before_safe_state: Option<u64>,
+    /// States whose tick did not follow the newest one (a duplicate or one from the
+    /// past): dropped, never closed into the trace.
+    pub out_of_order_states: u64,
 }
 
 /// The ledger.
@@ -169,6 +172,10 @@ impl<'a> Ledger<'a> {
     /// display when the plant entered its safe state, and whether this was the final
     /// sample.
     pub fn take_state(&mut self, st: State) -> (Option<String>, bool) {
+        if self.last_state.is_some_and(|last| st.tick <= last.tick) {
+            self.faults.out_of_order_states += 1;
+            return (None, false);
+        }
         self.rt_plant = st.rt_granted;
         self.first_publish_ns.get_or_insert(st.publish_ns);
         if let Some(prev) = self.pending.take() {
@@ -300,5 +307,64 @@ impl<'a> Ledger<'a> {
             }
         }
         self.trace_error.take()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use common::msg::{Control, State};
+    use proptest::prelude::*;
+
+    use super::*;
+
+    /// Any bytes as a sample; the tick is drawn apart so that in-order, repeated and
+    /// backward ticks all occur.
+    fn sample<T: bytemuck::Pod>(bytes: &[u8], tick: u64) -> T {
+        let mut raw = vec![0u8; std::mem::size_of::<T>()];
+        for (r, b) in raw.iter_mut().zip(bytes.iter().cycle()) {
+            *r = *b;
+        }
+        raw[..8].copy_from_slice(&tick.to_ne_bytes());
+        bytemuck::pod_read_unaligned(&raw)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 256, failure_persistence: None, ..ProptestConfig::default() })]
+
+        /// Arbitrary states and controls (NaN everywhere, any flags and stamps, ticks in
+        /// and out of order): the ledger never panics, drops and counts every state that
+        /// does not follow the newest one, and closes one trace row per state it took
+        /// (the final one only closes the previous tick).
+        #[test]
+        fn arbitrary_samples_never_panic_and_out_of_order_states_are_dropped(
+            samples in prop::collection::vec((any::<bool>(), prop::collection::vec(any::<u8>(), 1..64), 0u64..12, any::<bool>()), 1..60),
+        ) {
+            let exp = common::config::ExperimentArgs { duration: Some(0.1), ..Default::default() }.resolve().unwrap();
+            let mut ledger = Ledger::new(&exp, LiveOptions::default(), None, None);
+            let (mut newest, mut dropped, mut taken, mut finished) = (None::<u64>, 0u64, 0u64, false);
+            for (is_state, bytes, step, backwards) in samples {
+                let base = newest.unwrap_or(0);
+                let tick = if backwards { base.saturating_sub(step) } else { base + step };
+                if is_state {
+                    if finished {
+                        break;
+                    }
+                    let st: State = sample(&bytes, tick);
+                    let (_, last) = ledger.take_state(st);
+                    if newest.is_some_and(|n| tick <= n) {
+                        dropped += 1;
+                        prop_assert!(!last, "a dropped state does not finish the run");
+                    } else {
+                        newest = Some(tick);
+                        taken += 1;
+                        finished = last;
+                    }
+                } else {
+                    ledger.take_control(sample::<Control>(&bytes, tick));
+                }
+            }
+            prop_assert_eq!(ledger.faults.out_of_order_states, dropped);
+            prop_assert_eq!(ledger.metrics.summary().ticks, taken.saturating_sub(1));
+        }
     }
 }

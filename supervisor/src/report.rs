@@ -242,6 +242,7 @@ pub fn live(
                 "first_safe_state_tick": f.first_safe_state_tick,
                 "last_control_before_safe_state": f.last_control_before_safe_state,
                 "rejected_controls": last.rejected,
+                "out_of_order_states": f.out_of_order_states,
                 "controller_restarts": restarts,
             },
             "behind_schedule": { "ticks_more_than_a_period_late": last.overruns, "max_ms": max_behind_ms, "bound_ms": live.max_lag_ms, "sustained_hz": ledger.sustained_rate() },

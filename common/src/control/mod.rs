@@ -5,6 +5,7 @@
 //! Lyapunov functions are evaluated with the true parameters, which only the simulation
 //! knows, so they are free functions of the output, not part of the step.
 
+pub mod baseline;
 pub mod multi_input;
 pub mod robust;
 pub mod single_input;
@@ -61,39 +62,42 @@ pub enum LawKind {
     Robust,
     /// IV.C: one actuator force `F` on `x3`, tracking `x`.
     SingleInput,
+    /// Baseline (not in the paper): `τ = −K_d s` on IV.A's surface, no model.
+    Pd,
+    /// Baseline (not in the paper): `τ = Y â₀ − K_d s` with the model `â₀` fixed (IV.A
+    /// without adaptation; `--initial-estimate` sets `â₀`).
+    ComputedTorque,
 }
 
 impl LawKind {
     /// Number of estimates the law carries.
     pub fn n_estimates(self) -> usize {
         match self {
-            LawKind::MultiInput | LawKind::Robust => 10,
             LawKind::SingleInput => 6,
+            _ => 10,
         }
     }
 
     /// Trace/recording column names of the estimates.
     pub fn estimate_names(self) -> &'static [&'static str] {
         match self {
-            LawKind::MultiInput | LawKind::Robust => {
-                &["ahat1", "ahat2", "ahat3", "ahat4", "ahat5", "ahat6", "ahat7", "ahat8", "ahat9", "ahat10"]
-            }
             LawKind::SingleInput => &["hhat", "alphahat1", "alphahat2", "alphahat3", "alphahat4", "alphahat5"],
+            _ => &["ahat1", "ahat2", "ahat3", "ahat4", "ahat5", "ahat6", "ahat7", "ahat8", "ahat9", "ahat10"],
         }
     }
 
     /// Trace column names of the sliding variable.
     pub fn sliding_names(self) -> &'static [&'static str] {
         match self {
-            LawKind::MultiInput | LawKind::Robust => &["s1", "s2", "s3"],
             LawKind::SingleInput => &["s"],
+            _ => &["s1", "s2", "s3"],
         }
     }
 
     /// The true values of what the law estimates.
     pub fn truth(self, p: &Params) -> [f64; MAX_ESTIMATES] {
         match self {
-            LawKind::MultiInput | LawKind::Robust => p.a,
+            LawKind::MultiInput | LawKind::Robust | LawKind::Pd | LawKind::ComputedTorque => p.a,
             LawKind::SingleInput => {
                 let mut v = [0.0; MAX_ESTIMATES];
                 v[..6].copy_from_slice(&p.companion().as_vector());
@@ -112,6 +116,10 @@ pub enum Law {
     Robust(robust::Robust),
     /// IV.C.
     SingleInput(single_input::SingleInput),
+    /// PD baseline.
+    Pd(baseline::Baseline),
+    /// Computed-torque baseline.
+    ComputedTorque(baseline::Baseline),
 }
 
 impl Law {
@@ -122,6 +130,7 @@ impl Law {
             Law::MultiInput(l) => l.lyapunov(truth, out),
             Law::Robust(l) => l.lyapunov(truth, out),
             Law::SingleInput(l) => l.lyapunov(truth, out),
+            Law::Pd(l) | Law::ComputedTorque(l) => l.lyapunov(truth, out),
         }
     }
 
@@ -131,6 +140,8 @@ impl Law {
             Law::MultiInput(_) => LawKind::MultiInput,
             Law::Robust(_) => LawKind::Robust,
             Law::SingleInput(_) => LawKind::SingleInput,
+            Law::Pd(_) => LawKind::Pd,
+            Law::ComputedTorque(_) => LawKind::ComputedTorque,
         }
     }
 }
@@ -142,6 +153,7 @@ impl ControlLaw for Law {
             Law::MultiInput(l) => l.step(t, x, dt),
             Law::Robust(l) => l.step(t, x, dt),
             Law::SingleInput(l) => l.step(t, x, dt),
+            Law::Pd(l) | Law::ComputedTorque(l) => l.step(t, x, dt),
         }
     }
 
@@ -150,6 +162,7 @@ impl ControlLaw for Law {
             Law::MultiInput(l) => l.estimates(),
             Law::Robust(l) => l.estimates(),
             Law::SingleInput(l) => l.estimates(),
+            Law::Pd(l) | Law::ComputedTorque(l) => l.estimates(),
         }
     }
 
@@ -158,6 +171,7 @@ impl ControlLaw for Law {
             Law::MultiInput(l) => l.set_estimates(estimates),
             Law::Robust(l) => l.set_estimates(estimates),
             Law::SingleInput(l) => l.set_estimates(estimates),
+            Law::Pd(l) | Law::ComputedTorque(l) => l.set_estimates(estimates),
         }
     }
 }

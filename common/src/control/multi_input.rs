@@ -29,6 +29,55 @@ impl Gains {
     };
 }
 
+/// Named gain sets (`--gains`); flags `--kd` and `--gamma` override their entries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum GainPreset {
+    /// The paper's: `Γ = diag(10,2,4,5,5,2,9,7,10,11)`, `λ = 50`, `K_d = 20 I`.
+    Paper,
+    /// Not in the paper: `K_d = 10 H` and `Γ_i = 1000 / G_ii`, `G` the mean of `YᵀY`
+    /// along the desired trajectory over 30 s, so every parameter adapts at the same
+    /// rate (with `--trajectory exciting`, â → a within 2 % in 30 s)
+    Excitation,
+}
+
+/// `K_d = EXCITATION_KD_PER_MASS · H` in the excitation preset [1/s].
+pub const EXCITATION_KD_PER_MASS: f64 = 10.0;
+/// `Γ_i = EXCITATION_GAMMA0 / G_ii` in the excitation preset.
+pub const EXCITATION_GAMMA0: f64 = 1000.0;
+/// The window over which `G` is averaged [s], and its samples.
+pub const EXCITATION_WINDOW: (f64, usize) = (30.0, 30_000);
+
+impl Gains {
+    /// The excitation preset for `trajectory` on a plant with parameters `a`.
+    ///
+    /// On the desired trajectory (`q = q_d`, so `q''_r = q''_d`) the adaptation is
+    /// `ã̇ = −Γ Yᵀ s` with `s` driven by `Y ã`, so parameter `i` converges at a rate about
+    /// `Γ_i G_ii` (`G = mean YᵀY`, the excitation of regressor column `i`). The paper's
+    /// Γ leaves rates that differ by orders of magnitude (columns of accelerations
+    /// against columns of velocities), so some estimates crawl; `Γ_i = γ₀ / G_ii` gives
+    /// every column the same rate γ₀, and `K_d = κ H` the same bandwidth `κ` on every
+    /// axis. A column the trajectory never excites (`G_ii = 0`) keeps the paper's `Γ_i`.
+    pub fn excitation(trajectory: Trajectory, a: &Params) -> Gains {
+        let (window, n) = EXCITATION_WINDOW;
+        let mut g = [0.0; N_PARAMS];
+        for j in 0..n {
+            let d = trajectory.at(window * j as f64 / n as f64);
+            let y = regressor(&d.q, &d.dq, &d.ddq);
+            for (i, gi) in g.iter_mut().enumerate() {
+                *gi += y.column(i).norm_squared() / n as f64;
+            }
+        }
+        let gamma = std::array::from_fn(|i| if g[i] > 0.0 { EXCITATION_GAMMA0 / g[i] } else { Gains::PAPER.gamma[i] });
+        let h = a.mass();
+        Gains {
+            lambda: Gains::PAPER.lambda,
+            kd: EXCITATION_KD_PER_MASS * V3::new(h[(0, 0)], h[(1, 1)], h[(2, 2)]),
+            gamma,
+        }
+    }
+}
+
 /// The sliding surface of IV.A: returns `(s, q''_r)`.
 #[inline]
 pub fn sliding_surface(x: &Measurement, q_d: &V3, dq_d: &V3, ddq_d: &V3, lambda: f64) -> (V3, V3) {
