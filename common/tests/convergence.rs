@@ -51,16 +51,14 @@ fn the_excitation_preset_is_its_formula() {
             *gi += (0..3).map(|r| y[(r, i)] * y[(r, i)]).sum::<f64>() / n as f64;
         }
     }
-    for i in 0..10 {
-        assert!(g[i] > 0.0, "exciting excites a{}", i + 1);
-        let rate = exp.gamma[i] * g[i];
+    for (i, (gi, gamma)) in g.iter().zip(&exp.gamma).enumerate() {
+        assert!(*gi > 0.0, "exciting excites a{}", i + 1);
+        let rate = gamma * gi;
         assert!((rate / EXCITATION_GAMMA0 - 1.0).abs() < 1e-9, "a{}: Γ G = {rate}", i + 1);
     }
     let a = exp.params().a;
     let h = [a[8], a[0], a[9]];
-    for k in 0..3 {
-        assert_eq!(exp.kd[k], EXCITATION_KD_PER_MASS * h[k]);
-    }
+    assert_eq!(exp.kd, h.map(|m| EXCITATION_KD_PER_MASS * m));
     assert_eq!(exp.lambda, Gains::PAPER.lambda);
     // Flags override the preset's entries.
     let exp = ExperimentArgs { gains: Some(GainPreset::Excitation), kd: Some(vec![7.0]), ..Default::default() }
