@@ -103,6 +103,37 @@ enum Msg {
     Histograms(Vec<Bars>),
 }
 
+/// An event waiting for the next batch.
+struct Event {
+    tick: u64,
+    t: f64,
+    level: Level,
+    text: String,
+}
+
+/// Logs the waiting events as one chunk on both timelines, and empties the list.
+fn log_events(stream: &RecordingStream, events: &mut Vec<Event>) -> Result<(), String> {
+    if events.is_empty() {
+        return Ok(());
+    }
+    let times = [
+        TimeColumn::new_sequence(TICK, events.iter().map(|e| e.tick as i64)),
+        TimeColumn::new_duration_secs(SIM_TIME, events.iter().map(|e| e.t)),
+    ];
+    let level = |l: Level| match l {
+        Level::Info => rerun::TextLogLevel::INFO,
+        Level::Warn => rerun::TextLogLevel::WARN,
+        Level::Error => rerun::TextLogLevel::ERROR,
+    };
+    let columns = TextLog::update_fields()
+        .with_many_text(events.iter().map(|e| e.text.clone()))
+        .with_many_level(events.iter().map(|e| level(e.level)))
+        .columns_of_unit_batches()
+        .map_err(|e| e.to_string())?;
+    events.clear();
+    stream.send_columns(entity::EVENTS, times, columns).map_err(|e| e.to_string())
+}
+
 /// What happened to the recording.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Report {
@@ -285,27 +316,27 @@ fn record(stream: RecordingStream, rx: Receiver<Msg>, exp: &Experiment, path: St
     let truth = exp.controller.truth(&exp.params());
     let n_est = exp.controller.n_estimates();
     let n_s = exp.controller.sliding_names().len();
+    // Events go out with the rows, as one column chunk per batch, not one chunk each.
+    let mut events: Vec<Event> = Vec::new();
     while let Ok(msg) = rx.recv() {
         let result = match msg {
             Msg::Rows(rows) => {
                 report.rows += rows.len() as u64;
                 log_rows(&stream, &rows, &truth[..n_est], n_s, exp.disturbance)
+                    .and_then(|()| log_events(&stream, &mut events))
             }
             Msg::Event { tick, t, level, text } => {
-                stream.set_time_sequence(TICK, tick as i64);
-                stream.set_duration_secs(SIM_TIME, t);
-                let level = match level {
-                    Level::Info => rerun::TextLogLevel::INFO,
-                    Level::Warn => rerun::TextLogLevel::WARN,
-                    Level::Error => rerun::TextLogLevel::ERROR,
-                };
-                stream.log(entity::EVENTS, &TextLog::new(text).with_level(level)).map_err(|e| e.to_string())
+                events.push(Event { tick, t, level, text });
+                Ok(())
             }
             Msg::Histograms(bars) => log_histograms(&stream, &bars),
         };
         if let Err(e) = result {
             fail(&mut report, e);
         }
+    }
+    if let Err(e) = log_events(&stream, &mut events) {
+        fail(&mut report, e);
     }
     if let Err(e) = stream.flush_blocking() {
         fail(&mut report, format!("flush: {e}"));

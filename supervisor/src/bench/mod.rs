@@ -510,16 +510,20 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
         })
         .collect();
     for h in &host_stalls_over_budget {
-        let c = cyclic.iter().find(|c| c.0 == h.rate && c.1).and_then(|c| c.2.as_ref());
-        let cyc =
-            c.map(|c| format!("; cyclictest --rt p50/p99/max {:.0}/{:.0}/{:.0} µs", c.p50_us, c.p99_us, c.max_us));
+        let cyc: String = [(false, "plain"), (true, "--rt")]
+            .iter()
+            .filter_map(|&(rt, name)| {
+                let c = cyclic.iter().find(|c| c.0 == h.rate && c.1 == rt).and_then(|c| c.2.as_ref())?;
+                Some(format!("; cyclictest {name} p50/p99/max {:.0}/{:.0}/{:.0} µs", c.p50_us, c.p99_us, c.max_us))
+            })
+            .collect();
         let _ = writeln!(
             out,
             "  at {} Hz: stalls > budget ({:.0} µs) {:.4} % of ticks{}",
             h.rate,
             h.budget_us,
             100.0 * h.per_tick,
-            cyc.unwrap_or_default()
+            cyc
         );
     }
     let mut runs = Vec::new();
