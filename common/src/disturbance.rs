@@ -21,7 +21,21 @@ pub enum Profile {
     Belt,
     /// Seeded random: a new uniform point in the ball every `RANDOM_HOLD` seconds.
     Random,
+    /// All of D on one axis: `D sgn(s_i) e_i` on the axis `i` of the largest `|s_i|`
+    /// (ties: the lowest index). Maximises `|d_i|` on the axis that is furthest out of
+    /// the boundary layer, so IV.B's per-axis bound `|s_i| ≤ φ` (eq 17 with
+    /// `φ = D / k_d`) is met with no margin; `worst-case` spreads D over three axes.
+    Axis,
+    /// Coulomb plus viscous friction on each axis, opposing the velocity:
+    /// `d_i = −(D/√3) (½ tanh(q'_i / FRICTION_V_COULOMB) + ½ sat(q'_i / FRICTION_V_SAT))`.
+    /// Each component is within `D/√3`, so `‖d‖₂ ≤ D`; a function of `q'` alone.
+    Friction,
 }
+
+/// Velocity below which the Coulomb part of `friction` is smoothed [m/s, rad/s].
+pub const FRICTION_V_COULOMB: f64 = 1e-3;
+/// Velocity at which the viscous part of `friction` saturates [m/s, rad/s].
+pub const FRICTION_V_SAT: f64 = 1.0;
 
 /// How long the random profile holds each value [s].
 pub const RANDOM_HOLD: f64 = 0.01;
@@ -29,11 +43,24 @@ pub const RANDOM_HOLD: f64 = 0.01;
 /// Scales `v` onto the closed ball of radius `bound` if it lies outside. After the
 /// rescale, rounding may leave the norm one ulp above the bound; the loop shrinks it
 /// until the computed norm is within, so the guarantee holds in floating point too.
+/// A vector with a NaN has no direction: zero. One whose norm overflows (a huge or an
+/// infinite component) keeps its direction (infinite components dominate).
 #[inline]
 pub fn clamp_to_ball(v: V3, bound: f64) -> V3 {
     let n = v.norm();
     if n <= bound {
         return v;
+    }
+    if !n.is_finite() {
+        if v.iter().any(|x| x.is_nan()) {
+            return V3::zeros();
+        }
+        let direction = if v.iter().any(|x| x.is_infinite()) {
+            v.map(|x| if x.is_infinite() { x.signum() } else { 0.0 })
+        } else {
+            v / v.amax()
+        };
+        return clamp_to_ball(direction.normalize() * bound, bound);
     }
     let mut out = v * (bound / n);
     while out.norm() > bound {
@@ -85,9 +112,13 @@ impl Disturbance {
         }
     }
 
-    /// `d_k = d(q_k, q'_k, t_k)` with `‖d_k‖₂ ≤ D`.
+    /// `d_k = d(q_k, q'_k, t_k)` with `‖d_k‖₂ ≤ D`. A non-finite input gives zero: the
+    /// state has diverged, which the plant's own guard reports.
     #[inline]
     pub fn eval(&self, q: &V3, dq: &V3, t: f64) -> V3 {
+        if !(q.iter().chain(dq.iter()).all(|x| x.is_finite()) && t.is_finite()) {
+            return V3::zeros();
+        }
         let raw = match self.profile {
             Profile::Smooth => {
                 let (sp, cp) = (0.7 * t + 0.5).sin_cos();
@@ -95,8 +126,7 @@ impl Disturbance {
                 V3::new(sp * ca, sp * sa, cp) * self.bound
             }
             Profile::WorstCase => {
-                let d = self.trajectory.at(t);
-                let s = (dq - d.dq) + self.lambda * (q - d.q);
+                let s = self.sliding(q, dq, t);
                 let side = self.bound / 3f64.sqrt();
                 s.map(|si| if si == 0.0 { 0.0 } else { side * si.signum() })
             }
@@ -112,8 +142,30 @@ impl Disturbance {
                 let slot = (t / RANDOM_HOLD).floor() as u64;
                 random_in_ball(self.seed, slot) * self.bound
             }
+            Profile::Axis => {
+                let s = self.sliding(q, dq, t);
+                let i = s.iamax();
+                let mut d = V3::zeros();
+                if s[i] != 0.0 {
+                    d[i] = self.bound * s[i].signum();
+                }
+                d
+            }
+            Profile::Friction => {
+                let side = self.bound / 3f64.sqrt();
+                dq.map(|v| {
+                    -side * (0.5 * (v / FRICTION_V_COULOMB).tanh() + 0.5 * (v / FRICTION_V_SAT).clamp(-1.0, 1.0))
+                })
+            }
         };
         clamp_to_ball(raw, self.bound)
+    }
+
+    /// IV.A's sliding variable `s = q̃' + λ q̃` against the desired trajectory.
+    #[inline]
+    fn sliding(&self, q: &V3, dq: &V3, t: f64) -> V3 {
+        let d = self.trajectory.at(t);
+        (dq - d.dq) + self.lambda * (q - d.q)
     }
 }
 
@@ -149,8 +201,20 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    fn all_profiles() -> [Profile; 4] {
-        [Profile::Smooth, Profile::WorstCase, Profile::Belt, Profile::Random]
+    fn all_profiles() -> [Profile; 6] {
+        [Profile::Smooth, Profile::WorstCase, Profile::Belt, Profile::Random, Profile::Axis, Profile::Friction]
+    }
+
+    /// Any f64 bits, and the values at the edges.
+    fn wild() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            any::<u64>().prop_map(f64::from_bits),
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(f64::NEG_INFINITY),
+            Just(f64::MAX),
+            -1e300f64..1e300,
+        ]
     }
 
     fn make(profile: Profile, bound: f64, seed: u64) -> Disturbance {
@@ -171,6 +235,47 @@ mod tests {
                 let d = make(p, bound, seed).eval(&V3::from(q), &V3::from(dq), t);
                 prop_assert!(d.iter().all(|v| v.is_finite()));
                 prop_assert!(d.norm() <= bound, "{:?}: ‖d‖ = {} > D = {}", p, d.norm(), bound);
+            }
+        }
+
+        /// Huge and non-finite states and times: still finite and within D (zero for a
+        /// non-finite input).
+        #[test]
+        fn every_profile_is_defined_and_bounded_for_any_state(
+            q in prop::array::uniform3(wild()),
+            dq in prop::array::uniform3(wild()),
+            t in wild(),
+            bound in 0.0f64..100.0,
+        ) {
+            let finite = q.iter().chain(&dq).all(|x| x.is_finite()) && t.is_finite();
+            for p in all_profiles() {
+                let d = make(p, bound, 3).eval(&V3::from(q), &V3::from(dq), t);
+                prop_assert!(d.iter().all(|v| v.is_finite()), "{:?}: {:?}", p, d);
+                prop_assert!(d.norm() <= bound, "{:?}: ‖d‖ = {} > D = {}", p, d.norm(), bound);
+                if !finite {
+                    prop_assert_eq!(d, V3::zeros());
+                }
+            }
+        }
+
+        #[test]
+        fn clamp_of_any_vector_is_in_the_ball(v in prop::array::uniform3(wild()), bound in 0.0f64..1e3) {
+            let c = clamp_to_ball(V3::from(v), bound);
+            prop_assert!(c.iter().all(|x| x.is_finite()) && c.norm() <= bound, "{:?} -> {:?}", v, c);
+        }
+
+        /// Friction opposes the velocity on every axis and depends on nothing else.
+        #[test]
+        fn friction_opposes_the_velocity(
+            dq in prop::array::uniform3(-50.0f64..50.0),
+            q in prop::array::uniform3(-2.0f64..2.0),
+            t in 0.0f64..100.0,
+        ) {
+            let f = make(Profile::Friction, 10.0, 0);
+            let d = f.eval(&V3::from(q), &V3::from(dq), t);
+            prop_assert_eq!(d, f.eval(&V3::zeros(), &V3::from(dq), 0.0));
+            for i in 0..3 {
+                prop_assert!(d[i] * dq[i] <= 0.0, "axis {}: d {} against q' {}", i, d[i], dq[i]);
             }
         }
 
@@ -207,6 +312,25 @@ mod tests {
             assert_eq!(v[i].signum(), s[i].signum());
         }
         assert!((v.norm() - 10.0).abs() < 1e-12);
+    }
+
+    /// `axis` puts all of D on the axis of the largest |s_i|, with its sign: there
+    /// `s_iᵀ d_i = D |s_i|`, the most any `‖d‖ ≤ D` can push that axis.
+    #[test]
+    fn axis_puts_all_of_d_on_the_axis_furthest_out() {
+        let d = make(Profile::Axis, 10.0, 0);
+        let t = 0.3;
+        let des = Trajectory::Paper.at(t);
+        for (offset, axis) in
+            [(V3::new(0.01, -0.03, 0.005), 1), (V3::new(-0.04, 0.0, 0.02), 0), (V3::new(0.0, 0.0, -1e-6), 2)]
+        {
+            let q = des.q + offset;
+            let v = d.eval(&q, &des.dq, t);
+            let s = 50.0 * offset;
+            assert_eq!(v.norm(), 10.0);
+            assert_eq!(v[axis], 10.0 * s[axis].signum(), "{offset:?}");
+        }
+        assert_eq!(d.eval(&des.q, &des.dq, t), V3::zeros(), "on the trajectory there is no side to push");
     }
 
     #[test]

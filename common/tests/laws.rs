@@ -34,18 +34,83 @@ fn iv_a_lyapunov_never_increases_beyond_integration_error() {
         rows(&exp)
     };
     let fine = run(10_000.0);
-    let finer = run(20_000.0);
     let v0 = fine[0].v;
-    let (rise, rise_finer) = (max_rise(&fine), max_rise(&finer));
+    let rise = max_rise(&fine);
     assert!(rise <= 1e-5 * v0, "V rose by {rise} (V0 = {v0})");
-    // The rise is a discretisation artefact: halving the step must shrink it clearly.
-    assert!(rise_finer < rise / 3.0, "rise {rise} at 10 kHz, {rise_finer} at 20 kHz");
     // Overall V decreases, and by about ∫ sᵀ K_d s dt.
     let dt = 1e-4;
     let dissipated: f64 = fine.iter().map(|r| 20.0 * r.s.norm_squared() * dt).sum();
     let drop = v0 - fine.last().unwrap().v;
     assert!(drop > 0.0);
     assert!((drop - dissipated).abs() < 0.05 * dissipated, "ΔV = {drop}, ∫ sᵀK_d s = {dissipated}");
+}
+
+/// The discrete loop satisfies eq (12) per tick up to its discretisation: the residual
+/// `r_k = V_{k+1} − V_k + T s_kᵀ K_d s_k` (zero for the continuous law) is O(T²) per
+/// tick, so its largest value over the run shrinks about 4× per halving of T (1, 2,
+/// 4 kHz; at 1 kHz V itself does rise, so a test of "V never rises" would be vacuous at
+/// fine rates and false at 1 kHz).
+#[test]
+fn iv_a_per_tick_lyapunov_residual_scales_with_t_squared() {
+    let residual = |rate: f64| {
+        let exp = experiment(ExperimentArgs {
+            controller: Some(LawKind::MultiInput),
+            rate: Some(rate),
+            duration: Some(2.0),
+            ..Default::default()
+        });
+        let dt = exp.period();
+        let kd = common::model::V3::from(exp.kd);
+        let rows = rows(&exp);
+        let r: Vec<f64> =
+            rows.windows(2).map(|w| w[1].v - w[0].v + dt * w[0].s.dot(&kd.component_mul(&w[0].s))).collect();
+        // (largest per-tick residual, the summed one: V_N − V_0 + Σ T sᵀK_d s)
+        (r.iter().map(|x| x.abs()).fold(0.0, f64::max), r.iter().sum::<f64>().abs())
+    };
+    let (r1, r2, r4) = (residual(1_000.0), residual(2_000.0), residual(4_000.0));
+    for (coarse, fine, at) in [(r1, r2, "1 → 2 kHz"), (r2, r4, "2 → 4 kHz")] {
+        let ratio = coarse.0 / fine.0;
+        assert!(
+            (3.0..5.5).contains(&ratio),
+            "{at}: per-tick residual {} → {} (×{ratio}), expected ≈ 4",
+            coarse.0,
+            fine.0
+        );
+        // Summed over the run (N ∝ 1/T ticks) the residual is O(T): a law whose V' is not
+        // −sᵀK_d s (a wrong gain, a wrong sign) leaves an O(1) sum that does not shrink.
+        let ratio = coarse.1 / fine.1;
+        assert!(ratio > 1.6, "{at}: summed residual {} → {} (×{ratio}), expected ≈ 2", coarse.1, fine.1);
+    }
+}
+
+/// IV.B on the trajectory with â(0) = a under the `axis` profile, which puts all of D on
+/// the axis of the largest |s_i|: that axis is pushed until `k_d |s_i| = D`, i.e. to the
+/// edge of the layer `φ = D / k_d`, and the ultimate bound `|s_i| ≤ φ + O(T)` of eq (17)
+/// holds with no margin (the `worst-case` profile leaves a √3 margin): the excess over φ
+/// is the discretisation's and shrinks with T.
+#[test]
+fn iv_b_ultimate_bound_holds_at_its_limit_under_the_axis_profile() {
+    let excess = |rate: f64| {
+        let exp = experiment(ExperimentArgs {
+            controller: Some(LawKind::Robust),
+            disturbance: Some(10.0),
+            profile: Some(Profile::Axis),
+            initial_estimate: Some(EstimateSpec::Fraction(1.0)),
+            start: Some(Start::OnTrajectory),
+            rate: Some(rate),
+            duration: Some(10.0),
+            ..Default::default()
+        });
+        let rows = rows(&exp);
+        let worst = rows.iter().map(|r| r.s.amax()).fold(0.0, f64::max);
+        assert!(worst > 0.9 * exp.phi, "not at the limit: max |s| = {worst}, φ = {}", exp.phi);
+        (worst - exp.phi) / exp.phi
+    };
+    // Measured: about 15 % over φ at 1 kHz (the sampled loop lags the switching d), 1 %
+    // at 4 kHz: at least O(T).
+    let (e1, e2, e4) = (excess(1_000.0), excess(2_000.0), excess(4_000.0));
+    assert!(e4 < 0.05, "max |s_i| exceeds φ by {:.2} % at 4 kHz", 100.0 * e4);
+    assert!(e1 > e2 && e2 > e4 && e1 > 4.0 * e4.max(0.0), "the excess over φ must shrink with T: {e1}, {e2}, {e4}");
 }
 
 /// IV.A with the true parameters and the machine started on the trajectory: only the

@@ -35,12 +35,12 @@ fn live(dir: &Path, name: &str, run_id: &str, args: &[&str]) -> (std::process::O
 }
 
 /// Lockstep runs of the three processes reproduce `supervisor sim` byte for byte, for
-/// each law, with and without a disturbance.
+/// each law and baseline, with and without a disturbance.
 #[test]
 fn lockstep_is_byte_identical_to_sim() {
     let _g = serial();
     let dir = scratch("lockstep_is_byte_identical_to_sim");
-    for law in ["multi-input", "robust", "single-input"] {
+    for law in ["multi-input", "robust", "single-input", "pd", "computed-torque"] {
         for d in ["0", "10"] {
             let exp = ["--controller", law, "--disturbance", d, "--profile", "worst-case", "--duration", "1.5"];
             let name = format!("{law}-{d}");
@@ -53,7 +53,7 @@ fn lockstep_is_byte_identical_to_sim() {
         }
     }
     // Every profile's d(q, q', t) reaches the plant through the injector unchanged.
-    for profile in ["smooth", "belt", "random"] {
+    for profile in ["smooth", "belt", "random", "axis", "friction"] {
         let exp = ["--disturbance", "10", "--profile", profile, "--duration", "1"];
         let (out, live_trace, _) =
             live(&dir, profile, &format!("t-lockstep-{profile}"), &[&exp[..], &["--clock", "lockstep"]].concat());
