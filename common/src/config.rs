@@ -7,7 +7,15 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::control::baseline::Baseline;
-use crate::control::multi_input::{GainPreset, Gains, MultiInput};
+use crate::control::multi_input::{GainPreset, Gains, Leakage, MultiInput};
+
+/// σ of `--leakage` when not given.
+pub const DEFAULT_SIGMA: f64 = 0.01;
+
+/// A value-enum's kebab-case name, for messages.
+fn report_kebab<T: serde::Serialize>(v: &T) -> String {
+    serde_json::to_value(v).ok().and_then(|j| j.as_str().map(str::to_owned)).unwrap_or_default()
+}
 use crate::control::robust::Robust;
 use crate::control::single_input::{SingleGains, SingleInput, N_SINGLE};
 use crate::control::{Law, LawKind, MAX_ESTIMATES};
@@ -112,8 +120,18 @@ pub struct ExperimentArgs {
     /// Cubic belt hardening η ≥ 0 of the belt profile [1/m²] [default: 100]
     #[arg(long, allow_negative_numbers = true)]
     pub belt_hardening: Option<f64>,
-    /// Not in the paper: keep the physically non-negative estimates (masses, inertia,
-    /// damping and stiffness sums) ≥ 0 by projection (multi-input, robust) [default: off]
+    /// Not in the paper: leakage of the adaptation toward the initial estimate a₀:
+    /// `sigma` (σ-modification, `â̇ = −Γ(Yᵀe + σ(â − a₀))`) or `e` (e-modification, `σ‖e‖`
+    /// instead of σ) against parameter drift under a disturbance (multi-input, robust)
+    /// [default: none]
+    #[arg(long, value_enum)]
+    pub leakage: Option<Leakage>,
+    /// σ ≥ 0 of `--leakage` [default: 0.01]
+    #[arg(long, allow_negative_numbers = true)]
+    pub sigma: Option<f64>,
+    /// Not in the paper: keep the physically non-negative estimates (damping and
+    /// stiffness sums) ≥ 0 and the masses and inertia (a9, a1, a10) ≥ a tenth of their
+    /// initial estimate, by projection (multi-input, robust) [default: off]
     #[arg(long, num_args = 0..=1, default_missing_value = "true")]
     pub projection: Option<bool>,
     /// The plant (Table I and geometry overrides); TOML only, as a `[plant]` table.
@@ -182,8 +200,12 @@ pub struct Experiment {
     pub k: f64,
     /// Belt hardening `η` of the belt profile.
     pub belt_hardening: f64,
-    /// Parameter projection onto the physically non-negative estimates.
+    /// Parameter projection onto the physical box (`multi_input::projection_floor`).
     pub projection: bool,
+    /// Leakage toward the initial estimate.
+    pub leakage: Leakage,
+    /// Its σ.
+    pub sigma: f64,
     /// The plant.
     pub plant: Physical,
 }
@@ -271,6 +293,8 @@ impl ExperimentArgs {
             k: self.k.or(lower.k),
             belt_hardening: self.belt_hardening.or(lower.belt_hardening),
             projection: self.projection.or(lower.projection),
+            leakage: self.leakage.or(lower.leakage),
+            sigma: self.sigma.or(lower.sigma),
             plant: self.plant.or(lower.plant),
         }
     }
@@ -344,9 +368,15 @@ impl ExperimentArgs {
         let k = positive("--k", self.k.unwrap_or(SingleGains::DEFAULT.k))?;
         let belt_hardening = non_negative("--belt-hardening", self.belt_hardening.unwrap_or(100.0))?;
         let projection = self.projection.unwrap_or(false);
-        if projection && !matches!(controller, LawKind::MultiInput | LawKind::Robust) {
+        let adapts_a = matches!(controller, LawKind::MultiInput | LawKind::Robust);
+        if projection && !adapts_a {
             return Err(bad("--projection", "true", "the multi-input or robust law (the others do not adapt â)"));
         }
+        let leakage = self.leakage.unwrap_or(Leakage::None);
+        if leakage != Leakage::None && !adapts_a {
+            return Err(bad("--leakage", report_kebab(&leakage), "none except with the multi-input or robust law"));
+        }
+        let sigma = non_negative("--sigma", self.sigma.unwrap_or(DEFAULT_SIGMA))?;
         let truth = controller.truth(&plant.params());
         let n_est = controller.n_estimates();
         // PD has no model: its â is zero, and nothing else is accepted.
@@ -394,6 +424,8 @@ impl ExperimentArgs {
             k,
             belt_hardening,
             projection,
+            leakage,
+            sigma,
             plant,
         })
     }
@@ -434,6 +466,8 @@ impl Experiment {
             k: Some(self.k),
             belt_hardening: Some(self.belt_hardening),
             projection: Some(self.projection),
+            leakage: Some(self.leakage),
+            sigma: Some(self.sigma),
             plant: Some(self.plant),
         };
         if args.resolve()? == *self {
@@ -470,12 +504,14 @@ impl Experiment {
                 gamma.copy_from_slice(&self.gamma);
                 let mut law = MultiInput::new(gains(gamma), self.trajectory, est);
                 law.projection = self.projection;
+                law.leakage = (self.leakage, self.sigma);
                 Law::MultiInput(law)
             }
             LawKind::Robust => {
                 gamma.copy_from_slice(&self.gamma);
                 let mut law = Robust::new(gains(gamma), self.trajectory, self.phi, est);
                 law.inner.projection = self.projection;
+                law.inner.leakage = (self.leakage, self.sigma);
                 Law::Robust(law)
             }
             LawKind::Pd => Law::Pd(Baseline::pd(gains(gamma), self.trajectory)),

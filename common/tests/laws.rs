@@ -260,6 +260,14 @@ fn projection_keeps_estimates_physical_and_v_decreasing() {
     assert!(negative(&run(false, 1000.0, 10.0)), "the paper's law should drive some estimate negative here");
     let projected = run(true, 1000.0, 10.0);
     assert!(!negative(&projected), "projection let an estimate go negative");
+    // Masses and inertia stay at or above a tenth of their prior (0.5 a), not only ≥ 0;
+    // without projection the paper's law takes a mass estimate below that.
+    use common::control::multi_input::{MASS_FLOOR_FRACTION, MASS_INERTIA};
+    let below_floor = |rows: &[TraceRow]| {
+        rows.iter().any(|r| MASS_INERTIA.iter().any(|&i| r.estimates[i] < MASS_FLOOR_FRACTION * rows[0].estimates[i]))
+    };
+    assert!(below_floor(&run(false, 1000.0, 10.0)), "the paper's law should take a mass below the floor here");
+    assert!(!below_floor(&projected), "projection let a mass or the inertia below its floor");
     let fine = run(true, 10_000.0, 2.0);
     let rise = max_rise(&fine);
     assert!(rise <= 1e-5 * fine[0].v, "V rose by {rise} with projection");

@@ -103,17 +103,57 @@ pub fn lyapunov_multi(truth: &Params, gamma: &[f64; N_PARAMS], e: &V3, a_hat: &[
 /// sums and their second moments); `a3`, `a7` (first moments) may have either sign.
 pub const NON_NEGATIVE: [bool; N_PARAMS] = [true, true, false, true, true, true, false, true, true, true];
 
+/// The diagonal of `H = diag(a9, a1, a10)` (eq 3): masses and inertia, which must stay
+/// positive for `Y â` to be a model of a machine at all.
+pub const MASS_INERTIA: [usize; 3] = [8, 0, 9];
+
+/// With `--projection`, masses and inertia are kept at or above this fraction of their
+/// prior (the initial estimate), not only at or above zero.
+pub const MASS_FLOOR_FRACTION: f64 = 0.1;
+
+/// The lower bounds of the projection box: `−∞` for the first moments `a3`, `a7`, `0`
+/// for the other non-negative parameters, `MASS_FLOOR_FRACTION · prior` for the masses
+/// and inertia (0 if the prior is not positive).
+pub fn projection_floor(prior: &[f64; N_PARAMS]) -> [f64; N_PARAMS] {
+    let mut floor: [f64; N_PARAMS] = std::array::from_fn(|i| if NON_NEGATIVE[i] { 0.0 } else { f64::NEG_INFINITY });
+    for i in MASS_INERTIA {
+        floor[i] = (MASS_FLOOR_FRACTION * prior[i]).max(0.0);
+    }
+    floor
+}
+
 /// The optional parameter projection (not in the paper): after each update the estimates
-/// are clamped to `a_i ≥ 0` where the physics says so. With `Γ` diagonal, clamping to
-/// an axis-aligned box is the `Γ⁻¹`-weighted projection onto it, so `ãᵀΓ⁻¹ã` can only
-/// shrink when the true parameters are inside the box: `V` keeps decreasing.
+/// are clamped to the box `â_i ≥ floor_i` ([`projection_floor`]). With `Γ` diagonal,
+/// clamping to an axis-aligned box is the `Γ⁻¹`-weighted projection onto it, so `ãᵀΓ⁻¹ã`
+/// can only shrink when the true parameters are inside the box: `V` keeps decreasing.
 #[inline]
-pub fn project(a_hat: &mut SVector<f64, N_PARAMS>) {
+pub fn project(a_hat: &mut SVector<f64, N_PARAMS>, floor: &[f64; N_PARAMS]) {
     for i in 0..N_PARAMS {
-        if NON_NEGATIVE[i] && a_hat[i] < 0.0 {
-            a_hat[i] = 0.0;
+        if a_hat[i] < floor[i] {
+            a_hat[i] = floor[i];
         }
     }
+}
+
+/// Leakage in the adaptation (not in the paper; off by default): a pull of the
+/// estimates toward their prior `a₀` (the initial estimate) that keeps them bounded when
+/// a disturbance makes IV.A's `â̇ = −Γ Yᵀ s` drift (parameter drift):
+/// - σ-modification (Ioannou): `â̇ = −Γ (Yᵀ e + σ (â − a₀))`;
+/// - e-modification (Narendra–Annaswamy): `â̇ = −Γ (Yᵀ e + σ ‖e‖ (â − a₀))`, which
+///   vanishes with the error, so it does not bias the estimates once tracking is exact;
+///
+/// `e` is the adaptation signal: `s` in IV.A, the boundary layer `s_Δ` in IV.B.
+/// Either costs exact convergence to `a` (the equilibrium is biased toward `a₀`); V of
+/// eq (7) then decreases only outside a ball whose size grows with `σ ‖a − a₀‖`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Leakage {
+    /// The paper's laws.
+    None,
+    /// `σ (â − a₀)`.
+    Sigma,
+    /// `σ ‖e‖ (â − a₀)`.
+    E,
 }
 
 /// The IV.A law.
@@ -123,15 +163,28 @@ pub struct MultiInput {
     pub gains: Gains,
     /// Desired trajectory `q_d(t)`.
     pub trajectory: Trajectory,
-    /// Clamp the physically non-negative estimates at zero after each update.
+    /// Clamp the estimates into the physical box after each update ([`project`]).
     pub projection: bool,
+    /// Leakage toward the prior, and its `σ ≥ 0`.
+    pub leakage: (Leakage, f64),
     a_hat: SVector<f64, N_PARAMS>,
+    /// `a₀`, the initial estimate: where leakage pulls, what the floor scales.
+    prior: SVector<f64, N_PARAMS>,
+    floor: [f64; N_PARAMS],
 }
 
 impl MultiInput {
     /// A law starting from the estimate `a_hat0`.
     pub fn new(gains: Gains, trajectory: Trajectory, a_hat0: [f64; N_PARAMS]) -> Self {
-        MultiInput { gains, trajectory, projection: false, a_hat: param_vector(&a_hat0) }
+        MultiInput {
+            gains,
+            trajectory,
+            projection: false,
+            leakage: (Leakage::None, 0.0),
+            a_hat: param_vector(&a_hat0),
+            prior: param_vector(&a_hat0),
+            floor: projection_floor(&a_hat0),
+        }
     }
 
     /// One tick, with the adaptation driven by `adaptation_signal(s)` instead of `s`
@@ -150,12 +203,19 @@ impl MultiInput {
         let tau = y * self.a_hat - self.gains.kd.component_mul(&s);
         let mut used = [0.0; MAX_ESTIMATES];
         used[..N_PARAMS].copy_from_slice(self.a_hat.as_slice());
-        let yts = y.transpose() * adaptation_signal(&s);
+        let e = adaptation_signal(&s);
+        let yts = y.transpose() * e;
+        let sigma = match self.leakage {
+            (Leakage::None, _) => 0.0,
+            (Leakage::Sigma, sigma) => sigma,
+            (Leakage::E, sigma) => sigma * e.norm(),
+        };
         for i in 0..N_PARAMS {
-            self.a_hat[i] += dt * (-self.gains.gamma[i] * yts[i]);
+            let leak = if sigma == 0.0 { 0.0 } else { sigma * (self.a_hat[i] - self.prior[i]) };
+            self.a_hat[i] += dt * (-self.gains.gamma[i] * (yts[i] + leak));
         }
         if self.projection {
-            project(&mut self.a_hat);
+            project(&mut self.a_hat, &self.floor);
         }
         ControlOutput { tau, s, estimates: used }
     }
@@ -187,6 +247,37 @@ impl ControlLaw for MultiInput {
 mod tests {
     use super::*;
     use crate::model::Physical;
+
+    /// Exactly on the trajectory (`s = 0`) with estimates away from the prior: the paper's
+    /// law and e-modification leave them alone (`Yᵀs = 0`, `σ‖s‖ = 0`); σ-modification
+    /// pulls them toward the prior by `T Γ σ (â − a₀)`, exactly.
+    #[test]
+    fn e_modification_vanishes_with_the_error_and_sigma_does_not() {
+        let a = Physical::default().params().a;
+        let prior: [f64; N_PARAMS] = std::array::from_fn(|i| 0.5 * a[i]);
+        let d = Trajectory::Paper.at(0.7);
+        let on = Measurement { q: d.q, dq: d.dq, ddq: d.ddq };
+        let dt = 1e-3;
+        for (leakage, moves) in [(Leakage::None, false), (Leakage::E, false), (Leakage::Sigma, true)] {
+            let mut law = MultiInput::new(Gains::PAPER, Trajectory::Paper, prior);
+            law.leakage = (leakage, 0.5);
+            let mut start = [0.0; MAX_ESTIMATES];
+            start[..N_PARAMS].copy_from_slice(&a);
+            law.set_estimates(&start);
+            let out = law.step(0.7, &on, dt);
+            assert_eq!(out.s, V3::zeros());
+            let after = law.estimates();
+            for i in 0..N_PARAMS {
+                let want = if moves { a[i] - dt * Gains::PAPER.gamma[i] * 0.5 * (a[i] - prior[i]) } else { a[i] };
+                assert!(
+                    (after[i] - want).abs() <= 1e-12 * a[i].abs(),
+                    "{leakage:?} a{}: {} vs {want}",
+                    i + 1,
+                    after[i]
+                );
+            }
+        }
+    }
 
     /// With the true parameters and the plant exactly on the trajectory (s = 0), the
     /// law applies the inverse dynamics: τ = H q''_d + C q'_d + K q_d.
