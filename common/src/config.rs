@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::control::baseline::Baseline;
 use crate::control::multi_input::{GainPreset, Gains, Leakage, MultiInput};
+use crate::sensor::Sensor;
 
 /// σ of `--leakage` when not given.
 pub const DEFAULT_SIGMA: f64 = 0.01;
@@ -134,6 +135,18 @@ pub struct ExperimentArgs {
     /// initial estimate, by projection (multi-input, robust) [default: off]
     #[arg(long, num_args = 0..=1, default_missing_value = "true")]
     pub projection: Option<bool>,
+    /// Not in the paper: encoder resolution of q the controller reads [m, rad per
+    /// count; 0: continuous] [default: 0]
+    #[arg(long, allow_negative_numbers = true)]
+    pub encoder_resolution: Option<f64>,
+    /// Not in the paper: white Gaussian noise (standard deviation) on the q the
+    /// controller reads [m, rad], seeded by --seed [default: 0]
+    #[arg(long, allow_negative_numbers = true)]
+    pub noise_q: Option<f64>,
+    /// Not in the paper: white Gaussian noise (standard deviation) on the measured
+    /// acceleration q'' (IV.C feeds it back) [m/s², rad/s²] [default: 0]
+    #[arg(long, allow_negative_numbers = true)]
+    pub noise_ddq: Option<f64>,
     /// The plant (Table I and geometry overrides); TOML only, as a `[plant]` table.
     #[arg(skip)]
     pub plant: Option<Physical>,
@@ -202,6 +215,8 @@ pub struct Experiment {
     pub belt_hardening: f64,
     /// Parameter projection onto the physical box (`multi_input::projection_floor`).
     pub projection: bool,
+    /// What the controller reads of the state (`sensor.rs`); the seed is `seed`.
+    pub sensor: Sensor,
     /// Leakage toward the initial estimate.
     pub leakage: Leakage,
     /// Its σ.
@@ -293,6 +308,9 @@ impl ExperimentArgs {
             k: self.k.or(lower.k),
             belt_hardening: self.belt_hardening.or(lower.belt_hardening),
             projection: self.projection.or(lower.projection),
+            encoder_resolution: self.encoder_resolution.or(lower.encoder_resolution),
+            noise_q: self.noise_q.or(lower.noise_q),
+            noise_ddq: self.noise_ddq.or(lower.noise_ddq),
             leakage: self.leakage.or(lower.leakage),
             sigma: self.sigma.or(lower.sigma),
             plant: self.plant.or(lower.plant),
@@ -377,6 +395,13 @@ impl ExperimentArgs {
             return Err(bad("--leakage", report_kebab(&leakage), "none except with the multi-input or robust law"));
         }
         let sigma = non_negative("--sigma", self.sigma.unwrap_or(DEFAULT_SIGMA))?;
+        let seed = self.seed.unwrap_or(1);
+        let sensor = Sensor {
+            resolution: non_negative("--encoder-resolution", self.encoder_resolution.unwrap_or(0.0))?,
+            noise_q: non_negative("--noise-q", self.noise_q.unwrap_or(0.0))?,
+            noise_ddq: non_negative("--noise-ddq", self.noise_ddq.unwrap_or(0.0))?,
+            seed,
+        };
         let truth = controller.truth(&plant.params());
         let n_est = controller.n_estimates();
         // PD has no model: its â is zero, and nothing else is accepted.
@@ -409,7 +434,7 @@ impl ExperimentArgs {
             controller,
             disturbance,
             profile: self.profile.unwrap_or(Profile::Smooth),
-            seed: self.seed.unwrap_or(1),
+            seed,
             duration,
             rate,
             substeps,
@@ -424,6 +449,7 @@ impl ExperimentArgs {
             k,
             belt_hardening,
             projection,
+            sensor,
             leakage,
             sigma,
             plant,
@@ -466,6 +492,9 @@ impl Experiment {
             k: Some(self.k),
             belt_hardening: Some(self.belt_hardening),
             projection: Some(self.projection),
+            encoder_resolution: Some(self.sensor.resolution),
+            noise_q: Some(self.sensor.noise_q),
+            noise_ddq: Some(self.sensor.noise_ddq),
             leakage: Some(self.leakage),
             sigma: Some(self.sigma),
             plant: Some(self.plant),

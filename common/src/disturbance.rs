@@ -172,7 +172,7 @@ impl Disturbance {
 /// SplitMix64: a counter-based generator, so `d` is a function of `(seed, t)` alone and
 /// every process computing it gets the same value without sharing generator state.
 #[inline]
-fn splitmix64(mut z: u64) -> u64 {
+pub(crate) fn splitmix64(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);

@@ -22,6 +22,7 @@ pub mod msg;
 pub mod plant_policy;
 pub mod rt;
 pub mod run_claim;
+pub mod sensor;
 pub mod signals;
 pub mod sim;
 pub mod timing_faults;

@@ -86,7 +86,7 @@ pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl F
             return Outcome { counters: policy.counters(), diverged: Some((k, d)) };
         }
         let frozen = policy.safe().then(|| law.estimates());
-        let out = law.step(t, &x, dt);
+        let out = law.step(t, &exp.sensor.read(k, &x), dt);
         if let Some(before) = frozen {
             law.set_estimates(&before);
         }

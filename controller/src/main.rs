@@ -72,7 +72,9 @@ fn run(spec: &Spec) -> Result<(), Error> {
             if state.flags & msg::FLAG_FINAL != 0 {
                 return Ok(());
             }
-            let x = Measurement { q: V3::from(state.q), dq: V3::from(state.dq), ddq: V3::from(state.ddq) };
+            let truth = Measurement { q: V3::from(state.q), dq: V3::from(state.dq), ddq: V3::from(state.ddq) };
+            // What the sensor reads of it (the identity unless the experiment models one).
+            let x = exp.sensor.read(state.tick, &truth);
             // In its safe state the plant does not apply our force: adapting on data our
             // input did not shape would drive the estimates away (a free-running plant
             // gives large s), so the law's output is computed but its update undone.

@@ -60,6 +60,23 @@ fn lockstep_is_byte_identical_to_sim() {
         assert!(out.status.success(), "{profile}: {}", String::from_utf8_lossy(&out.stderr));
         assert!(live_trace == sim_trace(&dir, profile, &exp), "{profile}: the lockstep trace differs from sim");
     }
+    // A modelled sensor (quantisation, noise on q and q'') reads the same in both.
+    let exp = [
+        "--controller",
+        "single-input",
+        "--encoder-resolution",
+        "1e-5",
+        "--noise-q",
+        "1e-4",
+        "--noise-ddq",
+        "0.1",
+        "--duration",
+        "1",
+    ];
+    let (out, live_trace, _) =
+        live(&dir, "sensor", "t-lockstep-sensor", &[&exp[..], &["--clock", "lockstep"]].concat());
+    assert!(out.status.success(), "sensor: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(live_trace == sim_trace(&dir, "sensor", &exp), "sensor: the lockstep trace differs from sim");
     // The wait strategy changes how samples are waited for, never what is computed.
     let exp = ["--disturbance", "10", "--duration", "1"];
     let (out, live_trace, _) =
