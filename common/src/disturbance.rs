@@ -11,15 +11,18 @@ use crate::trajectory::Trajectory;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Profile {
-    /// A point moving smoothly on the sphere of radius D.
+    /// A point moving smoothly on the sphere of radius D: `‖d‖₂ = D` always (the largest
+    /// energy the bound allows), independent of the state, so it maximises nothing in
+    /// particular about the loop.
     Smooth,
     /// `(D/√3) sgn(s)` component-wise: always pushes the sliding variable away from zero
     /// (maximises `s_Δᵀ d` in eq (17) among sign patterns), switching as `s` does.
     WorstCase,
     /// The unmodelled nonlinear (cubic, hardening) belt stiffness the paper lumps into
-    /// `d`, clipped to the bound.
+    /// `d`, clipped to the bound: a function of `q` alone, physical rather than worst.
     Belt,
-    /// Seeded random: a new uniform point in the ball every `RANDOM_HOLD` seconds.
+    /// Seeded random: a new uniform point in the ball every `RANDOM_HOLD` seconds
+    /// (uncorrelated with the state: what drives IV.A's parameter drift).
     Random,
     /// All of D on one axis: `D sgn(s_i) e_i` on the axis `i` of the largest `|s_i|`
     /// (ties: the lowest index). Maximises `|d_i|` on the axis that is furthest out of

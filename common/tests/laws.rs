@@ -219,6 +219,32 @@ fn iv_c_tracks_sin_squared_with_bounded_internal_dynamics() {
     assert!(peak(&rows, theta) < 0.05, "θ peak {}", peak(&rows, theta));
 }
 
+/// IV.C from the truth on the trajectory: what is left of the x error at 1 kHz is the
+/// continuous law's own transient (from the machine's inconsistent initial θ, x3) plus
+/// the discretisation, which is O(T): the RMS error decreases with T and its successive
+/// differences halve with T (a first-order method converging: ratio ≈ 2).
+#[test]
+fn iv_c_error_converges_first_order_in_t() {
+    let rms_x = |rate: f64| {
+        let exp = experiment(ExperimentArgs {
+            controller: Some(LawKind::SingleInput),
+            initial_estimate: Some(EstimateSpec::Fraction(1.0)),
+            start: Some(Start::OnTrajectory),
+            rate: Some(rate),
+            duration: Some(10.0),
+            ..Default::default()
+        });
+        let rows = rows(&exp);
+        (rows.iter().map(|r| r.error()[0].powi(2)).sum::<f64>() / rows.len() as f64).sqrt()
+    };
+    let e: Vec<f64> = [1_000.0, 2_000.0, 4_000.0, 8_000.0].into_iter().map(rms_x).collect();
+    assert!(e.windows(2).all(|w| w[1] < w[0]), "the error must shrink with T: {e:?}");
+    for w in e.windows(3) {
+        let order = (w[0] - w[1]) / (w[1] - w[2]);
+        assert!((1.5..3.0).contains(&order), "differences {e:?}: ratio {order}, expected ≈ 2 (O(T))");
+    }
+}
+
 /// φ = 0 makes the robust law IV.A exactly, bit for bit.
 #[test]
 fn robust_with_zero_layer_is_iv_a_bit_for_bit() {

@@ -8,6 +8,27 @@ fn nominal() -> Params {
     Physical::default().params()
 }
 
+/// The ten parameters of eq (2) for Table I, derived by hand as exact fractions:
+/// the beam (M = 200 kg, L = 1.5 m, belts at its ends A and B) and the point mass
+/// (m = 100 kg at l_a = 0.4 m from A) have their centre of mass at
+/// x_cm = (200·0.75 + 100·0.4)/300 = 19/30 m from A, so l1 = 19/30, l2 = 1.5 − 19/30 = 13/15;
+/// I_CM = M L²/12 + M (0.75 − 19/30)² + m (0.4 − 19/30)² = 37.5 + 200·(7/60)² + 100·(7/30)²
+/// = 137/3 kg·m². With c1 = 50, c2 = 45, c = 50, k1 = 2000, k2 = 1500, m_a = 50:
+/// a1 = I_CM = 137/3, a2 = c1 + c2 = 95, a3 = c1 l1 − c2 l2 = 95/3 − 39 = −22/3,
+/// a4 = c1 l1² + c2 l2² = 361/18 + 169/5 = 4847/90, a5 = c1 + c2 + c = 145,
+/// a6 = k1 + k2 = 3500, a7 = k1 l1 − k2 l2 = 3800/3 − 1300 = −100/3,
+/// a8 = k1 l1² + k2 l2² = 7220/9 + 3380/3 = 17360/9, a9 = M + m = 300, a10 = m_a = 50.
+#[test]
+fn the_parameters_of_table_i_are_the_hand_derived_ones() {
+    let want = [137.0 / 3.0, 95.0, -22.0 / 3.0, 4847.0 / 90.0, 145.0, 3500.0, -100.0 / 3.0, 17360.0 / 9.0, 300.0, 50.0];
+    let a = nominal().a;
+    for i in 0..N_PARAMS {
+        assert!((a[i] - want[i]).abs() <= 1e-12 * want[i].abs(), "a{} = {} ≠ {}", i + 1, a[i], want[i]);
+    }
+    let g = Physical::default().geometry();
+    assert!((g.l1 - 19.0 / 30.0).abs() < 1e-15 && (g.l2 - 13.0 / 15.0).abs() < 1e-15);
+}
+
 #[test]
 fn matrices_are_symmetric() {
     let p = nominal();
