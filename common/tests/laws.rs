@@ -219,6 +219,46 @@ fn iv_c_tracks_sin_squared_with_bounded_internal_dynamics() {
     assert!(peak(&rows, theta) < 0.05, "θ peak {}", peak(&rows, theta));
 }
 
+/// IV.B's integrated Lyapunov inequality (eq 18 integrated): with `k_d φ ≥ D`,
+/// `V(t_N) − V(0) + Σ T s_Δᵀ K_d s_Δ ≤ 0` up to the discretisation, for the paper's run
+/// from rest under the worst-case disturbance at its bound. The left side shrinks with T
+/// and is within round-off of ≤ 0 at 16 kHz; the dissipation it subtracts is substantial
+/// (V really falls by about that much, so the inequality is not vacuous).
+#[test]
+fn iv_b_integrated_lyapunov_inequality_holds_up_to_discretisation() {
+    let lhs = |rate: f64| {
+        let exp = experiment(ExperimentArgs {
+            controller: Some(LawKind::Robust),
+            disturbance: Some(10.0),
+            profile: Some(Profile::WorstCase),
+            rate: Some(rate),
+            duration: Some(20.0),
+            ..Default::default()
+        });
+        let dt = exp.period();
+        let kd = common::model::V3::from(exp.kd);
+        let rows = rows(&exp);
+        let dissipated: f64 = rows
+            .iter()
+            .map(|r| {
+                let sd = common::control::robust::boundary_layer(&r.s, exp.phi);
+                dt * sd.dot(&kd.component_mul(&sd))
+            })
+            .sum();
+        let dv = rows.last().unwrap().v - rows[0].v;
+        (dv + dissipated, dissipated, -dv)
+    };
+    // Measured: +20 536 at 1 kHz (42 % of the 49 136 dissipated: the sampled loop loses
+    // that much of the guarantee against a d that switches with sgn s), +2 887 at 4 kHz,
+    // −239 at 16 kHz (the inequality itself).
+    let (l1, _, _) = lhs(1_000.0);
+    let (l4, _, _) = lhs(4_000.0);
+    let (l16, d16, fall16) = lhs(16_000.0);
+    assert!(fall16 > 0.5 * d16 && d16 > 0.0, "V fell by {fall16}, dissipation {d16}: vacuous");
+    assert!(l16 <= 1e-3 * d16, "at 16 kHz V(T) − V(0) + Σ T s_Δᵀ K_d s_Δ = {l16} (dissipation {d16})");
+    assert!(l1 > l4 && l4 < l1 / 3.0 && l16 < l4, "the residual must shrink with T: {l1}, {l4}, {l16}");
+}
+
 /// IV.C from the truth on the trajectory: what is left of the x error at 1 kHz is the
 /// continuous law's own transient (from the machine's inconsistent initial θ, x3) plus
 /// the discretisation, which is O(T): the RMS error decreases with T and its successive
