@@ -27,6 +27,17 @@ fn the_parameters_of_table_i_are_the_hand_derived_ones() {
     }
     let g = Physical::default().geometry();
     assert!((g.l1 - 19.0 / 30.0).abs() < 1e-15 && (g.l2 - 13.0 / 15.0).abs() < 1e-15);
+    // Eq (20)'s high-frequency gain: F reaches x''' only through the actuator mass and
+    // the belts' damping, h = (M + m) m_a / (c1 + c2) = 300 · 50 / 95 = 3000/19.
+    let h = nominal().companion().h;
+    assert!((h - 3000.0 / 19.0).abs() <= 1e-12 * h, "h = {h}");
+    // The numerator of F → x from the fractions above (its formula is derived in
+    // `Params::f_to_x_numerator`; its zeros are checked against the state space below):
+    // n3 = a2 a1 = 13015/3, n0 = a6 a8 − a7² = 3500 · 17360/9 − (100/3)² = (60760000 − 10000)/9.
+    let n = nominal().f_to_x_numerator();
+    for (got, want) in [(n[0], 13015.0 / 3.0), (n[3], (60_760_000.0 - 10_000.0) / 9.0)] {
+        assert!((got - want).abs() <= 1e-12 * want.abs(), "{got} ≠ {want}");
+    }
 }
 
 #[test]
