@@ -10,30 +10,48 @@ use common::model::regressor;
 use common::trajectory::Trajectory;
 
 fn exciting(gains: GainPreset, controller: LawKind, seconds: f64) -> Experiment {
+    exciting_at(gains, controller, seconds, 1000.0)
+}
+
+fn exciting_at(gains: GainPreset, controller: LawKind, seconds: f64, rate: f64) -> Experiment {
     ExperimentArgs {
         controller: Some(controller),
         trajectory: Some(Trajectory::Exciting),
         gains: Some(gains),
         duration: Some(seconds),
+        rate: Some(rate),
         ..Default::default()
     }
     .resolve()
     .unwrap()
 }
 
-/// Largest `|â_i / a_i − 1|` at the end of the run.
-fn worst_ratio_error(exp: &Experiment) -> f64 {
+/// Largest `|â_i / a_i − 1|` at the end of the run, and the largest over its last third.
+fn worst_ratio_error(exp: &Experiment) -> (f64, f64) {
     let truth = exp.params().a;
-    let mut last = [0.0; 10];
-    common::sim::run(exp, |r| last.copy_from_slice(&r.estimates[..10]));
-    last.iter().zip(truth).map(|(e, a)| (e / a - 1.0).abs()).fold(0.0, f64::max)
+    let worst = |e: &[f64]| e.iter().zip(truth).map(|(e, a)| (e / a - 1.0).abs()).fold(0.0, f64::max);
+    let (mut last, mut tail) = (0.0, 0.0f64);
+    let from = 2.0 * exp.duration / 3.0;
+    common::sim::run(exp, |r| {
+        last = worst(&r.estimates[..10]);
+        if r.t >= from {
+            tail = tail.max(last);
+        }
+    });
+    (last, tail)
 }
 
+/// At 1 kHz the estimates reach a neighbourhood of the truth set by the sampling (they
+/// hover at 1–5 % from 15 s on, docs/convergence.svg); at 4 kHz the neighbourhood is
+/// several times smaller. The paper's gains stay hundreds of percent off.
 #[test]
 fn with_the_excitation_gains_every_estimate_is_within_2_percent_after_30_s() {
-    let tuned = worst_ratio_error(&exciting(GainPreset::Excitation, LawKind::MultiInput, 30.0));
-    assert!(tuned < 0.02, "excitation gains: worst |â/a − 1| = {tuned}");
-    let paper = worst_ratio_error(&exciting(GainPreset::Paper, LawKind::MultiInput, 30.0));
+    let (tuned, tail) = worst_ratio_error(&exciting(GainPreset::Excitation, LawKind::MultiInput, 30.0));
+    assert!(tuned < 0.02, "excitation gains: worst |â/a − 1| = {tuned} at 30 s");
+    assert!(tail < 0.06, "excitation gains: up to {tail} over the last 10 s (measured 4.9 %)");
+    let (fine_end, _) = worst_ratio_error(&exciting_at(GainPreset::Excitation, LawKind::MultiInput, 30.0, 4000.0));
+    assert!(fine_end < tuned / 2.0, "the neighbourhood shrinks with T: {tuned} at 1 kHz, {fine_end} at 4 kHz");
+    let (paper, _) = worst_ratio_error(&exciting(GainPreset::Paper, LawKind::MultiInput, 30.0));
     assert!(paper > 0.02, "the paper's gains get there too ({paper}): the test could not fail");
 }
 
