@@ -138,6 +138,8 @@ impl LiveArgs {
 pub enum Command {
     /// The whole loop in one process: the reference the live processes reproduce.
     Sim(SimArgs),
+    /// A grid of experiments run as `sim` on every core: one row per run to CSV and JSON
+    Sweep(crate::sweep::SweepArgs),
     /// Latency benchmark: the loop against the iceoryx2 floor and a socket baseline,
     /// then hard-rate runs against cyclictest and the host's stalls.
     Bench(crate::bench::BenchArgs),

@@ -16,6 +16,7 @@ mod rrd_footer;
 mod run_guard;
 mod sim_cmd;
 mod supervision;
+mod sweep;
 
 use cli::{BenchPeer, Command};
 use common::error::Error;
@@ -32,6 +33,7 @@ fn run(cli: &cli::Cli) -> Result<Exit, Error> {
             }
         }
         .map(|()| Exit::Success),
+        Some(Command::Sweep(args)) => sweep::run(args),
         Some(Command::Sim(args)) => {
             let exp = args.run.resolve()?;
             let faults = args.faults()?;

@@ -1,0 +1,223 @@
+//! `supervisor sweep --out DIR --vary FLAG=v1,v2 ...`: the cartesian product of the varied
+//! experiment flags over the given ones, each combination run as `sim` on every core
+//! (rayon), one row per run to `DIR/sweep.csv` and `DIR/sweep.json`, and a table. Every
+//! combination is resolved (validated) before anything runs or anything is written.
+
+pub mod grid;
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use clap::{Args, CommandFactory, Parser};
+use common::config::{read_toml, ConfigError, Experiment, ExperimentArgs};
+use common::error::Error;
+use common::exit::Exit;
+use common::metrics::Metrics;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use grid::{parse_axis, product};
+
+/// `supervisor sweep` flags.
+#[derive(Debug, Clone, Args)]
+pub struct SweepArgs {
+    /// The experiment every run shares (a varied flag overrides it)
+    #[command(flatten)]
+    pub experiment: ExperimentArgs,
+    /// Experiment file (TOML, same keys as the flags; flags win)
+    #[arg(long, value_name = "FILE.toml")]
+    pub config: Option<PathBuf>,
+    /// A varied experiment flag, without its dashes: FLAG=v1,v2,... or FLAG=A..B:N
+    /// (linear) or FLAG=A..B:log:N; repeat for more axes (list values: entries with `/`)
+    #[arg(long = "vary", value_name = "FLAG=VALUES", required = true)]
+    pub vary: Vec<String>,
+    /// Directory for sweep.csv and sweep.json (created)
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Run a grid above the run limit
+    #[arg(long)]
+    pub yes: bool,
+}
+
+/// One run's varied flags and values, in `--vary` order.
+pub type Combination = Vec<(String, String)>;
+
+/// The experiment flags alone, to parse one combination's overrides.
+#[derive(Debug, Parser)]
+#[command(no_binary_name = true)]
+struct Overrides {
+    #[command(flatten)]
+    experiment: ExperimentArgs,
+}
+
+/// The experiment flags a sweep can vary (long names without dashes).
+fn known_flags() -> Vec<String> {
+    Overrides::command().get_arguments().filter_map(|a| a.get_long().map(str::to_owned)).collect()
+}
+
+/// One run's figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// The varied flags and their values, in `--vary` order.
+    pub values: Combination,
+    /// Ticks run (fewer than asked if it diverged).
+    pub ticks: u64,
+    /// The tick it diverged at, and what diverged.
+    pub diverged: Option<(u64, String)>,
+    /// RMS of `q − q_d` per axis after the settling time `common::metrics::SETTLE_TIME`.
+    pub rms_error: [f64; 3],
+    /// Max `|q − q_d|` per axis after the settling time.
+    pub max_error: [f64; 3],
+    /// Max `|τ_i|` over the run.
+    pub max_tau: [f64; 3],
+    /// `‖â − a‖ / ‖a‖` at the end (the law's own estimates against their truth).
+    pub estimate_error: f64,
+    /// Largest one-tick rise of V.
+    pub v_max_rise: f64,
+}
+
+fn run_one(values: Combination, exp: &Experiment) -> Row {
+    let mut metrics = Metrics::new(exp);
+    let outcome = common::sim::run(exp, |r| metrics.add(r));
+    let s = metrics.summary();
+    let (num, den) =
+        s.estimates.iter().fold((0.0, 0.0), |(n, d), e| (n + (e.last - e.truth).powi(2), d + e.truth * e.truth));
+    // A run that diverged before the settling time has no error window: NaN, not 0.
+    let windowed = |v: [f64; 3]| if s.ticks as f64 * exp.period() > s.window_start { v } else { [f64::NAN; 3] };
+    Row {
+        values,
+        ticks: s.ticks,
+        diverged: outcome.diverged.map(|(k, d)| (k, d.to_string())),
+        rms_error: windowed(s.rms_error),
+        max_error: windowed(s.max_abs_error),
+        max_tau: s.max_abs_tau,
+        estimate_error: if den > 0.0 { (num / den).sqrt() } else { 0.0 },
+        v_max_rise: s.lyapunov_max_rise,
+    }
+}
+
+/// Resolves every combination, or the first that is refused.
+fn experiments(args: &SweepArgs) -> Result<Vec<(Combination, Experiment)>, ConfigError> {
+    let known = known_flags();
+    let axes = args.vary.iter().map(|v| parse_axis(v, &known)).collect::<Result<Vec<_>, _>>()?;
+    let combinations = product(&axes, args.yes)?;
+    let base = match &args.config {
+        Some(p) => args.experiment.clone().or(read_toml(p)?),
+        None => args.experiment.clone(),
+    };
+    combinations
+        .into_iter()
+        .map(|c| {
+            let text = c.iter().map(|(f, v)| format!("{f}={v}")).collect::<Vec<_>>().join(" ");
+            let argv = c.iter().flat_map(|(f, v)| [format!("--{f}"), v.clone()]);
+            let over = Overrides::try_parse_from(argv).map_err(|e| ConfigError {
+                field: "--vary".into(),
+                value: text.clone(),
+                accepted: e.to_string().lines().next().unwrap_or("").trim_start_matches("error: ").to_owned(),
+            })?;
+            let exp = over.experiment.or(base.clone()).resolve()?;
+            Ok((c, exp))
+        })
+        .collect()
+}
+
+/// Runs the sweep.
+pub fn run(args: &SweepArgs) -> Result<Exit, Error> {
+    let runs = experiments(args)?;
+    if args.out.exists() && !args.out.is_dir() {
+        return Err(ConfigError {
+            field: "--out".into(),
+            value: args.out.display().to_string(),
+            accepted: "a directory (created if missing)".into(),
+        }
+        .into());
+    }
+    std::fs::create_dir_all(&args.out).map_err(|e| Error::io(format!("--out {}", args.out.display()), e))?;
+    let bar = indicatif::ProgressBar::new(runs.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs [{elapsed}] eta {eta}").expect("template"),
+    );
+    let rows: Vec<Row> = runs
+        .into_par_iter()
+        .map(|(values, exp)| {
+            let row = run_one(values, &exp);
+            bar.inc(1);
+            row
+        })
+        .collect();
+    bar.finish_and_clear();
+    write_csv(args, &rows)?;
+    let json = serde_json::to_string_pretty(&rows).expect("rows serialise");
+    let path = args.out.join("sweep.json");
+    std::fs::write(&path, json + "\n").map_err(|e| Error::io(path.display().to_string(), e))?;
+    print_table(&rows);
+    Ok(Exit::Success)
+}
+
+fn write_csv(args: &SweepArgs, rows: &[Row]) -> Result<(), Error> {
+    let path = args.out.join("sweep.csv");
+    let io = |e: std::io::Error| Error::io(path.display().to_string(), e);
+    let mut f = std::io::BufWriter::new(std::fs::File::create(&path).map_err(io)?);
+    let Some(first) = rows.first() else { return Ok(()) };
+    let mut header: Vec<String> = first.values.iter().map(|(k, _)| k.clone()).collect();
+    header.extend(
+        [
+            "ticks",
+            "diverged_at_tick",
+            "rms_x",
+            "rms_theta",
+            "rms_x3",
+            "max_x",
+            "max_theta",
+            "max_x3",
+            "max_tau1",
+            "max_tau2",
+            "max_tau3",
+            "estimate_error",
+            "v_max_rise",
+        ]
+        .map(String::from),
+    );
+    writeln!(f, "{}", header.join(",")).map_err(io)?;
+    for r in rows {
+        let mut cells: Vec<String> = r.values.iter().map(|(_, v)| csv_cell(v)).collect();
+        cells.push(r.ticks.to_string());
+        cells.push(r.diverged.as_ref().map(|(k, _)| k.to_string()).unwrap_or_default());
+        for v in r.rms_error.iter().chain(&r.max_error).chain(&r.max_tau).chain([&r.estimate_error, &r.v_max_rise]) {
+            cells.push(v.to_string());
+        }
+        writeln!(f, "{}", cells.join(",")).map_err(io)?;
+    }
+    f.flush().map_err(io)
+}
+
+/// A value with a comma (a list) is quoted.
+fn csv_cell(v: &str) -> String {
+    if v.contains(',') {
+        format!("\"{v}\"")
+    } else {
+        v.to_owned()
+    }
+}
+
+fn print_table(rows: &[Row]) {
+    let mut out = std::io::stdout().lock();
+    let Some(first) = rows.first() else { return };
+    let names: Vec<&str> = first.values.iter().map(|(k, _)| k.as_str()).collect();
+    let width = |i: usize| rows.iter().map(|r| r.values[i].1.len()).max().unwrap_or(0).max(names[i].len());
+    for (i, n) in names.iter().enumerate() {
+        let _ = write!(out, "{n:<w$}  ", w = width(i));
+    }
+    let _ = writeln!(out, "{:>10} {:>10} {:>10} {:>10}  diverged", "rms x", "rms θ", "rms x3", "‖â−a‖/‖a‖");
+    for r in rows {
+        for (i, (_, v)) in r.values.iter().enumerate() {
+            let _ = write!(out, "{v:<w$}  ", w = width(i));
+        }
+        let div = r.diverged.as_ref().map(|(k, d)| format!("at tick {k}: {d}")).unwrap_or_else(|| "no".into());
+        let _ = writeln!(
+            out,
+            "{:>10.3e} {:>10.3e} {:>10.3e} {:>10.3e}  {div}",
+            r.rms_error[0], r.rms_error[1], r.rms_error[2], r.estimate_error
+        );
+    }
+}

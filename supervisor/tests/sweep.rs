@@ -1,0 +1,111 @@
+//! `supervisor sweep`: every row is the `sim` run of its combination (same figures, bit
+//! for bit), divergence is reported per row, and a bad grid is refused in one line with
+//! nothing run or written.
+
+mod support;
+
+use support::{scratch, supervisor};
+
+fn json(path: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn every_row_is_the_sim_run_of_its_combination() {
+    let dir = scratch("every_row_is_the_sim_run_of_its_combination");
+    let out = dir.join("grid");
+    let run = supervisor(&[
+        "sweep",
+        "--out",
+        out.to_str().unwrap(),
+        "--duration",
+        "3",
+        "--vary",
+        "disturbance=0,10",
+        "--vary",
+        "controller=multi-input,robust",
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let rows = json(&out.join("sweep.json"));
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 5, "a header and a line per run");
+    assert!(csv.starts_with("disturbance,controller,ticks,"));
+    for (row, (d, law)) in
+        rows.iter().zip([("0", "multi-input"), ("0", "robust"), ("10", "multi-input"), ("10", "robust")])
+    {
+        assert_eq!(row["values"], serde_json::json!([["disturbance", d], ["controller", law]]));
+        let summary = dir.join(format!("{d}-{law}.json"));
+        let sim = supervisor(&[
+            "sim",
+            "--duration",
+            "3",
+            "--disturbance",
+            d,
+            "--controller",
+            law,
+            "--summary",
+            summary.to_str().unwrap(),
+        ]);
+        assert!(sim.status.success());
+        let t = &json(&summary)["tracking"];
+        assert_eq!(row["rms_error"], t["rms_error"], "{d} {law}");
+        assert_eq!(row["max_tau"], t["max_abs_tau"], "{d} {law}");
+        assert_eq!(row["v_max_rise"], t["lyapunov_max_rise"], "{d} {law}");
+        assert_eq!(row["ticks"], 3000);
+        assert!(row["diverged"].is_null());
+    }
+}
+
+#[test]
+fn a_run_that_diverges_says_so_in_its_row() {
+    let dir = scratch("a_run_that_diverges_says_so_in_its_row");
+    let out = dir.join("grid");
+    let run = supervisor(&[
+        "sweep",
+        "--out",
+        out.to_str().unwrap(),
+        "--controller",
+        "multi-input",
+        "--duration",
+        "5",
+        "--vary",
+        "rate=10,1000",
+    ]);
+    assert!(run.status.success(), "a diverged run is a result, not a failure of the sweep");
+    let rows = json(&out.join("sweep.json"));
+    let (slow, fast) = (&rows[0], &rows[1]);
+    let k = slow["diverged"][0].as_u64().expect("10 Hz diverges with the paper's gains");
+    assert!(k < 50 && slow["ticks"].as_u64().unwrap() == k);
+    assert!(fast["diverged"].is_null() && fast["ticks"] == 5000);
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    assert!(csv.lines().nth(1).unwrap().starts_with(&format!("10,{k},{k},")), "{csv}");
+    assert!(String::from_utf8_lossy(&run.stdout).contains(&format!("at tick {k}")));
+}
+
+#[test]
+fn a_bad_grid_is_refused_in_one_line_before_anything_runs() {
+    let dir = scratch("a_bad_grid_is_refused_in_one_line_before_anything_runs");
+    let out = dir.join("grid");
+    for (vary, field) in [
+        (vec!["nope=1,2"], "--vary"),
+        (vec!["rate=0,1000"], "--rate"),
+        (vec!["rate=1..10:1"], "--vary"),
+        (vec!["disturbance=1,,2"], "--vary"),
+        (vec!["controller=nonsense"], "--vary"),
+        (vec!["rate=1..2:200", "disturbance=0..1:100"], "--vary"),
+        (vec!["rate=10,20", "rate=30"], "--vary"),
+    ] {
+        let mut args = vec!["sweep", "--out", out.to_str().unwrap()];
+        for v in &vary {
+            args.extend(["--vary", v]);
+        }
+        let run = supervisor(&args);
+        let err = String::from_utf8_lossy(&run.stderr);
+        assert_eq!(run.status.code(), Some(2), "{vary:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(err.contains(field), "{vary:?}: {err}");
+        assert!(!out.exists(), "{vary:?}: the output directory was created");
+    }
+}
