@@ -10,6 +10,9 @@ use crate::control::baseline::Baseline;
 use crate::control::multi_input::{GainPreset, Gains, Leakage, MultiInput};
 use crate::sensor::Sensor;
 
+/// Longest `--delay-ticks`.
+pub const MAX_DELAY_TICKS: u64 = 100_000;
+
 /// σ of `--leakage` when not given.
 pub const DEFAULT_SIGMA: f64 = 0.01;
 
@@ -147,6 +150,15 @@ pub struct ExperimentArgs {
     /// acceleration q'' (IV.C feeds it back) [m/s², rad/s²] [default: 0]
     #[arg(long, allow_negative_numbers = true)]
     pub noise_ddq: Option<f64>,
+    /// Timing fault of `sim` and `sweep` (not live): the control computed from x_k is
+    /// applied from tick k + N (zero force before) [default: 0]
+    #[arg(long, value_name = "N")]
+    pub delay_ticks: Option<u64>,
+    /// Timing fault of `sim` and `sweep` (not live): each control is lost with this
+    /// probability, seeded by --seed; the plant policy holds it as a live miss
+    /// [default: 0]
+    #[arg(long, value_name = "P", allow_negative_numbers = true)]
+    pub miss_rate: Option<f64>,
     /// The plant (Table I and geometry overrides); TOML only, as a `[plant]` table.
     #[arg(skip)]
     pub plant: Option<Physical>,
@@ -217,6 +229,10 @@ pub struct Experiment {
     pub projection: bool,
     /// What the controller reads of the state (`sensor.rs`); the seed is `seed`.
     pub sensor: Sensor,
+    /// `sim` only: ticks between computing a control and applying it.
+    pub delay_ticks: u64,
+    /// `sim` only: probability that a control is lost.
+    pub miss_rate: f64,
     /// Leakage toward the initial estimate.
     pub leakage: Leakage,
     /// Its σ.
@@ -311,6 +327,8 @@ impl ExperimentArgs {
             encoder_resolution: self.encoder_resolution.or(lower.encoder_resolution),
             noise_q: self.noise_q.or(lower.noise_q),
             noise_ddq: self.noise_ddq.or(lower.noise_ddq),
+            delay_ticks: self.delay_ticks.or(lower.delay_ticks),
+            miss_rate: self.miss_rate.or(lower.miss_rate),
             leakage: self.leakage.or(lower.leakage),
             sigma: self.sigma.or(lower.sigma),
             plant: self.plant.or(lower.plant),
@@ -402,6 +420,12 @@ impl ExperimentArgs {
             noise_ddq: non_negative("--noise-ddq", self.noise_ddq.unwrap_or(0.0))?,
             seed,
         };
+        let delay_ticks = self.delay_ticks.unwrap_or(0);
+        if delay_ticks > MAX_DELAY_TICKS {
+            return Err(bad("--delay-ticks", delay_ticks, &format!("an integer in 0..={MAX_DELAY_TICKS}")));
+        }
+        let miss_rate = self.miss_rate.unwrap_or(0.0);
+        finite("--miss-rate", miss_rate, (0.0..=1.0).contains(&miss_rate), "a probability in [0, 1]")?;
         let truth = controller.truth(&plant.params());
         let n_est = controller.n_estimates();
         // PD has no model: its â is zero, and nothing else is accepted.
@@ -450,6 +474,8 @@ impl ExperimentArgs {
             belt_hardening,
             projection,
             sensor,
+            delay_ticks,
+            miss_rate,
             leakage,
             sigma,
             plant,
@@ -495,6 +521,8 @@ impl Experiment {
             encoder_resolution: Some(self.sensor.resolution),
             noise_q: Some(self.sensor.noise_q),
             noise_ddq: Some(self.sensor.noise_ddq),
+            delay_ticks: Some(self.delay_ticks),
+            miss_rate: Some(self.miss_rate),
             leakage: Some(self.leakage),
             sigma: Some(self.sigma),
             plant: Some(self.plant),

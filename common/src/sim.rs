@@ -7,7 +7,7 @@ use crate::divergence::{self, Divergence};
 use crate::machine::Machine;
 use crate::model::{Params, V3};
 use crate::plant_policy::{Counters, PlantPolicy, PolicyConfig};
-use crate::timing_faults::TimingFaults;
+use crate::timing_faults::{lost_at_random, TimingFaults};
 use crate::trace::TraceRow;
 
 /// Assembles the trace row of tick `k` (shared with the live supervisor, so that both
@@ -78,6 +78,11 @@ pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl F
         lockstep: false,
     });
     let mut shown = (V3::zeros(), law.estimates());
+    // `--delay-ticks N`: the output computed from x_k is applied at tick k + N; the first
+    // N ticks apply zero force (the pipeline filling), not counted as misses.
+    let delay = exp.delay_ticks as usize;
+    let mut pipeline: std::collections::VecDeque<ControlOutput> = std::collections::VecDeque::with_capacity(delay + 1);
+    let filling = ControlOutput { tau: V3::zeros(), s: V3::zeros(), estimates: law.estimates() };
     for k in 0..exp.ticks() {
         let t = exp.time_of(k);
         let x = machine.measurement();
@@ -86,14 +91,24 @@ pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl F
             return Outcome { counters: policy.counters(), diverged: Some((k, d)) };
         }
         let frozen = policy.safe().then(|| law.estimates());
-        let out = law.step(t, &exp.sensor.read(k, &x), dt);
+        let computed = law.step(t, &exp.sensor.read(k, &x), dt);
         if let Some(before) = frozen {
             law.set_estimates(&before);
         }
+        let out = if delay == 0 {
+            computed
+        } else {
+            pipeline.push_back(computed);
+            if pipeline.len() > delay {
+                pipeline.pop_front().unwrap_or(filling)
+            } else {
+                filling
+            }
+        };
         let d = disturbance.map_or(V3::zeros(), |d| d.eval(&x.q, &x.dq, t));
         let publish = k.saturating_mul(period_ns);
         policy.open(k, publish, publish.saturating_add(period_ns), 0, period_ns);
-        if !faults.lost_controls.contains(k) {
+        if !faults.lost_controls.contains(k) && !lost_at_random(exp.seed, k, exp.miss_rate) {
             policy.control(k, out.tau.into(), publish);
         }
         if disturbance.is_some() && !faults.lost_disturbances.contains(k) {
@@ -103,7 +118,7 @@ pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl F
         if applied.control_tick == k {
             shown = (out.s, out.estimates);
         }
-        if let Some(d) = divergence::check_estimates(&out.estimates) {
+        if let Some(d) = divergence::check_estimates(&computed.estimates) {
             return Outcome { counters: policy.counters(), diverged: Some((k, d)) };
         }
         let row = ControlOutput { tau: applied.tau, s: shown.0, estimates: shown.1 };

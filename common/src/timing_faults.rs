@@ -100,3 +100,36 @@ mod tests {
         }
     }
 }
+
+/// Whether the control of tick `k` is lost at random with probability `p` (`--miss-rate`):
+/// a counter-based draw, a pure function of `(seed, k)`, so a run is reproducible and
+/// two runs with the same seed lose the same ticks.
+#[inline]
+pub fn lost_at_random(seed: u64, k: u64, p: f64) -> bool {
+    if p <= 0.0 {
+        return false;
+    }
+    // A stream apart from the disturbance's and the sensor's draws of the same seed.
+    let z = crate::disturbance::splitmix64(seed ^ crate::disturbance::splitmix64(k ^ 0x6D69_7373_7261_7465));
+    ((z >> 11) as f64 / (1u64 << 53) as f64) < p
+}
+
+#[cfg(test)]
+mod random_tests {
+    use super::lost_at_random;
+
+    #[test]
+    fn the_random_misses_have_their_rate_and_their_seed() {
+        for p in [0.001, 0.01, 0.1, 0.5] {
+            let n = 200_000u64;
+            let lost = (0..n).filter(|&k| lost_at_random(3, k, p)).count() as f64;
+            let sd = (n as f64 * p * (1.0 - p)).sqrt();
+            assert!((lost - n as f64 * p).abs() < 5.0 * sd, "p = {p}: {lost} of {n}");
+        }
+        assert!((0..10_000).all(|k| !lost_at_random(3, k, 0.0)));
+        assert!((0..10_000).all(|k| lost_at_random(3, k, 1.0)));
+        let a: Vec<bool> = (0..1000).map(|k| lost_at_random(1, k, 0.3)).collect();
+        assert_eq!(a, (0..1000).map(|k| lost_at_random(1, k, 0.3)).collect::<Vec<_>>());
+        assert_ne!(a, (0..1000).map(|k| lost_at_random(2, k, 0.3)).collect::<Vec<_>>());
+    }
+}

@@ -71,6 +71,7 @@ impl SupervisorBus {
 
 /// Runs the live loop; returns the exit code.
 pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exit, Error> {
+    refuse_sim_only_faults(exp)?;
     let (live, run_id) = live_args.resolve()?;
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -100,6 +101,24 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
     ended.cpu.supervisor =
         crate::children::cpu_seconds_of("/proc/self/stat").map(|all| all - ended.cpu.injector.unwrap_or(0.0));
     report::live(args, live_args, exp, &live, &run_id, ledger, ended)
+}
+
+/// `--delay-ticks` and `--miss-rate` script timing faults into `sim`; a live run's delays
+/// and misses are the machine's own.
+fn refuse_sim_only_faults(exp: &Experiment) -> Result<(), Error> {
+    let accepted = "0 in a live run (a timing fault of sim and sweep; the live loop's are real)";
+    let bad = |field: &str, value: String| common::config::ConfigError {
+        field: field.into(),
+        value,
+        accepted: accepted.into(),
+    };
+    if exp.delay_ticks != 0 {
+        return Err(bad("--delay-ticks", exp.delay_ticks.to_string()).into());
+    }
+    if exp.miss_rate != 0.0 {
+        return Err(bad("--miss-rate", exp.miss_rate.to_string()).into());
+    }
+    Ok(())
 }
 
 /// Opens the supervisor's ports and starts both children under a guard.

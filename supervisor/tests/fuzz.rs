@@ -137,6 +137,8 @@ const VALID: &[(&str, &[&str])] = &[
     ("--encoder-resolution", &["0", "1e-5"]),
     ("--noise-q", &["0", "1e-4"]),
     ("--noise-ddq", &["0.1"]),
+    ("--delay-ticks", &["0", "3"]),
+    ("--miss-rate", &["0", "0.1"]),
     ("--lose-controls", &["0..10", "5"]),
     ("--lose-disturbances", &["3"]),
     ("--miss-limit", &["1", "10"]),

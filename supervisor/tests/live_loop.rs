@@ -215,6 +215,8 @@ fn bad_live_options_start_nothing() {
         (vec!["--clock", "lockstep", "--watchdog-ms", "18446744073709551615"], "--watchdog-ms"),
         (vec!["--hang-timeout-ms", "86400001"], "--hang-timeout-ms"),
         (vec!["--progress", "0"], "--progress"),
+        (vec!["--delay-ticks", "3"], "--delay-ticks"),
+        (vec!["--miss-rate", "0.1"], "--miss-rate"),
         (vec!["--progress", "NaN"], "--progress"),
         (vec!["--progress", "86401"], "--progress"),
     ] {
