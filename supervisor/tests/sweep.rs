@@ -32,6 +32,13 @@ fn every_row_is_the_sim_run_of_its_combination() {
     let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
     assert_eq!(csv.lines().count(), 5, "a header and a line per run");
     assert!(csv.starts_with("disturbance,controller,ticks,"));
+    // A plot per metric against the numeric flag (not the law), one line per law.
+    for metric in ["rms_x", "rms_theta", "rms_x3", "estimate_error"] {
+        let svg = std::fs::read_to_string(out.join(format!("{metric}-vs-disturbance.svg"))).unwrap();
+        assert!(svg.trim_start().starts_with("<svg") && svg.trim_end().ends_with("</svg>"), "{metric}");
+        assert!(svg.contains("controller=multi-input") && svg.contains("controller=robust"), "{metric}: legend");
+        assert!(!out.join(format!("{metric}-vs-controller.svg")).exists());
+    }
     for (row, (d, law)) in
         rows.iter().zip([("0", "multi-input"), ("0", "robust"), ("10", "multi-input"), ("10", "robust")])
     {
@@ -71,17 +78,20 @@ fn a_run_that_diverges_says_so_in_its_row() {
         "--duration",
         "5",
         "--vary",
-        "rate=10,1000",
+        "rate=10,100,1000",
     ]);
     assert!(run.status.success(), "a diverged run is a result, not a failure of the sweep");
     let rows = json(&out.join("sweep.json"));
-    let (slow, fast) = (&rows[0], &rows[1]);
+    let (slow, fast) = (&rows[0], &rows[2]);
     let k = slow["diverged"][0].as_u64().expect("10 Hz diverges with the paper's gains");
     assert!(k < 50 && slow["ticks"].as_u64().unwrap() == k);
     assert!(fast["diverged"].is_null() && fast["ticks"] == 5000);
     let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
     assert!(csv.lines().nth(1).unwrap().starts_with(&format!("10,{k},{k},")), "{csv}");
     assert!(String::from_utf8_lossy(&run.stdout).contains(&format!("at tick {k}")));
+    // 10 .. 1000 Hz spans two decades: a log axis.
+    let svg = std::fs::read_to_string(out.join("estimate_error-vs-rate.svg")).unwrap();
+    assert!(svg.contains("rate (log)"), "a log rate axis");
 }
 
 #[test]

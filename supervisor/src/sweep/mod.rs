@@ -1,9 +1,11 @@
 //! `supervisor sweep --out DIR --vary FLAG=v1,v2 ...`: the cartesian product of the varied
 //! experiment flags over the given ones, each combination run as `sim` on every core
-//! (rayon), one row per run to `DIR/sweep.csv` and `DIR/sweep.json`, and a table. Every
+//! (rayon), one row per run to `DIR/sweep.csv` and `DIR/sweep.json`, a table, and an SVG
+//! plot of each metric against each numeric varied flag (`plots.rs`). Every
 //! combination is resolved (validated) before anything runs or anything is written.
 
 pub mod grid;
+pub mod plots;
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -150,7 +152,9 @@ pub fn run(args: &SweepArgs) -> Result<Exit, Error> {
     let json = serde_json::to_string_pretty(&rows).expect("rows serialise");
     let path = args.out.join("sweep.json");
     std::fs::write(&path, json + "\n").map_err(|e| Error::io(path.display().to_string(), e))?;
+    let plots = plots::write(&args.out, &rows)?;
     print_table(&rows);
+    println!("wrote {} (sweep.csv, sweep.json, {} SVG plots)", args.out.display(), plots.len());
     Ok(Exit::Success)
 }
 

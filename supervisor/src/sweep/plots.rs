@@ -1,0 +1,172 @@
+//! The sweep's plots (SVG, plotters): each metric against each numeric varied flag, one
+//! line per combination of the other varied flags; an axis whose values are positive
+//! and span two decades or more is drawn logarithmic. Runs that have no value for a
+//! metric (diverged before the settling time) leave a gap.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use common::error::Error;
+use plotters::prelude::*;
+
+use super::Row;
+
+/// The metrics drawn: file-name stem and what it is.
+const METRICS: [(&str, &str); 4] = [
+    ("rms_x", "RMS error x [m]"),
+    ("rms_theta", "RMS error θ [rad]"),
+    ("rms_x3", "RMS error x3 [m]"),
+    ("estimate_error", "‖â − a‖ / ‖a‖ at the end"),
+];
+
+fn metric(r: &Row, name: &str) -> f64 {
+    match name {
+        "rms_x" => r.rms_error[0],
+        "rms_theta" => r.rms_error[1],
+        "rms_x3" => r.rms_error[2],
+        _ => r.estimate_error,
+    }
+}
+
+/// Whether values this wide are better read on a log axis.
+fn log_scale(v: &[f64]) -> bool {
+    let finite: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    let (lo, hi) = finite.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+    !finite.is_empty() && lo > 0.0 && hi / lo >= 100.0
+}
+
+/// Writes `<metric>-vs-<flag>.svg` into `dir` for every numeric varied flag; returns the
+/// files written.
+pub fn write(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>, Error> {
+    let Some(first) = rows.first() else { return Ok(Vec::new()) };
+    let mut written = Vec::new();
+    for (axis, (flag, _)) in first.values.iter().enumerate() {
+        let xs: Option<Vec<f64>> = rows.iter().map(|r| r.values[axis].1.parse::<f64>().ok()).collect();
+        let Some(xs) = xs else { continue };
+        for (name, label) in METRICS {
+            let path = dir.join(format!("{name}-vs-{flag}.svg"));
+            plot(&path, rows, axis, &xs, flag, name, label)
+                .map_err(|e| Error::Internal(format!("plot {}: {e}", path.display())))?;
+            written.push(path);
+        }
+    }
+    Ok(written)
+}
+
+fn plot(
+    path: &Path,
+    rows: &[Row],
+    axis: usize,
+    xs: &[f64],
+    flag: &str,
+    name: &str,
+    label: &str,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let ys: Vec<f64> = rows.iter().map(|r| metric(r, name)).collect();
+    let (log_x, log_y) = (log_scale(xs), log_scale(&ys));
+    let tx = |v: f64| if log_x { v.log10() } else { v };
+    let ty = |v: f64| if log_y { v.log10() } else { v };
+    // One series per combination of the other flags, in the order they first appear.
+    let mut series: BTreeMap<usize, (String, Vec<(f64, f64)>)> = BTreeMap::new();
+    let mut keys: Vec<String> = Vec::new();
+    for (i, r) in rows.iter().enumerate() {
+        let key: Vec<String> =
+            r.values.iter().enumerate().filter(|(j, _)| *j != axis).map(|(_, (f, v))| format!("{f}={v}")).collect();
+        let key = key.join(" ");
+        let idx = keys.iter().position(|k| *k == key).unwrap_or_else(|| {
+            keys.push(key.clone());
+            keys.len() - 1
+        });
+        let entry = series.entry(idx).or_insert_with(|| (key, Vec::new()));
+        if ys[i].is_finite() && (!log_y || ys[i] > 0.0) {
+            entry.1.push((tx(xs[i]), ty(ys[i])));
+        }
+    }
+    for (_, points) in series.values_mut() {
+        points.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
+    let span = |v: &mut dyn Iterator<Item = f64>| {
+        let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+        if !lo.is_finite() {
+            (0.0, 1.0)
+        } else if hi > lo {
+            let pad = 0.05 * (hi - lo);
+            (lo - pad, hi + pad)
+        } else {
+            (lo - 0.5, hi + 0.5)
+        }
+    };
+    let (x0, x1) = span(&mut xs.iter().map(|&x| tx(x)));
+    let (y0, y1) = span(&mut series.values().flat_map(|(_, p)| p.iter().map(|q| q.1)));
+    let root = SVGBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(format!("{label} against {flag}"), ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(80)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    let fmt = |log: bool| move |v: &f64| tick_label(if log { 10f64.powf(*v) } else { *v });
+    chart
+        .configure_mesh()
+        .x_desc(if log_x { format!("{flag} (log)") } else { flag.to_owned() })
+        .y_desc(if log_y { format!("{label} (log)") } else { label.to_owned() })
+        .x_label_formatter(&fmt(log_x))
+        .y_label_formatter(&fmt(log_y))
+        .draw()?;
+    for (i, (key, points)) in series.values().enumerate() {
+        let color = Palette99::pick(i).to_rgba();
+        let legend = if key.is_empty() { name.to_owned() } else { key.clone() };
+        chart
+            .draw_series(LineSeries::new(points.iter().copied(), color.stroke_width(2)))?
+            .label(legend)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+        chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, color.filled())))?;
+    }
+    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    root.present()?;
+    Ok(())
+}
+
+/// A tick label: plain decimals for ordinary magnitudes, scientific otherwise.
+fn tick_label(v: f64) -> String {
+    if v == 0.0 {
+        "0".into()
+    } else if (1e-3..1e5).contains(&v.abs()) {
+        // Three significant digits.
+        let decimals = (2 - v.abs().log10().floor() as i32).max(0) as usize;
+        let s = format!("{v:.decimals$}");
+        if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_owned()
+        } else {
+            s
+        }
+    } else {
+        format!("{v:.2e}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_axes_only_for_positive_values_over_two_decades() {
+        assert!(log_scale(&[10.0, 100.0, 1000.0]));
+        assert!(!log_scale(&[10.0, 500.0]));
+        assert!(!log_scale(&[0.0, 10.0, 1000.0]), "zero cannot be drawn on a log axis");
+        assert!(log_scale(&[f64::NAN, 1e-4, 1e-1]), "gaps are ignored");
+        assert!(!log_scale(&[f64::NAN]));
+    }
+
+    #[test]
+    fn tick_labels_read_like_numbers() {
+        assert_eq!(tick_label(0.0), "0");
+        assert_eq!(tick_label(2.5), "2.5");
+        assert_eq!(tick_label(10.0), "10");
+        assert_eq!(tick_label(1.5e-6), "1.50e-6");
+        assert_eq!(tick_label(-0.004), "-0.004");
+        assert_eq!(tick_label(63.0957), "63.1");
+        assert_eq!(tick_label(3981.07), "3981");
+    }
+}
