@@ -499,7 +499,16 @@ impl Experiment {
     /// `--spec`): it is resolved again from its own values, so it gets exactly the flags'
     /// validation, and must come back unchanged.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let args = ExperimentArgs {
+        if self.to_args().resolve()? == *self {
+            Ok(())
+        } else {
+            Err(bad("--spec", "(experiment)", "an experiment as the supervisor resolves it"))
+        }
+    }
+
+    /// The flags that resolve to exactly this experiment (every field explicit).
+    pub fn to_args(&self) -> ExperimentArgs {
+        ExperimentArgs {
             controller: Some(self.controller),
             disturbance: Some(self.disturbance),
             profile: Some(self.profile),
@@ -526,11 +535,6 @@ impl Experiment {
             leakage: Some(self.leakage),
             sigma: Some(self.sigma),
             plant: Some(self.plant),
-        };
-        if args.resolve()? == *self {
-            Ok(())
-        } else {
-            Err(bad("--spec", "(experiment)", "an experiment as the supervisor resolves it"))
         }
     }
 

@@ -119,3 +119,55 @@ fn a_bad_grid_is_refused_in_one_line_before_anything_runs() {
         assert!(!out.exists(), "{vary:?}: the output directory was created");
     }
 }
+
+/// `--live`: each combination runs as a real live loop, one at a time; the rows carry the
+/// loop's misses and latency percentiles next to the tracking figures, and nothing of
+/// the runs is left behind.
+#[test]
+fn a_live_sweep_runs_the_real_loop_once_per_combination() {
+    let _g = support::serial();
+    let dir = scratch("a_live_sweep_runs_the_real_loop_once_per_combination");
+    let out = dir.join("grid");
+    let run = supervisor(&[
+        "sweep",
+        "--live",
+        "--out",
+        out.to_str().unwrap(),
+        "--duration",
+        "1.5",
+        "--vary",
+        "disturbance=0,10",
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let rows = json(&out.join("sweep.json"));
+    for (row, d) in rows.as_array().unwrap().iter().zip([0.0, 10.0]) {
+        assert_eq!(row["ticks"], 1500, "{row}");
+        assert!(row["rms_error"][0].as_f64().is_some_and(|v| v.is_finite() && v > 0.0), "{row}");
+        let live = &row["live"];
+        assert!(live["misses"].as_u64().is_some() && live["fault"].is_null(), "{row}");
+        let s2a = live["sense_to_actuate_us"].as_array().unwrap();
+        assert!(s2a[0].as_f64().unwrap() > 0.0 && s2a[1].as_f64().unwrap() >= s2a[0].as_f64().unwrap());
+        let dl = live["disturbance_latency_us"][0].as_f64().unwrap();
+        assert_eq!(dl > 0.0, d > 0.0, "a disturbance latency only with D > 0: {row}");
+    }
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    assert!(csv
+        .lines()
+        .next()
+        .unwrap()
+        .ends_with("misses,disturbance_misses,s2a_p50_us,s2a_p99_us,d_p50_us,d_p99_us,fault"));
+    let left: Vec<_> = std::fs::read_dir(std::env::temp_dir())
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with("cmm-sweep-"))
+        .collect();
+    assert!(left.is_empty(), "scratch directories left: {left:?}");
+    // The runs' ids are sweep<pid>-<i>: none of their shared memory may remain.
+    let shm: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("cmm_sweep"))
+        .collect();
+    assert!(shm.is_empty(), "{shm:?}");
+}

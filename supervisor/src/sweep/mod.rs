@@ -39,6 +39,10 @@ pub struct SweepArgs {
     /// Run a grid above the run limit
     #[arg(long)]
     pub yes: bool,
+    /// Run each combination live (plant, controller, supervisor over iceoryx2, realtime,
+    /// one run at a time) instead of as `sim`; rows add misses and latency percentiles
+    #[arg(long)]
+    pub live: bool,
 }
 
 /// One run's varied flags and values, in `--vary` order.
@@ -76,6 +80,23 @@ pub struct Row {
     pub estimate_error: f64,
     /// Largest one-tick rise of V.
     pub v_max_rise: f64,
+    /// A live run's timing figures (`--live`).
+    pub live: Option<LiveFigures>,
+}
+
+/// What a live row adds.
+#[derive(Debug, Clone, Serialize)]
+pub struct LiveFigures {
+    /// Control deadline misses.
+    pub misses: u64,
+    /// Disturbance deadline misses.
+    pub disturbance_misses: u64,
+    /// Sense → actuate p50 and p99 [µs].
+    pub sense_to_actuate_us: [f64; 2],
+    /// State → disturbance held p50 and p99 [µs] (0 without a disturbance).
+    pub disturbance_latency_us: [f64; 2],
+    /// The run's fault, if it ended with one other than divergence.
+    pub fault: Option<String>,
 }
 
 fn run_one(values: Combination, exp: &Experiment) -> Row {
@@ -95,6 +116,83 @@ fn run_one(values: Combination, exp: &Experiment) -> Row {
         max_tau: s.max_abs_tau,
         estimate_error: if den > 0.0 { (num / den).sqrt() } else { 0.0 },
         v_max_rise: s.lyapunov_max_rise,
+        live: None,
+    }
+}
+
+/// Runs `exp` live: `supervisor --config <exp as TOML> --summary ...` (this executable),
+/// and reads the row from its summary. A run that diverges or faults is a row too.
+fn run_live(values: Combination, exp: &Experiment, i: usize) -> Result<Row, Error> {
+    let dir = std::env::temp_dir().join(format!("cmm-sweep-{}-{i}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| Error::io(format!("create {}", dir.display()), e))?;
+    let _cleanup = TempDir(dir.clone());
+    let config = dir.join("experiment.toml");
+    let text = toml::to_string(&exp.to_args()).map_err(|e| Error::Internal(format!("experiment as TOML: {e}")))?;
+    std::fs::write(&config, text).map_err(|e| Error::io(config.display().to_string(), e))?;
+    let summary = dir.join("summary.json");
+    let exe = std::env::current_exe().map_err(|e| Error::io("find own executable", e))?;
+    let out = std::process::Command::new(exe)
+        .arg("--config")
+        .arg(&config)
+        .arg("--summary")
+        .arg(&summary)
+        .args(["--run-id", &format!("sweep{}-{i}", std::process::id())])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .map_err(|e| Error::io("start a live run", e))?;
+    let Ok(text) = std::fs::read_to_string(&summary) else {
+        return Err(Error::Internal(format!(
+            "live run {}: no summary ({})",
+            values.iter().map(|(f, v)| format!("{f}={v}")).collect::<Vec<_>>().join(" "),
+            String::from_utf8_lossy(&out.stderr).trim()
+        )));
+    };
+    let s: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Internal(format!("summary: {e}")))?;
+    let t = &s["tracking"];
+    let axes = |v: &serde_json::Value| -> [f64; 3] { std::array::from_fn(|k| v[k].as_f64().unwrap_or(f64::NAN)) };
+    let (num, den) = t["estimates"].as_array().map_or((0.0, 0.0), |es| {
+        es.iter().fold((0.0, 0.0), |(n, d), e| {
+            let (last, truth) = (e["last"].as_f64().unwrap_or(f64::NAN), e["truth"].as_f64().unwrap_or(0.0));
+            (n + (last - truth).powi(2), d + truth * truth)
+        })
+    });
+    let ticks = t["ticks"].as_u64().unwrap_or(0);
+    let fault = s["fault"]["message"].as_str().map(str::to_owned);
+    let diverged = (s["fault"]["code"].as_u64() == Some(u64::from(Exit::Diverged as u8)))
+        .then(|| (ticks, fault.clone().unwrap_or_default()));
+    let hist = |name: &str| -> [f64; 2] {
+        let h = s["histograms"].as_array().and_then(|a| a.iter().find(|h| h["name"] == name));
+        let us = |k: &str| h.and_then(|h| h[k].as_f64()).unwrap_or(0.0) / 1e3;
+        [us("p50_ns"), us("p99_ns")]
+    };
+    let windowed =
+        |v: [f64; 3]| if ticks as f64 * exp.period() > common::metrics::SETTLE_TIME { v } else { [f64::NAN; 3] };
+    Ok(Row {
+        values,
+        ticks,
+        rms_error: windowed(axes(&t["rms_error"])),
+        max_error: windowed(axes(&t["max_abs_error"])),
+        max_tau: axes(&t["max_abs_tau"]),
+        estimate_error: if den > 0.0 { (num / den).sqrt() } else { 0.0 },
+        v_max_rise: t["lyapunov_max_rise"].as_f64().unwrap_or(f64::NAN),
+        live: Some(LiveFigures {
+            misses: s["misses"]["control"].as_u64().unwrap_or(0),
+            disturbance_misses: s["misses"]["disturbance"].as_u64().unwrap_or(0),
+            sense_to_actuate_us: hist("sense_to_actuate"),
+            disturbance_latency_us: hist("disturbance_latency"),
+            fault: if diverged.is_some() { None } else { fault },
+        }),
+        diverged,
+    })
+}
+
+/// A live run's scratch directory, removed on every path.
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
     }
 }
 
@@ -139,14 +237,23 @@ pub fn run(args: &SweepArgs) -> Result<Exit, Error> {
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs [{elapsed}] eta {eta}").expect("template"),
     );
-    let rows: Vec<Row> = runs
-        .into_par_iter()
-        .map(|(values, exp)| {
-            let row = run_one(values, &exp);
+    let rows: Vec<Row> = if args.live {
+        // One loop at a time: live runs share the machine's cores with nothing else.
+        let mut rows = Vec::with_capacity(runs.len());
+        for (i, (values, exp)) in runs.into_iter().enumerate() {
+            rows.push(run_live(values, &exp, i)?);
             bar.inc(1);
-            row
-        })
-        .collect();
+        }
+        rows
+    } else {
+        runs.into_par_iter()
+            .map(|(values, exp)| {
+                let row = run_one(values, &exp);
+                bar.inc(1);
+                row
+            })
+            .collect()
+    };
     bar.finish_and_clear();
     write_csv(args, &rows)?;
     let json = serde_json::to_string_pretty(&rows).expect("rows serialise");
@@ -182,6 +289,13 @@ fn write_csv(args: &SweepArgs, rows: &[Row]) -> Result<(), Error> {
         ]
         .map(String::from),
     );
+    let live = first.live.is_some();
+    if live {
+        header.extend(
+            ["misses", "disturbance_misses", "s2a_p50_us", "s2a_p99_us", "d_p50_us", "d_p99_us", "fault"]
+                .map(String::from),
+        );
+    }
     writeln!(f, "{}", header.join(",")).map_err(io)?;
     for r in rows {
         let mut cells: Vec<String> = r.values.iter().map(|(_, v)| csv_cell(v)).collect();
@@ -189,6 +303,13 @@ fn write_csv(args: &SweepArgs, rows: &[Row]) -> Result<(), Error> {
         cells.push(r.diverged.as_ref().map(|(k, _)| k.to_string()).unwrap_or_default());
         for v in r.rms_error.iter().chain(&r.max_error).chain(&r.max_tau).chain([&r.estimate_error, &r.v_max_rise]) {
             cells.push(v.to_string());
+        }
+        if let Some(l) = &r.live {
+            cells.extend([l.misses.to_string(), l.disturbance_misses.to_string()]);
+            for v in l.sense_to_actuate_us.iter().chain(&l.disturbance_latency_us) {
+                cells.push(v.to_string());
+            }
+            cells.push(csv_cell(l.fault.as_deref().unwrap_or("")));
         }
         writeln!(f, "{}", cells.join(",")).map_err(io)?;
     }
@@ -212,16 +333,29 @@ fn print_table(rows: &[Row]) {
     for (i, n) in names.iter().enumerate() {
         let _ = write!(out, "{n:<w$}  ", w = width(i));
     }
-    let _ = writeln!(out, "{:>10} {:>10} {:>10} {:>10}  diverged", "rms x", "rms θ", "rms x3", "‖â−a‖/‖a‖");
+    let live = first.live.is_some();
+    let _ = write!(out, "{:>10} {:>10} {:>10} {:>10}  ", "rms x", "rms θ", "rms x3", "‖â−a‖/‖a‖");
+    if live {
+        let _ = write!(out, "{:>7} {:>7} {:>11}  ", "misses", "d miss", "s→a p99 µs");
+    }
+    let _ = writeln!(out, "diverged");
     for r in rows {
         for (i, (_, v)) in r.values.iter().enumerate() {
             let _ = write!(out, "{v:<w$}  ", w = width(i));
         }
         let div = r.diverged.as_ref().map(|(k, d)| format!("at tick {k}: {d}")).unwrap_or_else(|| "no".into());
-        let _ = writeln!(
+        let _ = write!(
             out,
-            "{:>10.3e} {:>10.3e} {:>10.3e} {:>10.3e}  {div}",
+            "{:>10.3e} {:>10.3e} {:>10.3e} {:>10.3e}  ",
             r.rms_error[0], r.rms_error[1], r.rms_error[2], r.estimate_error
         );
+        if let Some(l) = &r.live {
+            let _ = write!(out, "{:>7} {:>7} {:>11.1}  ", l.misses, l.disturbance_misses, l.sense_to_actuate_us[1]);
+        }
+        let div = match (&r.diverged, r.live.as_ref().and_then(|l| l.fault.as_deref())) {
+            (None, Some(fault)) => format!("fault: {fault}"),
+            _ => div,
+        };
+        let _ = writeln!(out, "{div}");
     }
 }
