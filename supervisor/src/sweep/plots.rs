@@ -1,7 +1,7 @@
 //! The sweep's plots (SVG, plotters): each metric against each numeric varied flag, one
 //! line per combination of the other varied flags; an axis whose values are positive
-//! and span two decades or more is drawn logarithmic. Runs that have no value for a
-//! metric (diverged before the settling time) leave a gap.
+//! and span two decades or more is drawn logarithmic. Runs that diverged leave a gap
+//! (their figures are of a run cut short; the table and CSV say where it diverged).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -62,12 +62,12 @@ fn plot(
     name: &str,
     label: &str,
 ) -> Result<(), Box<dyn std::error::Error>> {
-    let ys: Vec<f64> = rows.iter().map(|r| metric(r, name)).collect();
+    let ys: Vec<f64> = rows.iter().map(|r| if r.diverged.is_none() { metric(r, name) } else { f64::NAN }).collect();
     let (log_x, log_y) = (log_scale(xs), log_scale(&ys));
     let tx = |v: f64| if log_x { v.log10() } else { v };
     let ty = |v: f64| if log_y { v.log10() } else { v };
     // One series per combination of the other flags, in the order they first appear.
-    let mut series: BTreeMap<usize, (String, Vec<(f64, f64)>)> = BTreeMap::new();
+    let mut series: BTreeMap<usize, (String, Vec<(f64, Option<f64>)>)> = BTreeMap::new();
     let mut keys: Vec<String> = Vec::new();
     for (i, r) in rows.iter().enumerate() {
         let key: Vec<String> =
@@ -78,9 +78,9 @@ fn plot(
             keys.len() - 1
         });
         let entry = series.entry(idx).or_insert_with(|| (key, Vec::new()));
-        if ys[i].is_finite() && (!log_y || ys[i] > 0.0) {
-            entry.1.push((tx(xs[i]), ty(ys[i])));
-        }
+        // A diverged run's figures are of a run cut short: a gap, not a point.
+        let drawn = ys[i].is_finite() && (!log_y || ys[i] > 0.0) && r.diverged.is_none();
+        entry.1.push((tx(xs[i]), drawn.then(|| ty(ys[i]))));
     }
     for (_, points) in series.values_mut() {
         points.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -97,11 +97,11 @@ fn plot(
         }
     };
     let (x0, x1) = span(&mut xs.iter().map(|&x| tx(x)));
-    let (y0, y1) = span(&mut series.values().flat_map(|(_, p)| p.iter().map(|q| q.1)));
+    let (y0, y1) = span(&mut series.values().flat_map(|(_, p)| p.iter().filter_map(|q| q.1)));
     let root = SVGBackend::new(path, (900, 560)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
-        .caption(format!("{label} against {flag}"), ("sans-serif", 20))
+        .caption(format!("{label} against {flag} (diverged runs: gaps)"), ("sans-serif", 20))
         .margin(12)
         .x_label_area_size(45)
         .y_label_area_size(80)
@@ -117,11 +117,21 @@ fn plot(
     for (i, (key, points)) in series.values().enumerate() {
         let color = Palette99::pick(i).to_rgba();
         let legend = if key.is_empty() { name.to_owned() } else { key.clone() };
-        chart
-            .draw_series(LineSeries::new(points.iter().copied(), color.stroke_width(2)))?
-            .label(legend)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
-        chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, color.filled())))?;
+        // Lines between neighbouring points only: a gap breaks the line.
+        let segments: Vec<Vec<(f64, f64)>> = points
+            .split(|p| p.1.is_none())
+            .map(|seg| seg.iter().filter_map(|&(x, y)| y.map(|y| (x, y))).collect())
+            .filter(|seg: &Vec<(f64, f64)>| !seg.is_empty())
+            .collect();
+        for (j, seg) in segments.iter().enumerate() {
+            let drawn = chart.draw_series(LineSeries::new(seg.iter().copied(), color.stroke_width(2)))?;
+            if j == 0 {
+                drawn
+                    .label(legend.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            }
+            chart.draw_series(seg.iter().map(|&p| Circle::new(p, 3, color.filled())))?;
+        }
     }
     chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
     root.present()?;
