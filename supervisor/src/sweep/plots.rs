@@ -19,6 +19,9 @@ const METRICS: [(&str, &str); 4] = [
     ("estimate_error", "‖â − a‖ / ‖a‖ at the end"),
 ];
 
+/// A point of a series: x, and y unless the run left a gap.
+type Point = (f64, Option<f64>);
+
 fn metric(r: &Row, name: &str) -> f64 {
     match name {
         "rms_x" => r.rms_error[0],
@@ -67,7 +70,7 @@ fn plot(
     let tx = |v: f64| if log_x { v.log10() } else { v };
     let ty = |v: f64| if log_y { v.log10() } else { v };
     // One series per combination of the other flags, in the order they first appear.
-    let mut series: BTreeMap<usize, (String, Vec<(f64, Option<f64>)>)> = BTreeMap::new();
+    let mut series: BTreeMap<usize, (String, Vec<Point>)> = BTreeMap::new();
     let mut keys: Vec<String> = Vec::new();
     for (i, r) in rows.iter().enumerate() {
         let key: Vec<String> =
