@@ -171,3 +171,29 @@ fn a_live_sweep_runs_the_real_loop_once_per_combination() {
         .collect();
     assert!(shm.is_empty(), "{shm:?}");
 }
+
+/// A `[sweep]` table in the experiment file is the same grid as the `--vary` flags.
+#[test]
+fn a_sweep_table_in_the_config_is_the_same_grid_as_vary() {
+    let dir = scratch("a_sweep_table_in_the_config_is_the_same_grid_as_vary");
+    let config = dir.join("exp.toml");
+    std::fs::write(&config, "duration = 2.0\n[sweep]\ndisturbance = [0, 10]\nkd = [20, [10, 20, 30]]\n").unwrap();
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    let table = supervisor(&["sweep", "--out", a.to_str().unwrap(), "--config", config.to_str().unwrap()]);
+    assert!(table.status.success(), "{}", String::from_utf8_lossy(&table.stderr));
+    let flags = supervisor(&[
+        "sweep",
+        "--out",
+        b.to_str().unwrap(),
+        "--duration",
+        "2",
+        "--vary",
+        "disturbance=0,10",
+        "--vary",
+        "kd=20,10/20/30",
+    ]);
+    assert!(flags.status.success(), "{}", String::from_utf8_lossy(&flags.stderr));
+    let (ra, rb) = (json(&a.join("sweep.json")), json(&b.join("sweep.json")));
+    assert_eq!(ra.as_array().unwrap().len(), 4);
+    assert_eq!(ra, rb);
+}

@@ -104,6 +104,59 @@ pub fn product(axes: &[Axis], yes: bool) -> Result<Vec<super::Combination>, Conf
     Ok(out)
 }
 
+/// Splits an experiment TOML text whose `[sweep]` table (if any) lists axes: each key an
+/// experiment key (`_` or `-`), each value an array of values (an array entry is a list
+/// value) or a range string `"A..B:N"` / `"A..B:log:N"`. Returns the experiment without
+/// the table and the axes as `--vary` texts.
+/// `name` is the file's name, for messages. Axes come in key order (alphabetical).
+pub fn split_sweep_table(text: &str, name: &str) -> Result<(common::config::ExperimentArgs, Vec<String>), ConfigError> {
+    let accepted = |what: &str| format!("an experiment TOML file with an optional [sweep] table ({what})");
+    let mut doc: toml::Table =
+        text.parse().map_err(|e: toml::de::Error| bad("--config", name, &accepted(e.message())))?;
+    let mut axes = Vec::new();
+    if let Some(table) = doc.remove("sweep") {
+        let toml::Value::Table(table) = table else {
+            return Err(bad("--config [sweep]", &table.to_string(), "a table of axes"));
+        };
+        let scalar = |v: &toml::Value| match v {
+            toml::Value::String(s) => Some(s.clone()),
+            toml::Value::Integer(i) => Some(i.to_string()),
+            toml::Value::Float(f) => Some(f.to_string()),
+            toml::Value::Boolean(b) => Some(b.to_string()),
+            _ => None,
+        };
+        for (key, value) in table {
+            let flag = key.replace('_', "-");
+            let values = match &value {
+                toml::Value::String(range) => Some(range.clone()),
+                toml::Value::Array(vs) => vs
+                    .iter()
+                    .map(|v| match v {
+                        toml::Value::Array(list) => {
+                            list.iter().map(scalar).collect::<Option<Vec<_>>>().map(|l| l.join("/"))
+                        }
+                        other => scalar(other),
+                    })
+                    .collect::<Option<Vec<_>>>()
+                    .map(|v| v.join(",")),
+                _ => None,
+            };
+            let Some(values) = values else {
+                return Err(bad(
+                    &format!("--config [sweep] {key}"),
+                    &value.to_string(),
+                    "an array of values or a range string",
+                ));
+            };
+            axes.push(format!("{flag}={values}"));
+        }
+    }
+    let rest = toml::to_string(&doc).unwrap_or_default();
+    let exp: common::config::ExperimentArgs =
+        toml::from_str(&rest).map_err(|e| bad("--config", name, &accepted(&e.message().replace('\n', " "))))?;
+    Ok((exp, axes))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -157,5 +210,16 @@ mod tests {
         assert_eq!(product(&big, true).unwrap().len(), 20_000);
         let twice = [axes[0].clone(), axes[0].clone()];
         assert!(product(&twice, false).is_err());
+    }
+
+    #[test]
+    fn a_sweep_table_becomes_axes_and_the_rest_the_experiment() {
+        let text = "controller = \"robust\"\nduration = 2.0\n[sweep]\ndisturbance = [0, 5.5]\nrate = \"10..1000:log:3\"\nkd = [20, [10, 20, 30]]\n";
+        let (exp, axes) = split_sweep_table(text, "exp.toml").unwrap();
+        assert_eq!(exp.duration, Some(2.0));
+        assert_eq!(axes, ["disturbance=0,5.5", "kd=20,10/20/30", "rate=10..1000:log:3"]);
+        assert!(split_sweep_table("[sweep]\nrate = 3\n", "x").unwrap_err().field.contains("[sweep] rate"));
+        assert_eq!(split_sweep_table("nonsense = 1\n", "x").unwrap_err().field, "--config");
+        assert_eq!(split_sweep_table("= 1", "x").unwrap_err().field, "--config");
     }
 }

@@ -11,7 +11,7 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use clap::{Args, CommandFactory, Parser};
-use common::config::{read_toml, ConfigError, Experiment, ExperimentArgs};
+use common::config::{ConfigError, Experiment, ExperimentArgs};
 use common::error::Error;
 use common::exit::Exit;
 use common::metrics::Metrics;
@@ -30,8 +30,10 @@ pub struct SweepArgs {
     #[arg(long, value_name = "FILE.toml")]
     pub config: Option<PathBuf>,
     /// A varied experiment flag, without its dashes: FLAG=v1,v2,... or FLAG=A..B:N
-    /// (linear) or FLAG=A..B:log:N; repeat for more axes (list values: entries with `/`)
-    #[arg(long = "vary", value_name = "FLAG=VALUES", required = true)]
+    /// (linear) or FLAG=A..B:log:N; repeat for more axes (list values: entries with `/`).
+    /// A `[sweep]` table in the --config file adds axes (`disturbance = [0, 5, 10]`,
+    /// `rate = "10..1000:log:4"`)
+    #[arg(long = "vary", value_name = "FLAG=VALUES")]
     pub vary: Vec<String>,
     /// Directory for sweep.csv and sweep.json (created)
     #[arg(long, value_name = "DIR")]
@@ -199,12 +201,28 @@ impl Drop for TempDir {
 /// Resolves every combination, or the first that is refused.
 fn experiments(args: &SweepArgs) -> Result<Vec<(Combination, Experiment)>, ConfigError> {
     let known = known_flags();
-    let axes = args.vary.iter().map(|v| parse_axis(v, &known)).collect::<Result<Vec<_>, _>>()?;
-    let combinations = product(&axes, args.yes)?;
-    let base = match &args.config {
-        Some(p) => args.experiment.clone().or(read_toml(p)?),
-        None => args.experiment.clone(),
+    let (file, table_axes) = match &args.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| ConfigError {
+                field: "--config".into(),
+                value: p.display().to_string(),
+                accepted: format!("a readable TOML file ({e})"),
+            })?;
+            grid::split_sweep_table(&text, &p.display().to_string())?
+        }
+        None => (ExperimentArgs::default(), Vec::new()),
     };
+    let texts: Vec<&String> = table_axes.iter().chain(&args.vary).collect();
+    if texts.is_empty() {
+        return Err(ConfigError {
+            field: "--vary".into(),
+            value: "(none)".into(),
+            accepted: "at least one axis: --vary FLAG=VALUES or a [sweep] table in --config".into(),
+        });
+    }
+    let axes = texts.iter().map(|v| parse_axis(v, &known)).collect::<Result<Vec<_>, _>>()?;
+    let combinations = product(&axes, args.yes)?;
+    let base = args.experiment.clone().or(file);
     combinations
         .into_iter()
         .map(|c| {
