@@ -15,6 +15,7 @@ mod report;
 mod rrd_footer;
 mod run_guard;
 mod sim_cmd;
+mod summary_run;
 mod supervision;
 mod sweep;
 

@@ -8,11 +8,7 @@ use std::path::Path;
 use std::process::{Child, Stdio};
 use std::time::Duration;
 
-use support::{alive, command, longer_than, scratch, serial, shm_files, supervisor, wait_for_children};
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).expect("summary written")).expect("valid JSON")
-}
+use support::{alive, command, json, longer_than, scratch, serial, shm_files, supervisor, wait_for_children};
 
 fn start(run_id: &str, dir: &Path, args: &[&str]) -> Child {
     command("supervisor")

@@ -7,11 +7,9 @@ mod support;
 use std::path::Path;
 use std::process::Stdio;
 
-use support::{alive, children_of, command, longer_than, scratch, serial, shm_files, supervisor, wait_for_children};
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).expect("summary written")).expect("valid JSON")
-}
+use support::{
+    alive, children_of, command, json, longer_than, scratch, serial, shm_files, supervisor, wait_for_children,
+};
 
 fn sim_trace(dir: &Path, name: &str, args: &[&str]) -> Vec<u8> {
     let csv = dir.join(format!("{name}.sim.csv"));

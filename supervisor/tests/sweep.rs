@@ -4,11 +4,7 @@
 
 mod support;
 
-use support::{scratch, supervisor};
-
-fn json(path: &std::path::Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
+use support::{json, scratch, supervisor};
 
 #[test]
 fn every_row_is_the_sim_run_of_its_combination() {

@@ -25,6 +25,8 @@ use common::live::WaitMode;
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
+use crate::summary_run::histogram;
+
 /// `supervisor bench` flags.
 #[derive(Debug, Clone, Args)]
 pub struct BenchArgs {
@@ -253,37 +255,14 @@ fn machine_info() -> MachineInfo {
     MachineInfo { cpus, kernel, load_average }
 }
 
-/// Runs `supervisor <args>` (this executable) and returns its summary JSON.
+/// Runs `supervisor <args>` (this executable) and returns its summary JSON; a run that
+/// does not succeed is an error (the bench's runs are set up never to fault).
 fn live_run(args: &[String]) -> Result<serde_json::Value, Error> {
-    let dir = std::env::temp_dir().join(format!("cmm-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| Error::Internal(e.to_string()))?;
-    let summary = dir.join("run.json");
-    let exe = std::env::current_exe().map_err(|e| Error::Internal(e.to_string()))?;
-    let out = std::process::Command::new(exe)
-        .args(args)
-        .arg("--summary")
-        .arg(&summary)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .output()
-        .map_err(|e| Error::Internal(e.to_string()))?;
-    if !out.status.success() {
-        return Err(Error::Internal(format!(
-            "supervisor {}: {}",
-            args.join(" "),
-            String::from_utf8_lossy(&out.stderr).trim()
-        )));
+    let run = crate::summary_run::run(args)?;
+    match run.summary {
+        Some(summary) if run.status.success() => Ok(summary),
+        _ => Err(Error::Internal(format!("supervisor {}: {}", args.join(" "), run.stderr))),
     }
-    let text = std::fs::read_to_string(&summary).map_err(|e| Error::Internal(e.to_string()))?;
-    let _ = std::fs::remove_dir_all(&dir);
-    serde_json::from_str(&text).map_err(|e| Error::Internal(e.to_string()))
-}
-
-fn hist_row<'a>(summary: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
-    summary["histograms"]
-        .as_array()
-        .and_then(|a| a.iter().find(|h| h["name"] == name))
-        .unwrap_or(&serde_json::Value::Null)
 }
 
 /// The user's experiment flags for a child run: written as an experiment TOML file
@@ -353,13 +332,13 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
         );
         loop_args.extend(["--run-id".into(), format!("bench{}-{w}", std::process::id())]);
         let summary = live_run(&loop_args)?;
-        let loop_stats = Stats::of_summary(hist_row(&summary, "sense_to_actuate"));
+        let loop_stats = Stats::of_summary(histogram(&summary, "sense_to_actuate"));
         // The same loop with the injector on the critical path.
         let d = if exp.disturbance > 0.0 { exp.disturbance } else { args.hard_rate_disturbance.max(1.0) };
         loop_args.extend(["--disturbance".into(), d.to_string()]);
         let with_d = live_run(&loop_args)?;
-        let loop_with_disturbance = Stats::of_summary(hist_row(&with_d, "sense_to_actuate"));
-        let disturbance_latency = Stats::of_summary(hist_row(&with_d, "disturbance_latency"));
+        let loop_with_disturbance = Stats::of_summary(histogram(&with_d, "sense_to_actuate"));
+        let disturbance_latency = Stats::of_summary(histogram(&with_d, "disturbance_latency"));
         let floor =
             pingpong::lead(&format!("benchpp{}-{w}", std::process::id()), exp.ticks(), 1000.min(exp.ticks()), wait)?;
         common::bus::remove_run_files(&format!("benchpp{}-{w}", std::process::id()));
@@ -567,8 +546,8 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
             let ticks = s["tracking"]["ticks"].as_u64().unwrap_or(0);
             let misses = s["misses"]["control"].as_u64().unwrap_or(0);
             let disturbance_misses = s["misses"]["disturbance"].as_u64().unwrap_or(0);
-            let sense_to_actuate = Stats::of_summary(hist_row(&s, "sense_to_actuate"));
-            let disturbance_latency = Stats::of_summary(hist_row(&s, "disturbance_latency"));
+            let sense_to_actuate = Stats::of_summary(histogram(&s, "sense_to_actuate"));
+            let disturbance_latency = Stats::of_summary(histogram(&s, "disturbance_latency"));
             let overruns = s["misses"]["overruns"].as_u64().unwrap_or(0);
             runs.push(HardRateRun {
                 rate,
@@ -581,8 +560,8 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
                     s["rt_granted"]["controller"].as_str().unwrap_or("")
                 ),
                 ticks,
-                wake_lateness: Stats::of_summary(hist_row(&s, "wake_lateness")),
-                period_jitter: Stats::of_summary(hist_row(&s, "period_jitter")),
+                wake_lateness: Stats::of_summary(histogram(&s, "wake_lateness")),
+                period_jitter: Stats::of_summary(histogram(&s, "period_jitter")),
                 disturbance_over_control_p50: ratio(disturbance_latency.p50_us, sense_to_actuate.p50_us),
                 disturbance_over_control_p99: ratio(disturbance_latency.p99_us, sense_to_actuate.p99_us),
                 sense_to_actuate,

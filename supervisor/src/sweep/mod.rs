@@ -20,6 +20,8 @@ use serde::Serialize;
 
 use grid::{parse_axis, product};
 
+use crate::summary_run::{self, Scratch};
+
 /// `supervisor sweep` flags.
 #[derive(Debug, Clone, Args)]
 pub struct SweepArgs {
@@ -101,12 +103,20 @@ pub struct LiveFigures {
     pub fault: Option<String>,
 }
 
+/// `‖â − a‖ / ‖a‖` from `(â_i, a_i)` pairs (0 when `a` is zero).
+fn relative_error(pairs: impl Iterator<Item = (f64, f64)>) -> f64 {
+    let (num, den) = pairs.fold((0.0, 0.0), |(n, d), (last, truth)| (n + (last - truth).powi(2), d + truth * truth));
+    if den > 0.0 {
+        (num / den).sqrt()
+    } else {
+        0.0
+    }
+}
+
 fn run_one(values: Combination, exp: &Experiment) -> Row {
     let mut metrics = Metrics::new(exp);
     let outcome = common::sim::run(exp, |r| metrics.add(r));
     let s = metrics.summary();
-    let (num, den) =
-        s.estimates.iter().fold((0.0, 0.0), |(n, d), e| (n + (e.last - e.truth).powi(2), d + e.truth * e.truth));
     // A run that diverged before the settling time has no error window: NaN, not 0.
     let windowed = |v: [f64; 3]| if s.ticks as f64 * exp.period() > s.window_start { v } else { [f64::NAN; 3] };
     Row {
@@ -116,7 +126,7 @@ fn run_one(values: Combination, exp: &Experiment) -> Row {
         rms_error: windowed(s.rms_error),
         max_error: windowed(s.max_abs_error),
         max_tau: s.max_abs_tau,
-        estimate_error: if den > 0.0 { (num / den).sqrt() } else { 0.0 },
+        estimate_error: relative_error(s.estimates.iter().map(|e| (e.last, e.truth))),
         v_max_rise: s.lyapunov_max_rise,
         live: None,
     }
@@ -125,47 +135,39 @@ fn run_one(values: Combination, exp: &Experiment) -> Row {
 /// Runs `exp` live: `supervisor --config <exp as TOML> --summary ...` (this executable),
 /// and reads the row from its summary. A run that diverges or faults is a row too.
 fn run_live(values: Combination, exp: &Experiment, i: usize) -> Result<Row, Error> {
-    let dir = std::env::temp_dir().join(format!("cmm-sweep-{}-{i}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| Error::io(format!("create {}", dir.display()), e))?;
-    let _cleanup = TempDir(dir.clone());
-    let config = dir.join("experiment.toml");
+    let scratch = Scratch::new("cmm-sweep")?;
+    let config = scratch.0.join("experiment.toml");
     let text = toml::to_string(&exp.to_args()).map_err(|e| Error::Internal(format!("experiment as TOML: {e}")))?;
     std::fs::write(&config, text).map_err(|e| Error::io(config.display().to_string(), e))?;
-    let summary = dir.join("summary.json");
-    let exe = std::env::current_exe().map_err(|e| Error::io("find own executable", e))?;
-    let out = std::process::Command::new(exe)
-        .arg("--config")
-        .arg(&config)
-        .arg("--summary")
-        .arg(&summary)
-        .args(["--run-id", &format!("sweep{}-{i}", std::process::id())])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .output()
-        .map_err(|e| Error::io("start a live run", e))?;
-    let Ok(text) = std::fs::read_to_string(&summary) else {
+    let args = [
+        "--config".to_owned(),
+        config.display().to_string(),
+        "--run-id".into(),
+        format!("sweep{}-{i}", std::process::id()),
+    ];
+    let run = summary_run::run(&args)?;
+    let Some(s) = run.summary else {
         return Err(Error::Internal(format!(
             "live run {}: no summary ({})",
             values.iter().map(|(f, v)| format!("{f}={v}")).collect::<Vec<_>>().join(" "),
-            String::from_utf8_lossy(&out.stderr).trim()
+            run.stderr
         )));
     };
-    let s: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Internal(format!("summary: {e}")))?;
     let t = &s["tracking"];
     let axes = |v: &serde_json::Value| -> [f64; 3] { std::array::from_fn(|k| v[k].as_f64().unwrap_or(f64::NAN)) };
-    let (num, den) = t["estimates"].as_array().map_or((0.0, 0.0), |es| {
-        es.iter().fold((0.0, 0.0), |(n, d), e| {
-            let (last, truth) = (e["last"].as_f64().unwrap_or(f64::NAN), e["truth"].as_f64().unwrap_or(0.0));
-            (n + (last - truth).powi(2), d + truth * truth)
-        })
-    });
+    let estimates = t["estimates"]
+        .as_array()
+        .map(Vec::as_slice)
+        .unwrap_or_default()
+        .iter()
+        .map(|e| (e["last"].as_f64().unwrap_or(f64::NAN), e["truth"].as_f64().unwrap_or(0.0)));
     let ticks = t["ticks"].as_u64().unwrap_or(0);
     let fault = s["fault"]["message"].as_str().map(str::to_owned);
     let diverged = (s["fault"]["code"].as_u64() == Some(u64::from(Exit::Diverged as u8)))
         .then(|| (ticks, fault.clone().unwrap_or_default()));
     let hist = |name: &str| -> [f64; 2] {
-        let h = s["histograms"].as_array().and_then(|a| a.iter().find(|h| h["name"] == name));
-        let us = |k: &str| h.and_then(|h| h[k].as_f64()).unwrap_or(0.0) / 1e3;
+        let h = summary_run::histogram(&s, name);
+        let us = |k: &str| h[k].as_f64().unwrap_or(0.0) / 1e3;
         [us("p50_ns"), us("p99_ns")]
     };
     let windowed =
@@ -176,7 +178,7 @@ fn run_live(values: Combination, exp: &Experiment, i: usize) -> Result<Row, Erro
         rms_error: windowed(axes(&t["rms_error"])),
         max_error: windowed(axes(&t["max_abs_error"])),
         max_tau: axes(&t["max_abs_tau"]),
-        estimate_error: if den > 0.0 { (num / den).sqrt() } else { 0.0 },
+        estimate_error: relative_error(estimates),
         v_max_rise: t["lyapunov_max_rise"].as_f64().unwrap_or(f64::NAN),
         live: Some(LiveFigures {
             misses: s["misses"]["control"].as_u64().unwrap_or(0),
@@ -187,15 +189,6 @@ fn run_live(values: Combination, exp: &Experiment, i: usize) -> Result<Row, Erro
         }),
         diverged,
     })
-}
-
-/// A live run's scratch directory, removed on every path.
-struct TempDir(PathBuf);
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
 }
 
 /// Resolves every combination, or the first that is refused.

@@ -131,3 +131,8 @@ pub fn wait_for_children(parent: u32, n: usize, ready: impl Fn() -> bool) -> Vec
 pub fn longer_than(path: impl AsRef<Path>, bytes: u64) -> bool {
     std::fs::metadata(path).map(|m| m.len() > bytes).unwrap_or(false)
 }
+
+/// A JSON file (a summary, a sweep's rows) the run must have written.
+pub fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).expect("summary written")).expect("valid JSON")
+}
