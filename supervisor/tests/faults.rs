@@ -73,7 +73,13 @@ fn restarted_controller_rejoins_and_the_run_completes() {
     // (The kill came after at least ~600 rows had been written.)
     let outage = rows.iter().skip(500).position(|r| !applied(r)).expect("the plant went to its safe state") + 500;
     let back = outage + rows[outage..].iter().position(applied).expect("control resumes");
-    assert!(rows.iter().rev().take(100).all(applied), "control applied again at the end");
+    let unapplied_at_end: Vec<f64> = rows.iter().rev().take(100).filter(|r| !applied(r)).map(|r| r[0]).collect();
+    assert!(
+        unapplied_at_end.is_empty(),
+        "control applied again at the end; not at ticks {unapplied_at_end:?} (safe-state entries {}, longest miss run {})",
+        s["misses"]["safe_state_entries"],
+        s["misses"]["longest_run"]
+    );
     // Resumed from the last estimates, not from â(0): the mass estimate continues from
     // where it was before the outage.
     let (initial, before, resumed) = (rows[0][23 + 8], rows[outage - 1][23 + 8], rows[back][23 + 8]);
