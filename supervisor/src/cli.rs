@@ -236,6 +236,12 @@ pub struct RunArgs {
     /// Record the run for the Rerun viewer (opens with a layout like the paper's figures)
     #[arg(long, value_name = "FILE.rrd")]
     pub record: Option<PathBuf>,
+    /// Stream the same recording to a running Rerun viewer (`rerun`) while the run goes
+    /// on; without a value, the viewer's default address. A viewer that is not there, or
+    /// goes away, is reported once; the run goes on
+    #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = crate::viewer_link::DEFAULT_URL,
+          value_parser = crate::viewer_link::parse_url)]
+    pub viewer: Option<rerun::external::re_uri::ProxyUri>,
 }
 
 impl RunArgs {
@@ -262,7 +268,12 @@ pub type Outputs = (Option<common::trace::TraceWriter<std::fs::File>>, Option<cr
 impl RunArgs {
     /// Creates the trace file and starts the recording (with a first event saying
     /// `start`), before anything runs.
-    pub fn open_outputs(&self, exp: &Experiment, live: bool, start: String) -> Result<Outputs, common::error::Error> {
+    pub fn open_outputs(
+        &self,
+        exp: &Experiment,
+        source: crate::recording::Source,
+        start: String,
+    ) -> Result<Outputs, common::error::Error> {
         let trace = match &self.trace {
             Some(p) => Some(
                 common::trace::TraceWriter::create(p, exp.controller)
@@ -270,10 +281,8 @@ impl RunArgs {
             ),
             None => None,
         };
-        let mut recorder = match &self.record {
-            Some(p) => Some(crate::recording::Recorder::start(p, exp, live)?),
-            None => None,
-        };
+        let targets = crate::recording::Targets { file: self.record.clone(), viewer: self.viewer.clone() };
+        let mut recorder = crate::recording::Recorder::start(&targets, exp, source)?;
         if let Some(r) = recorder.as_mut() {
             r.event(0, 0.0, crate::recording::Level::Info, start);
         }

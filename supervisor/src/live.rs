@@ -88,7 +88,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
         report::kebab(&live.clock),
         report::kebab(&live.wait)
     );
-    let (trace, recorder) = args.open_outputs(exp, true, start)?;
+    let (trace, recorder) = args.open_outputs(exp, crate::recording::Source::Live(live.clock), start)?;
     let mut guard = spawn(claim, &run_id, exp, live)?;
     let mut ledger = Ledger::new(exp, live, trace, recorder);
     let mut ended = supervise(&mut guard, &mut ledger, exp, live, live_args, &run_id, &stop)?;

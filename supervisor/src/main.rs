@@ -3,6 +3,7 @@
 //! measures it. Exit codes are `common::exit::Exit`; errors say their own class.
 
 mod bench;
+mod blueprint;
 mod children;
 mod cli;
 mod histograms;
@@ -18,6 +19,7 @@ mod sim_cmd;
 mod summary_run;
 mod supervision;
 mod sweep;
+mod viewer_link;
 
 use cli::{BenchPeer, Command};
 use common::error::Error;

@@ -10,7 +10,8 @@ use crate::report;
 
 /// Runs the experiment in this process.
 pub fn run(args: &RunArgs, exp: &Experiment, faults: &TimingFaults) -> Result<common::exit::Exit, Error> {
-    let (mut trace, mut recorder) = args.open_outputs(exp, false, format!("sim start: {}", report::exp_line(exp)))?;
+    let (mut trace, mut recorder) =
+        args.open_outputs(exp, crate::recording::Source::Sim, format!("sim start: {}", report::exp_line(exp)))?;
     let mut metrics = Metrics::new(exp);
     let mut write_error = None;
     let started = std::time::Instant::now();

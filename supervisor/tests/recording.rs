@@ -10,7 +10,7 @@ use std::process::Stdio;
 
 use rerun::external::re_log_encoding::DecoderApp;
 use rerun::log::{Chunk, LogMsg};
-use support::{alive, command, longer_than, scratch, serial, shm_files, supervisor, wait_for_children};
+use support::{alive, command, longer_than, rerun_cli, scratch, serial, shm_files, supervisor, wait_for_children};
 
 /// What a recording holds: per entity, the rows on the `tick` timeline with their
 /// scalars; the timelines seen; the number of text-log rows.
@@ -60,18 +60,6 @@ fn decode(path: &Path) -> Rrd {
     rrd
 }
 
-/// The `rerun` CLI: `$RERUN_CLI`, else `rerun` on the PATH.
-fn rerun_cli() -> std::path::PathBuf {
-    if let Ok(p) = std::env::var("RERUN_CLI") {
-        return p.into();
-    }
-    let path = std::env::var_os("PATH").unwrap_or_default();
-    std::env::split_paths(&path)
-        .map(|d| d.join("rerun"))
-        .find(|p| p.exists())
-        .expect("the rerun CLI is needed: pip install rerun-sdk==0.36.3 (see README), or set RERUN_CLI")
-}
-
 fn verify(path: &Path) {
     let out = std::process::Command::new(rerun_cli())
         .args(["rrd", "verify"])
@@ -88,13 +76,14 @@ fn verify(path: &Path) {
     );
 }
 
-const PER_TICK: [&str; 9] = [
+const PER_TICK: [&str; 10] = [
     "/plant/q",
     "/reference/q",
     "/error/q",
     "/control/tau",
     "/controller/s",
     "/estimate/a",
+    "/estimate/ratio",
     "/lyapunov/V",
     "/disturbance/d",
     "/disturbance/norm",
@@ -102,7 +91,7 @@ const PER_TICK: [&str; 9] = [
 
 /// Constants of the run, logged at the first and last tick of each batch only (the
 /// viewer draws the same flat line at a fraction of the bytes).
-const CONSTANT: [&str; 2] = ["/truth/a", "/disturbance/bound"];
+const CONSTANT: [&str; 3] = ["/truth/a", "/truth/ratio", "/disturbance/bound"];
 
 /// A constant's rows: at least the run's first and last tick, far fewer than one per
 /// tick, every one holding `want`.
@@ -148,6 +137,7 @@ fn recording_of_a_live_run_matches_its_trace() {
     assert_eq!(rrd.bar_charts, 6, "one bar chart per histogram");
     let (header, rows) = common::trace::read(&csv).unwrap();
     let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let truth = common::config::ExperimentArgs::default().resolve().unwrap().params().a.to_vec();
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     for r in &rows {
         let k = r[0] as i64;
@@ -166,12 +156,15 @@ fn recording_of_a_live_run_matches_its_trace() {
         }
         let est: Vec<f64> = (1..=10).map(|i| r[col(&format!("ahat{i}"))]).collect();
         assert_eq!(bits(&rrd.scalars["/estimate/a"][&k]), bits(&est), "estimates at tick {k}");
+        // Each estimate over its truth: the ratio plot's line 1.0 is the truth.
+        let ratio: Vec<f64> = est.iter().zip(&truth).map(|(e, a)| e / a).collect();
+        assert_eq!(bits(&rrd.scalars["/estimate/ratio"][&k]), bits(&ratio), "â/a at tick {k}");
         let norm = rrd.scalars["/disturbance/norm"][&k].clone();
         assert!(norm.len() == 1 && norm[0] <= 10.0, "‖d‖ within D at tick {k}: {norm:?}");
     }
     assert_constant(&rrd, "/disturbance/bound", 1500, &[10.0]);
-    let truth = common::config::ExperimentArgs::default().resolve().unwrap().params().a.to_vec();
     assert_constant(&rrd, "/truth/a", 1500, &truth);
+    assert_constant(&rrd, "/truth/ratio", 1500, &[1.0]);
     verify(&rrd_path);
 }
 

@@ -136,3 +136,15 @@ pub fn longer_than(path: impl AsRef<Path>, bytes: u64) -> bool {
 pub fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).expect("summary written")).expect("valid JSON")
 }
+
+/// The `rerun` CLI: `$RERUN_CLI`, else `rerun` on the PATH.
+pub fn rerun_cli() -> std::path::PathBuf {
+    if let Ok(p) = std::env::var("RERUN_CLI") {
+        return p.into();
+    }
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    std::env::split_paths(&path)
+        .map(|d| d.join("rerun"))
+        .find(|p| p.exists())
+        .expect("the rerun CLI is needed: pip install rerun-sdk==0.36.3 (see README), or set RERUN_CLI")
+}

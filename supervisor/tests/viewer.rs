@@ -1,0 +1,365 @@
+//! What the viewer shows on opening a recording, read back from the `.rrd` with rerun's
+//! own decoder: the blueprint store (layout, every time-series view's x range, the
+//! timeline, the per-estimate plots), the recording's name and application id; and the
+//! live view (`--viewer`), received by the real `rerun` CLI as a gRPC server saving what
+//! it gets (`rerun --save`), on loopback.
+
+mod support;
+
+use std::collections::BTreeMap;
+use std::os::unix::process::CommandExt;
+use std::path::Path;
+
+use rerun::blueprint::components::{TimeRange, TimelineName, ViewClass};
+use rerun::components::Name;
+use rerun::datatypes::{TimeInt, TimeRangeBoundary};
+use rerun::external::re_log_encoding::DecoderApp;
+use rerun::external::re_sdk_types::blueprint::archetypes::{TimeAxis, TimePanelBlueprint, ViewBlueprint};
+use rerun::log::{Chunk, LogMsg};
+use support::{command, json, rerun_cli, scratch, serial, supervisor};
+
+/// One store of a file: its application id, and its chunks by entity path.
+#[derive(Default)]
+struct Store {
+    app: String,
+    chunks: BTreeMap<String, Vec<Chunk>>,
+}
+
+/// The recording store and the blueprint store of a file, and whether the blueprint
+/// is activated (made active and default).
+struct File {
+    recording: Store,
+    blueprint: Store,
+    activated: bool,
+}
+
+fn read(path: &Path) -> File {
+    let reader = std::io::BufReader::new(std::fs::File::open(path).expect("recording exists"));
+    let mut f = File { recording: Store::default(), blueprint: Store::default(), activated: false };
+    for msg in DecoderApp::decode_lazy(reader) {
+        match msg.expect("decodes") {
+            LogMsg::SetStoreInfo(info) => {
+                let store = match info.info.store_id.kind() {
+                    rerun::StoreKind::Recording => &mut f.recording,
+                    rerun::StoreKind::Blueprint => &mut f.blueprint,
+                };
+                store.app = info.info.store_id.application_id().to_string();
+            }
+            LogMsg::ArrowMsg(id, arrow) => {
+                let chunk = Chunk::from_arrow_msg(&arrow).expect("a chunk");
+                let store = if id.kind() == rerun::StoreKind::Blueprint { &mut f.blueprint } else { &mut f.recording };
+                store.chunks.entry(chunk.entity_path().to_string()).or_default().push(chunk);
+            }
+            LogMsg::BlueprintActivationCommand(cmd) => f.activated = cmd.make_active && cmd.make_default,
+        }
+    }
+    f
+}
+
+/// The single value of component `C` at `entity`, if logged.
+fn mono<C: rerun::Component>(store: &Store, entity: &str, component: rerun::ComponentIdentifier) -> Option<C> {
+    store.chunks.get(entity)?.iter().find_map(|c| c.component_mono::<C>(component, 0)).map(|r| r.expect("deserializes"))
+}
+
+/// The views of a blueprint: path -> (class, display name).
+fn views(bp: &Store) -> BTreeMap<String, (String, String)> {
+    let class = ViewBlueprint::descriptor_class_identifier().component;
+    let name = ViewBlueprint::descriptor_display_name().component;
+    bp.chunks
+        .keys()
+        .filter(|p| p.starts_with("/view/") && p.matches('/').count() == 2)
+        .filter_map(|p| {
+            let c = mono::<ViewClass>(bp, p, class)?;
+            let n = mono::<Name>(bp, p, name).map(|n| n.to_string()).unwrap_or_default();
+            Some((p.clone(), (c.0.to_string(), n)))
+        })
+        .collect()
+}
+
+fn sim_recording(dir: &Path, name: &str, flags: &[&str]) -> std::path::PathBuf {
+    let path = dir.join(name);
+    let out = supervisor(&[&["sim", "--record", path.to_str().unwrap()], flags].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    path
+}
+
+/// Every time-series view spans t = 0 .. the end of the run on the `sim_time` timeline,
+/// so the file opens on the whole run in seconds, however long it is (the viewer's own
+/// fallback on a 2 000+ tick `tick` timeline is the cursor ± 1 000 ticks).
+#[test]
+fn a_recording_opens_on_the_whole_run_in_seconds() {
+    let dir = scratch("a_recording_opens_on_the_whole_run_in_seconds");
+    // 3 000 ticks: past the viewer's 2 000-tick fallback.
+    let f = read(&sim_recording(&dir, "run.rrd", &["--disturbance", "10", "--duration", "3"]));
+    assert!(f.activated, "the blueprint is made active and default");
+    let timeline =
+        mono::<TimelineName>(&f.blueprint, "/time_panel", TimePanelBlueprint::descriptor_timeline().component);
+    assert_eq!(timeline.map(|t| t.to_string()), Some("sim_time".to_string()), "opens on sim_time");
+    let views = views(&f.blueprint);
+    let series: Vec<_> = views.iter().filter(|(_, (class, _))| class == "TimeSeries").collect();
+    assert!(series.len() >= 7 + 10, "the paper's figures and one plot per estimate: {views:?}");
+    let whole = TimeRange(rerun::datatypes::TimeRange {
+        start: TimeRangeBoundary::Absolute(TimeInt(0)),
+        end: TimeRangeBoundary::Infinite,
+    });
+    for (path, (_, name)) in &series {
+        let range =
+            mono::<TimeRange>(&f.blueprint, &format!("{path}/TimeAxis"), TimeAxis::descriptor_view_range().component);
+        assert_eq!(range, Some(whole), "view {name:?}: x range 0 .. end");
+    }
+    // The data starts at t = 0 on sim_time, so the range's 0 is the run's start.
+    let first = &f.recording.chunks["/error/q"][0];
+    let t0 = first.iter_indices(&"sim_time".into()).map(|(t, _)| t.as_i64()).min();
+    assert_eq!(t0, Some(0), "first tick at t = 0");
+}
+
+/// The estimates can be read: a plot of each estimate over its truth (with the line
+/// 1.0), and one small plot per estimate showing that estimate and its truth only.
+#[test]
+fn each_estimate_has_a_plot_of_its_own_and_a_ratio_to_its_truth() {
+    let dir = scratch("each_estimate_has_a_plot_of_its_own_and_a_ratio_to_its_truth");
+    for (law, names) in [("robust", 10), ("single-input", 6)] {
+        let f = read(&sim_recording(&dir, &format!("{law}.rrd"), &["--controller", law, "--duration", "0.5"]));
+        let views = views(&f.blueprint);
+        let ratio: Vec<_> = views.values().filter(|(_, n)| n.contains("(1 = truth)")).collect();
+        assert_eq!(ratio.len(), 1, "{law}: one ratio plot: {views:?}");
+        // Each per-estimate view shows the estimate and its truth, one series of each,
+        // a different one per view.
+        let mut shown = Vec::new();
+        for (path, (_, name)) in views.iter().filter(|(_, (_, n))| n.ends_with("(flat line)")) {
+            let id = path.trim_start_matches("/view/");
+            let mut visible_per_entity = Vec::new();
+            for entity in ["estimate/a", "truth/a"] {
+                let prefix = format!("/view/{id}/ViewContents/overrides/{entity}/visualizers/");
+                let flags: Vec<bool> = f
+                    .blueprint
+                    .chunks
+                    .iter()
+                    .filter(|(p, _)| p.starts_with(&prefix))
+                    .flat_map(|(_, cs)| cs.iter())
+                    .filter_map(|c| {
+                        c.component_batch::<rerun::components::Visible>(
+                            rerun::SeriesLines::descriptor_visible_series().component,
+                            0,
+                        )
+                    })
+                    .flat_map(|r| r.expect("deserializes").into_iter().map(|v| v.0 .0))
+                    .collect();
+                assert_eq!(flags.len(), names, "{law} {name}: a visibility flag per series of {entity}");
+                assert_eq!(flags.iter().filter(|v| **v).count(), 1, "{law} {name}: one series of {entity}");
+                visible_per_entity.push(flags.iter().position(|v| *v).unwrap());
+            }
+            assert_eq!(visible_per_entity[0], visible_per_entity[1], "{law} {name}: the estimate with its own truth");
+            shown.push(visible_per_entity[0]);
+        }
+        shown.sort_unstable();
+        assert_eq!(shown, (0..names).collect::<Vec<_>>(), "{law}: every estimate once");
+    }
+}
+
+/// Runs opened together are told apart by their names and share one application (so
+/// one viewer shows them with one layout): a sim and a lockstep run of the same flags.
+#[test]
+fn recordings_are_named_after_what_ran_and_share_one_application() {
+    let _g = serial();
+    let dir = scratch("recordings_are_named_after_what_ran_and_share_one_application");
+    let flags = ["--controller", "single-input", "--disturbance", "3", "--profile", "belt", "--duration", "0.5"];
+    let sim = read(&sim_recording(&dir, "sim.rrd", &flags));
+    let live_path = dir.join("live.rrd");
+    let out = supervisor(
+        &[&["--run-id", "t-viewer-names", "--clock", "lockstep", "--record", live_path.to_str().unwrap()], &flags[..]]
+            .concat(),
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let live = read(&live_path);
+    let name = |f: &File| {
+        mono::<Name>(&f.recording, "/__properties", rerun::RecordingInfo::descriptor_name().component)
+            .map(|n| n.to_string())
+            .expect("the recording has a name")
+    };
+    let (a, b) = (name(&sim), name(&live));
+    for n in [&a, &b] {
+        for part in ["IV.C", "D=3", "belt", "1000 Hz"] {
+            assert!(n.contains(part), "{n:?} names {part:?}");
+        }
+        let when = n.rsplit(' ').next().unwrap();
+        assert!(when.parse::<rerun::time::Timestamp>().is_ok(), "{n:?} ends with its start time");
+    }
+    assert!(a.contains(" sim ") && b.contains(" live lockstep "), "{a:?} / {b:?}: sim or live, and the clock");
+    assert_ne!(a, b);
+    for f in [&sim, &live] {
+        assert_eq!(f.recording.app, "cmm-loop");
+        assert_eq!(f.blueprint.app, "cmm-loop", "the layout belongs to the same application");
+    }
+}
+
+/// `rerun --port P --save FILE`: a real viewer endpoint on loopback that writes what it
+/// receives to FILE; killed (and waited for) on drop.
+struct Receiver {
+    child: std::process::Child,
+    url: String,
+}
+
+impl Receiver {
+    fn start(save: &Path) -> Receiver {
+        // A port nobody uses: ask the kernel for one, then give it to rerun.
+        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let child = std::process::Command::new(rerun_cli())
+            .args(["--bind", "127.0.0.1", "--port", &port.to_string(), "--save"])
+            .arg(save)
+            .env("RERUN_ANALYTICS", "off")
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            // Its own process group: the `rerun` on the PATH is a Python script that
+            // runs the real binary as its child, and both must go.
+            .process_group(0)
+            .spawn()
+            .expect("rerun runs");
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+            assert!(std::time::Instant::now() < deadline, "rerun --save did not listen on {port}");
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        Receiver { child, url: format!("rerun+http://127.0.0.1:{port}/proxy") }
+    }
+
+    /// Stops it the way a user does (Ctrl-C), so that the file is complete.
+    fn stop(mut self) {
+        self.signal(libc::SIGINT);
+    }
+
+    /// Kills it without warning: the viewer going away.
+    fn kill(&mut self) {
+        self.signal(libc::SIGKILL);
+    }
+
+    /// Signals its process group and waits for the script; then until nothing in the
+    /// group is left (the real binary finishing its file).
+    fn signal(&mut self, sig: i32) {
+        let group = self.child.id() as i32;
+        // SAFETY: a signal to the process group of the child we spawned.
+        unsafe { libc::kill(-group, sig) };
+        let _ = self.child.wait();
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+        // SAFETY: signal 0 only asks whether any process of the group is left.
+        while unsafe { libc::kill(-group, 0) } == 0 && std::time::Instant::now() < deadline {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Receiver {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// Per-tick scalars of a store, by entity and tick.
+fn scalars(store: &Store) -> BTreeMap<String, BTreeMap<i64, Vec<f64>>> {
+    let component = rerun::Scalars::descriptor_scalars().component;
+    let mut out: BTreeMap<String, BTreeMap<i64, Vec<f64>>> = BTreeMap::new();
+    for (entity, chunks) in &store.chunks {
+        for c in chunks.iter().filter(|c| !c.is_static() && c.components().contains_component(component)) {
+            let ticks = c.iter_indices(&"tick".into()).map(|(t, _)| t.as_i64());
+            let e = out.entry(entity.clone()).or_default();
+            for (t, v) in ticks.zip(c.iter_slices::<f64>(component)) {
+                e.insert(t, v.to_vec());
+            }
+        }
+    }
+    out
+}
+
+/// The live view gets what the file gets: every tick of every entity, the layout and
+/// the name, and the same recording id (one run).
+#[test]
+fn the_live_view_receives_the_run_as_the_file_does() {
+    let _g = serial();
+    let dir = scratch("the_live_view_receives_the_run_as_the_file_does");
+    let (got, file) = (dir.join("got.rrd"), dir.join("file.rrd"));
+    let receiver = Receiver::start(&got);
+    let out = supervisor(&[
+        "--run-id",
+        "t-viewer-live",
+        "--clock",
+        "lockstep",
+        "--disturbance",
+        "10",
+        "--duration",
+        "2.5",
+        "--record",
+        file.to_str().unwrap(),
+        "--viewer",
+        &receiver.url,
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(out.status.success(), "{stderr}");
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(stdout.contains("connected to the end"), "{stdout}");
+    receiver.stop();
+    let (live, rec) = (read(&got), read(&file));
+    let (a, b) = (scalars(&live.recording), scalars(&rec.recording));
+    assert_eq!(b["/error/q"].len(), 2500);
+    assert!(a == b, "the live view's scalars differ from the file's");
+    assert!(live.activated && !views(&live.blueprint).is_empty(), "the layout came too");
+    assert_eq!(live.recording.app, "cmm-loop");
+}
+
+/// No viewer at the address: reported once, the run and its file complete as without
+/// `--viewer`, and the summary says so.
+#[test]
+fn a_viewer_that_is_not_there_is_reported_once_and_the_run_goes_on() {
+    let _g = serial();
+    let dir = scratch("a_viewer_that_is_not_there_is_reported_once_and_the_run_goes_on");
+    let (file, sum) = (dir.join("run.rrd"), dir.join("run.json"));
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    // Nothing listens on `port` once the probe above is dropped.
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let out = supervisor(&[
+        "--run-id",
+        "t-viewer-absent",
+        "--duration",
+        "3",
+        "--record",
+        file.to_str().unwrap(),
+        "--summary",
+        sum.to_str().unwrap(),
+        "--viewer",
+        &url,
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(out.status.success(), "{stderr}");
+    assert_eq!(stderr.matches("viewer: nothing listening at").count(), 1, "{stderr}");
+    let s = json(&sum);
+    assert_eq!(s["recording"]["viewer"]["connected"], false, "{}", s["recording"]);
+    assert_eq!(s["recording"]["complete"], true, "{}", s["recording"]);
+    assert_eq!(s["tracking"]["ticks"], 3000);
+}
+
+/// The viewer goes away in the middle of a realtime run: reported once, the run goes on
+/// to its end and its file is complete.
+#[test]
+fn a_viewer_that_goes_away_is_reported_once_and_the_run_goes_on() {
+    let _g = serial();
+    let dir = scratch("a_viewer_that_goes_away_is_reported_once_and_the_run_goes_on");
+    let (got, file, sum) = (dir.join("got.rrd"), dir.join("run.rrd"), dir.join("run.json"));
+    let mut receiver = Receiver::start(&got);
+    let child = command("supervisor")
+        .args(["--run-id", "t-viewer-gone", "--duration", "5", "--disturbance", "10"])
+        .args(["--record", file.to_str().unwrap(), "--summary", sum.to_str().unwrap(), "--viewer", &receiver.url])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    receiver.kill();
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(out.status.success(), "{stderr}");
+    assert_eq!(stderr.matches("viewer: connected to").count(), 1, "{stderr}");
+    assert_eq!(stderr.matches("went away").count(), 1, "{stderr}");
+    let s = json(&sum);
+    assert_eq!(s["recording"]["viewer"]["state"], "viewer went away", "{}", s["recording"]);
+    assert_eq!(s["recording"]["complete"], true, "{}", s["recording"]);
+    assert_eq!(s["tracking"]["ticks"], 5000);
+}
