@@ -54,8 +54,8 @@ pub struct View {
     kind: ViewKind,
     name: String,
     contents: Vec<String>,
-    /// `(entity, visible series)` overrides of `SeriesLines:visible_series`.
-    visible_series: Vec<(String, Vec<bool>)>,
+    /// `(entity, visible series, line names)` overrides of `SeriesLines`.
+    visible_series: Vec<(String, Vec<bool>, Option<Vec<String>>)>,
     /// Whether the plot draws its legend (the viewer's default: yes).
     legend: bool,
 }
@@ -80,8 +80,18 @@ impl View {
     }
 
     /// Shows only series `index` of the `n`-series entity `entity` in this view.
-    pub fn only_series(mut self, entity: &str, index: usize, n: usize) -> View {
-        self.visible_series.push((entity.to_string(), (0..n).map(|i| i == index).collect()));
+    pub fn only_series(self, entity: &str, index: usize, n: usize) -> View {
+        self.series(entity, index, n, None)
+    }
+
+    /// Shows only series `index` of the `n`-series entity `entity` in this view, named
+    /// `name` in its legend if given.
+    pub fn series(mut self, entity: &str, index: usize, n: usize, name: Option<&str>) -> View {
+        // The viewer ties a legend entry (and its visibility) to the series name, so
+        // the hidden series get names of their own.
+        let names =
+            name.map(|s| (0..n).map(|i| if i == index { s.to_string() } else { format!("{s} ({i})") }).collect());
+        self.visible_series.push((entity.to_string(), (0..n).map(|i| i == index).collect(), names));
         self
     }
 
@@ -207,8 +217,11 @@ fn log_view(bp: &RecordingStream, v: &View) -> rerun::RecordingStreamResult<()> 
             bp.log(format!("{path}/PlotLegend"), &PlotLegend::new().with_visible(false))?;
         }
     }
-    for (entity, visible) in &v.visible_series {
-        let lines = rerun::SeriesLines::update_fields().with_visible_series(visible.iter().copied());
+    for (entity, visible, names) in &v.visible_series {
+        let mut lines = rerun::SeriesLines::update_fields().with_visible_series(visible.iter().copied());
+        if let Some(names) = names {
+            lines = lines.with_names(names.iter().cloned());
+        }
         let visualizer: Visualizer = (&lines).into();
         let base = ViewContents::blueprint_base_visualizer_path_for_entity(v.id, &EntityPath::from(entity.as_str()));
         let instance = base.join(&EntityPath::from_single_string(visualizer.id.0.to_string()));

@@ -140,6 +140,8 @@ pub enum Command {
     Sim(SimArgs),
     /// A grid of experiments run as `sim` on every core: one row per run to CSV and JSON
     Sweep(crate::sweep::SweepArgs),
+    /// Runs side by side: recordings overlaid in one, one plot per quantity and axis
+    Compare(crate::compare::CompareArgs),
     /// Latency benchmark: the loop against the iceoryx2 floor and a socket baseline,
     /// then hard-rate runs against cyclictest and the host's stalls.
     Bench(crate::bench::BenchArgs),

@@ -6,6 +6,7 @@ mod bench;
 mod blueprint;
 mod children;
 mod cli;
+mod compare;
 mod histograms;
 mod injector;
 mod ledger;
@@ -37,6 +38,7 @@ fn run(cli: &cli::Cli) -> Result<Exit, Error> {
         }
         .map(|()| Exit::Success),
         Some(Command::Sweep(args)) => sweep::run(args),
+        Some(Command::Compare(args)) => compare::run(args),
         Some(Command::Sim(args)) => {
             let exp = args.run.resolve()?;
             let faults = args.faults()?;

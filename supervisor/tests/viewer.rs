@@ -363,3 +363,101 @@ fn a_viewer_that_goes_away_is_reported_once_and_the_run_goes_on() {
     assert_eq!(s["recording"]["complete"], true, "{}", s["recording"]);
     assert_eq!(s["tracking"]["ticks"], 5000);
 }
+
+fn compare(args: &[&str]) -> std::process::Output {
+    supervisor(&[&["compare"], args].concat())
+}
+
+/// `supervisor compare`: each run's data under its own subtree, bit for bit; with two
+/// runs their difference, which for a lockstep run and `sim` of the same flags is zero
+/// at every tick (the two are the same run); one line per run per overlaid plot, named
+/// after what differs.
+#[test]
+fn compare_overlays_the_runs_and_their_difference() {
+    let _g = serial();
+    let dir = scratch("compare_overlays_the_runs_and_their_difference");
+    let flags = ["--disturbance", "10", "--duration", "1.5"];
+    let sim = sim_recording(&dir, "sim.rrd", &flags);
+    let lockstep = dir.join("lockstep.rrd");
+    let out = supervisor(
+        &[&["--run-id", "t-compare", "--clock", "lockstep", "--record", lockstep.to_str().unwrap()], &flags[..]]
+            .concat(),
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let robust_a =
+        sim_recording(&dir, "a.rrd", &["--controller", "multi-input", "--disturbance", "10", "--duration", "1.5"]);
+    let both = dir.join("both.rrd");
+    let out = compare(&[sim.to_str().unwrap(), lockstep.to_str().unwrap(), "--out", both.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (f, a, b) = (read(&both), read(&sim), read(&lockstep));
+    let (fs, as_, bs) = (scalars(&f.recording), scalars(&a.recording), scalars(&b.recording));
+    for e in ["/error/q", "/control/tau", "/estimate/a", "/lyapunov/V"] {
+        assert!(fs[&format!("/run1{e}")] == as_[e], "/run1{e} is sim's {e}");
+        assert!(fs[&format!("/run2{e}")] == bs[e], "/run2{e} is the lockstep run's {e}");
+    }
+    for d in ["/difference/error", "/difference/tau"] {
+        assert_eq!(fs[d].len(), 1500, "{d}: every tick");
+        assert!(fs[d].values().flatten().all(|v| *v == 0.0), "{d}: lockstep and sim are the same run");
+    }
+    // Each overlay plot: one visible series per run, named after what differs.
+    let lines = rerun::SeriesLines::descriptor_visible_series().component;
+    let names = rerun::SeriesLines::descriptor_names().component;
+    let overlays: Vec<_> =
+        views(&f.blueprint).into_iter().filter(|(_, (c, n))| c == "TimeSeries" && !n.starts_with("run 2")).collect();
+    assert_eq!(overlays.len(), 7, "error and τ per axis, and V");
+    for (path, (_, title)) in &overlays {
+        let mut shown = Vec::new();
+        for (p, chunks) in
+            f.blueprint.chunks.iter().filter(|(p, _)| p.starts_with(&format!("{path}/ViewContents/overrides/")))
+        {
+            for c in chunks {
+                let (Some(Ok(v)), Some(Ok(n))) =
+                    (c.component_batch::<rerun::components::Visible>(lines, 0), c.component_batch::<Name>(names, 0))
+                else {
+                    continue;
+                };
+                let i = v.iter().position(|v| v.0 .0).expect("one visible series");
+                assert_eq!(v.iter().filter(|v| v.0 .0).count(), 1, "{title} {p}");
+                shown.push(n[i].to_string());
+            }
+        }
+        shown.sort();
+        assert_eq!(shown, ["live lockstep", "sim"], "{title}");
+    }
+    // Two laws: the labels are the laws, and the difference is not zero.
+    let laws = dir.join("laws.rrd");
+    let out = compare(&[robust_a.to_str().unwrap(), sim.to_str().unwrap(), "--out", laws.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("IV.A") && stdout.contains("IV.B"), "{stdout}");
+    let fl = scalars(&read(&laws).recording);
+    assert!(fl["/difference/error"].values().flatten().any(|v| *v != 0.0), "IV.A and IV.B differ");
+}
+
+/// Bad inputs to `compare`: one line naming what is wrong, exit 2, no output file.
+#[test]
+fn compare_refuses_bad_inputs_and_writes_nothing() {
+    let dir = scratch("compare_refuses_bad_inputs_and_writes_nothing");
+    let run = sim_recording(&dir, "run.rrd", &["--duration", "0.2"]);
+    let csv = dir.join("not.rrd");
+    std::fs::write(&csv, "tick,x\n0,1\n").unwrap();
+    let out_path = dir.join("out.rrd");
+    let (r, o, c) = (run.to_str().unwrap(), out_path.to_str().unwrap(), csv.to_str().unwrap());
+    let missing = dir.join("missing.rrd");
+    let nowhere = dir.join("no/such/dir.rrd");
+    let cases: [(Vec<&str>, &str); 5] = [
+        (vec![r, missing.to_str().unwrap(), "--out", o], "missing.rrd"),
+        (vec![r, c, "--out", o], "not.rrd"),
+        (vec![r, "--out", o], "RUN.rrd"),
+        (vec![r, r, "--out", r], "--out"),
+        (vec![r, r, "--out", nowhere.to_str().unwrap()], "--out"),
+    ];
+    for (args, names) in cases {
+        let out = compare(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert_eq!(stderr.trim().lines().count(), 1, "{args:?}: one line: {stderr}");
+        assert!(stderr.contains(names), "{args:?}: names {names}: {stderr}");
+        assert!(!out_path.exists(), "{args:?}: nothing written");
+    }
+}

@@ -1,0 +1,276 @@
+//! `supervisor compare A.rrd B.rrd ... --out C.rrd`: runs side by side in one plot.
+//!
+//! The viewer shows one recording at a time in a view, so two runs opened together
+//! (`rerun a.rrd b.rrd`) can only be switched between. This copies each input's data
+//! under an entity subtree of its own (`/run1/...`, `/run2/...`) into one recording and
+//! opens it on a layout that overlays the runs, one plot per quantity and axis, each
+//! line named after what tells the runs apart (the parts of their recording names that
+//! differ: `sim` / `live realtime`, `IV.A` / `IV.B`). With two runs it adds their
+//! difference (run 2 − run 1) of the tracking error and the control, tick by tick: zero
+//! where the runs agree, so a deadline miss shows as the first departure.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use clap::Args;
+use common::config::ConfigError;
+use common::error::Error;
+use common::exit::Exit;
+use rerun::external::re_log_encoding::DecoderApp;
+use rerun::log::{Chunk, ChunkId, LogMsg};
+use rerun::{RecordingStream, Scalars, SeriesLines, TimeColumn};
+
+use crate::blueprint::{Layout, Node, View, ViewKind};
+use crate::recording::entity::*;
+use crate::recording::{APP_ID, SIM_TIME, TICK};
+
+/// `supervisor compare` flags.
+#[derive(Debug, Clone, Args)]
+pub struct CompareArgs {
+    /// Recordings to compare (from `--record`, sim or live), two or more
+    #[arg(value_name = "RUN.rrd", num_args = 2..)]
+    pub runs: Vec<PathBuf>,
+    /// The recording holding them all
+    #[arg(long, value_name = "FILE.rrd")]
+    pub out: PathBuf,
+}
+
+/// Runs longer than this get no difference plot (it holds both runs' values in memory).
+const MAX_DIFF_TICKS: usize = 1_000_000;
+
+/// What is overlaid: (entity, series count, series titles).
+const OVERLAID: [(&str, usize, &[&str]); 3] =
+    [(ERROR, 3, &ERROR_NAMES), (TAU, 3, &TAU_NAMES), (LYAPUNOV, 1, &["Lyapunov function V"])];
+
+const ERROR_NAMES: [&str; 3] = ["x − x_d [m]", "θ − θ_d [rad]", "x3 − x3_d [m]"];
+const TAU_NAMES: [&str; 3] = ["τ1 [N]", "τ2 [N·m]", "τ3 [N]"];
+
+/// Differenced when there are two runs: (entity, its difference's entity, title, series).
+const DIFFERENCED: [(&str, &str, &str, [&str; 3]); 2] = [
+    (ERROR, "/difference/error", "run 2 − run 1: tracking error", ERROR_NAMES),
+    (TAU, "/difference/tau", "run 2 − run 1: control", TAU_NAMES),
+];
+
+fn bad(field: &str, value: &Path, accepted: &str) -> Error {
+    ConfigError { field: field.into(), value: value.display().to_string(), accepted: accepted.into() }.into()
+}
+
+/// One input: its messages, read once to check it and find its name.
+fn recording_name(path: &Path) -> Result<String, Error> {
+    let not_rrd = || bad("RUN.rrd", path, "a recording written by --record (rerun 0.36)");
+    let file = std::fs::File::open(path).map_err(|_| bad("RUN.rrd", path, "an existing, readable .rrd file"))?;
+    let name_component = rerun::RecordingInfo::descriptor_name().component;
+    let mut name = None;
+    let mut has_data = false;
+    for msg in DecoderApp::decode_lazy(std::io::BufReader::new(file)) {
+        let LogMsg::ArrowMsg(store, arrow) = msg.map_err(|_| not_rrd())? else { continue };
+        if store.kind() != rerun::StoreKind::Recording {
+            continue;
+        }
+        let chunk = Chunk::from_arrow_msg(&arrow).map_err(|_| not_rrd())?;
+        if chunk.entity_path().to_string() == "/__properties" {
+            name = chunk.component_mono::<rerun::components::Name>(name_component, 0).and_then(Result::ok);
+        } else if chunk.entity_path().to_string() == ERROR {
+            has_data = true;
+        }
+    }
+    if !has_data {
+        return Err(not_rrd());
+    }
+    Ok(name.map(|n| n.to_string()).unwrap_or_else(|| path.display().to_string()))
+}
+
+/// What tells each name apart: its words that not every name has (the start time only
+/// if nothing else differs); `run N` if the names are the same.
+pub fn labels(names: &[String]) -> Vec<String> {
+    let words: Vec<Vec<&str>> = names.iter().map(|n| n.split(' ').collect()).collect();
+    let in_all = |w: &str| words.iter().all(|ws| ws.contains(&w));
+    let is_time = |w: &str| w.parse::<rerun::time::Timestamp>().is_ok();
+    let pick = |keep_time: bool| -> Vec<String> {
+        words
+            .iter()
+            .map(|ws| {
+                ws.iter().filter(|w| !in_all(w) && (keep_time || !is_time(w))).copied().collect::<Vec<_>>().join(" ")
+            })
+            .collect()
+    };
+    let without_time = pick(false);
+    let distinct = |v: &[String]| v.iter().all(|l| !l.is_empty()) && (1..v.len()).all(|i| !v[..i].contains(&v[i]));
+    if distinct(&without_time) {
+        return without_time;
+    }
+    let with_time = pick(true);
+    if distinct(&with_time) {
+        return with_time;
+    }
+    (1..=names.len()).map(|i| format!("run {i}")).collect()
+}
+
+/// Per tick, the values of one entity (for the difference).
+type Series = BTreeMap<i64, (f64, Vec<f64>)>;
+
+/// Copies the recording store of `path` under `/runN` into `stream`; keeps the values
+/// of the differenced entities if asked.
+fn copy(stream: &RecordingStream, path: &Path, prefix: &str, keep: bool) -> Result<[Series; 2], Error> {
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path.display().to_string(), e))?;
+    let scalars = Scalars::descriptor_scalars().component;
+    let mut kept: [Series; 2] = Default::default();
+    for msg in DecoderApp::decode_lazy(std::io::BufReader::new(file)) {
+        let msg = msg.map_err(|e| Error::Internal(format!("{}: {e}", path.display())))?;
+        let LogMsg::ArrowMsg(store, arrow) = msg else { continue };
+        if store.kind() != rerun::StoreKind::Recording {
+            continue;
+        }
+        let chunk = Chunk::from_arrow_msg(&arrow).map_err(|e| Error::Internal(format!("{}: {e}", path.display())))?;
+        let entity = chunk.entity_path().to_string();
+        if entity.starts_with("/__") {
+            continue; // recording properties: the output has its own
+        }
+        if keep {
+            for (i, (from, ..)) in DIFFERENCED.iter().enumerate() {
+                if entity == *from && !chunk.is_static() {
+                    let ticks = chunk.iter_indices(&TICK.into()).map(|(t, _)| t.as_i64());
+                    let times = chunk.iter_indices(&SIM_TIME.into()).map(|(t, _)| t.as_i64() as f64 * 1e-9);
+                    for ((k, t), v) in ticks.zip(times).zip(chunk.iter_slices::<f64>(scalars)) {
+                        kept[i].insert(k, (t, v.to_vec()));
+                    }
+                }
+            }
+        }
+        let moved = Chunk::from_native_row_ids(
+            ChunkId::new(),
+            format!("{prefix}{entity}").into(),
+            None,
+            chunk.row_ids_slice(),
+            chunk.timelines().clone(),
+            chunk.components().clone(),
+        )
+        .map_err(|e| Error::Internal(format!("{}: {e}", path.display())))?;
+        stream.send_chunk(moved);
+    }
+    Ok(kept)
+}
+
+/// Logs `b − a` at the ticks both have.
+fn log_difference(stream: &RecordingStream, to: &str, a: &Series, b: &Series) -> Result<(), String> {
+    let both: Vec<(i64, f64, Vec<f64>)> = a
+        .iter()
+        .filter_map(|(k, (t, va))| b.get(k).map(|(_, vb)| (*k, *t, vb.iter().zip(va).map(|(y, x)| y - x).collect())))
+        .collect();
+    let Some(n) = both.first().map(|(_, _, v)| v.len()) else { return Ok(()) };
+    let times = [
+        TimeColumn::new_sequence(TICK, both.iter().map(|(k, _, _)| *k)),
+        TimeColumn::new_duration_secs(SIM_TIME, both.iter().map(|(_, t, _)| *t)),
+    ];
+    let values: Vec<f64> = both.iter().flat_map(|(_, _, v)| v.iter().copied()).collect();
+    let cols = Scalars::new(values).columns(std::iter::repeat_n(n, both.len())).map_err(|e| e.to_string())?;
+    stream.send_columns(to, times, cols).map_err(|e| e.to_string())
+}
+
+/// The overlay layout: one plot per quantity and axis with a line per run, the
+/// differences, every run's events.
+fn layout(labels: &[String], differences: bool) -> Layout {
+    let prefix = |i: usize| format!("/run{}", i + 1);
+    let mut views = Vec::new();
+    for (entity, n, titles) in OVERLAID {
+        for (axis, title) in titles.iter().enumerate() {
+            let paths: Vec<String> = (0..labels.len()).map(|i| format!("{}{entity}", prefix(i))).collect();
+            let contents: Vec<&str> = paths.iter().map(String::as_str).collect();
+            let mut view = View::new(ViewKind::TimeSeries, *title, &contents);
+            for (path, label) in paths.iter().zip(labels) {
+                view = view.series(path, axis, n, Some(label));
+            }
+            views.push(Node::View(view));
+        }
+    }
+    if differences {
+        for (_, to, title, _) in DIFFERENCED {
+            views.push(Node::View(View::new(ViewKind::TimeSeries, title, &[to])));
+        }
+    }
+    let events: Vec<String> = (0..labels.len()).map(|i| format!("{}{EVENTS}", prefix(i))).collect();
+    views.push(Node::View(View::new(
+        ViewKind::TextLog,
+        "Events",
+        &events.iter().map(String::as_str).collect::<Vec<_>>(),
+    )));
+    Layout { root: Node::Grid(Some("Compare".into()), 3, views), timeline: SIM_TIME }
+}
+
+/// `supervisor compare`.
+pub fn run(args: &CompareArgs) -> Result<Exit, Error> {
+    // Every input is read (and checked) before the output exists.
+    let names = args.runs.iter().map(|p| recording_name(p)).collect::<Result<Vec<_>, _>>()?;
+    if args.runs.iter().any(|p| p == &args.out) {
+        return Err(bad("--out", &args.out, "a file other than the inputs"));
+    }
+    common::config::check_writable("--out", &args.out)?;
+    let labels = labels(&names);
+    let differences = args.runs.len() == 2;
+    let fail = |e: &dyn std::fmt::Display| Error::Internal(format!("--out {}: {e}", args.out.display()));
+    let stream = rerun::RecordingStreamBuilder::new(APP_ID)
+        .recording_name(format!("compare: {}", labels.join(" | ")))
+        .save(&args.out)
+        .map_err(|e| fail(&e))?;
+    crate::blueprint::send(&stream, APP_ID, &layout(&labels, differences)).map_err(|e| fail(&e))?;
+    let mut kept = Vec::new();
+    for (i, (path, label)) in args.runs.iter().zip(&labels).enumerate() {
+        let prefix = format!("/run{}", i + 1);
+        // The line names of this run's entities: its label.
+        for (entity, n, _) in OVERLAID {
+            let lines = SeriesLines::new().with_names(std::iter::repeat_n(label.clone(), n));
+            stream.log_static(format!("{prefix}{entity}"), &lines).map_err(|e| fail(&e))?;
+        }
+        kept.push(copy(&stream, path, &prefix, differences)?);
+    }
+    if differences {
+        let too_long = kept.iter().any(|k| k[0].len() > MAX_DIFF_TICKS);
+        for (i, (_, to, _, names)) in DIFFERENCED.iter().enumerate() {
+            stream.log_static(*to, &SeriesLines::new().with_names(*names)).map_err(|e| fail(&e))?;
+            if !too_long {
+                log_difference(&stream, to, &kept[0][i], &kept[1][i]).map_err(|e| fail(&e))?;
+            }
+        }
+        if too_long {
+            eprintln!("compare: runs longer than {MAX_DIFF_TICKS} ticks: no difference plot");
+        }
+    }
+    stream.flush_blocking().map_err(|e| fail(&e))?;
+    drop(stream);
+    for (path, label) in args.runs.iter().zip(&labels) {
+        println!("run {label:<24} {}", path.display());
+    }
+    println!("wrote {} (open it with `rerun {}`)", args.out.display(), args.out.display());
+    Ok(Exit::Success)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names(v: &[&str]) -> Vec<String> {
+        v.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn labels_are_what_differs() {
+        let l = labels(&names(&[
+            "IV.B D=10 smooth 1000 Hz sim 2026-12-13T14:00:00Z",
+            "IV.B D=10 smooth 1000 Hz live realtime 2026-12-13T14:00:05Z",
+        ]));
+        assert_eq!(l, ["sim", "live realtime"]);
+        let l = labels(&names(&[
+            "IV.A D=10 smooth 1000 Hz sim 2026-12-13T14:00:00Z",
+            "IV.B D=10 smooth 1000 Hz sim 2026-12-13T14:00:00Z",
+        ]));
+        assert_eq!(l, ["IV.A", "IV.B"]);
+    }
+
+    #[test]
+    fn the_start_time_tells_runs_apart_when_nothing_else_does() {
+        let l = labels(&names(&["IV.A D=0 sim 2026-12-13T14:00:00Z", "IV.A D=0 sim 2026-12-13T14:00:09Z"]));
+        assert_eq!(l, ["2026-12-13T14:00:00Z", "2026-12-13T14:00:09Z"]);
+        let same = names(&["IV.A D=0 sim 2026-12-13T14:00:00Z", "IV.A D=0 sim 2026-12-13T14:00:00Z"]);
+        assert_eq!(labels(&same), ["run 1", "run 2"]);
+    }
+}
