@@ -1,20 +1,31 @@
 #!/usr/bin/env bash
-# Regenerates docs/viewer-disturbance-10.png: records the paper's IV.B run live
-# (`supervisor --disturbance 10`) and renders the Rerun viewer headless (Vulkan software
-# rendering) exactly as a user opening the file sees it.
+# Regenerates the README's viewer pictures with the headless Rerun viewer (Vulkan
+# software rendering), exactly as a user opening the files sees them:
+#   docs/viewer-disturbance-10.png  the main job (`supervisor --disturbance 10`, live, 10 s)
+#   docs/viewer-sim-vs-live.png     `supervisor compare` of `sim` and that live run
 # Needs: apt-get install mesa-vulkan-drivers libvulkan1; pip install rerun-sdk==0.36.3.
+# Usage: scripts/screenshot.sh [OUT_DIR]   (default docs/)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 venv="${CMM_VENV:-$HOME/.cache/cmm-loop-venv}"
 rerun="${RERUN_CLI:-$venv/bin/rerun}"
-out="${1:-docs/viewer-disturbance-10.png}"
-rrd="$(mktemp -d)/run.rrd"
+out="${1:-docs}"
+tmp="$(mktemp -d)"
+trap 'rm -rf "$tmp"' EXIT
+bin="${CARGO_TARGET_DIR:-target}/release"
+
+shot() { # FILE.rrd PICTURE.png
+    XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}" \
+    VK_ICD_FILENAMES=/usr/share/vulkan/icd.d/lvp_icd.x86_64.json RUST_LOG=error \
+        "$rerun" "$1" --headless --renderer vulkan --bind 127.0.0.1 \
+        --window-size 1600x1000 --screenshot-to "$2"
+    echo "wrote $2"
+}
 
 cargo build --release --workspace
-./target/release/supervisor --disturbance 10 --duration 10 --record "$rrd"
-XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}" \
-VK_ICD_FILENAMES=/usr/share/vulkan/icd.d/lvp_icd.x86_64.json RUST_LOG=error \
-    "$rerun" "$rrd" --headless --renderer vulkan --bind 127.0.0.1 \
-    --window-size 1600x1000 --screenshot-to "$out"
-rm -f "$rrd"
-echo "wrote $out"
+"$bin/supervisor" --disturbance 10 --duration 10 --record "$tmp/live.rrd" > "$tmp/live.txt"
+grep "deadline misses" "$tmp/live.txt" || true
+"$bin/supervisor" sim --disturbance 10 --duration 10 --record "$tmp/sim.rrd" > /dev/null
+"$bin/supervisor" compare "$tmp/sim.rrd" "$tmp/live.rrd" --out "$tmp/both.rrd" > /dev/null
+shot "$tmp/live.rrd" "$out/viewer-disturbance-10.png"
+shot "$tmp/both.rrd" "$out/viewer-sim-vs-live.png"
