@@ -206,15 +206,26 @@ pub fn run(args: &CompareArgs) -> Result<Exit, Error> {
     }
     common::config::check_writable("--out", &args.out)?;
     let labels = labels(&names);
-    let differences = args.runs.len() == 2;
-    let fail = |e: &dyn std::fmt::Display| Error::Internal(format!("--out {}: {e}", args.out.display()));
+    merge(&args.runs, &labels, &args.out)?;
+    for (path, label) in args.runs.iter().zip(&labels) {
+        println!("run {label:<24} {}", path.display());
+    }
+    println!("wrote {} (open it with `rerun {}`)", args.out.display(), args.out.display());
+    Ok(Exit::Success)
+}
+
+/// Writes the recordings `runs` (checked), their lines named `labels`, overlaid into
+/// `out`; with two runs, their difference too.
+pub fn merge(runs: &[PathBuf], labels: &[String], out: &Path) -> Result<(), Error> {
+    let differences = runs.len() == 2;
+    let fail = |e: &dyn std::fmt::Display| Error::Internal(format!("{}: {e}", out.display()));
     let stream = rerun::RecordingStreamBuilder::new(APP_ID)
         .recording_name(format!("compare: {}", labels.join(" | ")))
-        .save(&args.out)
+        .save(out)
         .map_err(|e| fail(&e))?;
-    crate::blueprint::send(&stream, APP_ID, &layout(&labels, differences)).map_err(|e| fail(&e))?;
+    crate::blueprint::send(&stream, APP_ID, &layout(labels, differences)).map_err(|e| fail(&e))?;
     let mut kept = Vec::new();
-    for (i, (path, label)) in args.runs.iter().zip(&labels).enumerate() {
+    for (i, (path, label)) in runs.iter().zip(labels).enumerate() {
         let prefix = format!("/run{}", i + 1);
         // The line names of this run's entities: its label.
         for (entity, n, _) in OVERLAID {
@@ -236,12 +247,7 @@ pub fn run(args: &CompareArgs) -> Result<Exit, Error> {
         }
     }
     stream.flush_blocking().map_err(|e| fail(&e))?;
-    drop(stream);
-    for (path, label) in args.runs.iter().zip(&labels) {
-        println!("run {label:<24} {}", path.display());
-    }
-    println!("wrote {} (open it with `rerun {}`)", args.out.display(), args.out.display());
-    Ok(Exit::Success)
+    Ok(())
 }
 
 #[cfg(test)]

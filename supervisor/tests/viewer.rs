@@ -204,7 +204,8 @@ impl Receiver {
     fn start(save: &Path) -> Receiver {
         // A port nobody uses: ask the kernel for one, then give it to rerun.
         let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-        let child = std::process::Command::new(rerun_cli())
+        let mut child = std::process::Command::new(rerun_cli());
+        child
             .args(["--bind", "127.0.0.1", "--port", &port.to_string(), "--save"])
             .arg(save)
             .env("RERUN_ANALYTICS", "off")
@@ -212,9 +213,17 @@ impl Receiver {
             .stderr(std::process::Stdio::null())
             // Its own process group: the `rerun` on the PATH is a Python script that
             // runs the real binary as its child, and both must go.
-            .process_group(0)
-            .spawn()
-            .expect("rerun runs");
+            .process_group(0);
+        // SAFETY: between fork and exec only async-signal-safe calls: signal(2). A test
+        // run in the background of a non-interactive shell inherits SIGINT ignored; the
+        // receiver must end on Ctrl-C as it does for a user.
+        unsafe {
+            child.pre_exec(|| {
+                libc::signal(libc::SIGINT, libc::SIG_DFL);
+                Ok(())
+            });
+        }
+        let child = child.spawn().expect("rerun runs");
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
         while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
             assert!(std::time::Instant::now() < deadline, "rerun --save did not listen on {port}");
@@ -239,12 +248,18 @@ impl Receiver {
         let group = self.child.id() as i32;
         // SAFETY: a signal to the process group of the child we spawned.
         unsafe { libc::kill(-group, sig) };
-        let _ = self.child.wait();
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
-        // SAFETY: signal 0 only asks whether any process of the group is left.
-        while unsafe { libc::kill(-group, 0) } == 0 && std::time::Instant::now() < deadline {
+        // SAFETY: signal 0 only asks whether any process of the group is left (the
+        // script is reaped by try_wait; a zombie still counts as left).
+        while (self.child.try_wait().ok().flatten().is_none() || unsafe { libc::kill(-group, 0) } == 0)
+            && std::time::Instant::now() < deadline
+        {
             std::thread::sleep(std::time::Duration::from_millis(20));
         }
+        // Whatever did not end by then is killed: a stuck receiver must not hang the suite.
+        // SAFETY: as above.
+        unsafe { libc::kill(-group, libc::SIGKILL) };
+        let _ = self.child.wait();
     }
 }
 
@@ -364,6 +379,75 @@ fn a_viewer_that_goes_away_is_reported_once_and_the_run_goes_on() {
     assert_eq!(s["tracking"]["ticks"], 5000);
 }
 
+/// The overlay plots of a merged recording: title -> the name of the one visible line
+/// of each run.
+fn overlay_lines(f: &File) -> Vec<(String, Vec<String>)> {
+    let lines = rerun::SeriesLines::descriptor_visible_series().component;
+    let names = rerun::SeriesLines::descriptor_names().component;
+    let overlays: Vec<_> =
+        views(&f.blueprint).into_iter().filter(|(_, (c, n))| c == "TimeSeries" && !n.starts_with("run 2")).collect();
+    overlays
+        .into_iter()
+        .map(|(path, (_, title))| {
+            let mut shown = Vec::new();
+            let prefix = format!("{path}/ViewContents/overrides/");
+            for (p, chunks) in f.blueprint.chunks.iter().filter(|(p, _)| p.starts_with(&prefix)) {
+                for c in chunks {
+                    let (Some(Ok(v)), Some(Ok(n))) = (
+                        c.component_batch::<rerun::components::Visible>(lines, 0),
+                        c.component_batch::<Name>(names, 0),
+                    ) else {
+                        continue;
+                    };
+                    assert_eq!(v.iter().filter(|v| v.0 .0).count(), 1, "{title} {p}: one visible series");
+                    shown.push(n[v.iter().position(|v| v.0 .0).unwrap()].to_string());
+                }
+            }
+            (title, shown)
+        })
+        .collect()
+}
+
+/// `sweep --record`: every run of the grid in one recording, a subtree each holding
+/// exactly what `sim --record` of its combination holds, overlaid with lines named by
+/// the varied values.
+#[test]
+fn a_recorded_sweep_overlays_every_run() {
+    let dir = scratch("a_recorded_sweep_overlays_every_run");
+    let all = dir.join("all.rrd");
+    let out = supervisor(&[
+        "sweep",
+        "--out",
+        dir.join("grid").to_str().unwrap(),
+        "--duration",
+        "0.5",
+        "--disturbance",
+        "10",
+        "--vary",
+        "controller=multi-input,robust",
+        "--record",
+        all.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let f = read(&all);
+    let merged = scalars(&f.recording);
+    for (i, law) in ["multi-input", "robust"].iter().enumerate() {
+        let one = sim_recording(
+            &dir,
+            &format!("{law}.rrd"),
+            &["--controller", law, "--disturbance", "10", "--duration", "0.5"],
+        );
+        let single = scalars(&read(&one).recording);
+        for e in ["/error/q", "/control/tau", "/estimate/a", "/estimate/ratio"] {
+            assert!(merged[&format!("/run{}{e}", i + 1)] == single[e], "run {} ({law}): {e}", i + 1);
+        }
+    }
+    for (title, mut shown) in overlay_lines(&f) {
+        shown.sort();
+        assert_eq!(shown, ["controller=multi-input", "controller=robust"], "{title}");
+    }
+}
+
 fn compare(args: &[&str]) -> std::process::Output {
     supervisor(&[&["compare"], args].concat())
 }
@@ -400,27 +484,9 @@ fn compare_overlays_the_runs_and_their_difference() {
         assert!(fs[d].values().flatten().all(|v| *v == 0.0), "{d}: lockstep and sim are the same run");
     }
     // Each overlay plot: one visible series per run, named after what differs.
-    let lines = rerun::SeriesLines::descriptor_visible_series().component;
-    let names = rerun::SeriesLines::descriptor_names().component;
-    let overlays: Vec<_> =
-        views(&f.blueprint).into_iter().filter(|(_, (c, n))| c == "TimeSeries" && !n.starts_with("run 2")).collect();
+    let overlays = overlay_lines(&f);
     assert_eq!(overlays.len(), 7, "error and τ per axis, and V");
-    for (path, (_, title)) in &overlays {
-        let mut shown = Vec::new();
-        for (p, chunks) in
-            f.blueprint.chunks.iter().filter(|(p, _)| p.starts_with(&format!("{path}/ViewContents/overrides/")))
-        {
-            for c in chunks {
-                let (Some(Ok(v)), Some(Ok(n))) =
-                    (c.component_batch::<rerun::components::Visible>(lines, 0), c.component_batch::<Name>(names, 0))
-                else {
-                    continue;
-                };
-                let i = v.iter().position(|v| v.0 .0).expect("one visible series");
-                assert_eq!(v.iter().filter(|v| v.0 .0).count(), 1, "{title} {p}");
-                shown.push(n[i].to_string());
-            }
-        }
+    for (title, mut shown) in overlays {
         shown.sort();
         assert_eq!(shown, ["live lockstep", "sim"], "{title}");
     }

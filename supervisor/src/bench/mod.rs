@@ -62,6 +62,11 @@ pub struct BenchArgs {
     /// Write the socket baseline's trace (to compare with `sim`)
     #[arg(long, value_name = "FILE.csv")]
     pub socket_trace: Option<PathBuf>,
+    /// Add hard-rate runs recording and streaming to a running viewer at this address
+    /// (no value: the viewer's default), beside the same runs recording only
+    #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = crate::viewer_link::DEFAULT_URL,
+          value_parser = crate::viewer_link::parse_url)]
+    pub viewer: Option<rerun::external::re_uri::ProxyUri>,
 }
 
 /// Percentiles of one configuration [µs].
@@ -153,6 +158,10 @@ pub struct HardRateRun {
     pub rt: bool,
     /// Recording on.
     pub record: bool,
+    /// Streaming to a viewer too (`--viewer`).
+    pub viewer: bool,
+    /// The live view's summary (`recording.viewer`), if streaming.
+    pub viewer_report: serde_json::Value,
     /// What `--rt` got (plant; controller).
     pub rt_granted: String,
     /// Ticks run.
@@ -201,6 +210,16 @@ pub struct HostStallsAt {
     pub budget_us: f64,
     /// Stalls longer than the budget per tick.
     pub per_tick: f64,
+}
+
+/// One hard-rate configuration.
+#[derive(Debug, Clone, Copy)]
+struct RunConfig {
+    wait: WaitMode,
+    rt: bool,
+    record: bool,
+    viewer: bool,
+    wake_spin_us: u64,
 }
 
 /// The budget of the hard-rate runs at `rate` (the default `--budget`, 0.8 T) [ns].
@@ -509,20 +528,25 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
     if args.host_only {
         return Ok(HardRate { stall_profile, host_stalls_over_budget, runs });
     }
-    // (wait, --rt, --record, --wake-spin-us): the plant's default margin, and once the
-    // plain sleep, so the table shows what the spin buys and costs.
+    // The plant's default wake margin, and once the plain sleep, so the table shows
+    // what the spin buys and costs; recording, and (with --viewer) streaming too.
     let default_spin = common::live::LiveOptions::default().wake_spin_us;
-    let configs = [
-        (WaitMode::Event, false, false, default_spin),
-        (WaitMode::Event, true, false, default_spin),
-        (WaitMode::Event, true, false, 0),
-        (WaitMode::Spin, true, false, default_spin),
-        (WaitMode::Event, false, true, default_spin),
-        (WaitMode::Event, true, true, default_spin),
+    let config = |wait, rt, record, viewer, wake_spin_us| RunConfig { wait, rt, record, viewer, wake_spin_us };
+    let mut configs = vec![
+        config(WaitMode::Event, false, false, false, default_spin),
+        config(WaitMode::Event, true, false, false, default_spin),
+        config(WaitMode::Event, true, false, false, 0),
+        config(WaitMode::Spin, true, false, false, default_spin),
+        config(WaitMode::Event, false, true, false, default_spin),
+        config(WaitMode::Event, true, true, false, default_spin),
     ];
+    if args.viewer.is_some() {
+        configs.push(config(WaitMode::Event, false, true, true, default_spin));
+        configs.push(config(WaitMode::Event, true, true, true, default_spin));
+    }
     let rrd_dir = std::env::temp_dir().join(format!("cmm-bench-rrd-{}", std::process::id()));
     for &rate in &args.rates {
-        for (wait, rt, record, wake_spin_us) in configs {
+        for &RunConfig { wait, rt, record, viewer, wake_spin_us } in &configs {
             let w = crate::report::kebab(&wait);
             let mut a: Vec<String> = experiment_flags(&args.experiment)?;
             if args.experiment.disturbance.is_none() {
@@ -542,6 +566,9 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
                 std::fs::create_dir_all(&rrd_dir).map_err(|e| Error::Internal(e.to_string()))?;
                 a.extend(["--record".into(), rrd_dir.join("run.rrd").display().to_string()]);
             }
+            if let (true, Some(url)) = (viewer, &args.viewer) {
+                a.extend(["--viewer".into(), url.to_string()]);
+            }
             let s = live_run(&a)?;
             let ticks = s["tracking"]["ticks"].as_u64().unwrap_or(0);
             let misses = s["misses"]["control"].as_u64().unwrap_or(0);
@@ -554,6 +581,8 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
                 wait,
                 rt,
                 record,
+                viewer,
+                viewer_report: s["recording"]["viewer"].clone(),
                 rt_granted: format!(
                     "plant {}; controller {}",
                     s["rt_granted"]["plant"].as_str().unwrap_or(""),
@@ -602,10 +631,11 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
     );
     for r in &runs {
         let cfg = format!(
-            "{}{}{}{}",
+            "{}{}{}{}{}",
             crate::report::kebab(&r.wait),
             if r.rt { " --rt" } else { "" },
             if r.record { " --record" } else { "" },
+            if r.viewer { " --viewer" } else { "" },
             if r.wake_spin_us == 0 { " spin 0" } else { "" }
         );
         let cyc =
@@ -635,6 +665,19 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
     }
     for r in runs.iter().filter(|r| r.rt).take(1) {
         let _ = writeln!(out, "  --rt granted: {}", r.rt_granted);
+    }
+    for r in runs.iter().filter(|r| r.viewer) {
+        let v = &r.viewer_report;
+        let _ = writeln!(
+            out,
+            "  --viewer at {} Hz{}: {}, {} rerun messages sent, {} of {} batches lost while the viewer was behind",
+            r.rate,
+            if r.rt { " --rt" } else { "" },
+            v["state"].as_str().unwrap_or("?"),
+            v["forwarded"],
+            v["behind"],
+            v["offered"]
+        );
     }
     Ok(HardRate { stall_profile, host_stalls_over_budget, runs })
 }

@@ -7,7 +7,7 @@ use common::control::LawKind;
 use common::trace::TraceRow;
 use rerun::{BarChart, RecordingStream, Scalars, SeriesLines, TextLog, TimeColumn};
 
-use super::{Bars, Level, Msg, TickTiming, SIM_TIME, TICK};
+use super::{Bars, Event, Level, Msg, TickTiming, SIM_TIME, TICK};
 
 /// `q_k`.
 pub const STATE: &str = "/plant/q";
@@ -66,16 +66,8 @@ pub fn estimate_ratio<'a>(estimates: &'a [f64], truth: &'a [f64]) -> impl Iterat
     estimates.iter().zip(truth).map(|(&e, &a)| if a == 0.0 { f64::NAN } else { e / a })
 }
 
-/// An event waiting for the next batch.
-struct Event {
-    tick: u64,
-    t: f64,
-    level: Level,
-    text: String,
-}
-
-/// Logs the waiting events as one chunk on both timelines, and empties the list.
-fn log_events(stream: &RecordingStream, events: &mut Vec<Event>) -> Result<(), String> {
+/// Logs a batch's events as one chunk on both timelines.
+fn log_events(stream: &RecordingStream, events: &[Event]) -> Result<(), String> {
     if events.is_empty() {
         return Ok(());
     }
@@ -93,7 +85,6 @@ fn log_events(stream: &RecordingStream, events: &mut Vec<Event>) -> Result<(), S
         .with_many_level(events.iter().map(|e| level(e.level)))
         .columns_of_unit_batches()
         .map_err(|e| e.to_string())?;
-    events.clear();
     stream.send_columns(EVENTS, times, columns).map_err(|e| e.to_string())
 }
 
@@ -191,14 +182,13 @@ fn log_histograms(stream: &RecordingStream, bars: &[Bars]) -> Result<(), String>
     Ok(())
 }
 
-/// One stream's logging state: what each batch needs (truth, sizes, D) and the events
-/// waiting for the next batch. The first error is kept; logging goes on after it.
+/// One stream's logging state: what each batch needs (truth, sizes, D). The first
+/// error is kept; logging goes on after it.
 pub struct Logger {
     stream: RecordingStream,
     truth: Vec<f64>,
     n_s: usize,
     bound: f64,
-    events: Vec<Event>,
     /// Rows logged.
     pub rows: u64,
     /// The first error.
@@ -215,22 +205,21 @@ impl Logger {
             truth,
             n_s: exp.controller.sliding_names().len(),
             bound: exp.disturbance,
-            events: Vec::new(),
             rows: 0,
         }
     }
 
-    /// Logs one message (events wait for the next batch of rows: one chunk per batch).
+    /// Logs one message.
     pub fn log(&mut self, msg: &Msg) {
         let result = match msg {
-            Msg::Rows(rows) => {
+            Msg::Batch { rows, events } => {
                 self.rows += rows.len() as u64;
-                log_rows(&self.stream, rows, &self.truth, self.n_s, self.bound)
-                    .and_then(|()| log_events(&self.stream, &mut self.events))
-            }
-            Msg::Event { tick, t, level, text } => {
-                self.events.push(Event { tick: *tick, t: *t, level: *level, text: text.clone() });
-                Ok(())
+                let logged = if rows.is_empty() {
+                    Ok(())
+                } else {
+                    log_rows(&self.stream, rows, &self.truth, self.n_s, self.bound)
+                };
+                logged.and_then(|()| log_events(&self.stream, events))
             }
             Msg::Histograms(bars) => log_histograms(&self.stream, bars),
         };
@@ -239,11 +228,8 @@ impl Logger {
         }
     }
 
-    /// Logs the waiting events, flushes and closes the stream.
+    /// Flushes and closes the stream.
     pub fn close(mut self) -> (u64, Option<String>) {
-        if let Err(e) = log_events(&self.stream, &mut self.events) {
-            self.error.get_or_insert(e);
-        }
         if let Err(e) = self.stream.flush_blocking() {
             self.error.get_or_insert(format!("flush: {e}"));
         }

@@ -116,22 +116,30 @@ pub struct Bars {
     pub counts: Vec<u64>,
 }
 
+/// An event of the run, logged with the batch it came in.
+#[derive(Debug, Clone)]
+pub struct Event {
+    /// Its tick.
+    pub tick: u64,
+    /// Its time [s].
+    pub t: f64,
+    /// Its severity.
+    pub level: Level,
+    /// What happened.
+    pub text: String,
+}
+
 /// What the loop hands the recorder's threads (shared: the file and the viewer log the
 /// same batches).
 #[derive(Clone)]
 pub enum Msg {
-    /// One batch of ticks.
-    Rows(Arc<Vec<(TraceRow, Option<TickTiming>)>>),
-    /// An event.
-    Event {
-        /// Its tick.
-        tick: u64,
-        /// Its time [s].
-        t: f64,
-        /// Its severity.
-        level: Level,
-        /// What happened.
-        text: String,
+    /// One batch: up to a second of ticks, and the events since the last batch (one
+    /// message, so a storm of events cannot crowd the rows out of the viewer's queue).
+    Batch {
+        /// The ticks.
+        rows: Arc<Vec<(TraceRow, Option<TickTiming>)>>,
+        /// The events.
+        events: Arc<Vec<Event>>,
     },
     /// The final histograms.
     Histograms(Arc<Vec<Bars>>),
@@ -161,7 +169,8 @@ pub struct Targets {
     pub viewer: Option<ProxyUri>,
 }
 
-/// Batches the viewer's thread may be behind before the loop's next one is dropped.
+/// Batches (seconds of the run) the viewer's thread may be behind before the loop's
+/// next one is dropped.
 const VIEWER_QUEUE: usize = 4;
 
 /// The file's thread.
@@ -183,6 +192,7 @@ pub struct Recorder {
     file: Option<FileOutput>,
     viewer: Option<ViewerOutput>,
     batch: Vec<(TraceRow, Option<TickTiming>)>,
+    events: Vec<Event>,
     batch_rows: usize,
 }
 
@@ -258,7 +268,7 @@ impl Recorder {
             None => None,
         };
         let batch_rows = batch_rows(exp.rate);
-        Ok(Some(Recorder { file, viewer, batch: Vec::with_capacity(batch_rows), batch_rows }))
+        Ok(Some(Recorder { file, viewer, batch: Vec::with_capacity(batch_rows), events: Vec::new(), batch_rows }))
     }
 
     /// Queues one tick (sent in batches).
@@ -271,9 +281,10 @@ impl Recorder {
 
     /// Hands what is queued to the threads.
     pub fn flush(&mut self) {
-        if !self.batch.is_empty() {
+        if !self.batch.is_empty() || !self.events.is_empty() {
             let rows = std::mem::replace(&mut self.batch, Vec::with_capacity(self.batch_rows));
-            self.send(Msg::Rows(Arc::new(rows)));
+            let events = std::mem::take(&mut self.events);
+            self.send(Msg::Batch { rows: Arc::new(rows), events: Arc::new(events) });
         }
     }
 
@@ -281,7 +292,7 @@ impl Recorder {
     pub fn event(&mut self, tick: u64, t: f64, level: Level, text: impl Into<String>) {
         // No flush: the timelines order rows and events, and a flush per event would
         // turn a run with many misses into many small chunks.
-        self.send(Msg::Event { tick, t, level, text: text.into() });
+        self.events.push(Event { tick, t, level, text: text.into() });
     }
 
     /// What the file holds so far [bytes] (`None` without a file, or if it cannot be read).
@@ -379,7 +390,7 @@ pub fn describe(r: &Report) -> String {
     if let Some(v) = &r.viewer {
         let counts = if v.connected {
             format!(
-                " ({} rerun messages sent; {} of the loop's {} batches and events lost while the viewer was behind)",
+                " ({} rerun messages sent; {} of the loop's {} batches lost while the viewer was behind)",
                 v.forwarded, v.behind, v.offered
             )
         } else {

@@ -8,7 +8,7 @@ pub mod grid;
 pub mod plots;
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::{Args, CommandFactory, Parser};
 use common::config::{ConfigError, Experiment, ExperimentArgs};
@@ -20,6 +20,7 @@ use serde::Serialize;
 
 use grid::{parse_axis, product};
 
+use crate::recording::{Recorder, Source, Targets};
 use crate::summary_run::{self, Scratch};
 
 /// `supervisor sweep` flags.
@@ -47,6 +48,11 @@ pub struct SweepArgs {
     /// one run at a time) instead of as `sim`; rows add misses and latency percentiles
     #[arg(long)]
     pub live: bool,
+    /// All runs in one recording, overlaid: one plot per quantity and axis with a line
+    /// per run, named by its varied values (as `supervisor compare`; about 0.5 KB per
+    /// tick per run)
+    #[arg(long, value_name = "FILE.rrd")]
+    pub record: Option<PathBuf>,
 }
 
 /// One run's varied flags and values, in `--vary` order.
@@ -113,13 +119,25 @@ fn relative_error(pairs: impl Iterator<Item = (f64, f64)>) -> f64 {
     }
 }
 
-fn run_one(values: Combination, exp: &Experiment) -> Row {
+fn run_one(values: Combination, exp: &Experiment, record: Option<&Path>) -> Result<Row, Error> {
     let mut metrics = Metrics::new(exp);
-    let outcome = common::sim::run(exp, |r| metrics.add(r));
+    let targets = Targets { file: record.map(Path::to_path_buf), viewer: None };
+    let mut recorder = Recorder::start(&targets, exp, Source::Sim)?;
+    let outcome = common::sim::run(exp, |r| {
+        metrics.add(r);
+        if let Some(rec) = recorder.as_mut() {
+            rec.row(r, None);
+        }
+    });
+    if let Some(report) = recorder.map(Recorder::finish) {
+        if let Some(e) = report.error {
+            return Err(Error::Internal(format!("recording run {}: {e}", label(&values))));
+        }
+    }
     let s = metrics.summary();
     // A run that diverged before the settling time has no error window: NaN, not 0.
     let windowed = |v: [f64; 3]| if s.ticks as f64 * exp.period() > s.window_start { v } else { [f64::NAN; 3] };
-    Row {
+    Ok(Row {
         values,
         ticks: s.ticks,
         diverged: outcome.diverged.map(|(k, d)| (k, d.to_string())),
@@ -129,29 +147,33 @@ fn run_one(values: Combination, exp: &Experiment) -> Row {
         estimate_error: relative_error(s.estimates.iter().map(|e| (e.last, e.truth))),
         v_max_rise: s.lyapunov_max_rise,
         live: None,
-    }
+    })
+}
+
+/// A run's varied values, as its line is named (`controller=robust disturbance=10`).
+fn label(values: &Combination) -> String {
+    values.iter().map(|(f, v)| format!("{f}={v}")).collect::<Vec<_>>().join(" ")
 }
 
 /// Runs `exp` live: `supervisor --config <exp as TOML> --summary ...` (this executable),
 /// and reads the row from its summary. A run that diverges or faults is a row too.
-fn run_live(values: Combination, exp: &Experiment, i: usize) -> Result<Row, Error> {
+fn run_live(values: Combination, exp: &Experiment, i: usize, record: Option<&Path>) -> Result<Row, Error> {
     let scratch = Scratch::new("cmm-sweep")?;
     let config = scratch.0.join("experiment.toml");
     let text = toml::to_string(&exp.to_args()).map_err(|e| Error::Internal(format!("experiment as TOML: {e}")))?;
     std::fs::write(&config, text).map_err(|e| Error::io(config.display().to_string(), e))?;
-    let args = [
+    let mut args = vec![
         "--config".to_owned(),
         config.display().to_string(),
         "--run-id".into(),
         format!("sweep{}-{i}", std::process::id()),
     ];
+    if let Some(p) = record {
+        args.extend(["--record".into(), p.display().to_string()]);
+    }
     let run = summary_run::run(&args)?;
     let Some(s) = run.summary else {
-        return Err(Error::Internal(format!(
-            "live run {}: no summary ({})",
-            values.iter().map(|(f, v)| format!("{f}={v}")).collect::<Vec<_>>().join(" "),
-            run.stderr
-        )));
+        return Err(Error::Internal(format!("live run {}: no summary ({})", label(&values), run.stderr)));
     };
     let t = &s["tracking"];
     let axes = |v: &serde_json::Value| -> [f64; 3] { std::array::from_fn(|k| v[k].as_f64().unwrap_or(f64::NAN)) };
@@ -243,7 +265,13 @@ pub fn run(args: &SweepArgs) -> Result<Exit, Error> {
         }
         .into());
     }
+    if let Some(p) = &args.record {
+        common::config::check_writable("--record", p)?;
+    }
     std::fs::create_dir_all(&args.out).map_err(|e| Error::io(format!("--out {}", args.out.display()), e))?;
+    // Each run's recording, until they are merged into --record.
+    let rrd_scratch = args.record.as_ref().map(|_| Scratch::new("cmm-sweep-rrd")).transpose()?;
+    let rrd_of = |i: usize| rrd_scratch.as_ref().map(|s| s.0.join(format!("run{i}.rrd")));
     let bar = indicatif::ProgressBar::new(runs.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs [{elapsed}] eta {eta}").expect("template"),
@@ -252,18 +280,19 @@ pub fn run(args: &SweepArgs) -> Result<Exit, Error> {
         // One loop at a time: live runs share the machine's cores with nothing else.
         let mut rows = Vec::with_capacity(runs.len());
         for (i, (values, exp)) in runs.into_iter().enumerate() {
-            rows.push(run_live(values, &exp, i)?);
+            rows.push(run_live(values, &exp, i, rrd_of(i).as_deref())?);
             bar.inc(1);
         }
         rows
     } else {
         runs.into_par_iter()
-            .map(|(values, exp)| {
-                let row = run_one(values, &exp);
+            .enumerate()
+            .map(|(i, (values, exp))| {
+                let row = run_one(values, &exp, rrd_of(i).as_deref());
                 bar.inc(1);
                 row
             })
-            .collect()
+            .collect::<Result<Vec<_>, _>>()?
     };
     bar.finish_and_clear();
     write_csv(args, &rows)?;
@@ -271,8 +300,20 @@ pub fn run(args: &SweepArgs) -> Result<Exit, Error> {
     let path = args.out.join("sweep.json");
     std::fs::write(&path, json + "\n").map_err(|e| Error::io(path.display().to_string(), e))?;
     let plots = plots::write(&args.out, &rows)?;
+    if let Some(out) = &args.record {
+        // A live run that faulted before recording has no file: it has no line.
+        let (files, labels): (Vec<PathBuf>, Vec<String>) = rows
+            .iter()
+            .enumerate()
+            .filter_map(|(i, r)| rrd_of(i).filter(|p| p.exists()).map(|p| (p, label(&r.values))))
+            .unzip();
+        crate::compare::merge(&files, &labels, out)?;
+    }
     print_table(&rows);
     println!("wrote {} (sweep.csv, sweep.json, {} SVG plots)", args.out.display(), plots.len());
+    if let Some(out) = &args.record {
+        println!("wrote {} (every run overlaid: rerun {})", out.display(), out.display());
+    }
     Ok(Exit::Success)
 }
 
