@@ -6,6 +6,17 @@ mod support;
 
 use support::{json, scratch, supervisor};
 
+/// A PNG plot: decodes, 900 × 560 RGB, and is a drawing (not one colour).
+fn assert_png(path: &std::path::Path) {
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).expect("PNG written")));
+    let mut reader = decoder.read_info().expect("a PNG");
+    let mut pixels = vec![0; reader.output_buffer_size().expect("size")];
+    let info = reader.next_frame(&mut pixels).expect("decodes");
+    assert_eq!((info.width, info.height, info.color_type), (900, 560, png::ColorType::Rgb), "{}", path.display());
+    let distinct: std::collections::BTreeSet<&[u8]> = pixels.chunks(3).collect();
+    assert!(distinct.len() > 10, "{}: {} colours", path.display(), distinct.len());
+}
+
 #[test]
 fn every_row_is_the_sim_run_of_its_combination() {
     let dir = scratch("every_row_is_the_sim_run_of_its_combination");
@@ -34,6 +45,7 @@ fn every_row_is_the_sim_run_of_its_combination() {
         assert!(svg.trim_start().starts_with("<svg") && svg.trim_end().ends_with("</svg>"), "{metric}");
         assert!(svg.contains("controller=multi-input") && svg.contains("controller=robust"), "{metric}: legend");
         assert!(!out.join(format!("{metric}-vs-controller.svg")).exists());
+        assert_png(&out.join(format!("{metric}-vs-disturbance.png")));
     }
     for (row, (d, law)) in
         rows.iter().zip([("0", "multi-input"), ("0", "robust"), ("10", "multi-input"), ("10", "robust")])

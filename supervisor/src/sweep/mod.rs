@@ -310,7 +310,7 @@ pub fn run(args: &SweepArgs) -> Result<Exit, Error> {
         crate::compare::merge(&files, &labels, out)?;
     }
     print_table(&rows);
-    println!("wrote {} (sweep.csv, sweep.json, {} SVG plots)", args.out.display(), plots.len());
+    println!("wrote {} (sweep.csv, sweep.json, {} plots, SVG and PNG)", args.out.display(), plots.len());
     if let Some(out) = &args.record {
         println!("wrote {} (every run overlaid: rerun {})", out.display(), out.display());
     }

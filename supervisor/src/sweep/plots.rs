@@ -1,12 +1,17 @@
-//! The sweep's plots (SVG, plotters): each metric against each numeric varied flag, one
-//! line per combination of the other varied flags; an axis whose values are positive
-//! and span two decades or more is drawn logarithmic. Runs that diverged leave a gap
-//! (their figures are of a run cut short; the table and CSV say where it diverged).
+//! The sweep's plots (plotters, SVG and PNG): each metric against each numeric varied
+//! flag, one line per combination of the other varied flags; an axis whose values are
+//! positive and span two decades or more is drawn logarithmic. Runs that diverged leave
+//! a gap (their figures are of a run cut short; the table and CSV say where it diverged).
+//! The PNG is the same drawing on a bitmap. Text is laid out (both) and rasterised (PNG)
+//! with an embedded DejaVu Sans: no system font library in the build, no font lookup
+//! at run time, the same pictures on every machine.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 
 use common::error::Error;
+use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use super::Row;
@@ -38,33 +43,86 @@ fn log_scale(v: &[f64]) -> bool {
     !finite.is_empty() && lo > 0.0 && hi / lo >= 100.0
 }
 
-/// Writes `<metric>-vs-<flag>.svg` into `dir` for every numeric varied flag; returns the
-/// files written.
+/// Plot size [px].
+const SIZE: (u32, u32) = (900, 560);
+
+/// Registers the font of every plot's text once (plotters is built without system font
+/// lookup, so the font is bytes: DejaVu Sans, embedded).
+fn register_font() -> Result<(), Error> {
+    static DONE: OnceLock<Result<(), String>> = OnceLock::new();
+    DONE.get_or_init(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
+            .map_err(|_| "the embedded DejaVu Sans is not a font".to_string())
+    })
+    .clone()
+    .map_err(Error::Internal)
+}
+
+/// Writes `<metric>-vs-<flag>.svg` and `.png` into `dir` for every numeric varied flag.
 pub fn write(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>, Error> {
-    let Some(first) = rows.first() else { return Ok(Vec::new()) };
     let mut written = Vec::new();
+    let Some(first) = rows.first() else { return Ok(written) };
+    register_font()?;
     for (axis, (flag, _)) in first.values.iter().enumerate() {
         let xs: Option<Vec<f64>> = rows.iter().map(|r| r.values[axis].1.parse::<f64>().ok()).collect();
         let Some(xs) = xs else { continue };
         for (name, label) in METRICS {
-            let path = dir.join(format!("{name}-vs-{flag}.svg"));
-            plot(&path, rows, axis, &xs, flag, name, label)
-                .map_err(|e| Error::Internal(format!("plot {}: {e}", path.display())))?;
-            written.push(path);
+            let plot = Plot { rows, axis, xs: &xs, flag, name, label };
+            let svg = dir.join(format!("{name}-vs-{flag}.svg"));
+            let fail = |p: &Path, e: Box<dyn std::error::Error>| Error::Internal(format!("plot {}: {e}", p.display()));
+            plot.draw(SVGBackend::new(&svg, SIZE).into_drawing_area()).map_err(|e| fail(&svg, e))?;
+            let png = dir.join(format!("{name}-vs-{flag}.png"));
+            plot.png(&png).map_err(|e| fail(&png, e))?;
+            written.extend([svg, png]);
         }
     }
     Ok(written)
 }
 
-fn plot(
-    path: &Path,
+/// One plot: a metric of the rows against one varied flag.
+struct Plot<'a> {
+    rows: &'a [Row],
+    axis: usize,
+    xs: &'a [f64],
+    flag: &'a str,
+    name: &'a str,
+    label: &'a str,
+}
+
+impl Plot<'_> {
+    /// Draws on a bitmap and encodes it as an 8-bit RGB PNG.
+    fn png(&self, path: &Path) -> Result<(), Box<dyn std::error::Error>> {
+        let (w, h) = SIZE;
+        let mut rgb = vec![0u8; (w * h * 3) as usize];
+        self.draw(BitMapBackend::with_buffer(&mut rgb, SIZE).into_drawing_area())?;
+        let file = std::io::BufWriter::new(std::fs::File::create(path)?);
+        let mut encoder = png::Encoder::new(file, w, h);
+        encoder.set_color(png::ColorType::Rgb);
+        encoder.set_depth(png::BitDepth::Eight);
+        encoder.write_header()?.write_image_data(&rgb)?;
+        Ok(())
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), Box<dyn std::error::Error>>
+    where
+        DB::ErrorType: 'static,
+    {
+        plot(root, self.rows, self.axis, self.xs, self.flag, self.name, self.label)
+    }
+}
+
+fn plot<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
     rows: &[Row],
     axis: usize,
     xs: &[f64],
     flag: &str,
     name: &str,
     label: &str,
-) -> Result<(), Box<dyn std::error::Error>> {
+) -> Result<(), Box<dyn std::error::Error>>
+where
+    DB::ErrorType: 'static,
+{
     let ys: Vec<f64> = rows.iter().map(|r| if r.diverged.is_none() { metric(r, name) } else { f64::NAN }).collect();
     let (log_x, log_y) = (log_scale(xs), log_scale(&ys));
     let tx = |v: f64| if log_x { v.log10() } else { v };
@@ -101,7 +159,6 @@ fn plot(
     };
     let (x0, x1) = span(&mut xs.iter().map(|&x| tx(x)));
     let (y0, y1) = span(&mut series.values().flat_map(|(_, p)| p.iter().filter_map(|q| q.1)));
-    let root = SVGBackend::new(path, (900, 560)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(format!("{label} against {flag} (diverged runs: gaps)"), ("sans-serif", 20))
@@ -109,13 +166,22 @@ fn plot(
         .x_label_area_size(45)
         .y_label_area_size(80)
         .build_cartesian_2d(x0..x1, y0..y1)?;
-    let fmt = |log: bool| move |v: &f64| tick_label(if log { 10f64.powf(*v) } else { *v });
+    // Linear axes: labels resolve a tenth of the span (a narrow range of large values).
+    let fmt = |log: bool, span: f64| {
+        move |v: &f64| {
+            if log {
+                tick_label(10f64.powf(*v), 0.0)
+            } else {
+                tick_label(*v, span / 10.0)
+            }
+        }
+    };
     chart
         .configure_mesh()
         .x_desc(if log_x { format!("{flag} (log)") } else { flag.to_owned() })
         .y_desc(if log_y { format!("{label} (log)") } else { label.to_owned() })
-        .x_label_formatter(&fmt(log_x))
-        .y_label_formatter(&fmt(log_y))
+        .x_label_formatter(&fmt(log_x, x1 - x0))
+        .y_label_formatter(&fmt(log_y, y1 - y0))
         .draw()?;
     for (i, (key, points)) in series.values().enumerate() {
         let color = Palette99::pick(i).to_rgba();
@@ -141,13 +207,15 @@ fn plot(
     Ok(())
 }
 
-/// A tick label: plain decimals for ordinary magnitudes, scientific otherwise.
-fn tick_label(v: f64) -> String {
+/// A tick label: plain decimals for ordinary magnitudes, scientific otherwise; at least
+/// three significant digits, and enough decimals to tell ticks `step` apart (0: any).
+fn tick_label(v: f64, step: f64) -> String {
     if v == 0.0 {
         "0".into()
     } else if (1e-3..1e5).contains(&v.abs()) {
-        // Three significant digits.
-        let decimals = (2 - v.abs().log10().floor() as i32).max(0) as usize;
+        let significant = (2 - v.abs().log10().floor() as i32).max(0);
+        let resolving = if step > 0.0 { (-step.log10()).ceil() as i32 } else { 0 };
+        let decimals = significant.max(resolving).clamp(0, 12) as usize;
         let s = format!("{v:.decimals$}");
         if s.contains('.') {
             s.trim_end_matches('0').trim_end_matches('.').to_owned()
@@ -174,12 +242,20 @@ mod tests {
 
     #[test]
     fn tick_labels_read_like_numbers() {
-        assert_eq!(tick_label(0.0), "0");
-        assert_eq!(tick_label(2.5), "2.5");
-        assert_eq!(tick_label(10.0), "10");
-        assert_eq!(tick_label(1.5e-6), "1.50e-6");
-        assert_eq!(tick_label(-0.004), "-0.004");
-        assert_eq!(tick_label(63.0957), "63.1");
-        assert_eq!(tick_label(3981.07), "3981");
+        assert_eq!(tick_label(0.0, 0.0), "0");
+        assert_eq!(tick_label(2.5, 0.0), "2.5");
+        assert_eq!(tick_label(10.0, 0.0), "10");
+        assert_eq!(tick_label(1.5e-6, 0.0), "1.50e-6");
+        assert_eq!(tick_label(-0.004, 0.0), "-0.004");
+        assert_eq!(tick_label(63.0957, 0.0), "63.1");
+        assert_eq!(tick_label(3981.07, 0.0), "3981");
+    }
+
+    #[test]
+    fn tick_labels_of_a_narrow_range_differ() {
+        // RMS errors 0.1709 .. 0.1721: ticks 0.0001 apart must not all read 0.171.
+        let labels: Vec<String> = (0..6).map(|i| tick_label(0.1710 + 0.0002 * i as f64, 0.00012)).collect();
+        assert_eq!(labels, ["0.171", "0.1712", "0.1714", "0.1716", "0.1718", "0.172"]);
+        assert_eq!(tick_label(5.0, 1.0), "5", "a wide range keeps short labels");
     }
 }
