@@ -21,7 +21,7 @@ pub struct Cli {
 }
 
 /// Options of the live loop (not of `sim`).
-#[derive(Debug, Clone, Args)]
+#[derive(Debug, Clone, PartialEq, Args)]
 pub struct LiveArgs {
     /// Plant clock: absolute deadlines, or lockstep (deterministic, the throughput test)
     #[arg(long, value_enum, default_value = "realtime")]
@@ -80,7 +80,61 @@ pub enum Restart {
     Controller,
 }
 
+/// The live flags alone, to parse them (defaults, round trips).
+#[derive(Debug, Parser)]
+#[command(no_binary_name = true)]
+struct LiveOnly {
+    #[command(flatten)]
+    live: LiveArgs,
+}
+
+impl Default for LiveArgs {
+    /// What a run without live flags gets.
+    fn default() -> LiveArgs {
+        LiveOnly::parse_from(std::iter::empty::<String>()).live
+    }
+}
+
 impl LiveArgs {
+    /// These options as the command line that gives them (every flag, explicitly), for a
+    /// child run (`sweep --live`). `parse(to_argv(x)) == x` (a property test).
+    pub fn to_argv(&self) -> Vec<String> {
+        let mut a: Vec<String> = [
+            ("--clock", crate::report::kebab(&self.clock)),
+            ("--budget", self.budget.to_string()),
+            ("--miss-limit", self.miss_limit.to_string()),
+            ("--watchdog-ms", self.watchdog_ms.to_string()),
+            ("--wait", crate::report::kebab(&self.wait)),
+            ("--hang-timeout-ms", self.hang_timeout_ms.to_string()),
+            ("--max-force", self.max_force.to_string()),
+            ("--wake-spin-us", self.wake_spin_us.to_string()),
+            ("--max-lag-ms", self.max_lag_ms.to_string()),
+        ]
+        .into_iter()
+        .flat_map(|(flag, value)| [flag.to_string(), value])
+        .collect();
+        if self.rt {
+            a.push("--rt".into());
+        }
+        let optional = [
+            ("--run-id", self.run_id.clone()),
+            ("--histograms", self.histograms.as_ref().map(|p| p.display().to_string())),
+            ("--progress", self.progress.map(|p| p.to_string())),
+            (
+                "--restart",
+                self.restart.map(|r| match r {
+                    Restart::Controller => "controller".to_string(),
+                }),
+            ),
+        ];
+        for (flag, value) in optional {
+            if let Some(v) = value {
+                a.extend([flag.to_string(), v]);
+            }
+        }
+        a
+    }
+
     /// The validated live options and the run id.
     pub fn resolve(&self) -> Result<(LiveOptions, String), ConfigError> {
         let live = LiveOptions {
@@ -321,5 +375,57 @@ mod tests {
         let cli = Cli::try_parse_from(["supervisor"]).unwrap();
         let (live, _) = cli.live.resolve().unwrap();
         assert_eq!(live, LiveOptions::default());
+    }
+
+    use proptest::prelude::*;
+
+    fn parse(argv: &[String]) -> LiveArgs {
+        LiveOnly::try_parse_from(argv).expect("parses").live
+    }
+
+    #[test]
+    fn the_default_is_what_no_flags_give() {
+        let d = LiveArgs::default();
+        assert_eq!((d.clock, d.budget, d.rt, d.run_id.clone()), (ClockMode::Realtime, 0.8, false, None));
+        assert_eq!(parse(&d.to_argv()), d);
+    }
+
+    proptest! {
+        /// A child given `to_argv()` runs with exactly these options.
+        #[test]
+        fn live_options_survive_the_command_line(
+            lockstep in any::<bool>(),
+            budget in 0.01f64..1.0,
+            miss_limit in 1u32..1000,
+            watchdog_ms in 1u64..100_000,
+            spin in any::<bool>(),
+            rt in any::<bool>(),
+            hang in 1u64..100_000,
+            max_force in 1.0f64..1e12,
+            wake_spin_us in 0u64..1000,
+            max_lag_ms in 1u64..10_000,
+            run_id in proptest::option::of("[a-z][a-z0-9-]{0,12}"),
+            histograms in proptest::option::of("[a-z]{1,8}"),
+            progress in proptest::option::of(0.1f64..100.0),
+            restart in any::<bool>(),
+        ) {
+            let given = LiveArgs {
+                clock: if lockstep { ClockMode::Lockstep } else { ClockMode::Realtime },
+                budget,
+                miss_limit,
+                watchdog_ms,
+                wait: if spin { WaitMode::Spin } else { WaitMode::Event },
+                rt,
+                run_id,
+                hang_timeout_ms: hang,
+                max_force,
+                wake_spin_us,
+                max_lag_ms,
+                histograms: histograms.map(PathBuf::from),
+                progress,
+                restart: restart.then_some(Restart::Controller),
+            };
+            prop_assert_eq!(parse(&given.to_argv()), given);
+        }
     }
 }

@@ -126,6 +126,58 @@ fn a_bad_grid_is_refused_in_one_line_before_anything_runs() {
         assert!(err.contains(field), "{vary:?}: {err}");
         assert!(!out.exists(), "{vary:?}: the output directory was created");
     }
+    // Live options: only with --live, valid, and not the per-run outputs.
+    for (extra, field) in [
+        (vec!["--clock", "lockstep"], "--clock"),
+        (vec!["--rt"], "--rt"),
+        (vec!["--live", "--budget", "2"], "--budget"),
+        (vec!["--live", "--run-id", "x"], "--run-id"),
+        (vec!["--live", "--histograms", "h"], "--histograms"),
+    ] {
+        let mut args = vec!["sweep", "--out", out.to_str().unwrap(), "--vary", "disturbance=0,1"];
+        args.extend(&extra);
+        let run = supervisor(&args);
+        let err = String::from_utf8_lossy(&run.stderr);
+        assert_eq!(run.status.code(), Some(2), "{extra:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(err.contains(field), "{extra:?}: {err}");
+        assert!(!out.exists(), "{extra:?}: the output directory was created");
+    }
+}
+
+/// A `--live --clock lockstep` sweep runs the real loop deterministically: every row
+/// equals the row of the `sim` sweep of the same grid (lockstep = sim, byte for byte).
+/// At 20 kHz, a rate this machine cannot keep in realtime: a run that did not get
+/// `--clock lockstep` would miss deadlines and differ.
+#[test]
+fn a_lockstep_live_sweep_equals_the_sim_sweep() {
+    let _g = support::serial();
+    let dir = scratch("a_lockstep_live_sweep_equals_the_sim_sweep");
+    let grid = [
+        "--rate",
+        "20000",
+        "--duration",
+        "0.3",
+        "--vary",
+        "disturbance=0,10",
+        "--vary",
+        "controller=multi-input,robust",
+    ];
+    let (sim, live) = (dir.join("sim"), dir.join("live"));
+    let run = supervisor(&[&["sweep", "--out", sim.to_str().unwrap()], &grid[..]].concat());
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let run =
+        supervisor(&[&["sweep", "--live", "--clock", "lockstep", "--out", live.to_str().unwrap()], &grid[..]].concat());
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let (a, b) = (json(&sim.join("sweep.json")), json(&live.join("sweep.json")));
+    let (a, b) = (a.as_array().unwrap(), b.as_array().unwrap());
+    assert_eq!(a.len(), 4);
+    for (x, y) in a.iter().zip(b) {
+        for k in ["values", "ticks", "rms_error", "max_error", "max_tau", "estimate_error", "v_max_rise", "diverged"] {
+            assert_eq!(x[k], y[k], "{k} of {}", x["values"]);
+        }
+        assert_eq!(y["live"]["misses"], 0, "lockstep has no deadline: {y}");
+    }
 }
 
 /// `--live`: each combination runs as a real live loop, one at a time; the rows carry the

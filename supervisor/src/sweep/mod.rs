@@ -48,6 +48,11 @@ pub struct SweepArgs {
     /// one run at a time) instead of as `sim`; rows add misses and latency percentiles
     #[arg(long)]
     pub live: bool,
+    /// The live loop's options for every run of a `--live` sweep (`--clock lockstep`,
+    /// `--rt`, `--wait spin`, `--budget`, ...; not the per-run `--run-id`,
+    /// `--histograms`, `--progress`)
+    #[command(flatten)]
+    pub live_options: crate::cli::LiveArgs,
     /// All runs in one recording, overlaid: one plot per quantity and axis with a line
     /// per run, named by its varied values (as `supervisor compare`; about 0.5 KB per
     /// tick per run)
@@ -157,7 +162,13 @@ fn label(values: &Combination) -> String {
 
 /// Runs `exp` live: `supervisor --config <exp as TOML> --summary ...` (this executable),
 /// and reads the row from its summary. A run that diverges or faults is a row too.
-fn run_live(values: Combination, exp: &Experiment, i: usize, record: Option<&Path>) -> Result<Row, Error> {
+fn run_live(
+    values: Combination,
+    exp: &Experiment,
+    i: usize,
+    record: Option<&Path>,
+    live: &crate::cli::LiveArgs,
+) -> Result<Row, Error> {
     let scratch = Scratch::new("cmm-sweep")?;
     let config = scratch.0.join("experiment.toml");
     let text = toml::to_string(&exp.to_args()).map_err(|e| Error::Internal(format!("experiment as TOML: {e}")))?;
@@ -171,6 +182,7 @@ fn run_live(values: Combination, exp: &Experiment, i: usize, record: Option<&Pat
     if let Some(p) = record {
         args.extend(["--record".into(), p.display().to_string()]);
     }
+    args.extend(live.to_argv());
     let run = summary_run::run(&args)?;
     let Some(s) = run.summary else {
         return Err(Error::Internal(format!("live run {}: no summary ({})", label(&values), run.stderr)));
@@ -192,8 +204,9 @@ fn run_live(values: Combination, exp: &Experiment, i: usize, record: Option<&Pat
         let us = |k: &str| h[k].as_f64().unwrap_or(0.0) / 1e3;
         [us("p50_ns"), us("p99_ns")]
     };
-    let windowed =
-        |v: [f64; 3]| if ticks as f64 * exp.period() > common::metrics::SETTLE_TIME { v } else { [f64::NAN; 3] };
+    // The same window as a sim row's: the summary's own start of the error window.
+    let window_start = t["window_start"].as_f64().unwrap_or(common::metrics::SETTLE_TIME);
+    let windowed = |v: [f64; 3]| if ticks as f64 * exp.period() > window_start { v } else { [f64::NAN; 3] };
     Ok(Row {
         values,
         ticks,
@@ -254,8 +267,43 @@ fn experiments(args: &SweepArgs) -> Result<Vec<(Combination, Experiment)>, Confi
         .collect()
 }
 
+/// The live options are for `--live` sweeps only, valid, and not per-run outputs.
+fn check_live_options(args: &SweepArgs) -> Result<(), ConfigError> {
+    let given = &args.live_options;
+    let refuse = |field: &str, value: String, accepted: &str| ConfigError {
+        field: field.into(),
+        value,
+        accepted: accepted.into(),
+    };
+    let per_run = [
+        ("--run-id", given.run_id.clone()),
+        ("--histograms", given.histograms.as_ref().map(|p| p.display().to_string())),
+        ("--progress", given.progress.map(|p| p.to_string())),
+    ];
+    if let Some((flag, Some(v))) = per_run.into_iter().find(|(_, v)| v.is_some()) {
+        return Err(refuse(flag, v, "nothing: a sweep gives each run its own (per-run outputs are not swept)"));
+    }
+    if !args.live {
+        let default = crate::cli::LiveArgs::default().to_argv();
+        let argv = given.to_argv();
+        // The first flag whose value is not the default names what needs --live.
+        let pairs = |a: &[String]| a.chunks(2).map(|c| c.to_vec()).collect::<Vec<_>>();
+        let (d, g) = (pairs(&default), pairs(&argv));
+        if let Some(p) = g.iter().find(|p| !d.contains(p)) {
+            return Err(refuse(
+                &p[0],
+                p.get(1).cloned().unwrap_or_default(),
+                "a live option: add --live (a sim sweep has no live loop)",
+            ));
+        }
+        return Ok(());
+    }
+    given.resolve().map(|_| ())
+}
+
 /// Runs the sweep.
 pub fn run(args: &SweepArgs) -> Result<Exit, Error> {
+    check_live_options(args)?;
     let runs = experiments(args)?;
     if args.out.exists() && !args.out.is_dir() {
         return Err(ConfigError {
@@ -280,7 +328,7 @@ pub fn run(args: &SweepArgs) -> Result<Exit, Error> {
         // One loop at a time: live runs share the machine's cores with nothing else.
         let mut rows = Vec::with_capacity(runs.len());
         for (i, (values, exp)) in runs.into_iter().enumerate() {
-            rows.push(run_live(values, &exp, i, rrd_of(i).as_deref())?);
+            rows.push(run_live(values, &exp, i, rrd_of(i).as_deref(), &args.live_options)?);
             bar.inc(1);
         }
         rows
