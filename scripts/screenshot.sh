@@ -15,10 +15,14 @@ trap 'rm -rf "$tmp"' EXIT
 bin="${CARGO_TARGET_DIR:-target}/release"
 
 shot() { # FILE.rrd PICTURE.png
+    # The viewer does not replace an existing picture: write a new one, then move it.
+    local new="$tmp/$(basename "$2")"
     XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}" \
     VK_ICD_FILENAMES=/usr/share/vulkan/icd.d/lvp_icd.x86_64.json RUST_LOG=error \
         "$rerun" "$1" --headless --renderer vulkan --bind 127.0.0.1 \
-        --window-size 1600x1000 --screenshot-to "$2"
+        --window-size 1600x1000 --screenshot-to "$new"
+    [ -s "$new" ] || { echo "no screenshot of $1" >&2; exit 1; }
+    mv "$new" "$2"
     echo "wrote $2"
 }
 

@@ -55,7 +55,7 @@ pub struct View {
     name: String,
     contents: Vec<String>,
     /// `(entity, visible series, line names)` overrides of `SeriesLines`.
-    visible_series: Vec<(String, Vec<bool>, Option<Vec<String>>)>,
+    visible_series: Vec<(String, Vec<bool>)>,
     /// Whether the plot draws its legend (the viewer's default: yes).
     legend: bool,
 }
@@ -80,18 +80,8 @@ impl View {
     }
 
     /// Shows only series `index` of the `n`-series entity `entity` in this view.
-    pub fn only_series(self, entity: &str, index: usize, n: usize) -> View {
-        self.series(entity, index, n, None)
-    }
-
-    /// Shows only series `index` of the `n`-series entity `entity` in this view, named
-    /// `name` in its legend if given.
-    pub fn series(mut self, entity: &str, index: usize, n: usize, name: Option<&str>) -> View {
-        // The viewer ties a legend entry (and its visibility) to the series name, so
-        // the hidden series get names of their own.
-        let names =
-            name.map(|s| (0..n).map(|i| if i == index { s.to_string() } else { format!("{s} ({i})") }).collect());
-        self.visible_series.push((entity.to_string(), (0..n).map(|i| i == index).collect(), names));
+    pub fn only_series(mut self, entity: &str, index: usize, n: usize) -> View {
+        self.visible_series.push((entity.to_string(), (0..n).map(|i| i == index).collect()));
         self
     }
 
@@ -217,11 +207,8 @@ fn log_view(bp: &RecordingStream, v: &View) -> rerun::RecordingStreamResult<()> 
             bp.log(format!("{path}/PlotLegend"), &PlotLegend::new().with_visible(false))?;
         }
     }
-    for (entity, visible, names) in &v.visible_series {
-        let mut lines = rerun::SeriesLines::update_fields().with_visible_series(visible.iter().copied());
-        if let Some(names) = names {
-            lines = lines.with_names(names.iter().cloned());
-        }
+    for (entity, visible) in &v.visible_series {
+        let lines = rerun::SeriesLines::update_fields().with_visible_series(visible.iter().copied());
         let visualizer: Visualizer = (&lines).into();
         let base = ViewContents::blueprint_base_visualizer_path_for_entity(v.id, &EntityPath::from(entity.as_str()));
         let instance = base.join(&EntityPath::from_single_string(visualizer.id.0.to_string()));

@@ -2,7 +2,8 @@
 //!
 //! The viewer shows one recording at a time in a view, so two runs opened together
 //! (`rerun a.rrd b.rrd`) can only be switched between. This copies each input's data
-//! under an entity subtree of its own (`/run1/...`, `/run2/...`) into one recording and
+//! under an entity subtree of its own (`/run1/...`, `/run2/...`; the overlaid
+//! three-axis entities split into one entity per axis) into one recording and
 //! opens it on a layout that overlays the runs, one plot per quantity and axis, each
 //! line named after what tells the runs apart (the parts of their recording names that
 //! differ: `sim` / `live realtime`, `IV.A` / `IV.B`). With two runs it adds their
@@ -38,9 +39,24 @@ pub struct CompareArgs {
 /// Runs longer than this get no difference plot (it holds both runs' values in memory).
 const MAX_DIFF_TICKS: usize = 1_000_000;
 
-/// What is overlaid: (entity, series count, series titles).
-const OVERLAID: [(&str, usize, &[&str]); 3] =
-    [(ERROR, 3, &ERROR_NAMES), (TAU, 3, &TAU_NAMES), (LYAPUNOV, 1, &["Lyapunov function V"])];
+/// What is overlaid: (entity, the entity of each of its series in the output, the
+/// plot's title per series). A multi-series entity is split into one entity per series
+/// (`/run1/error/q/x`), so each plot holds one line per run and its legend names only
+/// the runs.
+const OVERLAID: [(&str, &[&str], &[&str]); 3] = [
+    (ERROR, &["x", "theta", "x3"], &ERROR_NAMES),
+    (TAU, &["tau1", "tau2", "tau3"], &TAU_NAMES),
+    (LYAPUNOV, &[""], &["Lyapunov function V"]),
+];
+
+/// Where series `part` of `entity` of the run under `prefix` goes.
+fn overlay_path(prefix: &str, entity: &str, part: &str) -> String {
+    if part.is_empty() {
+        format!("{prefix}{entity}")
+    } else {
+        format!("{prefix}{entity}/{part}")
+    }
+}
 
 const ERROR_NAMES: [&str; 3] = ["x − x_d [m]", "θ − θ_d [rad]", "x3 − x3_d [m]"];
 const TAU_NAMES: [&str; 3] = ["τ1 [N]", "τ2 [N·m]", "τ3 [N]"];
@@ -137,6 +153,26 @@ fn copy(stream: &RecordingStream, path: &Path, prefix: &str, keep: bool) -> Resu
                 }
             }
         }
+        if let Some((_, parts, _)) = OVERLAID.iter().find(|(e, parts, _)| *e == entity && parts.len() > 1) {
+            // Split: one single-series entity per part (its static names are the run's).
+            if !chunk.is_static() {
+                let ticks: Vec<i64> = chunk.iter_indices(&TICK.into()).map(|(t, _)| t.as_i64()).collect();
+                let ns: Vec<i64> = chunk.iter_indices(&SIM_TIME.into()).map(|(t, _)| t.as_i64()).collect();
+                let rows: Vec<Vec<f64>> = chunk.iter_slices::<f64>(scalars).map(|v| v.to_vec()).collect();
+                for (i, part) in parts.iter().enumerate() {
+                    let times = [
+                        TimeColumn::new_sequence(TICK, ticks.iter().copied()),
+                        TimeColumn::new_duration_nanos(SIM_TIME, ns.iter().copied()),
+                    ];
+                    let fail = |e: &dyn std::fmt::Display| Error::Internal(format!("{}: {e}", path.display()));
+                    let cols = Scalars::new(rows.iter().map(|r| r[i]))
+                        .columns(std::iter::repeat_n(1, rows.len()))
+                        .map_err(|e| fail(&e))?;
+                    stream.send_columns(overlay_path(prefix, &entity, part), times, cols).map_err(|e| fail(&e))?;
+                }
+            }
+            continue;
+        }
         let moved = Chunk::from_native_row_ids(
             ChunkId::new(),
             format!("{prefix}{entity}").into(),
@@ -172,15 +208,11 @@ fn log_difference(stream: &RecordingStream, to: &str, a: &Series, b: &Series) ->
 fn layout(labels: &[String], differences: bool) -> Layout {
     let prefix = |i: usize| format!("/run{}", i + 1);
     let mut views = Vec::new();
-    for (entity, n, titles) in OVERLAID {
-        for (axis, title) in titles.iter().enumerate() {
-            let paths: Vec<String> = (0..labels.len()).map(|i| format!("{}{entity}", prefix(i))).collect();
+    for (entity, parts, titles) in OVERLAID {
+        for (part, title) in parts.iter().zip(titles.iter()) {
+            let paths: Vec<String> = (0..labels.len()).map(|i| overlay_path(&prefix(i), entity, part)).collect();
             let contents: Vec<&str> = paths.iter().map(String::as_str).collect();
-            let mut view = View::new(ViewKind::TimeSeries, *title, &contents);
-            for (path, label) in paths.iter().zip(labels) {
-                view = view.series(path, axis, n, Some(label));
-            }
-            views.push(Node::View(view));
+            views.push(Node::View(View::new(ViewKind::TimeSeries, *title, &contents)));
         }
     }
     if differences {
@@ -227,12 +259,15 @@ pub fn merge(runs: &[PathBuf], labels: &[String], out: &Path) -> Result<(), Erro
     let mut kept = Vec::new();
     for (i, (path, label)) in runs.iter().zip(labels).enumerate() {
         let prefix = format!("/run{}", i + 1);
-        // The line names of this run's entities: its label.
-        for (entity, n, _) in OVERLAID {
-            let lines = SeriesLines::new().with_names(std::iter::repeat_n(label.clone(), n));
-            stream.log_static(format!("{prefix}{entity}"), &lines).map_err(|e| fail(&e))?;
-        }
         kept.push(copy(&stream, path, &prefix, differences)?);
+        // The line of each overlaid series is named after its run (after the copy: the
+        // run's own static names are replaced).
+        for (entity, parts, _) in OVERLAID {
+            for part in parts.iter() {
+                let lines = SeriesLines::new().with_names([label.clone()]);
+                stream.log_static(overlay_path(&prefix, entity, part), &lines).map_err(|e| fail(&e))?;
+            }
+        }
     }
     if differences {
         let too_long = kept.iter().any(|k| k[0].len() > MAX_DIFF_TICKS);

@@ -379,33 +379,55 @@ fn a_viewer_that_goes_away_is_reported_once_and_the_run_goes_on() {
     assert_eq!(s["tracking"]["ticks"], 5000);
 }
 
-/// The overlay plots of a merged recording: title -> the name of the one visible line
-/// of each run.
+/// The overlay plots of a merged recording: title -> the line name of each entity it
+/// shows (the static `SeriesLines` names of the recording).
 fn overlay_lines(f: &File) -> Vec<(String, Vec<String>)> {
-    let lines = rerun::SeriesLines::descriptor_visible_series().component;
+    let query = rerun::external::re_sdk_types::blueprint::archetypes::ViewContents::descriptor_query().component;
     let names = rerun::SeriesLines::descriptor_names().component;
-    let overlays: Vec<_> =
-        views(&f.blueprint).into_iter().filter(|(_, (c, n))| c == "TimeSeries" && !n.starts_with("run 2")).collect();
-    overlays
+    views(&f.blueprint)
         .into_iter()
+        .filter(|(_, (c, n))| c == "TimeSeries" && !n.starts_with("run 2"))
         .map(|(path, (_, title))| {
-            let mut shown = Vec::new();
-            let prefix = format!("{path}/ViewContents/overrides/");
-            for (p, chunks) in f.blueprint.chunks.iter().filter(|(p, _)| p.starts_with(&prefix)) {
-                for c in chunks {
-                    let (Some(Ok(v)), Some(Ok(n))) = (
-                        c.component_batch::<rerun::components::Visible>(lines, 0),
-                        c.component_batch::<Name>(names, 0),
-                    ) else {
-                        continue;
-                    };
-                    assert_eq!(v.iter().filter(|v| v.0 .0).count(), 1, "{title} {p}: one visible series");
-                    shown.push(n[v.iter().position(|v| v.0 .0).unwrap()].to_string());
-                }
-            }
+            let contents = &f.blueprint.chunks[&format!("{path}/ViewContents")][0];
+            let entities: Vec<String> = contents
+                .component_batch::<rerun::blueprint::components::QueryExpression>(query, 0)
+                .expect("contents")
+                .expect("deserializes")
+                .into_iter()
+                .map(|q| q.0.to_string())
+                .collect();
+            let shown = entities
+                .iter()
+                .map(|e| {
+                    let statics: Vec<_> = f.recording.chunks[e].iter().filter(|c| c.is_static()).collect();
+                    let last = statics.iter().rev().find_map(|c| c.component_batch::<Name>(names, 0)).expect("names");
+                    let n = last.expect("deserializes");
+                    assert_eq!(n.len(), 1, "{title}: {e} is one series");
+                    n[0].to_string()
+                })
+                .collect();
             (title, shown)
         })
         .collect()
+}
+
+/// The merged copy of a run's per-tick entity: split into `/x`, `/theta`, `/x3` (error)
+/// and `/tau1..3` (control), as is otherwise.
+fn merged_equals(
+    merged: &BTreeMap<String, BTreeMap<i64, Vec<f64>>>,
+    run: usize,
+    single: &BTreeMap<String, BTreeMap<i64, Vec<f64>>>,
+    e: &str,
+) -> bool {
+    let parts: &[&str] = match e {
+        "/error/q" => &["x", "theta", "x3"],
+        "/control/tau" => &["tau1", "tau2", "tau3"],
+        _ => return merged[&format!("/run{run}{e}")] == single[e],
+    };
+    parts.iter().enumerate().all(|(i, p)| {
+        let column: BTreeMap<i64, Vec<f64>> = single[e].iter().map(|(k, v)| (*k, vec![v[i]])).collect();
+        merged[&format!("/run{run}{e}/{p}")] == column
+    })
 }
 
 /// `sweep --record`: every run of the grid in one recording, a subtree each holding
@@ -439,7 +461,7 @@ fn a_recorded_sweep_overlays_every_run() {
         );
         let single = scalars(&read(&one).recording);
         for e in ["/error/q", "/control/tau", "/estimate/a", "/estimate/ratio"] {
-            assert!(merged[&format!("/run{}{e}", i + 1)] == single[e], "run {} ({law}): {e}", i + 1);
+            assert!(merged_equals(&merged, i + 1, &single, e), "run {} ({law}): {e}", i + 1);
         }
     }
     for (title, mut shown) in overlay_lines(&f) {
@@ -476,8 +498,8 @@ fn compare_overlays_the_runs_and_their_difference() {
     let (f, a, b) = (read(&both), read(&sim), read(&lockstep));
     let (fs, as_, bs) = (scalars(&f.recording), scalars(&a.recording), scalars(&b.recording));
     for e in ["/error/q", "/control/tau", "/estimate/a", "/lyapunov/V"] {
-        assert!(fs[&format!("/run1{e}")] == as_[e], "/run1{e} is sim's {e}");
-        assert!(fs[&format!("/run2{e}")] == bs[e], "/run2{e} is the lockstep run's {e}");
+        assert!(merged_equals(&fs, 1, &as_, e), "/run1{e} is sim's {e}");
+        assert!(merged_equals(&fs, 2, &bs, e), "/run2{e} is the lockstep run's {e}");
     }
     for d in ["/difference/error", "/difference/tau"] {
         assert_eq!(fs[d].len(), 1500, "{d}: every tick");
