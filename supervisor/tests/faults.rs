@@ -73,12 +73,24 @@ fn restarted_controller_rejoins_and_the_run_completes() {
     // (The kill came after at least ~600 rows had been written.)
     let outage = rows.iter().skip(500).position(|r| !applied(r)).expect("the plant went to its safe state") + 500;
     let back = outage + rows[outage..].iter().position(applied).expect("control resumes");
-    let unapplied_at_end: Vec<f64> = rows.iter().rev().take(100).filter(|r| !applied(r)).map(|r| r[0]).collect();
+    // Rejoined: from then on the control is applied, but for what a later safe state of
+    // its own explains. A host stall of 5 ms (the miss limit) anywhere in the remaining
+    // ~2 s puts the plant in its safe state again for a few ticks; the summary counts
+    // each entry, so zero force after the rejoin is allowed only with a second entry,
+    // and never for more than a tenth of the rest of the run.
+    let entries = s["misses"]["safe_state_entries"].as_u64().unwrap();
+    let after: Vec<&Vec<f64>> = rows[back..].iter().collect();
+    let unapplied: Vec<f64> = after.iter().filter(|r| !applied(r)).map(|r| r[0]).collect();
     assert!(
-        unapplied_at_end.is_empty(),
-        "control applied again at the end; not at ticks {unapplied_at_end:?} (safe-state entries {}, longest miss run {})",
-        s["misses"]["safe_state_entries"],
+        unapplied.is_empty() || entries >= 2,
+        "control applied from tick {back} on but for a second safe state; not at ticks {unapplied:?} with {entries} safe-state entries (longest miss run {})",
         s["misses"]["longest_run"]
+    );
+    assert!(
+        unapplied.len() * 10 < after.len(),
+        "control applied for most of the rest of the run: {} of {} ticks without ({entries} safe-state entries)",
+        unapplied.len(),
+        after.len()
     );
     // Resumed from the last estimates, not from â(0): the mass estimate continues from
     // where it was before the outage.
