@@ -115,6 +115,13 @@ impl Disturbance {
         }
     }
 
+    /// Whether `d` depends on the state: `smooth` and `random` are functions of `t`
+    /// alone, so `d_{k+1}` is known at tick `k` (the injector answers them a tick
+    /// ahead, off the loop's critical path).
+    pub fn needs_state(&self) -> bool {
+        !matches!(self.profile, Profile::Smooth | Profile::Random)
+    }
+
     /// `d_k = d(q_k, q'_k, t_k)` with `‖d_k‖₂ ≤ D`. A non-finite input gives zero: the
     /// state has diverged, which the plant's own guard reports.
     #[inline]

@@ -77,6 +77,8 @@ pub enum Arrival {
     Stale,
     /// For the open tick, but after its deadline: dropped, the tick is a miss.
     Late,
+    /// For the next tick, before it opens: kept for it.
+    Ahead,
     /// A second sample for the open tick: the first one stands.
     Duplicate,
 }
@@ -143,11 +145,18 @@ struct Window {
     disturbance_rejected: bool,
 }
 
+/// A `Disturbance` that came for the next tick before it opened (state-independent
+/// profiles are answered a tick ahead): `(tick, d, arrival, valid)`.
+type Ahead = (u64, V3, u64, bool);
+
 /// The plant's policy over a whole run.
 #[derive(Debug, Clone)]
 pub struct PlantPolicy {
     cfg: PolicyConfig,
     open: Option<Window>,
+    /// The tick the next `open` opens (0 before tick 0).
+    next_tick: u64,
+    ahead: Option<Ahead>,
     held_tau: V3,
     held_d: V3,
     control_tick: u64,
@@ -165,6 +174,8 @@ impl PlantPolicy {
         PlantPolicy {
             cfg,
             open: None,
+            next_tick: 0,
+            ahead: None,
             held_tau: V3::zeros(),
             held_d: V3::zeros(),
             control_tick: NO_CONTROL,
@@ -185,7 +196,17 @@ impl PlantPolicy {
             self.counters.overruns += 1;
             self.flags |= FLAG_OVERRUN;
         }
-        self.open = Some(Window { tick: k, publish_ns, deadline_ns, ..Window::default() });
+        let mut w = Window { tick: k, publish_ns, deadline_ns, ..Window::default() };
+        // What came a tick ahead is this tick's, and in time: it was there before the state.
+        if let Some((_, d, at, valid)) = self.ahead.take().filter(|a| a.0 == k) {
+            if valid {
+                w.disturbance = Some((d, at.min(publish_ns)));
+            } else {
+                w.disturbance_rejected = true;
+            }
+        }
+        self.open = Some(w);
+        self.next_tick = k + 1;
     }
 
     /// A `Control` sample for `tick` with force `tau` arrived at `at_ns`.
@@ -207,8 +228,17 @@ impl PlantPolicy {
     }
 
     /// A `Disturbance` sample for `tick` with value `d` arrived at `at_ns`.
+    /// One for the tick after the open one (or for tick 0 before it opens) is kept for
+    /// that tick: an answer computed ahead, which needs no wait once the tick opens.
     pub fn disturbance(&mut self, tick: u64, d: [f64; 3], at_ns: u64) -> Arrival {
         let cfg = self.cfg;
+        if tick == self.next_tick {
+            if self.ahead.is_some() {
+                return Arrival::Duplicate;
+            }
+            self.ahead = Some((tick, V3::from(d), at_ns, cfg.disturbance_ok(d)));
+            return Arrival::Ahead;
+        }
         let Some(w) = self.open.as_mut().filter(|w| w.tick == tick) else { return Arrival::Stale };
         if at_ns > w.deadline_ns {
             return Arrival::Late;
@@ -559,6 +589,37 @@ mod tests {
         assert_eq!(p.control(0, U, publish + 1), Arrival::Fresh);
         assert_eq!(p.control(0, u(9), publish + 2), Arrival::Duplicate);
         assert_eq!(p.close(false).unwrap().tau, V3::from(U));
+    }
+
+    #[test]
+    fn a_disturbance_answered_ahead_is_the_next_ticks_and_waits_for_nothing() {
+        let mut p = policy(true, false);
+        // Before tick 0: d_0 is kept for it.
+        assert_eq!(p.disturbance(0, D, 0), Arrival::Ahead);
+        let publish = open(&mut p, 0);
+        // While tick 0 is open, d_1 arrives: kept for tick 1, not a sample of tick 0.
+        assert_eq!(p.disturbance(1, [0.2; 3], publish + 1), Arrival::Ahead);
+        assert_eq!(p.disturbance(1, [0.3; 3], publish + 1), Arrival::Duplicate, "the first answer stands");
+        assert_eq!(p.disturbance(2, [0.4; 3], publish + 1), Arrival::Stale, "two ticks ahead is nobody's");
+        p.control(0, U, publish + 3);
+        assert_eq!(p.wait(publish + 4), Wait::Close, "d_0 was in before the state");
+        let a = p.close(false).unwrap();
+        assert_eq!((a.d, a.disturbance_latency_ns), (V3::from(D), 0));
+        let publish = open(&mut p, 1);
+        assert_eq!(p.wait(publish + 1), Wait::Until(publish + BUDGET), "the control is still owed");
+        p.control(1, U, publish + 2);
+        assert_eq!(p.wait(publish + 3), Wait::Close);
+        let a = p.close(false).unwrap();
+        assert_eq!((a.d, a.disturbance_latency_ns), (V3::new(0.2, 0.2, 0.2), 0));
+        assert_eq!(p.counters().disturbance_misses, 0);
+        // An invalid answer ahead is a rejection at its tick, and that tick's miss.
+        assert_eq!(p.disturbance(2, [f64::NAN; 3], publish + 10), Arrival::Ahead);
+        let publish = open(&mut p, 2);
+        p.control(2, U, publish + 1);
+        let a = p.close(false).unwrap();
+        assert_eq!(a.d, V3::new(0.2, 0.2, 0.2), "the last good d is held");
+        assert_eq!(p.counters().rejected_disturbances, 1);
+        assert_eq!(p.counters().disturbance_misses, 1);
     }
 
     #[test]

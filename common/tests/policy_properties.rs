@@ -77,11 +77,19 @@ proptest! {
         let mut p = PlantPolicy::new(PolicyConfig { miss_limit, max_force: MAX_FORCE, disturbance_bound: D, lockstep: false });
         let (mut held_tau, mut held_d) = (V3::zeros(), V3::zeros());
         let (mut rejected_ticks, mut fresh_ticks, mut rejected_d_ticks) = (0u64, 0u64, 0u64);
+        // A disturbance for the tick after the open one is kept for it (answered ahead):
+        // `(valid, value)` of the first such sample.
+        let mut ahead: Option<(bool, [f64; 3])> = None;
         for (k, samples) in ticks.iter().enumerate() {
             let k = k as u64 + 1;
             let publish = k * T;
             p.open(k, publish, publish + BUDGET, lateness[k as usize % lateness.len()], T);
             let (mut first_tau, mut first_d, mut rejected, mut rejected_d) = (None, None, false, false);
+            match ahead.take() {
+                Some((true, v)) => first_d = Some(V3::from(v)),
+                Some((false, _)) => rejected_d = true,
+                None => {}
+            }
             for s in samples {
                 let tick = match s.claim {
                     Claim::Open => k,
@@ -93,7 +101,14 @@ proptest! {
                 let arrival = if s.disturbance { p.disturbance(tick, s.value, at) } else { p.control(tick, s.value, at) };
                 let valid = if s.disturbance { disturbance_ok(s.value) } else { force_ok(s.value) };
                 let first = if s.disturbance { &mut first_d } else { &mut first_tau };
-                let expected = if tick != k {
+                let expected = if s.disturbance && tick == k + 1 {
+                    if ahead.is_some() {
+                        Arrival::Duplicate
+                    } else {
+                        ahead = Some((valid, s.value));
+                        Arrival::Ahead
+                    }
+                } else if tick != k {
                     Arrival::Stale
                 } else if s.after > BUDGET {
                     Arrival::Late

@@ -172,6 +172,9 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
         let last = last || diverged.is_some();
         let (held_tau, held_d, applied_control_tick) = policy.held();
         let c = policy.counters();
+        // A disturbance answered a tick ahead is taken now, before the state goes out:
+        // it is this tick's, and the tick then waits for the control alone.
+        inputs.drain(&mut policy)?;
         let publish_ns = now_ns();
         let state = State {
             tick: k,

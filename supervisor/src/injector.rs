@@ -104,13 +104,26 @@ fn serve(run_id: &str, exp: &Experiment, live: LiveOptions, stop: &AtomicBool) -
         r.cpu_seconds = thread_cpu_ns() as f64 * 1e-9;
         Ok(r)
     };
+    // A profile of `t` alone is answered a tick ahead: on `State_k`, `d_{k+1}` (and
+    // `d_k` too if it was not sent yet: tick 0, or after falling behind), so the plant
+    // holds it before it senses and never waits for it. The values are those of
+    // `d(q, q', t)`, which for these profiles does not read the state, so the physics,
+    // the traces and `sim` are unchanged.
+    let ahead = !disturbance.needs_state();
+    let mut answered_to: Option<u64> = None;
     loop {
         while let Some(st) = states.receive()? {
             if st.flags & msg::FLAG_FINAL != 0 {
                 return done(report);
             }
-            let d = disturbance.eval(&V3::from(st.q), &V3::from(st.dq), exp.time_of(st.tick));
-            out.send(Disturbance { tick: st.tick, d: d.into() })?;
+            let (q, dq) = (V3::from(st.q), V3::from(st.dq));
+            let first = if ahead && answered_to.is_some_and(|a| a >= st.tick) { st.tick + 1 } else { st.tick };
+            let last = if ahead { st.tick + 1 } else { st.tick };
+            for k in first..=last {
+                let d = disturbance.eval(&q, &dq, exp.time_of(k));
+                out.send(Disturbance { tick: k, d: d.into() })?;
+                answered_to = Some(k);
+            }
             report.answered += 1;
             if let Some(wake) = nap.as_mut().and_then(|n| n.wake_after(st.tick, st.publish_ns)) {
                 if wake > now_ns() {

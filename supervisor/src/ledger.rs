@@ -294,7 +294,9 @@ impl<'a> Ledger<'a> {
         if st.prev_sense_to_actuate_ns > 0 {
             self.timing.record(Kind::SenseToActuate, st.prev_sense_to_actuate_ns);
         }
-        if st.prev_disturbance_latency_ns > 0 {
+        // Every answered tick, 0 included: an answer held before the state went out (a
+        // profile answered ahead) waited for nothing. A miss is flagged, not a 0.
+        if exp.disturbance().is_some() && st.tick > 0 && st.flags & msg::FLAG_DISTURBANCE_MISS == 0 {
             self.timing.record(Kind::DisturbanceLatency, st.prev_disturbance_latency_ns);
         }
     }
