@@ -54,7 +54,7 @@ pub struct View {
     kind: ViewKind,
     name: String,
     contents: Vec<String>,
-    /// `(entity, visible series, line names)` overrides of `SeriesLines`.
+    /// `(entity, visible series)` overrides of `SeriesLines:visible_series`.
     visible_series: Vec<(String, Vec<bool>)>,
     /// Whether the plot draws its legend (the viewer's default: yes).
     legend: bool,
