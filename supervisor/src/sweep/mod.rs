@@ -324,6 +324,7 @@ pub fn run(args: &SweepArgs) -> Result<Exit, Error> {
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs [{elapsed}] eta {eta}").expect("template"),
     );
+    let started = std::time::Instant::now();
     let rows: Vec<Row> = if args.live {
         // One loop at a time: live runs share the machine's cores with nothing else.
         let mut rows = Vec::with_capacity(runs.len());
@@ -343,6 +344,7 @@ pub fn run(args: &SweepArgs) -> Result<Exit, Error> {
             .collect::<Result<Vec<_>, _>>()?
     };
     bar.finish_and_clear();
+    let run_seconds = started.elapsed().as_secs_f64();
     write_csv(args, &rows)?;
     let json = serde_json::to_string_pretty(&rows).expect("rows serialise");
     let path = args.out.join("sweep.json");
@@ -358,6 +360,17 @@ pub fn run(args: &SweepArgs) -> Result<Exit, Error> {
         crate::compare::merge(&files, &labels, out)?;
     }
     print_table(&rows);
+    let ticks: u64 = rows.iter().map(|r| r.ticks).sum();
+    let threads = if args.live { 1 } else { rayon::current_num_threads() };
+    // The throughput of the runs alone (not the outputs): for sim, what the machine's
+    // cores do with the loop in one process (compare `cargo bench -p common`).
+    println!(
+        "ran {} runs, {ticks} ticks in {run_seconds:.3} s wall: {:.2} M ticks/s, {:.2} M per thread ({threads} {})",
+        rows.len(),
+        ticks as f64 / run_seconds.max(1e-9) / 1e6,
+        ticks as f64 / run_seconds.max(1e-9) / 1e6 / threads as f64,
+        if args.live { "live run at a time" } else { "rayon threads" }
+    );
     println!("wrote {} (sweep.csv, sweep.json, {} plots, SVG and PNG)", args.out.display(), plots.len());
     if let Some(out) = &args.record {
         println!("wrote {} (every run overlaid: rerun {})", out.display(), out.display());
