@@ -71,25 +71,41 @@ fn bad(field: &str, value: &Path, accepted: &str) -> Error {
     ConfigError { field: field.into(), value: value.display().to_string(), accepted: accepted.into() }.into()
 }
 
-/// One input: its messages, read once to check it and find its name.
-fn recording_name(path: &Path) -> Result<String, Error> {
-    let not_rrd = || bad("RUN.rrd", path, "a recording written by --record (rerun 0.36)");
-    let file = std::fs::File::open(path).map_err(|_| bad("RUN.rrd", path, "an existing, readable .rrd file"))?;
+/// Calls `f` with every chunk of the recording store of `path`, in file order; a
+/// message that does not decode ends the read with `bad`'s error.
+fn for_each_chunk(
+    path: &Path,
+    bad: impl Fn() -> Error,
+    mut f: impl FnMut(Chunk) -> Result<(), Error>,
+) -> Result<(), Error> {
+    let file = std::fs::File::open(path).map_err(|_| bad())?;
+    for msg in DecoderApp::decode_lazy(std::io::BufReader::new(file)) {
+        let LogMsg::ArrowMsg(store, arrow) = msg.map_err(|_| bad())? else { continue };
+        if store.kind() == rerun::StoreKind::Recording {
+            f(Chunk::from_arrow_msg(&arrow).map_err(|_| bad())?)?;
+        }
+    }
+    Ok(())
+}
+
+/// One input, read once to check it is a recording of a run, and its name.
+fn read_name(path: &Path) -> Result<String, Error> {
+    if !path.is_file() {
+        return Err(bad("RUN.rrd", path, "an existing, readable .rrd file"));
+    }
     let name_component = rerun::RecordingInfo::descriptor_name().component;
     let mut name = None;
     let mut has_data = false;
-    for msg in DecoderApp::decode_lazy(std::io::BufReader::new(file)) {
-        let LogMsg::ArrowMsg(store, arrow) = msg.map_err(|_| not_rrd())? else { continue };
-        if store.kind() != rerun::StoreKind::Recording {
-            continue;
-        }
-        let chunk = Chunk::from_arrow_msg(&arrow).map_err(|_| not_rrd())?;
-        if chunk.entity_path().to_string() == "/__properties" {
+    let not_rrd = || bad("RUN.rrd", path, "a recording written by --record (rerun 0.36)");
+    for_each_chunk(path, not_rrd, |chunk| {
+        let entity = chunk.entity_path().to_string();
+        if entity == "/__properties" {
             name = chunk.component_mono::<rerun::components::Name>(name_component, 0).and_then(Result::ok);
-        } else if chunk.entity_path().to_string() == ERROR {
+        } else if entity == ERROR {
             has_data = true;
         }
-    }
+        Ok(())
+    })?;
     if !has_data {
         return Err(not_rrd());
     }
@@ -122,56 +138,63 @@ pub fn labels(names: &[String]) -> Vec<String> {
     (1..=names.len()).map(|i| format!("run {i}")).collect()
 }
 
-/// Per tick, the values of one entity (for the difference).
-type Series = BTreeMap<i64, (f64, Vec<f64>)>;
+/// Per tick, the `sim_time` [ns] and values of one entity (for the difference).
+type Series = BTreeMap<i64, (i64, Vec<f64>)>;
 
-/// Copies the recording store of `path` under `/runN` into `stream`; keeps the values
-/// of the differenced entities if asked.
-fn copy(stream: &RecordingStream, path: &Path, prefix: &str, keep: bool) -> Result<[Series; 2], Error> {
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path.display().to_string(), e))?;
+/// The per-tick scalars of a chunk: `tick`, `sim_time` [ns] and the values of each row.
+fn columns(chunk: &Chunk) -> (Vec<i64>, Vec<i64>, Vec<Vec<f64>>) {
     let scalars = Scalars::descriptor_scalars().component;
-    let mut kept: [Series; 2] = Default::default();
-    for msg in DecoderApp::decode_lazy(std::io::BufReader::new(file)) {
-        let msg = msg.map_err(|e| Error::Internal(format!("{}: {e}", path.display())))?;
-        let LogMsg::ArrowMsg(store, arrow) = msg else { continue };
-        if store.kind() != rerun::StoreKind::Recording {
-            continue;
-        }
-        let chunk = Chunk::from_arrow_msg(&arrow).map_err(|e| Error::Internal(format!("{}: {e}", path.display())))?;
+    (
+        chunk.iter_indices(&TICK.into()).map(|(t, _)| t.as_i64()).collect(),
+        chunk.iter_indices(&SIM_TIME.into()).map(|(t, _)| t.as_i64()).collect(),
+        chunk.iter_slices::<f64>(scalars).map(|v| v.to_vec()).collect(),
+    )
+}
+
+/// Both time columns of the output, from `tick` and `sim_time` [ns].
+fn time_columns(ticks: &[i64], ns: &[i64]) -> [TimeColumn; 2] {
+    [
+        TimeColumn::new_sequence(TICK, ticks.iter().copied()),
+        TimeColumn::new_duration_nanos(SIM_TIME, ns.iter().copied()),
+    ]
+}
+
+/// Copies the recording store of `path` under `prefix` into `stream`. With `keep`, also
+/// returns the values of the differenced entities, unless the run is longer than
+/// [`MAX_DIFF_TICKS`] (then `None`, and they were not kept).
+fn copy(stream: &RecordingStream, path: &Path, prefix: &str, keep: bool) -> Result<Option<[Series; 2]>, Error> {
+    let fail = |e: &dyn std::fmt::Display| Error::Internal(format!("{}: {e}", path.display()));
+    let mut kept: Option<[Series; 2]> = keep.then(Default::default);
+    let unreadable = || fail(&"cannot be read or decoded (it could when checked)");
+    for_each_chunk(path, unreadable, |chunk| {
         let entity = chunk.entity_path().to_string();
         if entity.starts_with("/__") {
-            continue; // recording properties: the output has its own
+            return Ok(()); // recording properties: the output has its own
         }
-        if keep {
-            for (i, (from, ..)) in DIFFERENCED.iter().enumerate() {
-                if entity == *from && !chunk.is_static() {
-                    let ticks = chunk.iter_indices(&TICK.into()).map(|(t, _)| t.as_i64());
-                    let times = chunk.iter_indices(&SIM_TIME.into()).map(|(t, _)| t.as_i64() as f64 * 1e-9);
-                    for ((k, t), v) in ticks.zip(times).zip(chunk.iter_slices::<f64>(scalars)) {
-                        kept[i].insert(k, (t, v.to_vec()));
-                    }
+        let differenced = DIFFERENCED.iter().position(|(from, ..)| *from == entity);
+        let split: Option<&[&str]> =
+            OVERLAID.iter().find(|(e, parts, _)| *e == entity && parts.len() > 1).map(|(_, parts, _)| *parts);
+        if (differenced.is_some() || split.is_some()) && !chunk.is_static() {
+            let (ticks, ns, rows) = columns(&chunk);
+            if let (Some(i), Some(series)) = (differenced, kept.as_mut()) {
+                let s = &mut series[i];
+                s.extend(ticks.iter().zip(&ns).zip(&rows).map(|((k, t), v)| (*k, (*t, v.clone()))));
+                if s.len() > MAX_DIFF_TICKS {
+                    kept = None;
                 }
             }
-        }
-        if let Some((_, parts, _)) = OVERLAID.iter().find(|(e, parts, _)| *e == entity && parts.len() > 1) {
             // Split: one single-series entity per part (its static names are the run's).
-            if !chunk.is_static() {
-                let ticks: Vec<i64> = chunk.iter_indices(&TICK.into()).map(|(t, _)| t.as_i64()).collect();
-                let ns: Vec<i64> = chunk.iter_indices(&SIM_TIME.into()).map(|(t, _)| t.as_i64()).collect();
-                let rows: Vec<Vec<f64>> = chunk.iter_slices::<f64>(scalars).map(|v| v.to_vec()).collect();
-                for (i, part) in parts.iter().enumerate() {
-                    let times = [
-                        TimeColumn::new_sequence(TICK, ticks.iter().copied()),
-                        TimeColumn::new_duration_nanos(SIM_TIME, ns.iter().copied()),
-                    ];
-                    let fail = |e: &dyn std::fmt::Display| Error::Internal(format!("{}: {e}", path.display()));
-                    let cols = Scalars::new(rows.iter().map(|r| r[i]))
-                        .columns(std::iter::repeat_n(1, rows.len()))
-                        .map_err(|e| fail(&e))?;
-                    stream.send_columns(overlay_path(prefix, &entity, part), times, cols).map_err(|e| fail(&e))?;
-                }
+            for (i, part) in split.unwrap_or_default().iter().enumerate() {
+                let cols = Scalars::new(rows.iter().map(|r| r[i]))
+                    .columns(std::iter::repeat_n(1, rows.len()))
+                    .map_err(|e| fail(&e))?;
+                stream
+                    .send_columns(overlay_path(prefix, &entity, part), time_columns(&ticks, &ns), cols)
+                    .map_err(|e| fail(&e))?;
             }
-            continue;
+        }
+        if split.is_some() {
+            return Ok(());
         }
         let moved = Chunk::from_native_row_ids(
             ChunkId::new(),
@@ -181,32 +204,35 @@ fn copy(stream: &RecordingStream, path: &Path, prefix: &str, keep: bool) -> Resu
             chunk.timelines().clone(),
             chunk.components().clone(),
         )
-        .map_err(|e| Error::Internal(format!("{}: {e}", path.display())))?;
+        .map_err(|e| fail(&e))?;
         stream.send_chunk(moved);
-    }
+        Ok(())
+    })?;
     Ok(kept)
 }
 
 /// Logs `b − a` at the ticks both have.
 fn log_difference(stream: &RecordingStream, to: &str, a: &Series, b: &Series) -> Result<(), String> {
-    let both: Vec<(i64, f64, Vec<f64>)> = a
+    let both: Vec<(i64, i64, Vec<f64>)> = a
         .iter()
         .filter_map(|(k, (t, va))| b.get(k).map(|(_, vb)| (*k, *t, vb.iter().zip(va).map(|(y, x)| y - x).collect())))
         .collect();
     let Some(n) = both.first().map(|(_, _, v)| v.len()) else { return Ok(()) };
-    let times = [
-        TimeColumn::new_sequence(TICK, both.iter().map(|(k, _, _)| *k)),
-        TimeColumn::new_duration_secs(SIM_TIME, both.iter().map(|(_, t, _)| *t)),
-    ];
+    let (ticks, ns): (Vec<i64>, Vec<i64>) = both.iter().map(|(k, t, _)| (*k, *t)).unzip();
     let values: Vec<f64> = both.iter().flat_map(|(_, _, v)| v.iter().copied()).collect();
     let cols = Scalars::new(values).columns(std::iter::repeat_n(n, both.len())).map_err(|e| e.to_string())?;
-    stream.send_columns(to, times, cols).map_err(|e| e.to_string())
+    stream.send_columns(to, time_columns(&ticks, &ns), cols).map_err(|e| e.to_string())
+}
+
+/// The subtree of run `i` (0-based) in the output.
+fn run_prefix(i: usize) -> String {
+    format!("/run{}", i + 1)
 }
 
 /// The overlay layout: one plot per quantity and axis with a line per run, the
 /// differences, every run's events.
 fn layout(labels: &[String], differences: bool) -> Layout {
-    let prefix = |i: usize| format!("/run{}", i + 1);
+    let prefix = run_prefix;
     let mut views = Vec::new();
     for (entity, parts, titles) in OVERLAID {
         for (part, title) in parts.iter().zip(titles.iter()) {
@@ -232,7 +258,7 @@ fn layout(labels: &[String], differences: bool) -> Layout {
 /// `supervisor compare`.
 pub fn run(args: &CompareArgs) -> Result<Exit, Error> {
     // Every input is read (and checked) before the output exists.
-    let names = args.runs.iter().map(|p| recording_name(p)).collect::<Result<Vec<_>, _>>()?;
+    let names = args.runs.iter().map(|p| read_name(p)).collect::<Result<Vec<_>, _>>()?;
     if args.runs.iter().any(|p| p == &args.out) {
         return Err(bad("--out", &args.out, "a file other than the inputs"));
     }
@@ -258,7 +284,7 @@ pub fn merge(runs: &[PathBuf], labels: &[String], out: &Path) -> Result<(), Erro
     crate::blueprint::send(&stream, APP_ID, &layout(labels, differences)).map_err(|e| fail(&e))?;
     let mut kept = Vec::new();
     for (i, (path, label)) in runs.iter().zip(labels).enumerate() {
-        let prefix = format!("/run{}", i + 1);
+        let prefix = run_prefix(i);
         kept.push(copy(&stream, path, &prefix, differences)?);
         // The line of each overlaid series is named after its run (after the copy: the
         // run's own static names are replaced).
@@ -270,14 +296,14 @@ pub fn merge(runs: &[PathBuf], labels: &[String], out: &Path) -> Result<(), Erro
         }
     }
     if differences {
-        let too_long = kept.iter().any(|k| k[0].len() > MAX_DIFF_TICKS);
+        let both: Option<Vec<[Series; 2]>> = kept.into_iter().collect();
         for (i, (_, to, _, names)) in DIFFERENCED.iter().enumerate() {
             stream.log_static(*to, &SeriesLines::new().with_names(*names)).map_err(|e| fail(&e))?;
-            if !too_long {
-                log_difference(&stream, to, &kept[0][i], &kept[1][i]).map_err(|e| fail(&e))?;
+            if let Some([a, b]) = both.as_deref() {
+                log_difference(&stream, to, &a[i], &b[i]).map_err(|e| fail(&e))?;
             }
         }
-        if too_long {
+        if both.is_none() {
             eprintln!("compare: runs longer than {MAX_DIFF_TICKS} ticks: no difference plot");
         }
     }
