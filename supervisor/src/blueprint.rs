@@ -102,15 +102,6 @@ pub enum Node {
     View(View),
 }
 
-impl Node {
-    fn path(&self, id: uuid::Uuid) -> String {
-        match self {
-            Node::View(v) => v.path(),
-            _ => format!("container/{id}"),
-        }
-    }
-}
-
 /// The whole layout: the root container, the timeline it opens on.
 #[derive(Debug)]
 pub struct Layout {
@@ -126,9 +117,9 @@ pub fn send(stream: &RecordingStream, app_id: &'static str, layout: &Layout) -> 
     let (bp, storage) = RecordingStreamBuilder::new(app_id).blueprint().memory().map_err(|e| err(&e))?;
     // The viewer reads blueprint data on this timeline.
     bp.set_time_sequence("blueprint", 0);
-    let root = log_node(&bp, &layout.root).map_err(|e| err(&e))?;
+    let (root, _) = log_node(&bp, &layout.root).map_err(|e| err(&e))?;
     let viewport = ViewportBlueprint::new()
-        .with_root_container(RootContainer(uuid_of(&root).into()))
+        .with_root_container(RootContainer(root.into()))
         .with_auto_layout(AutoLayout(false.into()))
         .with_auto_views(AutoViews(false.into()));
     let collapsed = PanelBlueprint::new().with_state(PanelState::Collapsed);
@@ -154,31 +145,25 @@ pub fn send(stream: &RecordingStream, app_id: &'static str, layout: &Layout) -> 
     Ok(())
 }
 
-/// The uuid in `container/<id>`.
-fn uuid_of(path: &str) -> uuid::Uuid {
-    path.rsplit('/').next().and_then(|s| s.parse().ok()).expect("a path this module made")
-}
-
 /// The view range of every time-series view: 0 .. the end of the timeline, whatever
 /// its length (the data's start is t = 0, tick 0).
 pub fn whole_run() -> TimeRange {
     TimeRange { start: TimeRangeBoundary::Absolute(TimeInt(0)), end: TimeRangeBoundary::Infinite }
 }
 
-/// Logs a node (children first) and returns its blueprint path.
-fn log_node(bp: &RecordingStream, node: &Node) -> rerun::RecordingStreamResult<String> {
-    let id = uuid::Uuid::new_v4();
+/// Logs a node (children first) and returns its id and blueprint path.
+fn log_node(bp: &RecordingStream, node: &Node) -> rerun::RecordingStreamResult<(uuid::Uuid, String)> {
     let (kind, name, columns, children) = match node {
         Node::View(v) => {
             log_view(bp, v)?;
-            return Ok(v.path());
+            return Ok((v.id, v.path()));
         }
         Node::Grid(name, columns, children) => (ContainerKind::Grid, name, Some(*columns), children),
         Node::Tabs(name, children) => (ContainerKind::Tabs, name, None, children),
     };
     let mut paths = Vec::with_capacity(children.len());
     for child in children {
-        paths.push(log_node(bp, child)?);
+        paths.push(log_node(bp, child)?.1);
     }
     let mut arch =
         ContainerBlueprint::new(kind).with_contents(paths.iter().map(|p| IncludedContent(p.as_str().into())));
@@ -188,9 +173,10 @@ fn log_node(bp: &RecordingStream, node: &Node) -> rerun::RecordingStreamResult<S
     if let Some(columns) = columns {
         arch = arch.with_grid_columns(GridColumns(columns.into()));
     }
-    let path = node.path(id);
+    let id = uuid::Uuid::new_v4();
+    let path = format!("container/{id}");
     bp.log(path.as_str(), &arch)?;
-    Ok(path)
+    Ok((id, path))
 }
 
 fn log_view(bp: &RecordingStream, v: &View) -> rerun::RecordingStreamResult<()> {
