@@ -80,6 +80,7 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>, Error> {
 }
 
 /// One plot: a metric of the rows against one varied flag.
+#[derive(Clone, Copy)]
 struct Plot<'a> {
     rows: &'a [Row],
     axis: usize,
@@ -103,108 +104,95 @@ impl Plot<'_> {
         Ok(())
     }
 
+    /// Draws the plot on `root` (an SVG file or a bitmap).
     fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), Box<dyn std::error::Error>>
     where
         DB::ErrorType: 'static,
     {
-        plot(root, self.rows, self.axis, self.xs, self.flag, self.name, self.label)
-    }
-}
-
-fn plot<DB: DrawingBackend>(
-    root: DrawingArea<DB, Shift>,
-    rows: &[Row],
-    axis: usize,
-    xs: &[f64],
-    flag: &str,
-    name: &str,
-    label: &str,
-) -> Result<(), Box<dyn std::error::Error>>
-where
-    DB::ErrorType: 'static,
-{
-    let ys: Vec<f64> = rows.iter().map(|r| if r.diverged.is_none() { metric(r, name) } else { f64::NAN }).collect();
-    let (log_x, log_y) = (log_scale(xs), log_scale(&ys));
-    let tx = |v: f64| if log_x { v.log10() } else { v };
-    let ty = |v: f64| if log_y { v.log10() } else { v };
-    // One series per combination of the other flags, in the order they first appear.
-    let mut series: BTreeMap<usize, (String, Vec<Point>)> = BTreeMap::new();
-    let mut keys: Vec<String> = Vec::new();
-    for (i, r) in rows.iter().enumerate() {
-        let key: Vec<String> =
-            r.values.iter().enumerate().filter(|(j, _)| *j != axis).map(|(_, (f, v))| format!("{f}={v}")).collect();
-        let key = key.join(" ");
-        let idx = keys.iter().position(|k| *k == key).unwrap_or_else(|| {
-            keys.push(key.clone());
-            keys.len() - 1
-        });
-        let entry = series.entry(idx).or_insert_with(|| (key, Vec::new()));
-        // A diverged run's figures are of a run cut short: a gap, not a point.
-        let drawn = ys[i].is_finite() && (!log_y || ys[i] > 0.0) && r.diverged.is_none();
-        entry.1.push((tx(xs[i]), drawn.then(|| ty(ys[i]))));
-    }
-    for (_, points) in series.values_mut() {
-        points.sort_by(|a, b| a.0.total_cmp(&b.0));
-    }
-    let span = |v: &mut dyn Iterator<Item = f64>| {
-        let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
-        if !lo.is_finite() {
-            (0.0, 1.0)
-        } else if hi > lo {
-            let pad = 0.05 * (hi - lo);
-            (lo - pad, hi + pad)
-        } else {
-            (lo - 0.5, hi + 0.5)
+        let Plot { rows, axis, xs, flag, name, label } = *self;
+        let ys: Vec<f64> = rows.iter().map(|r| if r.diverged.is_none() { metric(r, name) } else { f64::NAN }).collect();
+        let (log_x, log_y) = (log_scale(xs), log_scale(&ys));
+        let tx = |v: f64| if log_x { v.log10() } else { v };
+        let ty = |v: f64| if log_y { v.log10() } else { v };
+        // One series per combination of the other flags, in the order they first appear.
+        let mut series: BTreeMap<usize, (String, Vec<Point>)> = BTreeMap::new();
+        let mut keys: Vec<String> = Vec::new();
+        for (i, r) in rows.iter().enumerate() {
+            let key: Vec<String> =
+                r.values.iter().enumerate().filter(|(j, _)| *j != axis).map(|(_, (f, v))| format!("{f}={v}")).collect();
+            let key = key.join(" ");
+            let idx = keys.iter().position(|k| *k == key).unwrap_or_else(|| {
+                keys.push(key.clone());
+                keys.len() - 1
+            });
+            let entry = series.entry(idx).or_insert_with(|| (key, Vec::new()));
+            // A diverged run's figures are of a run cut short: a gap, not a point.
+            let drawn = ys[i].is_finite() && (!log_y || ys[i] > 0.0) && r.diverged.is_none();
+            entry.1.push((tx(xs[i]), drawn.then(|| ty(ys[i]))));
         }
-    };
-    let (x0, x1) = span(&mut xs.iter().map(|&x| tx(x)));
-    let (y0, y1) = span(&mut series.values().flat_map(|(_, p)| p.iter().filter_map(|q| q.1)));
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(format!("{label} against {flag} (diverged runs: gaps)"), ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(80)
-        .build_cartesian_2d(x0..x1, y0..y1)?;
-    // Linear axes: labels resolve a tenth of the span (a narrow range of large values).
-    let fmt = |log: bool, span: f64| {
-        move |v: &f64| {
-            if log {
-                tick_label(10f64.powf(*v), 0.0)
+        for (_, points) in series.values_mut() {
+            points.sort_by(|a, b| a.0.total_cmp(&b.0));
+        }
+        let span = |v: &mut dyn Iterator<Item = f64>| {
+            let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+            if !lo.is_finite() {
+                (0.0, 1.0)
+            } else if hi > lo {
+                let pad = 0.05 * (hi - lo);
+                (lo - pad, hi + pad)
             } else {
-                tick_label(*v, span / 10.0)
+                (lo - 0.5, hi + 0.5)
+            }
+        };
+        let (x0, x1) = span(&mut xs.iter().map(|&x| tx(x)));
+        let (y0, y1) = span(&mut series.values().flat_map(|(_, p)| p.iter().filter_map(|q| q.1)));
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(format!("{label} against {flag} (diverged runs: gaps)"), ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(45)
+            .y_label_area_size(80)
+            .build_cartesian_2d(x0..x1, y0..y1)?;
+        // Linear axes: labels resolve a tenth of the span (a narrow range of large values).
+        let fmt = |log: bool, span: f64| {
+            move |v: &f64| {
+                if log {
+                    tick_label(10f64.powf(*v), 0.0)
+                } else {
+                    tick_label(*v, span / 10.0)
+                }
+            }
+        };
+        chart
+            .configure_mesh()
+            .x_desc(if log_x { format!("{flag} (log)") } else { flag.to_owned() })
+            .y_desc(if log_y { format!("{label} (log)") } else { label.to_owned() })
+            .x_label_formatter(&fmt(log_x, x1 - x0))
+            .y_label_formatter(&fmt(log_y, y1 - y0))
+            .draw()?;
+        for (i, (key, points)) in series.values().enumerate() {
+            let color = Palette99::pick(i).to_rgba();
+            let legend = if key.is_empty() { name.to_owned() } else { key.clone() };
+            // Lines between neighbouring points only: a gap breaks the line.
+            let segments: Vec<Vec<(f64, f64)>> = points
+                .split(|p| p.1.is_none())
+                .map(|seg| seg.iter().filter_map(|&(x, y)| y.map(|y| (x, y))).collect())
+                .filter(|seg: &Vec<(f64, f64)>| !seg.is_empty())
+                .collect();
+            for (j, seg) in segments.iter().enumerate() {
+                let drawn = chart.draw_series(LineSeries::new(seg.iter().copied(), color.stroke_width(2)))?;
+                if j == 0 {
+                    drawn
+                        .label(legend.clone())
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+                }
+                chart.draw_series(seg.iter().map(|&p| Circle::new(p, 3, color.filled())))?;
             }
         }
-    };
-    chart
-        .configure_mesh()
-        .x_desc(if log_x { format!("{flag} (log)") } else { flag.to_owned() })
-        .y_desc(if log_y { format!("{label} (log)") } else { label.to_owned() })
-        .x_label_formatter(&fmt(log_x, x1 - x0))
-        .y_label_formatter(&fmt(log_y, y1 - y0))
-        .draw()?;
-    for (i, (key, points)) in series.values().enumerate() {
-        let color = Palette99::pick(i).to_rgba();
-        let legend = if key.is_empty() { name.to_owned() } else { key.clone() };
-        // Lines between neighbouring points only: a gap breaks the line.
-        let segments: Vec<Vec<(f64, f64)>> = points
-            .split(|p| p.1.is_none())
-            .map(|seg| seg.iter().filter_map(|&(x, y)| y.map(|y| (x, y))).collect())
-            .filter(|seg: &Vec<(f64, f64)>| !seg.is_empty())
-            .collect();
-        for (j, seg) in segments.iter().enumerate() {
-            let drawn = chart.draw_series(LineSeries::new(seg.iter().copied(), color.stroke_width(2)))?;
-            if j == 0 {
-                drawn
-                    .label(legend.clone())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
-            }
-            chart.draw_series(seg.iter().map(|&p| Circle::new(p, 3, color.filled())))?;
-        }
+        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+        root.present()?;
+        Ok(())
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
-    root.present()?;
-    Ok(())
 }
 
 /// A tick label: plain decimals for ordinary magnitudes, scientific otherwise; at least
