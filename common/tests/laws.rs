@@ -10,6 +10,16 @@ fn experiment(args: ExperimentArgs) -> Experiment {
     args.resolve().expect("valid experiment")
 }
 
+/// `args` started from the truth: â(0) = a and the machine on the trajectory, so what
+/// is left of the error is the disturbance's and the sampling's.
+fn from_the_truth(args: ExperimentArgs) -> Experiment {
+    experiment(ExperimentArgs {
+        initial_estimate: Some(EstimateSpec::Fraction(1.0)),
+        start: Some(Start::OnTrajectory),
+        ..args
+    })
+}
+
 fn rows(exp: &Experiment) -> Vec<TraceRow> {
     let mut out = Vec::with_capacity(exp.ticks() as usize);
     common::sim::run(exp, |r| out.push(*r));
@@ -91,12 +101,10 @@ fn iv_a_per_tick_lyapunov_residual_scales_with_t_squared() {
 #[test]
 fn iv_b_ultimate_bound_holds_at_its_limit_under_the_axis_profile() {
     let excess = |rate: f64| {
-        let exp = experiment(ExperimentArgs {
+        let exp = from_the_truth(ExperimentArgs {
             controller: Some(LawKind::Robust),
             disturbance: Some(10.0),
             profile: Some(Profile::Axis),
-            initial_estimate: Some(EstimateSpec::Fraction(1.0)),
-            start: Some(Start::OnTrajectory),
             rate: Some(rate),
             duration: Some(10.0),
             ..Default::default()
@@ -118,10 +126,8 @@ fn iv_b_ultimate_bound_holds_at_its_limit_under_the_axis_profile() {
 #[test]
 fn iv_a_with_true_parameters_on_the_trajectory_tracks_almost_perfectly() {
     let max_err = |rate: f64| {
-        let exp = experiment(ExperimentArgs {
+        let exp = from_the_truth(ExperimentArgs {
             controller: Some(LawKind::MultiInput),
-            initial_estimate: Some(EstimateSpec::Fraction(1.0)),
-            start: Some(Start::OnTrajectory),
             rate: Some(rate),
             duration: Some(3.0),
             ..Default::default()
@@ -172,12 +178,10 @@ fn iv_b_dead_zone_freezes_estimates_and_bounds_the_error() {
 /// |q̃_i| ≤ φ/λ at every tick (q̃ is s filtered by 1/(p + λ), from q̃(0) = 0).
 #[test]
 fn iv_b_from_the_trajectory_stays_in_the_layer_and_within_phi_over_lambda() {
-    let exp = experiment(ExperimentArgs {
+    let exp = from_the_truth(ExperimentArgs {
         controller: Some(LawKind::Robust),
         disturbance: Some(10.0),
         profile: Some(Profile::WorstCase),
-        initial_estimate: Some(EstimateSpec::Fraction(1.0)),
-        start: Some(Start::OnTrajectory),
         duration: Some(20.0),
         ..Default::default()
     });
@@ -266,10 +270,8 @@ fn iv_b_integrated_lyapunov_inequality_holds_up_to_discretisation() {
 #[test]
 fn iv_c_error_converges_first_order_in_t() {
     let rms_x = |rate: f64| {
-        let exp = experiment(ExperimentArgs {
+        let exp = from_the_truth(ExperimentArgs {
             controller: Some(LawKind::SingleInput),
-            initial_estimate: Some(EstimateSpec::Fraction(1.0)),
-            start: Some(Start::OnTrajectory),
             rate: Some(rate),
             duration: Some(10.0),
             ..Default::default()
