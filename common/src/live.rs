@@ -52,6 +52,9 @@ pub struct LiveOptions {
     /// Realtime: how far behind its schedule the plant may fall before the run stops
     /// because the rate cannot be kept [ms].
     pub max_lag_ms: u64,
+    /// What the samples travel on (absent in the spec of an older build: iceoryx2).
+    #[serde(default)]
+    pub transport: crate::bus::Transport,
 }
 
 /// What `--wake-spin-us` accepts.
@@ -70,6 +73,7 @@ impl Default for LiveOptions {
             max_force: 1e7,
             wake_spin_us: 80,
             max_lag_ms: 200,
+            transport: crate::bus::Transport::Iceoryx2,
         }
     }
 }
@@ -166,6 +170,24 @@ pub struct Spec {
     /// refuses the spec (absent in a spec of a build before this field: refused too).
     #[serde(default)]
     pub build: String,
+    /// With `transport = zenoh`: the run's two listening addresses.
+    #[serde(default)]
+    pub net: Option<crate::bus::net::Rendezvous>,
+    /// The controller is started by hand on another host (the plant waits longer for it).
+    #[serde(default)]
+    pub remote_controller: bool,
+}
+
+impl Spec {
+    /// How long the plant waits for its readers before tick 0 [ns]: a controller
+    /// started by hand on another host gets two minutes.
+    pub fn connect_timeout_ns(&self) -> u64 {
+        if self.remote_controller {
+            120_000_000_000
+        } else {
+            20_000_000_000
+        }
+    }
 }
 
 impl Spec {
@@ -177,7 +199,14 @@ impl Spec {
             live,
             resume_estimates: None,
             build: crate::version::build().to_owned(),
+            net: None,
+            remote_controller: false,
         }
+    }
+
+    /// Where process `peer` of this run meets the others.
+    pub fn route(&self, peer: crate::bus::net::Peer) -> crate::bus::Route {
+        crate::bus::Route { run_id: self.run_id.clone(), net: self.net.as_ref().map(|r| r.links(peer)) }
     }
 
     /// Refuses a spec written by a supervisor of another build (`ours_as`: this
@@ -221,6 +250,17 @@ impl Spec {
         crate::bus::validate_run_id(&self.run_id)?;
         self.experiment.validate()?;
         self.live.validate()?;
+        if (self.live.transport == crate::bus::Transport::Zenoh) != self.net.is_some() {
+            return Err(ConfigError {
+                field: "--spec net".into(),
+                value: format!("{:?}", self.net),
+                accepted: "the run's addresses exactly when the transport is zenoh".into(),
+            });
+        }
+        if let Some(r) = &self.net {
+            crate::bus::net::parse_locator("--spec net.supervisor", &r.supervisor)?;
+            crate::bus::net::parse_locator("--spec net.plant", &r.plant)?;
+        }
         if let Some(est) = &self.resume_estimates {
             if est.iter().any(|v| !v.is_finite()) {
                 let value = est.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",");

@@ -3,13 +3,16 @@
 //! `k`, then updates its estimates once (forward Euler): the same `common::control` step
 //! as `supervisor sim`.
 //!
-//! Started by the supervisor: `controller --spec JSON`. Waits event-driven by default,
+//! Started by the supervisor: `controller --spec JSON`; or by hand on another host,
+//! joining a run over Zenoh: `controller --transport zenoh --connect tcp/HOST:PORT
+//! --run-id ID` (it asks that supervisor for the spec, which refuses another build). Waits event-driven by default,
 //! or busy-polls with the spec's `wait = spin`. Exits with `common::exit::Exit`: success
 //! (done or stopped), bad input (the spec), internal (bus).
 
 use std::process::ExitCode;
 use std::time::Duration;
 
+use common::bus::net::{self, Fetched, Peer};
 use common::bus::{self, Endpoint};
 use common::clock::{now_ns, sleep_until_ns};
 use common::control::{ControlLaw, Measurement};
@@ -30,9 +33,9 @@ fn main() -> ExitCode {
         return ExitCode::SUCCESS;
     }
     signals::install_child_handlers();
-    match Spec::from_args().map_err(Error::from).and_then(|spec| {
+    match spec_from_args().and_then(|(spec, remote)| {
         spec.check_build("controller")?;
-        run(&spec)
+        run(&spec, remote)
     }) {
         Ok(()) => Exit::Success.into(),
         Err(e) => {
@@ -42,10 +45,43 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(spec: &Spec) -> Result<(), Error> {
+/// A controller on another host (`--connect`) leaves after this long without a state.
+const REMOTE_SILENCE_NS: u64 = 30_000_000_000;
+
+/// The spec: given by the supervisor that started us (`--spec JSON`), or asked of a
+/// supervisor on another host (`--transport zenoh --connect LOCATOR --run-id ID`);
+/// whether it was the latter.
+fn spec_from_args() -> Result<(Spec, bool), Error> {
+    let args: Vec<String> = std::env::args().collect();
+    let value = |flag: &str| args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1)).cloned();
+    let Some(connect) = value("--connect") else {
+        return Ok((Spec::from_args()?, false));
+    };
+    let bad = |field: &str, value: String, accepted: &str| {
+        Error::from(common::config::ConfigError { field: field.into(), value, accepted: accepted.into() })
+    };
+    match value("--transport").as_deref() {
+        Some("zenoh") | None => {}
+        Some(other) => return Err(bad("--transport", other.into(), "zenoh (the only transport between hosts)")),
+    }
+    net::parse_locator("--connect", &connect)?;
+    let run_id =
+        value("--run-id").ok_or_else(|| bad("--run-id", "(missing)".into(), "the id the supervisor printed"))?;
+    bus::validate_run_id(&run_id)?;
+    eprintln!("controller: asking the supervisor at {connect} for run {run_id}");
+    match net::fetch_spec(&connect, &run_id, common::version::build(), Duration::from_secs(60))? {
+        Fetched::Spec(json) => Ok((Spec::from_json(&json)?, true)),
+        Fetched::Refused { supervisor_build } => {
+            common::version::check("supervisor", &supervisor_build, "controller")?;
+            Err(Error::Internal("the supervisor refused a controller of its own build".into()))
+        }
+    }
+}
+
+fn run(spec: &Spec, remote: bool) -> Result<(), Error> {
     let exp = &spec.experiment;
     let rt_granted = rt::setup(spec.live.rt, Role::Controller, spec.live.wait);
-    let bus = Endpoint::open(&spec.run_id, "controller", bus::INBOX_CONTROLLER, spec.live.wait)?;
+    let bus = Endpoint::open(&spec.route(Peer::Controller), "controller", bus::INBOX_CONTROLLER, spec.live.wait)?;
     let states = bus.inlet::<State>(bus::STATE)?;
     // Only the plant waits for controls; the supervisor collects them when it closes a
     // tick, so its inbox is not notified.
@@ -66,9 +102,11 @@ fn run(spec: &Spec) -> Result<(), Error> {
         let _ = law.step(0.0, &Measurement { q: x0.q, dq: x0.dq, ddq: V3::zeros() }, dt);
         law.set_estimates(&before);
     }
+    let mut last_state_ns = now_ns();
     loop {
         while let Some(state) = states.receive()? {
             let receive_ns = now_ns();
+            last_state_ns = receive_ns;
             if state.flags & msg::FLAG_FINAL != 0 {
                 return Ok(());
             }
@@ -103,8 +141,15 @@ fn run(spec: &Spec) -> Result<(), Error> {
                 }
             }
         }
-        if signals::stop_requested() || signals::parent_gone(parent) {
+        if signals::stop_requested() || (!remote && signals::parent_gone(parent)) {
             return Ok(());
+        }
+        if remote && now_ns().saturating_sub(last_state_ns) > REMOTE_SILENCE_NS {
+            return Err(Error::Internal(format!(
+                "no state sample of run {} for {} s: the plant is gone or unreachable",
+                spec.run_id,
+                REMOTE_SILENCE_NS / 1_000_000_000
+            )));
         }
         bus.wait(WAIT_SLICE)?;
     }

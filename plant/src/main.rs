@@ -12,6 +12,7 @@
 use std::process::ExitCode;
 use std::time::Duration;
 
+use common::bus::net::Peer;
 use common::bus::{self, Endpoint, Inlet};
 use common::clock::{now_ns, sleep_until_ns};
 use common::error::Error;
@@ -22,9 +23,6 @@ use common::msg::{self, Control, Disturbance, State};
 use common::plant_policy::{PlantPolicy, PolicyConfig, Schedule, Wait};
 use common::rt::{self, Role};
 use common::signals;
-
-/// How long the plant waits for the controller and the supervisor to connect.
-const CONNECT_TIMEOUT_NS: u64 = 20_000_000_000;
 
 /// Longest single block in an inbox wait: a stop request is seen at least this often.
 const WAIT_SLICE_NS: u64 = 10_000_000;
@@ -73,7 +71,7 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
     let exp = &spec.experiment;
     let live = &spec.live;
     let rt_granted = rt::setup(live.rt, Role::Plant, live.wait);
-    let bus = Endpoint::open(&spec.run_id, "plant", bus::INBOX_PLANT, live.wait)?;
+    let bus = Endpoint::open(&spec.route(Peer::Plant), "plant", bus::INBOX_PLANT, live.wait)?;
     let needs_disturbance = exp.disturbance().is_some();
     // Inbox order matters (`send_notifying`): those on the critical path first, every
     // tick; the supervisor's main thread drains at its own pace and is woken only by
@@ -97,7 +95,7 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
     // Tick 0 only once everyone listens: controller, supervisor (and its injector)
     // subscribed, their publishers up. Otherwise the first samples would go to nobody.
     let readers = inboxes.len();
-    let connect_deadline = now_ns() + CONNECT_TIMEOUT_NS;
+    let connect_deadline = now_ns() + spec.connect_timeout_ns();
     loop {
         let ready = bus.subscribers::<State>(bus::STATE)? >= readers
             && bus.publishers::<Control>(bus::CONTROL)? >= 1
@@ -109,7 +107,19 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
             return Ok(Exit::Success);
         }
         if now_ns() > connect_deadline {
-            return Err(Error::Internal("controller and supervisor did not connect within 20 s".into()));
+            let missing = [
+                (
+                    bus.subscribers::<State>(bus::STATE)? < readers,
+                    "a reader of the state (controller, supervisor or injector)",
+                ),
+                (bus.publishers::<Control>(bus::CONTROL)? < 1, "the controller's control publisher"),
+            ];
+            let missing: Vec<&str> = missing.iter().filter(|m| m.0).map(|m| m.1).collect();
+            return Err(Error::Internal(format!(
+                "not connected within {} s: {}",
+                spec.connect_timeout_ns() / 1_000_000_000,
+                missing.join(", ")
+            )));
         }
         std::thread::sleep(Duration::from_millis(1));
     }

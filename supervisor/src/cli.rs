@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
+use common::bus::Transport;
 use common::config::{check_writable, ConfigError, Experiment, ExperimentArgs};
 use common::live::{ClockMode, LiveOptions, WaitMode};
 
@@ -71,6 +72,18 @@ pub struct LiveArgs {
     /// Re-spawn this child when it dies; it rejoins and resumes from its last estimates
     #[arg(long, value_enum)]
     pub restart: Option<Restart>,
+    /// What the samples travel on: iceoryx2 shared memory (one host) or Zenoh over TCP
+    /// (plant and controller may be on different hosts)
+    #[arg(long, value_enum, default_value = "iceoryx2")]
+    pub transport: Transport,
+    /// With --transport zenoh: the address the run listens on, tcp/IP:PORT (the plant
+    /// takes a second port of that IP; PORT 0: a free one) [default: tcp/127.0.0.1:0]
+    #[arg(long, value_name = "LOCATOR")]
+    pub listen: Option<String>,
+    /// With --transport zenoh: start no controller; wait for one started on another
+    /// host with `controller --transport zenoh --connect LOCATOR --run-id ID`
+    #[arg(long)]
+    pub remote_controller: bool,
 }
 
 /// Which child `--restart` re-spawns.
@@ -109,6 +122,7 @@ impl LiveArgs {
             ("--max-force", self.max_force.to_string()),
             ("--wake-spin-us", self.wake_spin_us.to_string()),
             ("--max-lag-ms", self.max_lag_ms.to_string()),
+            ("--transport", crate::report::kebab(&self.transport)),
         ]
         .into_iter()
         .flat_map(|(flag, value)| [flag.to_string(), value])
@@ -116,10 +130,14 @@ impl LiveArgs {
         if self.rt {
             a.push("--rt".into());
         }
+        if self.remote_controller {
+            a.push("--remote-controller".into());
+        }
         let optional = [
             ("--run-id", self.run_id.clone()),
             ("--histograms", self.histograms.as_ref().map(|p| p.display().to_string())),
             ("--progress", self.progress.map(|p| p.to_string())),
+            ("--listen", self.listen.clone()),
             (
                 "--restart",
                 self.restart.map(|r| match r {
@@ -147,6 +165,7 @@ impl LiveArgs {
             max_force: self.max_force,
             wake_spin_us: self.wake_spin_us,
             max_lag_ms: self.max_lag_ms,
+            transport: self.transport,
         };
         live.validate()?;
         let bad = |field: &str, value: String, accepted: &str| ConfigError {
@@ -180,6 +199,25 @@ impl LiveArgs {
                     "a directory that exists or can be created",
                 ));
             }
+        }
+        if self.transport != Transport::Zenoh {
+            let only_zenoh = "only with --transport zenoh";
+            if let Some(l) = &self.listen {
+                return Err(bad("--listen", l.clone(), only_zenoh));
+            }
+            if self.remote_controller {
+                return Err(bad("--remote-controller", "set".into(), only_zenoh));
+            }
+        }
+        if let Some(l) = &self.listen {
+            common::bus::net::parse_locator("--listen", l)?;
+        }
+        if self.remote_controller && self.restart.is_some() {
+            return Err(bad(
+                "--restart",
+                "controller".into(),
+                "no --restart with --remote-controller (the supervisor does not start it)",
+            ));
         }
         let run_id = self.run_id.clone().unwrap_or_else(|| format!("cmm{}", std::process::id()));
         common::bus::validate_run_id(&run_id)?;
@@ -408,6 +446,9 @@ mod tests {
             histograms in proptest::option::of("[a-z]{1,8}"),
             progress in proptest::option::of(0.1f64..100.0),
             restart in any::<bool>(),
+            zenoh in any::<bool>(),
+            listen in proptest::option::of(0u16..),
+            remote_controller in any::<bool>(),
         ) {
             let given = LiveArgs {
                 clock: if lockstep { ClockMode::Lockstep } else { ClockMode::Realtime },
@@ -424,6 +465,9 @@ mod tests {
                 histograms: histograms.map(PathBuf::from),
                 progress,
                 restart: restart.then_some(Restart::Controller),
+                transport: if zenoh { Transport::Zenoh } else { Transport::Iceoryx2 },
+                listen: listen.map(|p| format!("tcp/127.0.0.1:{p}")),
+                remote_controller,
             };
             prop_assert_eq!(parse(&given.to_argv()), given);
         }

@@ -11,7 +11,7 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use common::bus::{self, Endpoint};
+use common::bus::{self, Endpoint, Route};
 use common::clock::{now_ns, sleep_until_ns, thread_cpu_ns};
 use common::config::Experiment;
 use common::error::Error;
@@ -42,13 +42,13 @@ pub struct Injector {
 }
 
 impl Injector {
-    /// Starts the injector of run `run_id` for `exp` (which must have `D > 0`).
-    pub fn start(run_id: &str, exp: &Experiment, live: LiveOptions) -> Result<Injector, Error> {
+    /// Starts the injector on `route` for `exp` (which must have `D > 0`).
+    pub fn start(route: Route, exp: &Experiment, live: LiveOptions) -> Result<Injector, Error> {
         let stop = Arc::new(AtomicBool::new(false));
-        let (run_id, exp, flag) = (run_id.to_owned(), exp.clone(), stop.clone());
+        let (exp, flag) = (exp.clone(), stop.clone());
         let handle = std::thread::Builder::new()
             .name("injector".into())
-            .spawn(move || serve(&run_id, &exp, live, &flag))
+            .spawn(move || serve(&route, &exp, live, &flag))
             .map_err(|e| Error::io("start the injector thread", e))?;
         Ok(Injector { stop, handle: Some(handle), ended: None })
     }
@@ -89,10 +89,10 @@ impl Drop for Injector {
 }
 
 /// The thread: answers every state until the closing sample or the stop flag.
-fn serve(run_id: &str, exp: &Experiment, live: LiveOptions, stop: &AtomicBool) -> Result<InjectorReport, Error> {
+fn serve(route: &Route, exp: &Experiment, live: LiveOptions, stop: &AtomicBool) -> Result<InjectorReport, Error> {
     let wait = rt::injector_wait(live.wait, rt::allowed_cpus().len());
     let disturbance = exp.disturbance().expect("the injector runs only when D > 0");
-    let bus = Endpoint::open(run_id, "injector", bus::INBOX_INJECTOR, wait)?;
+    let bus = Endpoint::open(route, "injector", bus::INBOX_INJECTOR, wait)?;
     let states = bus.inlet::<State>(bus::STATE)?;
     let out = bus.outlet::<Disturbance>(bus::DISTURBANCE, &[bus::INBOX_PLANT])?;
     // Connected first, then real-time: on a CPU shared with a spinning thread it must

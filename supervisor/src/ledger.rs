@@ -35,7 +35,17 @@ impl ControlLog {
     fn find(&self, tick: u64) -> Option<&Control> {
         self.recent.iter().rev().find(|c| c.tick == tick)
     }
+
+    /// Whether the control of `tick` is here or will never come: a later one came (one
+    /// controller's samples arrive in order), or the plant applied none (`u64::MAX`).
+    fn settled(&self, tick: u64) -> bool {
+        tick == u64::MAX || self.recent.back().is_some_and(|c| c.tick >= tick)
+    }
 }
+
+/// Ticks a closing may wait for its control before it closes without it (a control lost
+/// on the network; over shared memory a control always arrives before the next state).
+const MAX_WAITING: usize = 1024;
 
 /// Safe-state and miss accounting for the summary.
 #[derive(Debug, Clone, Default, serde::Serialize)]
@@ -69,6 +79,10 @@ pub struct Ledger<'a> {
     /// The recording, if any.
     pub recorder: Option<Recorder>,
     pending: Option<State>,
+    /// Ticks to close (each with its successor) once the control they applied is here:
+    /// over the network a control and the next state travel on different links, and
+    /// the state can come first.
+    waiting: VecDeque<(State, State)>,
     /// The newest state seen.
     pub last_state: Option<State>,
     last_estimates: [f64; MAX_ESTIMATES],
@@ -113,6 +127,7 @@ impl<'a> Ledger<'a> {
             trace_error: None,
             recorder,
             pending: None,
+            waiting: VecDeque::new(),
             last_state: None,
             last_s: V3::zeros(),
             in_miss_run: false,
@@ -165,6 +180,7 @@ impl<'a> Ledger<'a> {
         self.timing.record(Kind::StateOneWay, c.state_latency_ns);
         self.rt_controller = c.rt_granted;
         self.controls.push(c);
+        self.close_settled(false);
     }
 
     /// A state sample came in (after every control published before it: the caller
@@ -179,8 +195,9 @@ impl<'a> Ledger<'a> {
         self.rt_plant = st.rt_granted;
         self.first_publish_ns.get_or_insert(st.publish_ns);
         if let Some(prev) = self.pending.take() {
-            self.close(&prev, &st);
+            self.waiting.push_back((prev, st));
         }
+        self.close_settled(false);
         if !self.rt_logged && self.live.rt && st.tick >= 1 {
             self.rt_logged = true;
             let text = format!(
@@ -225,6 +242,23 @@ impl<'a> Ledger<'a> {
         }
         self.last_state = Some(st);
         (line, last)
+    }
+
+    /// Closes, in order, every waiting tick whose control is settled (all: `force`).
+    fn close_settled(&mut self, force: bool) {
+        while let Some((prev, st)) = self.waiting.front().copied() {
+            if !(force || self.waiting.len() > MAX_WAITING || self.controls.settled(st.applied_control_tick)) {
+                break;
+            }
+            self.waiting.pop_front();
+            self.close(&prev, &st);
+        }
+    }
+
+    /// Closes what is still waiting for its control: the run is over and every control
+    /// still on its way was collected.
+    pub fn close_all(&mut self) {
+        self.close_settled(true);
     }
 
     /// Closes tick `prev.tick` with what `st` (the next state) says was applied over it.
@@ -330,6 +364,51 @@ mod tests {
         bytemuck::pod_read_unaligned(&raw)
     }
 
+    /// The trace a ledger writes for states 0..=n (state k+1 applied control k) and their
+    /// controls, each control taken `late` states after the state it answers.
+    fn trace_with_controls_late_by(late: u64, n: u64) -> String {
+        let exp = common::config::ExperimentArgs { duration: Some(0.1), ..Default::default() }.resolve().unwrap();
+        let path = std::env::temp_dir().join(format!("cmm-ledger-late{late}-{}.csv", std::process::id()));
+        let trace = TraceWriter::create(&path, exp.controller).unwrap();
+        let mut ledger = Ledger::new(&exp, LiveOptions::default(), Some(trace), None);
+        let control =
+            |k: u64| Control { tick: k, s: [k as f64, -(k as f64), 0.5], tau: [1.0, 2.0, 3.0], ..Default::default() };
+        for k in 0..=n {
+            let applied_control_tick = if k == 0 { u64::MAX } else { k - 1 };
+            let flags = if k == n { msg::FLAG_FINAL } else { 0 };
+            ledger.take_state(State {
+                tick: k,
+                applied_control_tick,
+                flags,
+                q: [0.1 * k as f64, 0.0, 0.0],
+                ..Default::default()
+            });
+            if let Some(j) = k.checked_sub(late) {
+                ledger.take_control(control(j));
+            }
+        }
+        for j in (n + 1).saturating_sub(late)..=n {
+            ledger.take_control(control(j));
+        }
+        ledger.close_all();
+        assert!(ledger.finish_trace().is_none());
+        drop(ledger);
+        let text = std::fs::read_to_string(&path).unwrap();
+        let _ = std::fs::remove_file(&path);
+        text
+    }
+
+    /// Over the network a control can arrive after the next state (two links): the
+    /// rows are those of controls arriving first, as over shared memory.
+    #[test]
+    fn a_state_that_overtakes_its_control_waits_for_it() {
+        let in_order = trace_with_controls_late_by(0, 20);
+        assert_eq!(in_order.lines().count(), 21, "a header and one row per closed tick");
+        for late in [1, 2, 5] {
+            assert_eq!(trace_with_controls_late_by(late, 20), in_order, "controls {late} states late");
+        }
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig { cases: 256, failure_persistence: None, ..ProptestConfig::default() })]
 
@@ -365,6 +444,7 @@ mod tests {
                     ledger.take_control(sample::<Control>(&bytes, tick));
                 }
             }
+            ledger.close_all();
             prop_assert_eq!(ledger.faults.out_of_order_states, dropped);
             prop_assert_eq!(ledger.metrics.summary().ticks, taken.saturating_sub(1));
         }

@@ -9,12 +9,15 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use common::bus::{self, Endpoint, Inlet};
+use std::net::SocketAddr;
+
+use common::bus::net::{self, Peer, Rendezvous};
+use common::bus::{self, Endpoint, Inlet, Transport};
 use common::clock::{now_ns, user_ms_to_ns};
 use common::config::Experiment;
 use common::error::Error;
 use common::exit::Exit;
-use common::live::{ClockMode, LiveOptions, Spec, WaitMode};
+use common::live::{ClockMode, Spec, WaitMode};
 use common::msg::{Control, State};
 use common::run_claim::RunClaim;
 
@@ -44,16 +47,25 @@ pub struct SupervisorBus {
     states: Inlet<State>,
     controls: Inlet<Control>,
     injector: Option<Injector>,
+    /// `--remote-controller`: the spec served to the controller on another host.
+    spec_server: Option<net::SpecServer>,
 }
 
 impl SupervisorBus {
-    fn open(run_id: &str, exp: &Experiment, live: LiveOptions) -> Result<Self, Error> {
+    fn open(spec: &Spec) -> Result<Self, Error> {
         // The main thread always blocks on its inbox: it is not a loop participant.
-        let endpoint = Endpoint::open(run_id, "supervisor", bus::INBOX_SUPERVISOR, WaitMode::Event)?;
+        let endpoint =
+            Endpoint::open(&spec.route(Peer::Supervisor), "supervisor", bus::INBOX_SUPERVISOR, WaitMode::Event)?;
+        let exp = &spec.experiment;
         Ok(SupervisorBus {
             states: endpoint.inlet::<State>(bus::STATE)?,
             controls: endpoint.inlet::<Control>(bus::CONTROL)?,
-            injector: if exp.disturbance().is_some() { Some(Injector::start(run_id, exp, live)?) } else { None },
+            injector: if exp.disturbance().is_some() {
+                Some(Injector::start(spec.route(Peer::Injector), exp, spec.live)?)
+            } else {
+                None
+            },
+            spec_server: None,
             endpoint,
         })
     }
@@ -89,10 +101,14 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
         report::kebab(&live.wait)
     );
     let (trace, recorder) = args.open_outputs(exp, crate::recording::Source::Live(live.clock), start)?;
-    let mut guard = spawn(claim, &run_id, exp, live)?;
+    let mut spec = Spec::new(&run_id, exp.clone(), live);
+    spec.net = rendezvous(live_args, live.clock == ClockMode::Lockstep)?;
+    spec.remote_controller = live_args.remote_controller;
+    let mut guard = spawn(claim, &spec)?;
     let mut ledger = Ledger::new(exp, live, trace, recorder);
-    let mut ended = supervise(&mut guard, &mut ledger, exp, live, live_args, &run_id, &stop)?;
+    let mut ended = supervise(&mut guard, &mut ledger, live_args, spec, &stop)?;
     let plant_end = shut_down(&mut guard, &mut ledger, &mut ended)?;
+    ledger.close_all();
     drop(guard);
     // A plant that diverged closed the run with its final sample, then said so in its code.
     if ended.fault.is_none() && plant_end.and_then(ChildEnd::exit) == Some(Exit::Diverged) {
@@ -121,12 +137,47 @@ fn refuse_sim_only_faults(exp: &Experiment) -> Result<(), Error> {
     Ok(())
 }
 
+/// With `--transport zenoh`, the run's two listening addresses: `--listen` (default
+/// loopback) for the supervisor, a free port of the same IP for the plant. A port is
+/// taken by binding it here and released just before Zenoh binds it.
+fn rendezvous(args: &LiveArgs, lossless: bool) -> Result<Option<Rendezvous>, Error> {
+    if args.transport != Transport::Zenoh {
+        return Ok(None);
+    }
+    let given = match &args.listen {
+        Some(l) => net::parse_locator("--listen", l)?,
+        None => SocketAddr::from(([127, 0, 0, 1], 0)),
+    };
+    let free = |addr: SocketAddr| {
+        std::net::TcpListener::bind(addr).and_then(|l| l.local_addr()).map_err(|e| common::config::ConfigError {
+            field: "--listen".into(),
+            value: net::locator(addr),
+            accepted: format!("an address of this host with a free port ({e})"),
+        })
+    };
+    let supervisor = free(given)?;
+    let plant = free(SocketAddr::new(given.ip(), 0))?;
+    Ok(Some(Rendezvous { supervisor: net::locator(supervisor), plant: net::locator(plant), lossless }))
+}
+
 /// Opens the supervisor's ports and starts both children under a guard.
-fn spawn(claim: RunClaim, run_id: &str, exp: &Experiment, live: LiveOptions) -> Result<RunGuard<SupervisorBus>, Error> {
-    let mut guard = RunGuard::new(claim, SupervisorBus::open(run_id, exp, live)?);
-    let spec = Spec::new(run_id, exp.clone(), live);
+fn spawn(claim: RunClaim, spec: &Spec) -> Result<RunGuard<SupervisorBus>, Error> {
+    let mut guard = RunGuard::new(claim, SupervisorBus::open(spec)?);
+    if let (true, Some(r)) = (spec.remote_controller, &spec.net) {
+        let bus = guard.bus.as_mut().expect("just opened");
+        let port = bus.endpoint.zenoh().expect("a zenoh run");
+        bus.spec_server = Some(port.serve_spec(spec.to_json(), spec.build.clone())?);
+        eprintln!(
+            "waiting for a controller (at most {} s); on its host run:\n  controller --transport zenoh --connect {} --run-id {}",
+            spec.connect_timeout_ns() / 1_000_000_000,
+            r.supervisor,
+            spec.run_id
+        );
+    }
     guard.plant = Some(Proc::spawn("plant", &spec.to_json())?);
-    guard.controller = Some(Proc::spawn("controller", &spec.to_json())?);
+    if !spec.remote_controller {
+        guard.controller = Some(Proc::spawn("controller", &spec.to_json())?);
+    }
     Ok(guard)
 }
 
@@ -135,12 +186,11 @@ fn spawn(claim: RunClaim, run_id: &str, exp: &Experiment, live: LiveOptions) -> 
 fn supervise(
     guard: &mut RunGuard<SupervisorBus>,
     ledger: &mut Ledger,
-    exp: &Experiment,
-    live: LiveOptions,
     live_args: &LiveArgs,
-    run_id: &str,
+    mut spec: Spec,
     stop: &AtomicBool,
 ) -> Result<report::Ended, Error> {
+    let (exp, live) = (&spec.experiment.clone(), spec.live);
     let inject_at: Option<u64> = std::env::var(INJECT_ERROR_ENV).ok().and_then(|v| v.parse().ok());
     let mut stall: Option<(u64, u64)> = std::env::var(STALL_ENV).ok().and_then(|v| {
         let (k, ms) = v.split_once(':')?;
@@ -152,8 +202,8 @@ fn supervise(
         restart_controller: live_args.restart == Some(Restart::Controller),
         lockstep: live.clock == ClockMode::Lockstep,
         safe_state_grace_ns: (u64::from(live.miss_limit) + 5).saturating_mul(exp.period_ns()) + 200_000_000,
+        first_state_grace_ns: spec.connect_timeout_ns() + crate::supervision::FIRST_STATE_GRACE_NS,
     });
-    let mut spec = Spec::new(run_id, exp.clone(), live);
     let started = now_ns();
     let (mut last_state, mut last_control, mut last_status) = (started, started, 0u64);
     let mut progress = live_args.progress.map(|secs| Progress::new((secs * 1e9) as u64, started));
@@ -200,6 +250,9 @@ fn supervise(
         }
 
         // 2. Supervision: children alive, samples flowing, stop requests.
+        if let Some(theirs) = guard.bus().spec_server.as_ref().and_then(net::SpecServer::refused) {
+            break Some(Fault::ControllerRefused { theirs, ours: spec.build.clone() });
+        }
         let now = now_ns();
         let observation = Observation {
             now_ns: now,

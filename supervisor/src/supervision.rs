@@ -123,6 +123,14 @@ pub enum Fault {
     /// A stop was requested but the plant did not finish.
     #[error("the plant did not finish within {} s of the stop request", STOP_GRACE_NS / 1_000_000_000)]
     StopTimeout,
+    /// A controller of another build asked to join (`--remote-controller`): refused.
+    #[error("a controller of build {theirs} asked to join; this supervisor is build {ours}: refused (run the same build on both hosts)")]
+    ControllerRefused {
+        /// The controller's build.
+        theirs: String,
+        /// Ours.
+        ours: String,
+    },
 }
 
 /// What follows "controller ... at tick k" in its fault line.
@@ -142,6 +150,7 @@ impl Fault {
             Fault::Diverged { .. } => Exit::Diverged,
             Fault::ControllerDied { .. } => Exit::ControllerDied,
             Fault::PlantHung { .. } | Fault::ControllerHung { .. } | Fault::StopTimeout => Exit::Hung,
+            Fault::ControllerRefused { .. } => Exit::BadInput,
         }
     }
 }
@@ -210,6 +219,9 @@ pub struct WatchConfig {
     /// After the controller died, how long to keep the loop open for the plant to
     /// reach its safe state [ns].
     pub safe_state_grace_ns: u64,
+    /// Before the first state, how long the plant may take to start (it waits for its
+    /// readers: longer for a controller started by hand on another host) [ns].
+    pub first_state_grace_ns: u64,
 }
 
 /// The supervision state machine.
@@ -265,7 +277,7 @@ impl Watch {
             return Decision::Continue;
         }
         let state_silence = now.saturating_sub(o.last_state_ns);
-        let first_grace = if o.at.0.is_none() { FIRST_STATE_GRACE_NS } else { 0 };
+        let first_grace = if o.at.0.is_none() { self.cfg.first_state_grace_ns } else { 0 };
         if state_silence > self.cfg.hang_ns.max(first_grace) {
             return Decision::Fault(Fault::PlantHung { ms: self.cfg.hang_ms, at: o.at });
         }
@@ -299,6 +311,7 @@ mod tests {
             restart_controller: restart,
             lockstep,
             safe_state_grace_ns: 300 * MS,
+            first_state_grace_ns: FIRST_STATE_GRACE_NS,
         })
     }
 

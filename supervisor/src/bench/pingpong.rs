@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use common::bus::{Endpoint, Inlet};
+use common::bus::{Endpoint, Inlet, Route};
 use common::clock::now_ns;
 use common::error::Error;
 use common::live::WaitMode;
@@ -19,10 +19,7 @@ const INBOX_ECHO: &str = "cmm/bench/inbox/echo";
 const STOP: u64 = u64::MAX;
 
 /// Waits for the next sample on `inlet` with the endpoint's wait strategy.
-fn next<T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend>(
-    bus: &Endpoint,
-    inlet: &Inlet<T>,
-) -> Result<T, Error> {
+fn next<T: common::bus::Payload>(bus: &Endpoint, inlet: &Inlet<T>) -> Result<T, Error> {
     loop {
         if let Some(v) = inlet.receive()? {
             return Ok(v);
@@ -38,7 +35,7 @@ pub fn state_with_tick(tick: u64) -> State {
 
 /// The leader: `n` round trips after `warmup`, the round-trip times in ns.
 pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode) -> Result<Histogram<u64>, Error> {
-    let bus = Endpoint::open(run_id, "bench-leader", INBOX_LEADER, wait)?;
+    let bus = Endpoint::open(&Route::shm(run_id), "bench-leader", INBOX_LEADER, wait)?;
     let ping = bus.outlet::<State>(PING, &[INBOX_ECHO])?;
     let pong = bus.inlet::<Control>(PONG)?;
     let exe = std::env::current_exe().map_err(|e| Error::io("find own executable", e))?;
@@ -70,7 +67,7 @@ pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode) -> Result<Histogr
 /// The echo peer (`supervisor bench-peer pingpong`): answers each ping with a `Control`.
 pub fn echo(run_id: &str, wait: WaitMode) -> Result<(), Error> {
     common::signals::install_child_handlers();
-    let bus = Endpoint::open(run_id, "bench-echo", INBOX_ECHO, wait)?;
+    let bus = Endpoint::open(&Route::shm(run_id), "bench-echo", INBOX_ECHO, wait)?;
     let ping = bus.inlet::<State>(PING)?;
     let pong = bus.outlet::<Control>(PONG, &[INBOX_LEADER])?;
     let mut reply = Control::default();

@@ -1,6 +1,6 @@
-//! The iceoryx2 side of the loop in one place: the run's isolation prefix, the service
-//! names, one set of QoS for every service, and the port builders. Every process builds
-//! its ports through here, so open-or-create never fails on mismatched QoS.
+//! The shared-memory transport (iceoryx2, one host): the run's isolation prefix, one set
+//! of QoS for every service, and the port builders. Every process builds its ports
+//! through here, so open-or-create never fails on mismatched QoS.
 //!
 //! Each receiver has one *inbox* event service that all of its senders notify after a
 //! `send()`: a subscriber has no file descriptor, so this is what a blocked process waits
@@ -15,60 +15,10 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
-use crate::config::ConfigError;
-use crate::live::WaitMode;
+use super::{err, BusError, Payload, BUFFER};
 
 /// The transport: inter-process, ports are not `Send` (create each on its own thread).
 pub type Svc = ipc::Service;
-
-/// `State_k`, plant → controller, supervisor.
-pub const STATE: &str = "cmm/state";
-/// `Control_k`, controller → plant, supervisor.
-pub const CONTROL: &str = "cmm/control";
-/// `Disturbance_k`, supervisor → plant.
-pub const DISTURBANCE: &str = "cmm/disturbance";
-/// The plant's inbox (notified by the controller and the supervisor).
-pub const INBOX_PLANT: &str = "cmm/inbox/plant";
-/// The controller's inbox (notified by the plant).
-pub const INBOX_CONTROLLER: &str = "cmm/inbox/controller";
-/// The supervisor's inbox (notified by the plant with its closing sample; the supervisor
-/// otherwise drains at its own pace).
-pub const INBOX_SUPERVISOR: &str = "cmm/inbox/supervisor";
-/// The disturbance injector's inbox (notified by the plant every tick when `D > 0`).
-pub const INBOX_INJECTOR: &str = "cmm/inbox/injector";
-
-/// Samples a subscriber can hold before the oldest is overwritten. The supervisor is not
-/// real-time and may fall behind by this many ticks without losing any.
-pub const BUFFER: usize = 4096;
-
-/// An error from the bus: which port or operation, and iceoryx2's own word for it.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("iceoryx2: {what}: {detail}")]
-pub struct BusError {
-    /// The service, port or operation.
-    pub what: String,
-    /// iceoryx2's error.
-    pub detail: String,
-}
-
-fn err(what: &str, e: impl Debug) -> BusError {
-    BusError { what: what.to_owned(), detail: format!("{e:?}") }
-}
-
-/// Checks a run id: it becomes part of file names in `/dev/shm`.
-pub fn validate_run_id(id: &str) -> Result<(), ConfigError> {
-    let ok =
-        !id.is_empty() && id.len() <= 32 && id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_');
-    if ok {
-        Ok(())
-    } else {
-        Err(ConfigError {
-            field: "--run-id".into(),
-            value: id.into(),
-            accepted: "1 to 32 characters of [A-Za-z0-9_-]".into(),
-        })
-    }
-}
 
 /// The file prefix of a run: everything iceoryx2 creates for it starts with this.
 pub fn prefix(run_id: &str) -> String {
@@ -192,7 +142,7 @@ fn listener(node: &Node<Svc>, name: &str) -> Result<Listener<Svc>, BusError> {
 }
 
 /// Blocks on an inbox until it is notified or `timeout` passes (the event half of
-/// [`Endpoint::wait`]).
+/// [`super::Endpoint::wait`]).
 ///
 /// Notifications are consumed *before* blocking, and a pending one returns at once:
 /// iceoryx2's event coalesces (a notifier whose event id is still marked pending sends
@@ -225,87 +175,62 @@ fn wait_event(inbox: &Listener<Svc>, timeout: Duration) -> Result<(), BusError> 
     Ok(())
 }
 
-/// One process's presence on the bus: its node, its inbox (what everyone who sends to
-/// it notifies) and its wait strategy. Every wait of every process goes through
-/// [`Endpoint::wait`].
-pub struct Endpoint {
+/// One process's presence on shared memory: its node and its inbox.
+pub struct Port {
     node: Node<Svc>,
     inbox: Listener<Svc>,
-    wait: WaitMode,
 }
 
-impl Endpoint {
+impl Port {
     /// Joins run `run_id` as node `name`, listening on the inbox `inbox`.
-    pub fn open(run_id: &str, name: &str, inbox: &str, wait: WaitMode) -> Result<Endpoint, BusError> {
+    pub fn open(run_id: &str, name: &str, inbox: &str) -> Result<Port, BusError> {
         let node = node(&config(run_id)?, name)?;
         let inbox = listener(&node, inbox)?;
-        Ok(Endpoint { node, inbox, wait })
+        Ok(Port { node, inbox })
     }
 
-    /// The node (for the run's service queries).
-    pub fn node(&self) -> &Node<Svc> {
-        &self.node
-    }
-
-    /// A publisher on `service` that notifies the inboxes `notify` after each sample, in
-    /// this order (see [`Outlet::send_notifying`]).
-    pub fn outlet<T: Debug + ZeroCopySend + Copy + 'static>(
-        &self,
-        service: &str,
-        notify: &[&str],
-    ) -> Result<Outlet<T>, BusError> {
+    /// A publisher on `service` notifying the inboxes `notify`.
+    pub fn outlet<T: Payload>(&self, service: &str, notify: &[&str]) -> Result<ShmOutlet<T>, BusError> {
         let publisher = publisher::<T>(&self.node, service)?;
         let notifiers = notify.iter().map(|n| notifier(&self.node, n)).collect::<Result<Vec<_>, _>>()?;
-        Ok(Outlet { publisher, notifiers })
+        Ok(ShmOutlet { publisher, notifiers })
     }
 
     /// A subscriber on `service` with the full buffer.
-    pub fn inlet<T: Debug + ZeroCopySend + Copy + 'static>(&self, service: &str) -> Result<Inlet<T>, BusError> {
-        Ok(Inlet { subscriber: subscriber::<T>(&self.node, service)? })
+    pub fn inlet<T: Payload>(&self, service: &str) -> Result<ShmInlet<T>, BusError> {
+        Ok(ShmInlet { subscriber: subscriber::<T>(&self.node, service)? })
     }
 
-    /// Waits for the next notification of this endpoint's inbox, at most `timeout`.
-    /// Spinning returns at once (the caller polls its inlets again); event-driven blocks
-    /// on the inbox. Either way the caller drains its inlets afterwards: a wake-up says
-    /// only that something may have arrived.
+    /// Blocks on the inbox (see [`wait_event`]).
     #[inline]
     pub fn wait(&self, timeout: Duration) -> Result<(), BusError> {
-        match self.wait {
-            WaitMode::Spin => {
-                std::hint::spin_loop();
-                Ok(())
-            }
-            WaitMode::Event => wait_event(&self.inbox, timeout),
-        }
+        wait_event(&self.inbox, timeout)
     }
 
     /// Number of subscribers of the pub-sub service `service`.
-    pub fn subscribers<T: Debug + ZeroCopySend + 'static>(&self, service: &str) -> Result<usize, BusError> {
+    pub fn subscribers<T: Payload>(&self, service: &str) -> Result<usize, BusError> {
         subscribers::<T>(&self.node, service)
     }
 
     /// Number of publishers of the pub-sub service `service`.
-    pub fn publishers<T: Debug + ZeroCopySend + 'static>(&self, service: &str) -> Result<usize, BusError> {
+    pub fn publishers<T: Payload>(&self, service: &str) -> Result<usize, BusError> {
         publishers::<T>(&self.node, service)
     }
 }
 
-/// A publisher with the inboxes of its receivers: one sample out, its receivers woken.
-pub struct Outlet<T: Debug + ZeroCopySend + Copy + 'static> {
+/// A publisher with the inboxes of its receivers.
+pub struct ShmOutlet<T: Payload> {
     publisher: Publisher<Svc, T, ()>,
     notifiers: Vec<Notifier<Svc>>,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
-    /// Publishes `value` and notifies every inbox.
-    #[inline]
-    pub fn send(&self, value: T) -> Result<(), BusError> {
-        self.send_notifying(value, self.notifiers.len())
+impl<T: Payload> ShmOutlet<T> {
+    /// The number of inboxes it notifies.
+    pub fn inboxes(&self) -> usize {
+        self.notifiers.len()
     }
 
-    /// Publishes `value` and notifies only the first `n` inboxes: a receiver that
-    /// drains at its own pace is not woken every tick (it would take a core away from
-    /// the loop).
+    /// Publishes `value` and notifies the first `n` inboxes.
     #[inline]
     pub fn send_notifying(&self, value: T, n: usize) -> Result<(), BusError> {
         let sample = self.publisher.loan_uninit().map_err(|e| err("loan", e))?;
@@ -319,11 +244,11 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
 
 /// A subscriber whose samples are copied out (the shared-memory sample is released at
 /// once).
-pub struct Inlet<T: Debug + ZeroCopySend + Copy + 'static> {
+pub struct ShmInlet<T: Payload> {
     subscriber: Subscriber<Svc, T, ()>,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
+impl<T: Payload> ShmInlet<T> {
     /// The oldest waiting sample, if any.
     #[inline]
     pub fn receive(&self) -> Result<Option<T>, BusError> {

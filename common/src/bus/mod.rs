@@ -1,0 +1,240 @@
+//! The loop's bus: the names every process agrees on (services, inboxes) and one
+//! interface over two transports, so that no binary knows which one it has:
+//! [`shm`] (iceoryx2 shared memory, one host, the default) and [`net`] (Zenoh over TCP,
+//! between hosts). A process joins a run through a [`Route`] as an [`Endpoint`], sends
+//! with an [`Outlet`] (a sample out, then its receivers' inboxes woken) and reads with an
+//! [`Inlet`] (samples copied out, oldest first); every wait of every process goes through
+//! [`Endpoint::wait`].
+
+pub mod net;
+pub mod shm;
+
+use std::fmt::Debug;
+use std::time::Duration;
+
+use iceoryx2::prelude::ZeroCopySend;
+use serde::{Deserialize, Serialize};
+
+use crate::config::ConfigError;
+use crate::live::WaitMode;
+
+pub use shm::{config, leftover_shm, prefix, remove_run_files, sweep_dead_nodes};
+
+/// `State_k`, plant → controller, supervisor.
+pub const STATE: &str = "cmm/state";
+/// `Control_k`, controller → plant, supervisor.
+pub const CONTROL: &str = "cmm/control";
+/// `Disturbance_k`, supervisor → plant.
+pub const DISTURBANCE: &str = "cmm/disturbance";
+/// The plant's inbox (notified by the controller and the supervisor).
+pub const INBOX_PLANT: &str = "cmm/inbox/plant";
+/// The controller's inbox (notified by the plant).
+pub const INBOX_CONTROLLER: &str = "cmm/inbox/controller";
+/// The supervisor's inbox (notified by the plant with its closing sample; the supervisor
+/// otherwise drains at its own pace).
+pub const INBOX_SUPERVISOR: &str = "cmm/inbox/supervisor";
+/// The disturbance injector's inbox (notified by the plant every tick when `D > 0`).
+pub const INBOX_INJECTOR: &str = "cmm/inbox/injector";
+
+/// Samples a subscriber can hold before samples are lost. The supervisor is not
+/// real-time and may fall behind by this many ticks without losing any.
+pub const BUFFER: usize = 4096;
+
+/// What travels on the bus: a plain `#[repr(C)]` value, placed in shared memory as it is
+/// (iceoryx2) or sent as its bytes (Zenoh).
+pub trait Payload: Debug + Copy + Send + ZeroCopySend + bytemuck::Pod + 'static {}
+impl<T: Debug + Copy + Send + ZeroCopySend + bytemuck::Pod + 'static> Payload for T {}
+
+/// Which transport a run's samples travel on.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Transport {
+    /// iceoryx2 zero-copy shared memory: plant, controller and supervisor on one host.
+    #[default]
+    Iceoryx2,
+    /// Zenoh peer to peer over TCP: the processes may be on different hosts.
+    Zenoh,
+}
+
+/// An error from the bus: which port or operation, and the transport's own word for it.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{transport}: {what}: {detail}")]
+pub struct BusError {
+    /// `iceoryx2` or `zenoh`.
+    pub transport: &'static str,
+    /// The service, port or operation.
+    pub what: String,
+    /// The transport's error.
+    pub detail: String,
+}
+
+pub(crate) fn err(what: &str, e: impl Debug) -> BusError {
+    BusError { transport: "iceoryx2", what: what.to_owned(), detail: format!("{e:?}") }
+}
+
+/// Checks a run id: it becomes part of file names in `/dev/shm` and of Zenoh keys.
+pub fn validate_run_id(id: &str) -> Result<(), ConfigError> {
+    let ok =
+        !id.is_empty() && id.len() <= 32 && id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_');
+    if ok {
+        Ok(())
+    } else {
+        Err(ConfigError {
+            field: "--run-id".into(),
+            value: id.into(),
+            accepted: "1 to 32 characters of [A-Za-z0-9_-]".into(),
+        })
+    }
+}
+
+/// Where one process meets the others of run `run_id`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Route {
+    /// The run (iceoryx2 prefix, Zenoh key prefix).
+    pub run_id: String,
+    /// `None`: shared memory. Otherwise the Zenoh links of this process.
+    pub net: Option<net::Links>,
+}
+
+impl Route {
+    /// The run's shared memory.
+    pub fn shm(run_id: &str) -> Route {
+        Route { run_id: run_id.to_owned(), net: None }
+    }
+}
+
+// One per process, built once and never moved in a tick: boxing the large shared-memory
+// port would only add an indirection to every wait on the hot path.
+#[allow(clippy::large_enum_variant)]
+enum Port {
+    Shm(shm::Port),
+    Net(net::Port),
+}
+
+/// One process's presence on the bus: its port (node and inbox) and its wait strategy.
+pub struct Endpoint {
+    port: Port,
+    wait: WaitMode,
+}
+
+impl Endpoint {
+    /// Joins `route`'s run as node `name`, listening on the inbox `inbox`.
+    pub fn open(route: &Route, name: &str, inbox: &str, wait: WaitMode) -> Result<Endpoint, BusError> {
+        let port = match &route.net {
+            None => Port::Shm(shm::Port::open(&route.run_id, name, inbox)?),
+            Some(links) => Port::Net(net::Port::open(&route.run_id, links, name, inbox)?),
+        };
+        Ok(Endpoint { port, wait })
+    }
+
+    /// A publisher on `service` that notifies the inboxes `notify` after each sample, in
+    /// this order (see [`Outlet::send_notifying`]).
+    pub fn outlet<T: Payload>(&self, service: &str, notify: &[&str]) -> Result<Outlet<T>, BusError> {
+        Ok(match &self.port {
+            Port::Shm(p) => Outlet::Shm(p.outlet(service, notify)?),
+            Port::Net(p) => Outlet::Net(p.outlet(service, notify)?),
+        })
+    }
+
+    /// A subscriber on `service` with the full buffer.
+    pub fn inlet<T: Payload>(&self, service: &str) -> Result<Inlet<T>, BusError> {
+        Ok(match &self.port {
+            Port::Shm(p) => Inlet::Shm(p.inlet(service)?),
+            Port::Net(p) => Inlet::Net(p.inlet(service)?),
+        })
+    }
+
+    /// Waits for the next notification of this endpoint's inbox, at most `timeout`.
+    /// Spinning returns at once (the caller polls its inlets again); event-driven blocks
+    /// on the inbox. Either way the caller drains its inlets afterwards: a wake-up says
+    /// only that something may have arrived.
+    #[inline]
+    pub fn wait(&self, timeout: Duration) -> Result<(), BusError> {
+        match (self.wait, &self.port) {
+            (WaitMode::Spin, _) => {
+                std::hint::spin_loop();
+                Ok(())
+            }
+            (WaitMode::Event, Port::Shm(p)) => p.wait(timeout),
+            (WaitMode::Event, Port::Net(p)) => {
+                p.wait(timeout);
+                Ok(())
+            }
+        }
+    }
+
+    /// Number of subscribers of the service `service` (how the plant knows everyone is
+    /// connected before tick 0).
+    pub fn subscribers<T: Payload>(&self, service: &str) -> Result<usize, BusError> {
+        match &self.port {
+            Port::Shm(p) => p.subscribers::<T>(service),
+            Port::Net(p) => p.count(service, net::Side::Subscriber),
+        }
+    }
+
+    /// Number of publishers of the service `service`.
+    pub fn publishers<T: Payload>(&self, service: &str) -> Result<usize, BusError> {
+        match &self.port {
+            Port::Shm(p) => p.publishers::<T>(service),
+            Port::Net(p) => p.count(service, net::Side::Publisher),
+        }
+    }
+
+    /// The Zenoh session of a network endpoint (the run's handshake uses it).
+    pub fn zenoh(&self) -> Option<&net::Port> {
+        match &self.port {
+            Port::Shm(_) => None,
+            Port::Net(p) => Some(p),
+        }
+    }
+}
+
+/// A publisher with the inboxes of its receivers: one sample out, its receivers woken.
+pub enum Outlet<T: Payload> {
+    /// Over shared memory.
+    Shm(shm::ShmOutlet<T>),
+    /// Over Zenoh.
+    Net(net::NetOutlet<T>),
+}
+
+impl<T: Payload> Outlet<T> {
+    /// Publishes `value` and notifies every inbox.
+    #[inline]
+    pub fn send(&self, value: T) -> Result<(), BusError> {
+        let n = match self {
+            Outlet::Shm(o) => o.inboxes(),
+            Outlet::Net(o) => o.inboxes(),
+        };
+        self.send_notifying(value, n)
+    }
+
+    /// Publishes `value` and notifies only the first `n` inboxes: a receiver that
+    /// drains at its own pace is not woken every tick (it would take a core away from
+    /// the loop).
+    #[inline]
+    pub fn send_notifying(&self, value: T, n: usize) -> Result<(), BusError> {
+        match self {
+            Outlet::Shm(o) => o.send_notifying(value, n),
+            Outlet::Net(o) => o.send_notifying(value, n),
+        }
+    }
+}
+
+/// A subscriber whose samples are copied out, oldest first.
+pub enum Inlet<T: Payload> {
+    /// Over shared memory.
+    Shm(shm::ShmInlet<T>),
+    /// Over Zenoh.
+    Net(net::NetInlet<T>),
+}
+
+impl<T: Payload> Inlet<T> {
+    /// The oldest waiting sample, if any.
+    #[inline]
+    pub fn receive(&self) -> Result<Option<T>, BusError> {
+        match self {
+            Inlet::Shm(i) => i.receive(),
+            Inlet::Net(i) => i.receive(),
+        }
+    }
+}

@@ -1,0 +1,519 @@
+//! The network transport (`--transport zenoh`): the loop's samples over Zenoh, peer to
+//! peer over TCP, so that plant and controller may run on different hosts.
+//!
+//! Keys live under the run: service `cmm/state` of run `r` is the key `cmm/r/state`.
+//! A sample travels as an 8-byte inbox mask followed by the payload's bytes: the mask
+//! says which receivers' inboxes the sender meant to wake (the supervisor's main thread
+//! is woken only by the closing state, as over shared memory). Every port declares a
+//! liveliness token (`cmm/r/ports/state/sub/...`), which is how the plant counts its
+//! readers before tick 0 and how a peer that goes away is seen.
+//!
+//! The topology is explicit (no multicast, no gossip): the supervisor listens on the
+//! run's address, the plant on a second port of the same address; the plant connects
+//! to the supervisor, the controller to both, the injector to the plant: every pair
+//! that exchanges samples has a direct link and nothing is routed through a third
+//! process. Samples are express (sent at once, not batched), on a low-latency
+//! transport, `CongestionControl::Block` in lockstep (no sample may be lost) and
+//! `Drop` in realtime (a stalled link must never stall the plant's tick).
+
+use std::marker::PhantomData;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::{Session, Wait};
+
+use super::{BusError, Payload, BUFFER};
+use crate::config::ConfigError;
+
+/// How long a process waits to reach every peer it connects to before it gives up.
+pub const CONNECT_TIMEOUT_MS: u64 = 20_000;
+
+fn zerr(what: &str, e: impl std::fmt::Display) -> BusError {
+    BusError { transport: "zenoh", what: what.to_owned(), detail: e.to_string() }
+}
+
+/// The two listening addresses of a run: every process derives its links from these.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Rendezvous {
+    /// The supervisor's locator, `tcp/IP:PORT`.
+    pub supervisor: String,
+    /// The plant's locator, `tcp/IP:PORT`.
+    pub plant: String,
+    /// Lockstep: no sample may be dropped (congestion blocks instead).
+    pub lossless: bool,
+}
+
+/// Who a process is in the run's topology.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Peer {
+    /// The supervisor's main thread (listens on the run's address).
+    Supervisor,
+    /// The plant (listens on its own port, connects to the supervisor).
+    Plant,
+    /// The controller (connects to supervisor and plant).
+    Controller,
+    /// The disturbance injector (connects to the plant).
+    Injector,
+}
+
+/// One process's Zenoh links.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Links {
+    /// Locators it listens on.
+    pub listen: Vec<String>,
+    /// Locators it connects to (all must be reached before it starts).
+    pub connect: Vec<String>,
+    /// See [`Rendezvous::lossless`].
+    pub lossless: bool,
+}
+
+impl Rendezvous {
+    /// The links of `peer`.
+    pub fn links(&self, peer: Peer) -> Links {
+        let (s, p) = (self.supervisor.clone(), self.plant.clone());
+        let (listen, connect) = match peer {
+            Peer::Supervisor => (vec![s], vec![]),
+            Peer::Plant => (vec![p], vec![s]),
+            Peer::Controller => (vec![], vec![s, p]),
+            Peer::Injector => (vec![], vec![p]),
+        };
+        Links { listen, connect, lossless: self.lossless }
+    }
+}
+
+/// Checks a locator given on the command line (`field` names the flag): `tcp/IP:PORT`
+/// with a literal IPv4 or IPv6 address (`tcp/[::1]:7447`); returns the socket address.
+pub fn parse_locator(field: &str, s: &str) -> Result<std::net::SocketAddr, ConfigError> {
+    s.strip_prefix("tcp/").and_then(|a| a.parse::<std::net::SocketAddr>().ok()).ok_or_else(|| ConfigError {
+        field: field.into(),
+        value: s.into(),
+        accepted: "tcp/IP:PORT with a literal IP address (tcp/127.0.0.1:7447, tcp/[::1]:7447)".into(),
+    })
+}
+
+/// The locator of a socket address.
+pub fn locator(addr: std::net::SocketAddr) -> String {
+    format!("tcp/{addr}")
+}
+
+/// The key of `service` (`cmm/state`) in run `run_id`: `cmm/<run_id>/state`.
+fn key(run_id: &str, service: &str) -> String {
+    format!("cmm/{run_id}/{}", service.trim_start_matches("cmm/"))
+}
+
+/// Which side of a service a port is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    /// A publisher.
+    Publisher,
+    /// A subscriber.
+    Subscriber,
+}
+
+impl Side {
+    fn word(self) -> &'static str {
+        match self {
+            Side::Publisher => "pub",
+            Side::Subscriber => "sub",
+        }
+    }
+}
+
+/// The liveliness key of the ports of `service` on `side`.
+fn ports_key(run_id: &str, service: &str, side: Side) -> String {
+    format!("cmm/{run_id}/ports/{}/{}", service.trim_start_matches("cmm/"), side.word())
+}
+
+/// The bit of inbox `name` in a sample's inbox mask (FNV-1a of the name, mod 64). Two
+/// names sharing a bit cost only a spurious wake-up: a wake-up means "drain your inlets".
+pub fn inbox_bit(name: &str) -> u64 {
+    let h = name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3));
+    1 << (h % 64)
+}
+
+/// What a blocked receiver waits on: set by the inlets' callbacks (Zenoh's threads).
+#[derive(Default)]
+struct Inbox {
+    pending: Mutex<bool>,
+    woken: Condvar,
+}
+
+impl Inbox {
+    fn notify(&self) {
+        let mut p = self.pending.lock().unwrap_or_else(|e| e.into_inner());
+        *p = true;
+        self.woken.notify_one();
+    }
+
+    /// Returns when notified (consuming it) or after `timeout`.
+    fn wait(&self, timeout: Duration) {
+        let mut p = self.pending.lock().unwrap_or_else(|e| e.into_inner());
+        if !*p {
+            p = self.woken.wait_timeout(p, timeout).unwrap_or_else(|e| e.into_inner()).0;
+        }
+        *p = false;
+    }
+}
+
+/// One process's presence on Zenoh: its session, its inbox and its liveliness tokens.
+pub struct Port {
+    session: Session,
+    run_id: String,
+    node: String,
+    inbox_bit: u64,
+    inbox: Arc<Inbox>,
+    lossless: bool,
+    ports: AtomicU64,
+}
+
+fn config(links: &Links) -> Result<zenoh::Config, BusError> {
+    let json = |v: &[String]| serde_json::to_string(v).expect("strings serialise");
+    let mut c = zenoh::Config::default();
+    let settings: [(&str, String); 10] = [
+        ("mode", "\"peer\"".into()),
+        ("scouting/multicast/enabled", "false".into()),
+        ("scouting/gossip/enabled", "false".into()),
+        ("listen/endpoints", json(&links.listen)),
+        ("connect/endpoints", json(&links.connect)),
+        ("connect/timeout_ms", CONNECT_TIMEOUT_MS.to_string()),
+        ("connect/exit_on_failure", "true".into()),
+        ("connect/retry", "{ period_init_ms: 10, period_max_ms: 100, period_increase_factor: 2 }".into()),
+        ("transport/unicast/lowlatency", "true".into()),
+        ("transport/unicast/qos/enabled", "false".into()),
+    ];
+    for (k, v) in settings {
+        c.insert_json5(k, &v).map_err(|e| zerr(&format!("config {k} = {v}"), e))?;
+    }
+    Ok(c)
+}
+
+impl Port {
+    /// Joins run `run_id` as node `name` over `links`, listening on inbox `inbox`. Blocks
+    /// until every peer in `links.connect` is reached, at most [`CONNECT_TIMEOUT_MS`].
+    pub fn open(run_id: &str, links: &Links, name: &str, inbox: &str) -> Result<Port, BusError> {
+        let session = zenoh::open(config(links)?).wait().map_err(|e| {
+            zerr(&format!("open a session listening on {:?}, connecting to {:?}", links.listen, links.connect), e)
+        })?;
+        Ok(Port {
+            session,
+            run_id: run_id.to_owned(),
+            node: name.to_owned(),
+            inbox_bit: inbox_bit(inbox),
+            inbox: Arc::new(Inbox::default()),
+            lossless: links.lossless,
+            ports: AtomicU64::new(0),
+        })
+    }
+
+    /// The session (for the run's handshake).
+    pub fn session(&self) -> &Session {
+        &self.session
+    }
+
+    /// Declares this port's liveliness token on `service`'s `side`.
+    fn token(&self, service: &str, side: Side) -> Result<LivelinessToken, BusError> {
+        let n = self.ports.fetch_add(1, Ordering::Relaxed);
+        let key = format!("{}/{}-{}-{n}", ports_key(&self.run_id, service, side), self.node, self.session.zid());
+        self.session.liveliness().declare_token(&key).wait().map_err(|e| zerr(&key, e))
+    }
+
+    /// A publisher on `service` waking the inboxes `notify`.
+    pub fn outlet<T: Payload>(&self, service: &str, notify: &[&str]) -> Result<NetOutlet<T>, BusError> {
+        let key = key(&self.run_id, service);
+        let publisher = self
+            .session
+            .declare_publisher(key.clone())
+            .congestion_control(if self.lossless { CongestionControl::Block } else { CongestionControl::Drop })
+            .priority(Priority::RealTime)
+            .express(true)
+            .wait()
+            .map_err(|e| zerr(&key, e))?;
+        // masks[n]: the inboxes of the first n receivers.
+        let masks = std::iter::once(0)
+            .chain(notify.iter().scan(0u64, |m, name| {
+                *m |= inbox_bit(name);
+                Some(*m)
+            }))
+            .collect();
+        let token = self.token(service, Side::Publisher)?;
+        Ok(NetOutlet { publisher, masks, _token: token, _t: PhantomData })
+    }
+
+    /// A subscriber on `service` holding up to [`BUFFER`] samples.
+    pub fn inlet<T: Payload>(&self, service: &str) -> Result<NetInlet<T>, BusError> {
+        let key = key(&self.run_id, service);
+        let (tx, rx): (SyncSender<T>, Receiver<T>) = std::sync::mpsc::sync_channel(BUFFER);
+        let malformed = Arc::new(AtomicU64::new(0));
+        let (inbox, bit, bad) = (self.inbox.clone(), self.inbox_bit, malformed.clone());
+        let subscriber = self
+            .session
+            .declare_subscriber(key.clone())
+            .callback(move |sample| {
+                let bytes = sample.payload().to_bytes();
+                match decode::<T>(&bytes) {
+                    Some((mask, value)) => {
+                        // Full: the reader is more than BUFFER samples behind; this one is lost.
+                        let _ = tx.try_send(value);
+                        if mask & bit != 0 {
+                            inbox.notify();
+                        }
+                    }
+                    None => {
+                        bad.fetch_add(1, Ordering::Relaxed);
+                        inbox.notify();
+                    }
+                }
+            })
+            .wait()
+            .map_err(|e| zerr(&key, e))?;
+        let token = self.token(service, Side::Subscriber)?;
+        Ok(NetInlet { rx, malformed, expected: encoded_len::<T>(), _subscriber: subscriber, _token: token })
+    }
+
+    /// Blocks until the inbox is woken or `timeout` passes.
+    #[inline]
+    pub fn wait(&self, timeout: Duration) {
+        self.inbox.wait(timeout);
+    }
+
+    /// Number of live ports on `service`'s `side` in the run (this process's included).
+    pub fn count(&self, service: &str, side: Side) -> Result<usize, BusError> {
+        let key = format!("{}/*", ports_key(&self.run_id, service, side));
+        let replies = self
+            .session
+            .liveliness()
+            .get(&key)
+            .timeout(Duration::from_millis(500))
+            .wait()
+            .map_err(|e| zerr(&key, e))?;
+        Ok(replies.iter().filter(|r| r.result().is_ok()).count())
+    }
+}
+
+/// The bytes of a sample: the inbox mask, then the payload.
+fn encode<T: Payload>(mask: u64, value: &T) -> Vec<u8> {
+    let mut buf = Vec::with_capacity(encoded_len::<T>());
+    buf.extend_from_slice(&mask.to_le_bytes());
+    buf.extend_from_slice(bytemuck::bytes_of(value));
+    buf
+}
+
+fn encoded_len<T>() -> usize {
+    8 + std::mem::size_of::<T>()
+}
+
+/// The inverse of [`encode`]; `None` for bytes of another length (another build's type).
+fn decode<T: Payload>(bytes: &[u8]) -> Option<(u64, T)> {
+    if bytes.len() != encoded_len::<T>() {
+        return None;
+    }
+    let mask = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes"));
+    Some((mask, bytemuck::pod_read_unaligned(&bytes[8..])))
+}
+
+/// A Zenoh publisher with the inbox masks of its receivers.
+pub struct NetOutlet<T: Payload> {
+    publisher: Publisher<'static>,
+    masks: Vec<u64>,
+    _token: LivelinessToken,
+    _t: PhantomData<T>,
+}
+
+impl<T: Payload> NetOutlet<T> {
+    /// The number of inboxes it wakes.
+    pub fn inboxes(&self) -> usize {
+        self.masks.len() - 1
+    }
+
+    /// Publishes `value`, meant to wake the first `n` inboxes.
+    #[inline]
+    pub fn send_notifying(&self, value: T, n: usize) -> Result<(), BusError> {
+        let mask = self.masks[n.min(self.masks.len() - 1)];
+        self.publisher.put(encode(mask, &value)).wait().map_err(|e| zerr("put", e))
+    }
+}
+
+/// A Zenoh subscriber whose samples wait in a bounded queue.
+pub struct NetInlet<T: Payload> {
+    rx: Receiver<T>,
+    malformed: Arc<AtomicU64>,
+    expected: usize,
+    _subscriber: Subscriber<()>,
+    _token: LivelinessToken,
+}
+
+impl<T: Payload> NetInlet<T> {
+    /// The oldest waiting sample, if any; an error once samples of another size came
+    /// (a peer of another build: the handshake refuses those first).
+    #[inline]
+    pub fn receive(&self) -> Result<Option<T>, BusError> {
+        match self.rx.try_recv() {
+            Ok(v) => Ok(Some(v)),
+            Err(TryRecvError::Empty | TryRecvError::Disconnected) => match self.malformed.swap(0, Ordering::Relaxed) {
+                0 => Ok(None),
+                n => Err(zerr(
+                    "receive",
+                    format!(
+                        "{n} sample(s) of the wrong size (expected {} bytes): a peer of another build",
+                        self.expected
+                    ),
+                )),
+            },
+        }
+    }
+}
+
+/// The key a supervisor serves its run's spec on, to a controller on another host.
+fn spec_key(run_id: &str) -> String {
+    format!("cmm/{run_id}/spec")
+}
+
+/// The supervisor's side of the handshake with a remote controller: the spec to a
+/// controller of this build, a refusal (carrying this build) to any other. What it
+/// refused is kept for the supervisor to report.
+pub struct SpecServer {
+    _queryable: zenoh::query::Queryable<()>,
+    refused: Arc<Mutex<Option<String>>>,
+    served: Arc<AtomicU64>,
+}
+
+impl SpecServer {
+    /// The build of the first controller refused, if one was.
+    pub fn refused(&self) -> Option<String> {
+        self.refused.lock().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+
+    /// How many controllers were given the spec.
+    pub fn served(&self) -> u64 {
+        self.served.load(Ordering::Relaxed)
+    }
+}
+
+impl Port {
+    /// Serves `spec_json` (of build `build`) on the run's spec key.
+    pub fn serve_spec(&self, spec_json: String, build: String) -> Result<SpecServer, BusError> {
+        let key = spec_key(&self.run_id);
+        let refused = Arc::new(Mutex::new(None));
+        let served = Arc::new(AtomicU64::new(0));
+        let (r, n, reply_key) = (refused.clone(), served.clone(), key.clone());
+        let queryable = self
+            .session
+            .declare_queryable(key.clone())
+            .callback(move |query| {
+                let theirs =
+                    query.payload().map(|p| String::from_utf8_lossy(&p.to_bytes()).into_owned()).unwrap_or_default();
+                if theirs == build {
+                    n.fetch_add(1, Ordering::Relaxed);
+                    let _ = query.reply(reply_key.clone(), spec_json.clone()).wait();
+                } else {
+                    r.lock().unwrap_or_else(|e| e.into_inner()).get_or_insert(theirs);
+                    let _ = query.reply_err(build.clone()).wait();
+                }
+            })
+            .wait()
+            .map_err(|e| zerr(&key, e))?;
+        Ok(SpecServer { _queryable: queryable, refused, served })
+    }
+}
+
+/// What asking a supervisor for its spec gave.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Fetched {
+    /// The spec's JSON.
+    Spec(String),
+    /// The supervisor is of another build (this one).
+    Refused {
+        /// The supervisor's build.
+        supervisor_build: String,
+    },
+}
+
+/// The controller's side of the handshake: connects to `supervisor` (a locator) and asks
+/// run `run_id` for its spec, saying it is build `build`; retries until `timeout`.
+pub fn fetch_spec(supervisor: &str, run_id: &str, build: &str, timeout: Duration) -> Result<Fetched, BusError> {
+    let links = Links { listen: vec![], connect: vec![supervisor.to_owned()], lossless: true };
+    let session =
+        zenoh::open(config(&links)?).wait().map_err(|e| zerr(&format!("reach the supervisor at {supervisor}"), e))?;
+    let key = spec_key(run_id);
+    let until = std::time::Instant::now() + timeout;
+    loop {
+        let replies = session
+            .get(key.clone())
+            .payload(build.to_owned())
+            .timeout(Duration::from_millis(500))
+            .wait()
+            .map_err(|e| zerr(&key, e))?;
+        if let Ok(reply) = replies.recv() {
+            return Ok(match reply.result() {
+                Ok(sample) => Fetched::Spec(String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned()),
+                Err(e) => {
+                    Fetched::Refused { supervisor_build: String::from_utf8_lossy(&e.payload().to_bytes()).into_owned() }
+                }
+            });
+        }
+        if std::time::Instant::now() > until {
+            return Err(zerr(
+                &key,
+                format!("the supervisor at {supervisor} serves no run {run_id} (asked for {} s)", timeout.as_secs()),
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msg::State;
+
+    #[test]
+    fn a_sample_decodes_to_what_was_encoded_and_other_lengths_are_refused() {
+        let s = State { tick: 7, t: 0.007, q: [1.0, -2.0, 3.5], ..State::default() };
+        let bytes = encode(0b101, &s);
+        assert_eq!(decode::<State>(&bytes), Some((0b101, s)));
+        assert_eq!(decode::<State>(&bytes[..bytes.len() - 1]), None);
+        assert_eq!(decode::<crate::msg::Control>(&bytes), None);
+    }
+
+    #[test]
+    fn the_loops_inboxes_have_bits_of_their_own() {
+        let bits: Vec<u64> = [
+            crate::bus::INBOX_PLANT,
+            crate::bus::INBOX_CONTROLLER,
+            crate::bus::INBOX_SUPERVISOR,
+            crate::bus::INBOX_INJECTOR,
+        ]
+        .iter()
+        .map(|n| inbox_bit(n))
+        .collect();
+        for (i, a) in bits.iter().enumerate() {
+            assert_eq!(a.count_ones(), 1);
+            assert!(bits[i + 1..].iter().all(|b| b != a), "inbox {i} shares its bit");
+        }
+    }
+
+    #[test]
+    fn every_peer_reaches_those_it_exchanges_samples_with() {
+        let r = Rendezvous { supervisor: "tcp/127.0.0.1:1".into(), plant: "tcp/127.0.0.1:2".into(), lossless: true };
+        let (s, p, c, i) =
+            (r.links(Peer::Supervisor), r.links(Peer::Plant), r.links(Peer::Controller), r.links(Peer::Injector));
+        // A link exists between a and b when one connects to what the other listens on.
+        let linked = |a: &Links, b: &Links| {
+            a.connect.iter().any(|x| b.listen.contains(x)) || b.connect.iter().any(|x| a.listen.contains(x))
+        };
+        assert!(linked(&p, &c) && linked(&p, &s) && linked(&c, &s) && linked(&i, &p));
+        assert!(!linked(&i, &c), "the injector needs no link to the controller");
+        assert_eq!(parse_locator("--listen", "tcp/127.0.0.1:7447").map(locator).as_deref(), Ok("tcp/127.0.0.1:7447"));
+        assert_eq!(parse_locator("--listen", "tcp/[::1]:7").map(locator).as_deref(), Ok("tcp/[::1]:7"));
+        for bad in ["127.0.0.1:7447", "tcp/localhost:7447", "udp/127.0.0.1:1", "tcp/127.0.0.1"] {
+            let e = parse_locator("--listen", bad).unwrap_err();
+            assert_eq!((e.field.as_str(), e.value.as_str()), ("--listen", bad));
+        }
+    }
+}
