@@ -95,10 +95,11 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
     // Refuses an id a live run holds; removes what dead runs left behind.
     let claim = RunClaim::acquire(&run_id)?;
     let start = format!(
-        "live start: {}; {} clock, wait {}, run id {run_id}",
+        "live start: {}; {} clock, wait {}, over {}, run id {run_id}",
         report::exp_line(exp),
         report::kebab(&live.clock),
-        report::kebab(&live.wait)
+        report::kebab(&live.wait),
+        report::kebab(&live.transport)
     );
     let (trace, recorder) = args.open_outputs(exp, crate::recording::Source::Live(live.clock), start)?;
     let mut spec = Spec::new(&run_id, exp.clone(), live);

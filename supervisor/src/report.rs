@@ -169,12 +169,13 @@ pub fn live(
     let mut out = std::io::stdout().lock();
     let _ = writeln!(
         out,
-        "live: {} law, D = {}, {} Hz, {} clock, wait {}, run id {}{}",
+        "live: {} law, D = {}, {} Hz, {} clock, wait {}, over {}, run id {}{}",
         kebab(&exp.controller),
         exp.disturbance,
         exp.rate,
         kebab(&live.clock),
         kebab(&live.wait),
+        kebab(&live.transport),
         run_id,
         if stopped_by_signal { " (stopped early by signal)" } else { "" }
     );

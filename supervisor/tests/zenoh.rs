@@ -1,0 +1,298 @@
+//! The loop over Zenoh (`--transport zenoh`) end to end: real processes, real TCP, on
+//! loopback and across two network namespaces joined by a veth pair (root is needed
+//! for those; every namespace and link a test makes is removed by a guard). Every test
+//! takes the machine-wide lock (`serial`).
+
+mod support;
+
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
+
+use support::{bin_dir, command, json, scratch, serial, supervisor};
+
+fn sim_trace(dir: &Path, name: &str, args: &[&str]) -> Vec<u8> {
+    let csv = dir.join(format!("{name}.sim.csv"));
+    let out = supervisor(&[&["sim"], args, &["--trace", csv.to_str().unwrap()]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    std::fs::read(csv).unwrap()
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// A free TCP port on `ip` (bound, then released for the run to take).
+fn free_port(ip: &str) -> u16 {
+    std::net::TcpListener::bind((ip, 0)).unwrap().local_addr().unwrap().port()
+}
+
+/// Lockstep over Zenoh reproduces `sim` byte for byte: every law, a profile of the
+/// state (answered on the state) and one of time alone (answered a tick ahead).
+#[test]
+fn lockstep_over_zenoh_is_byte_identical_to_sim() {
+    let _g = serial();
+    let dir = scratch("lockstep_over_zenoh_is_byte_identical_to_sim");
+    let cases: [(&str, &str); 5] = [
+        ("multi-input", "worst-case"),
+        ("robust", "worst-case"),
+        ("single-input", "worst-case"),
+        ("multi-input", "smooth"),
+        ("robust", "friction"),
+    ];
+    for (law, profile) in cases {
+        let exp = ["--controller", law, "--disturbance", "10", "--profile", profile, "--duration", "1"];
+        let name = format!("{law}-{profile}");
+        let (csv, sum) = (dir.join(format!("{name}.csv")), dir.join(format!("{name}.json")));
+        let live = [
+            "--transport",
+            "zenoh",
+            "--clock",
+            "lockstep",
+            "--run-id",
+            &format!("tz-{name}"),
+            "--trace",
+            csv.to_str().unwrap(),
+            "--summary",
+            sum.to_str().unwrap(),
+        ];
+        let out = supervisor(&[&exp[..], &live].concat());
+        assert!(out.status.success(), "{name}: {}", stderr(&out));
+        let summary = json(&sum);
+        assert_eq!(summary["live"]["transport"], "zenoh");
+        assert_eq!(summary["tracking"]["ticks"], 1000);
+        assert!(
+            std::fs::read(&csv).unwrap() == sim_trace(&dir, &name, &exp),
+            "{name}: the Zenoh trace differs from sim"
+        );
+    }
+}
+
+/// A realtime run over loopback: every tick on the grid, misses counted (none asserted:
+/// the machine is shared), the samples' timing measured.
+#[test]
+fn a_realtime_zenoh_run_completes_with_its_misses_counted() {
+    let _g = serial();
+    let dir = scratch("a_realtime_zenoh_run_completes_with_its_misses_counted");
+    let sum = dir.join("rt.json");
+    let out = supervisor(&[
+        "--transport",
+        "zenoh",
+        "--disturbance",
+        "10",
+        "--duration",
+        "2",
+        "--run-id",
+        "tz-rt",
+        "--summary",
+        sum.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let s = json(&sum);
+    assert_eq!(s["tracking"]["ticks"], 2000);
+    let misses = s["misses"]["control"].as_u64().expect("control misses counted");
+    assert!(misses <= 2000);
+    let hists = s["histograms"].as_array().unwrap();
+    let sa = hists.iter().find(|h| h["name"] == "sense_to_actuate").unwrap();
+    assert_eq!(sa["count"].as_u64().unwrap() + misses, 2000, "every tick is either measured or a miss: {sa}");
+}
+
+/// Misuse of the network flags: one line, exit 2, nothing started.
+#[test]
+fn network_flags_are_checked() {
+    let cases: [&[&str]; 5] = [
+        &["--listen", "tcp/127.0.0.1:7447"],
+        &["--remote-controller"],
+        &["--transport", "zenoh", "--listen", "localhost:7447"],
+        &["--transport", "zenoh", "--listen", "tcp/localhost:7447"],
+        &["--transport", "zenoh", "--remote-controller", "--restart", "controller"],
+    ];
+    for args in cases {
+        let out = supervisor(&[args, &["--duration", "0.1"]].concat());
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+        let err = stderr(&out);
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+        assert!(err.starts_with("error: "), "{args:?}: {err}");
+        assert!(out.stdout.is_empty(), "{args:?}: started something");
+    }
+    for args in [
+        &["--connect", "nowhere", "--run-id", "x"][..],
+        &["--transport", "iceoryx2", "--connect", "tcp/127.0.0.1:1", "--run-id", "x"],
+        &["--connect", "tcp/127.0.0.1:1"],
+    ] {
+        let out = command("controller").args(args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "controller {args:?}: {}", stderr(&out));
+        assert_eq!(stderr(&out).trim().lines().count(), 1, "controller {args:?}: {}", stderr(&out));
+    }
+}
+
+/// A supervisor that starts no controller, and one started by hand that joins it: the
+/// run equals `sim`. Then a peer of another build asks to join: the supervisor refuses
+/// it, names both builds, and exits 2.
+#[test]
+fn a_remote_controller_joins_and_another_build_is_refused() {
+    let _g = serial();
+    let dir = scratch("a_remote_controller_joins_and_another_build_is_refused");
+    let port = free_port("127.0.0.1");
+    let locator = format!("tcp/127.0.0.1:{port}");
+    let exp = ["--disturbance", "10", "--duration", "1"];
+    let csv = dir.join("remote.csv");
+    let sup = command("supervisor")
+        .args(exp)
+        .args(["--transport", "zenoh", "--remote-controller", "--listen", &locator, "--run-id", "tz-remote"])
+        .args(["--clock", "lockstep", "--trace", csv.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let ctl = command("controller")
+        .args(["--transport", "zenoh", "--connect", &locator, "--run-id", "tz-remote"])
+        .output()
+        .unwrap();
+    let sup_out = sup.wait_with_output().unwrap();
+    assert!(ctl.status.success(), "controller: {}", stderr(&ctl));
+    assert!(sup_out.status.success(), "supervisor: {}", stderr(&sup_out));
+    assert!(stderr(&sup_out).contains(&format!("--connect {locator} --run-id tz-remote")), "{}", stderr(&sup_out));
+    assert!(std::fs::read(&csv).unwrap() == sim_trace(&dir, "remote", &exp), "the remote run differs from sim");
+
+    let port = free_port("127.0.0.1");
+    let locator = format!("tcp/127.0.0.1:{port}");
+    let sup = command("supervisor")
+        .args(["--transport", "zenoh", "--remote-controller", "--listen", &locator, "--run-id", "tz-refuse"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let answer = common::bus::net::fetch_spec(&locator, "tz-refuse", "0.0.0+another", Duration::from_secs(20)).unwrap();
+    assert_eq!(answer, common::bus::net::Fetched::Refused { supervisor_build: common::version::build().to_owned() });
+    let out = sup.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("a controller of build 0.0.0+another asked to join"), "{}", stderr(&out));
+}
+
+/// Two network namespaces joined by a veth pair: the supervisor (and plant) in one, the
+/// controller in the other. Removed with everything in them on drop.
+struct Hosts {
+    ns: [String; 2],
+    addr: [String; 2],
+}
+
+impl Hosts {
+    fn new(tag: &str) -> Hosts {
+        let id = std::process::id() % 10_000;
+        let ns = [format!("cmm-{tag}-s{id}"), format!("cmm-{tag}-c{id}")];
+        let hosts = Hosts { ns, addr: ["10.231.0.1".into(), "10.231.0.2".into()] };
+        let (s, c) = (&hosts.ns[0], &hosts.ns[1]);
+        for cmd in [
+            format!("ip netns add {s}"),
+            format!("ip netns add {c}"),
+            format!("ip link add vs{id} netns {s} type veth peer name vc{id} netns {c}"),
+            format!("ip -n {s} addr add 10.231.0.1/30 dev vs{id}"),
+            format!("ip -n {c} addr add 10.231.0.2/30 dev vc{id}"),
+            format!("ip -n {s} link set vs{id} up"),
+            format!("ip -n {c} link set vc{id} up"),
+            format!("ip -n {s} link set lo up"),
+            format!("ip -n {c} link set lo up"),
+        ] {
+            sh(&cmd);
+        }
+        hosts
+    }
+
+    /// A workspace binary run inside namespace `i`.
+    fn command(&self, i: usize, name: &str) -> Command {
+        let _ = command(name); // checks it is built and fresh
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", &self.ns[i]]).arg(bin_dir().join(name));
+        c
+    }
+
+    /// The controller's link goes down (or up again).
+    fn controller_link(&self, up: bool) {
+        let id = std::process::id() % 10_000;
+        sh(&format!("ip -n {} link set vc{id} {}", self.ns[1], if up { "up" } else { "down" }));
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        for ns in &self.ns {
+            let _ = Command::new("ip").args(["netns", "del", ns]).status();
+        }
+    }
+}
+
+fn sh(cmd: &str) {
+    let out = Command::new("sh").args(["-c", cmd]).output().unwrap();
+    assert!(
+        out.status.success(),
+        "`{cmd}` failed (network namespaces need root): {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Plant and supervisor on one "host", the controller on another, over a veth pair: a
+/// lockstep run equals `sim`; a realtime run completes with its misses counted; the
+/// controller's link going down puts the plant in its safe state and the supervisor
+/// names the fault.
+#[test]
+fn across_two_network_namespaces() {
+    let _g = serial();
+    let dir = scratch("across_two_network_namespaces");
+    let hosts = Hosts::new("t");
+    let run = |name: &str, extra: &[&str], link_down_after: Option<Duration>| {
+        let locator = format!("tcp/{}:7447", hosts.addr[0]);
+        let sum = dir.join(format!("{name}.json"));
+        let csv = dir.join(format!("{name}.csv"));
+        let run_id = format!("tz-ns-{name}");
+        let sup = hosts
+            .command(0, "supervisor")
+            .args(["--transport", "zenoh", "--remote-controller", "--listen", &locator, "--run-id", &run_id])
+            .args(["--summary", sum.to_str().unwrap(), "--trace", csv.to_str().unwrap()])
+            .args(extra)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let ctl = hosts
+            .command(1, "controller")
+            .args(["--transport", "zenoh", "--connect", &locator, "--run-id", &run_id])
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        if let Some(after) = link_down_after {
+            std::thread::sleep(after);
+            hosts.controller_link(false);
+        }
+        let out = sup.wait_with_output().unwrap();
+        if link_down_after.is_some() {
+            hosts.controller_link(true);
+        }
+        let mut ctl = ctl;
+        let _ = ctl.kill();
+        let _ = ctl.wait();
+        let summary = if sum.exists() { json(&sum) } else { serde_json::Value::Null };
+        (out, summary, csv)
+    };
+
+    let exp = ["--disturbance", "10", "--duration", "1"];
+    let (out, summary, csv) = run("lockstep", &[&exp[..], &["--clock", "lockstep"]].concat(), None);
+    assert!(out.status.success(), "lockstep: {}", stderr(&out));
+    assert_eq!(summary["tracking"]["ticks"], 1000);
+    assert!(
+        std::fs::read(&csv).unwrap() == sim_trace(&dir, "ns", &exp),
+        "the lockstep run across hosts differs from sim"
+    );
+
+    let (out, summary, _) = run("realtime", &["--disturbance", "10", "--duration", "2"], None);
+    assert!(out.status.success(), "realtime: {}", stderr(&out));
+    assert_eq!(summary["tracking"]["ticks"], 2000);
+    assert!(summary["misses"]["control"].as_u64().is_some());
+
+    let (out, summary, _) = run("link-down", &["--duration", "30"], Some(Duration::from_secs(3)));
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(5), "a lost link is a hung controller: {err}");
+    assert!(err.contains("controller hung"), "{err}");
+    assert!(summary["misses"]["safe_state_entries"].as_u64() >= Some(1), "the plant went to its safe state: {summary}");
+    assert!(summary["tracking"]["ticks"].as_u64() < Some(30_000), "the run ended early");
+}
