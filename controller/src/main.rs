@@ -28,6 +28,7 @@ use common::signals;
 const WAIT_SLICE: Duration = Duration::from_millis(50);
 
 fn main() -> ExitCode {
+    common::bus::net::tune_runtime();
     if common::version::asked_for() {
         println!("{}", common::version::line("controller"));
         return ExitCode::SUCCESS;

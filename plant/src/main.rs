@@ -28,6 +28,7 @@ use common::signals;
 const WAIT_SLICE_NS: u64 = 10_000_000;
 
 fn main() -> ExitCode {
+    common::bus::net::tune_runtime();
     if common::version::asked_for() {
         println!("{}", common::version::line("plant"));
         return ExitCode::SUCCESS;

@@ -54,6 +54,7 @@ fn run(cli: &cli::Cli) -> Result<Exit, Error> {
 }
 
 fn main() {
+    common::bus::net::tune_runtime();
     let cli = cli::parse();
     match run(&cli) {
         Ok(exit) => exit.exit(),

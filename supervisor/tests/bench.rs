@@ -33,7 +33,10 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("loop/floor") && stdout.contains("socket/loop"), "{stdout}");
+    assert!(
+        stdout.contains("loop/floor") && stdout.contains("socket/loop") && stdout.contains("zenoh/socket"),
+        "{stdout}"
+    );
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     keys(&v, &["machine", "experiment", "round_trip", "hard_rate"], "report");
     keys(&v["machine"], &["cpus", "kernel", "load_average"], "machine");
@@ -47,6 +50,9 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
                 "loop_iceoryx2",
                 "floor_pingpong",
                 "socket_loop",
+                "loop_zenoh",
+                "zenoh_over_socket_p50",
+                "zenoh_over_socket_p99",
                 "loop_over_floor_p50",
                 "loop_over_floor_p99",
                 "socket_over_loop_p50",
@@ -58,7 +64,14 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
             ],
             "round_trip",
         );
-        for part in ["loop_iceoryx2", "floor_pingpong", "socket_loop", "loop_with_disturbance", "disturbance_latency"] {
+        for part in [
+            "loop_iceoryx2",
+            "floor_pingpong",
+            "socket_loop",
+            "loop_zenoh",
+            "loop_with_disturbance",
+            "disturbance_latency",
+        ] {
             keys(&r[part], &STATS, part);
             assert_eq!(r[part]["count"], 2000, "{part}: one sample per tick");
             let s = &r[part];

@@ -38,6 +38,24 @@ fn zerr(what: &str, e: impl std::fmt::Display) -> BusError {
     BusError { transport: "zenoh", what: what.to_owned(), detail: e.to_string() }
 }
 
+/// Zenoh's runtime for one loop: what the links receive is handed over to the app
+/// runtime's single worker instead of running on a pool of its own, one blocking thread
+/// for sending. On the 2-vCPU machine of BENCHMARKS.md a lockstep loop's sense → actuate
+/// p50 was 99–115 µs with this against 137–172 µs with Zenoh's default runtime and
+/// 160–205 µs with one worker per pool (three runs each, same hour; lowlatency transport
+/// on, which beat the batched one: 138 against 190 µs).
+pub const RUNTIME: &str =
+    "(rx: (handover: app), acc: (handover: app), app: (worker_threads: 1), tx: (max_blocking_threads: 1))";
+
+/// Sets [`RUNTIME`] unless the user set `ZENOH_RUNTIME`. Zenoh reads it once, when its
+/// first session opens; every binary calls this first thing in `main`, while it is the
+/// only thread (changing the environment later could race another thread's read).
+pub fn tune_runtime() {
+    if std::env::var_os("ZENOH_RUNTIME").is_none() {
+        std::env::set_var("ZENOH_RUNTIME", RUNTIME);
+    }
+}
+
 /// The two listening addresses of a run: every process derives its links from these.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Rendezvous {

@@ -125,6 +125,12 @@ pub struct RoundTrip {
     pub floor_pingpong: Stats,
     /// The loop over a Unix domain socket.
     pub socket_loop: Stats,
+    /// The same loop over Zenoh on loopback (`--transport zenoh`): TCP, three processes.
+    pub loop_zenoh: Stats,
+    /// Zenoh loop / socket loop at p50.
+    pub zenoh_over_socket_p50: f64,
+    /// ... at p99.
+    pub zenoh_over_socket_p99: f64,
     /// The ping-pong floor with a shared-memory semaphore as the event (event waits only).
     pub floor_pingpong_semaphore: Option<Stats>,
     /// Share of a core its leader used (the semaphore's timed wait polls).
@@ -352,6 +358,13 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
         loop_args.extend(["--run-id".into(), format!("bench{}-{w}", std::process::id())]);
         let summary = live_run(&loop_args)?;
         let loop_stats = Stats::of_summary(histogram(&summary, "sense_to_actuate"));
+        // The same loop over the network transport, on loopback.
+        let mut zenoh_args = loop_args.clone();
+        zenoh_args.extend(["--transport".into(), "zenoh".into()]);
+        if let Some(i) = zenoh_args.iter().position(|a| a == "--run-id") {
+            zenoh_args[i + 1] = format!("benchz{}-{w}", std::process::id());
+        }
+        let loop_zenoh = Stats::of_summary(histogram(&live_run(&zenoh_args)?, "sense_to_actuate"));
         // The same loop with the injector on the critical path.
         let d = if exp.disturbance > 0.0 { exp.disturbance } else { args.hard_rate_disturbance.max(1.0) };
         loop_args.extend(["--disturbance".into(), d.to_string()]);
@@ -398,6 +411,9 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             loop_over_floor_p99: ratio(loop_stats.p99_us, floor.p99_us),
             socket_over_loop_p50: ratio(sock.p50_us, loop_stats.p50_us),
             socket_over_loop_p99: ratio(sock.p99_us, loop_stats.p99_us),
+            zenoh_over_socket_p50: ratio(loop_zenoh.p50_us, sock.p50_us),
+            zenoh_over_socket_p99: ratio(loop_zenoh.p99_us, sock.p99_us),
+            loop_zenoh,
             loop_iceoryx2: loop_stats,
             floor_pingpong: floor,
             floor_pingpong_semaphore,
@@ -425,6 +441,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             ("floor: iceoryx2 ping-pong", Some(&r.floor_pingpong)),
             ("floor, semaphore event", sem.as_ref()),
             ("baseline: loop over Unix socket", Some(&r.socket_loop)),
+            ("loop over Zenoh, loopback TCP", Some(&r.loop_zenoh)),
             ("loop with D > 0", Some(&r.loop_with_disturbance)),
             ("  its disturbance latency", Some(&r.disturbance_latency)),
         ] {
@@ -443,11 +460,13 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
         }
         let _ = writeln!(
             out,
-            "  ratios ({w}): loop/floor p50 {:.2}, p99 {:.2}; socket/loop p50 {:.2}, p99 {:.2}; disturbance/control p50 {:.2}, p99 {:.2}",
+            "  ratios ({w}): loop/floor p50 {:.2}, p99 {:.2}; socket/loop p50 {:.2}, p99 {:.2}; zenoh/socket p50 {:.2}, p99 {:.2}; disturbance/control p50 {:.2}, p99 {:.2}",
             r.loop_over_floor_p50,
             r.loop_over_floor_p99,
             r.socket_over_loop_p50,
             r.socket_over_loop_p99,
+            r.zenoh_over_socket_p50,
+            r.zenoh_over_socket_p99,
             r.disturbance_over_control_p50,
             r.disturbance_over_control_p99
         );
