@@ -279,6 +279,8 @@ fn check_live_options(args: &SweepArgs) -> Result<(), ConfigError> {
         ("--run-id", given.run_id.clone()),
         ("--histograms", given.histograms.as_ref().map(|p| p.display().to_string())),
         ("--progress", given.progress.map(|p| p.to_string())),
+        ("--listen", given.listen.clone()),
+        ("--remote-controller", given.remote_controller.then(|| "set".to_string())),
     ];
     if let Some((flag, Some(v))) = per_run.into_iter().find(|(_, v)| v.is_some()) {
         return Err(refuse(flag, v, "nothing: a sweep gives each run its own (per-run outputs are not swept)"));
