@@ -5,7 +5,9 @@
 //!
 //! Started by the supervisor: `controller --spec JSON`; or by hand on another host,
 //! joining a run over Zenoh: `controller --transport zenoh --connect tcp/HOST:PORT
-//! --run-id ID` (it asks that supervisor for the spec, which refuses another build). Waits event-driven by default,
+//! --run-id ID [--plant tcp/HOST:PORT]` (it asks that supervisor for the spec, which
+//! refuses another build; `--plant`: the plant's address as this host reaches it, when it
+//! is not the one the plant listens on: a relay, a NAT). Waits event-driven by default,
 //! or busy-polls with the spec's `wait = spin`. Exits with `common::exit::Exit`: success
 //! (done or stopped), bad input (the spec), internal (bus).
 
@@ -70,8 +72,23 @@ fn spec_from_args() -> Result<(Spec, bool), Error> {
         value("--run-id").ok_or_else(|| bad("--run-id", "(missing)".into(), "the id the supervisor printed"))?;
     bus::validate_run_id(&run_id)?;
     eprintln!("controller: asking the supervisor at {connect} for run {run_id}");
+    // The addresses as this host reaches them (a relay, a NAT, a tunnel): the supervisor's
+    // is the one we asked; the plant's is the spec's unless `--plant` says otherwise.
+    let plant = value("--plant");
+    if let Some(p) = &plant {
+        net::parse_locator("--plant", p)?;
+    }
     match net::fetch_spec(&connect, &run_id, common::version::build(), Duration::from_secs(60))? {
-        Fetched::Spec(json) => Ok((Spec::from_json(&json)?, true)),
+        Fetched::Spec(json) => {
+            let mut spec = Spec::from_json(&json)?;
+            if let Some(r) = spec.net.as_mut() {
+                r.supervisor = connect;
+                if let Some(p) = plant {
+                    r.plant = p;
+                }
+            }
+            Ok((spec, true))
+        }
         Fetched::Refused { supervisor_build } => {
             common::version::check("supervisor", &supervisor_build, "controller")?;
             Err(Error::Internal("the supervisor refused a controller of its own build".into()))

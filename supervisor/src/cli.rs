@@ -76,8 +76,8 @@ pub struct LiveArgs {
     /// (plant and controller may be on different hosts)
     #[arg(long, value_enum, default_value = "iceoryx2")]
     pub transport: Transport,
-    /// With --transport zenoh: the address the run listens on, tcp/IP:PORT (the plant
-    /// takes a second port of that IP; PORT 0: a free one) [default: tcp/127.0.0.1:0]
+    /// With --transport zenoh: the address the run listens on, tcp/IP:PORT; the plant
+    /// listens on PORT+1 of that IP (PORT 0: two free ports) [default: tcp/127.0.0.1:0]
     #[arg(long, value_name = "LOCATOR")]
     pub listen: Option<String>,
     /// With --transport zenoh: start no controller; wait for one started on another
@@ -234,6 +234,9 @@ pub enum Command {
     Sweep(crate::sweep::SweepArgs),
     /// Runs side by side: recordings overlaid in one, one plot per quantity and axis
     Compare(crate::compare::CompareArgs),
+    /// A TCP relay adding a one-way delay both ways: a slower network for the loop over
+    /// Zenoh where the kernel has no netem
+    Relay(crate::relay::RelayArgs),
     /// Latency benchmark: the loop against the iceoryx2 floor and a socket baseline,
     /// then hard-rate runs against cyclictest and the host's stalls.
     Bench(crate::bench::BenchArgs),

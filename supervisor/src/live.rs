@@ -139,8 +139,9 @@ fn refuse_sim_only_faults(exp: &Experiment) -> Result<(), Error> {
 }
 
 /// With `--transport zenoh`, the run's two listening addresses: `--listen` (default
-/// loopback) for the supervisor, a free port of the same IP for the plant. A port is
-/// taken by binding it here and released just before Zenoh binds it.
+/// loopback) for the supervisor and the next port of the same IP for the plant, so a
+/// firewall can be opened for both; with port 0, two free ports. A port is checked by
+/// binding it here and released just before Zenoh binds it.
 fn rendezvous(args: &LiveArgs, lossless: bool) -> Result<Option<Rendezvous>, Error> {
     if args.transport != Transport::Zenoh {
         return Ok(None);
@@ -149,15 +150,16 @@ fn rendezvous(args: &LiveArgs, lossless: bool) -> Result<Option<Rendezvous>, Err
         Some(l) => net::parse_locator("--listen", l)?,
         None => SocketAddr::from(([127, 0, 0, 1], 0)),
     };
-    let free = |addr: SocketAddr| {
+    let free = |addr: SocketAddr, what: &str| {
         std::net::TcpListener::bind(addr).and_then(|l| l.local_addr()).map_err(|e| common::config::ConfigError {
             field: "--listen".into(),
-            value: net::locator(addr),
-            accepted: format!("an address of this host with a free port ({e})"),
+            value: net::locator(given),
+            accepted: format!("an address of this host whose port and the next are free ({what} tcp/{addr}: {e})"),
         })
     };
-    let supervisor = free(given)?;
-    let plant = free(SocketAddr::new(given.ip(), 0))?;
+    let supervisor = free(given, "supervisor")?;
+    let plant_port = if given.port() == 0 { 0 } else { given.port().checked_add(1).unwrap_or(0) };
+    let plant = free(SocketAddr::new(given.ip(), plant_port), "plant")?;
     Ok(Some(Rendezvous { supervisor: net::locator(supervisor), plant: net::locator(plant), lossless }))
 }
 

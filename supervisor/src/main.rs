@@ -13,6 +13,7 @@ mod ledger;
 mod live;
 mod progress;
 mod recording;
+mod relay;
 mod report;
 mod rrd_footer;
 mod run_guard;
@@ -39,6 +40,7 @@ fn run(cli: &cli::Cli) -> Result<Exit, Error> {
         .map(|()| Exit::Success),
         Some(Command::Sweep(args)) => sweep::run(args),
         Some(Command::Compare(args)) => compare::run(args),
+        Some(Command::Relay(args)) => relay::run(args).map(|()| Exit::Success),
         Some(Command::Sim(args)) => {
             let exp = args.run.resolve()?;
             let faults = args.faults()?;

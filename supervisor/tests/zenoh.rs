@@ -240,8 +240,24 @@ fn across_two_network_namespaces() {
     let _g = serial();
     let dir = scratch("across_two_network_namespaces");
     let hosts = Hosts::new("t");
-    let run = |name: &str, extra: &[&str], link_down_after: Option<Duration>| {
+    // `delay`: the controller reaches both through a relay in its namespace adding this
+    // much each way.
+    let run = |name: &str, extra: &[&str], link_down_after: Option<Duration>, delay_ms: Option<f64>| {
         let locator = format!("tcp/{}:7447", hosts.addr[0]);
+        let mut relay = delay_ms.map(|d| {
+            hosts
+                .command(1, "supervisor")
+                .args(["relay", "--delay-ms", &d.to_string()])
+                .args(["--route", &format!("tcp/127.0.0.1:9001={locator}")])
+                .args(["--route", &format!("tcp/127.0.0.1:9002=tcp/{}:7448", hosts.addr[0])])
+                .stderr(Stdio::null())
+                .spawn()
+                .unwrap()
+        });
+        let (connect, plant) = match delay_ms {
+            Some(_) => ("tcp/127.0.0.1:9001".to_string(), vec!["--plant", "tcp/127.0.0.1:9002"]),
+            None => (locator.clone(), vec![]),
+        };
         let sum = dir.join(format!("{name}.json"));
         let csv = dir.join(format!("{name}.csv"));
         let run_id = format!("tz-ns-{name}");
@@ -256,7 +272,8 @@ fn across_two_network_namespaces() {
             .unwrap();
         let ctl = hosts
             .command(1, "controller")
-            .args(["--transport", "zenoh", "--connect", &locator, "--run-id", &run_id])
+            .args(["--transport", "zenoh", "--connect", &connect, "--run-id", &run_id])
+            .args(&plant)
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
@@ -271,12 +288,16 @@ fn across_two_network_namespaces() {
         let mut ctl = ctl;
         let _ = ctl.kill();
         let _ = ctl.wait();
+        if let Some(r) = relay.as_mut() {
+            let _ = r.kill();
+            let _ = r.wait();
+        }
         let summary = if sum.exists() { json(&sum) } else { serde_json::Value::Null };
         (out, summary, csv)
     };
 
     let exp = ["--disturbance", "10", "--duration", "1"];
-    let (out, summary, csv) = run("lockstep", &[&exp[..], &["--clock", "lockstep"]].concat(), None);
+    let (out, summary, csv) = run("lockstep", &[&exp[..], &["--clock", "lockstep"]].concat(), None, None);
     assert!(out.status.success(), "lockstep: {}", stderr(&out));
     assert_eq!(summary["tracking"]["ticks"], 1000);
     assert!(
@@ -284,15 +305,35 @@ fn across_two_network_namespaces() {
         "the lockstep run across hosts differs from sim"
     );
 
-    let (out, summary, _) = run("realtime", &["--disturbance", "10", "--duration", "2"], None);
+    let (out, summary, _) = run("realtime", &["--disturbance", "10", "--duration", "2"], None, None);
     assert!(out.status.success(), "realtime: {}", stderr(&out));
     assert_eq!(summary["tracking"]["ticks"], 2000);
     assert!(summary["misses"]["control"].as_u64().is_some());
 
-    let (out, summary, _) = run("link-down", &["--duration", "30"], Some(Duration::from_secs(3)));
+    let (out, summary, _) = run("link-down", &["--duration", "30"], Some(Duration::from_secs(3)), None);
     let err = stderr(&out);
     assert_eq!(out.status.code(), Some(5), "a lost link is a hung controller: {err}");
     assert!(err.contains("controller hung"), "{err}");
     assert!(summary["misses"]["safe_state_entries"].as_u64() >= Some(1), "the plant went to its safe state: {summary}");
     assert!(summary["tracking"]["ticks"].as_u64() < Some(30_000), "the run ended early");
+
+    // Added delay, at 500 Hz (budget 0.8 × 2 ms = 1.6 ms; below ~300 Hz the paper's gains
+    // diverge, docs/FINDINGS.md): 0.2 ms each way adds 0.4 ms to the round trip and stays
+    // inside the budget; 1.5 ms each way puts every control past it.
+    let sense_to_actuate_p50_ms = |s: &serde_json::Value| {
+        let h = s["histograms"].as_array().unwrap().iter().find(|h| h["name"] == "sense_to_actuate").unwrap();
+        h["p50_ns"].as_f64().unwrap() / 1e6
+    };
+    let slow = ["--rate", "500", "--duration", "3"];
+    let (out, near, _) = run("delay-near", &slow, None, Some(0.2));
+    assert!(out.status.success(), "0.2 ms: {}", stderr(&out));
+    assert_eq!(near["tracking"]["ticks"], 1500);
+    let near_misses = near["misses"]["control"].as_u64().unwrap();
+    assert!(near_misses <= 75, "0.4 ms of a 1.6 ms budget: at most 5 % misses, {near_misses} of 1500");
+    assert!(sense_to_actuate_p50_ms(&near) >= 0.4, "the relay's 0.4 ms round trip shows: {near}");
+    let (out, far, _) = run("delay-far", &slow, None, Some(1.5));
+    assert!(out.status.success(), "1.5 ms: {}", stderr(&out));
+    let far_misses = far["misses"]["control"].as_u64().unwrap();
+    assert!(far_misses >= 1350, "3 ms past a 1.6 ms budget: (nearly) every tick misses, {far_misses} of 1500");
+    assert!(far["misses"]["safe_state_entries"].as_u64() >= Some(1), "and the plant goes to its safe state");
 }
