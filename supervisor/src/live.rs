@@ -225,6 +225,12 @@ fn supervise(
         let mut finished = false;
         while let Some(st) = bus.states.receive()? {
             last_state = now_ns();
+            if ledger.last_state.is_none() {
+                // The controller's silence counts from the first state it could answer:
+                // before it the plant waited for its readers (a controller started by
+                // hand on another host may come minutes after the supervisor).
+                last_control = last_state;
+            }
             if bus.drain_controls(ledger)? {
                 last_control = now_ns();
             }

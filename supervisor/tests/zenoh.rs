@@ -126,8 +126,8 @@ fn network_flags_are_checked() {
     }
 }
 
-/// A supervisor that starts no controller, and one started by hand that joins it: the
-/// run equals `sim`. Then a peer of another build asks to join: the supervisor refuses
+/// A supervisor that starts no controller, and one started by hand 1.5 s later that
+/// joins it: the run equals `sim`. Then a peer of another build asks to join: the supervisor refuses
 /// it, names both builds, and exits 2.
 #[test]
 fn a_remote_controller_joins_and_another_build_is_refused() {
@@ -145,6 +145,9 @@ fn a_remote_controller_joins_and_another_build_is_refused() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    // Started by hand, later than the hang timeout: the controller's silence counts
+    // from the first state, not from the supervisor's start.
+    std::thread::sleep(Duration::from_millis(1500));
     let ctl = command("controller")
         .args(["--transport", "zenoh", "--connect", &locator, "--run-id", "tz-remote"])
         .output()
@@ -154,6 +157,25 @@ fn a_remote_controller_joins_and_another_build_is_refused() {
     assert!(sup_out.status.success(), "supervisor: {}", stderr(&sup_out));
     assert!(stderr(&sup_out).contains(&format!("--connect {locator} --run-id tz-remote")), "{}", stderr(&sup_out));
     assert!(std::fs::read(&csv).unwrap() == sim_trace(&dir, "remote", &exp), "the remote run differs from sim");
+
+    // The same late start in realtime, where the plant runs on without an answer.
+    let port = free_port("127.0.0.1");
+    let locator = format!("tcp/127.0.0.1:{port}");
+    let sup = command("supervisor")
+        .args(exp)
+        .args(["--transport", "zenoh", "--remote-controller", "--listen", &locator, "--run-id", "tz-late"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let ctl = command("controller")
+        .args(["--transport", "zenoh", "--connect", &locator, "--run-id", "tz-late"])
+        .output()
+        .unwrap();
+    let sup_out = sup.wait_with_output().unwrap();
+    assert!(ctl.status.success(), "controller: {}", stderr(&ctl));
+    assert!(sup_out.status.success(), "a controller started late is not a hung one: {}", stderr(&sup_out));
 
     let port = free_port("127.0.0.1");
     let locator = format!("tcp/127.0.0.1:{port}");
