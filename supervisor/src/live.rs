@@ -209,6 +209,7 @@ fn supervise(
     });
     let started = now_ns();
     let (mut last_state, mut last_control, mut last_status) = (started, started, 0u64);
+    let mut first_state: Option<u64> = None;
     let mut progress = live_args.progress.map(|secs| Progress::new((secs * 1e9) as u64, started));
     let status = indicatif::ProgressBar::new(exp.ticks());
     status.set_style(
@@ -225,12 +226,7 @@ fn supervise(
         let mut finished = false;
         while let Some(st) = bus.states.receive()? {
             last_state = now_ns();
-            if ledger.last_state.is_none() {
-                // The controller's silence counts from the first state it could answer:
-                // before it the plant waited for its readers (a controller started by
-                // hand on another host may come minutes after the supervisor).
-                last_control = last_state;
-            }
+            first_state.get_or_insert(last_state);
             if bus.drain_controls(ledger)? {
                 last_control = now_ns();
             }
@@ -270,6 +266,7 @@ fn supervise(
             at: At(ledger.last_state.map(|s| s.tick)),
             last_state_ns: last_state,
             last_control_ns: last_control,
+            first_state_ns: first_state,
             plant_safe: ledger.safe,
             first_safe_tick: ledger.faults.first_safe_state_tick,
             stop_requested: stop.load(Ordering::SeqCst),

@@ -177,6 +177,10 @@ pub struct Observation {
     pub last_state_ns: u64,
     /// When the last control arrived (or the run / the last restart started).
     pub last_control_ns: u64,
+    /// When the first state arrived: the controller cannot answer before it, so its
+    /// silence counts from here at the earliest (a controller started by hand on another
+    /// host may join minutes after the supervisor started).
+    pub first_state_ns: Option<u64>,
     /// Whether the newest state says the plant is in its safe state.
     pub plant_safe: bool,
     /// Where the plant first entered its safe state.
@@ -282,7 +286,7 @@ impl Watch {
             return Decision::Fault(Fault::PlantHung { ms: self.cfg.hang_ms, at: o.at });
         }
         if o.at.0.is_some()
-            && now.saturating_sub(o.last_control_ns) > self.cfg.hang_ns
+            && now.saturating_sub(o.last_control_ns.max(o.first_state_ns.unwrap_or(0))) > self.cfg.hang_ns
             && state_silence < self.cfg.hang_ns
         {
             return Decision::Fault(Fault::ControllerHung { ms: self.cfg.hang_ms, at: o.at });
@@ -324,6 +328,7 @@ mod tests {
             at: At(Some(100)),
             last_state_ns: now,
             last_control_ns: now,
+            first_state_ns: Some(0),
             plant_safe: false,
             first_safe_tick: None,
             stop_requested: false,
@@ -418,6 +423,22 @@ mod tests {
         assert_eq!(w.check(&o), Decision::Continue);
         let o = Observation { now_ns: FIRST_STATE_GRACE_NS + 1, ..o };
         assert!(matches!(w.check(&o), Decision::Fault(Fault::PlantHung { at: At(None), .. })));
+    }
+
+    /// A controller that joins late (by hand, on another host): the plant waits for it,
+    /// its first state comes 10 s after the start, and the controller's silence counts
+    /// from there, not from the start.
+    #[test]
+    fn a_controller_is_silent_only_since_the_first_state() {
+        let mut w = watch(false, false);
+        let first = 10_000 * MS;
+        let late_join =
+            Observation { at: At(Some(0)), last_control_ns: 0, first_state_ns: Some(first), ..healthy(first) };
+        assert_eq!(w.check(&late_join), Decision::Continue);
+        let o = Observation { now_ns: first + 500 * MS, last_state_ns: first + 500 * MS, ..late_join };
+        assert_eq!(w.check(&o), Decision::Continue);
+        let o = Observation { now_ns: first + 500 * MS + 1, last_state_ns: first + 500 * MS, ..late_join };
+        assert!(matches!(w.check(&o), Decision::Fault(Fault::ControllerHung { at: At(Some(0)), .. })));
     }
 
     #[test]
