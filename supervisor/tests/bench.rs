@@ -213,10 +213,61 @@ fn bench_rejects_bad_input() {
         (vec!["bench", "--rates", "0"], "--rates"),
         (vec!["bench", "--seconds", "-1"], "--seconds"),
         (vec!["bench", "--host-only", "--skip-hard-rate"], "--skip-hard-rate"),
+        (vec!["bench", "--netns", "--netns-delays-ms", "-1"], "--netns-delays-ms"),
+        (vec!["bench", "--host-only", "--netns"], "--netns"),
     ] {
         let out = supervisor(&args);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(field) && err.trim_end().lines().count() == 1, "{err}");
     }
+}
+
+/// `--netns`: the Zenoh loop across two network namespaces, one row per rate × delay,
+/// each a complete run; an added delay shows in sense → actuate as twice itself at
+/// least (it is added each way), or, past the budget, as every tick missed.
+#[test]
+fn bench_netns_rows_run_across_namespaces_with_and_without_delay() {
+    let _g = serial();
+    let dir = scratch("bench_netns_rows_run_across_namespaces_with_and_without_delay");
+    let json = dir.join("bench.json");
+    let out = supervisor(&[
+        "bench",
+        "--ticks",
+        "200",
+        "--waits",
+        "event",
+        "--skip-hard-rate",
+        "--netns",
+        "--rates",
+        "500",
+        "--seconds",
+        "1",
+        "--netns-delays-ms",
+        "0,0.3",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("zenoh across two network namespaces"), "{stdout}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = v["netns"].as_array().expect("netns rows");
+    assert_eq!(rows.len(), 2);
+    for r in rows {
+        keys(
+            r,
+            &["rate", "delay_ms", "ticks", "sense_to_actuate", "miss_rate", "disturbance_miss_rate", "fault"],
+            "netns",
+        );
+        assert_eq!(r["ticks"], 500, "{r}");
+        assert!(r["fault"].is_null(), "{r}");
+    }
+    let delayed = &rows[1];
+    assert_eq!(delayed["delay_ms"], 0.3);
+    let s = &delayed["sense_to_actuate"];
+    assert!(
+        s["count"] == 0 || s["p50_us"].as_f64().unwrap() >= 600.0,
+        "0.3 ms each way adds at least 0.6 ms to the round trip: {delayed}"
+    );
 }

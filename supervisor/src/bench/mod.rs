@@ -11,6 +11,7 @@
 //!    machine's own.
 
 pub mod host;
+pub mod netns;
 pub mod pingpong;
 pub mod sem_floor;
 pub mod socket;
@@ -62,6 +63,14 @@ pub struct BenchArgs {
     /// Write the socket baseline's trace (to compare with `sim`)
     #[arg(long, value_name = "FILE.csv")]
     pub socket_trace: Option<PathBuf>,
+    /// Also run the loop over Zenoh across two network namespaces joined by a veth pair,
+    /// the controller in its own, at each --rates rate (needs root and iproute2)
+    #[arg(long, conflicts_with = "host_only")]
+    pub netns: bool,
+    /// With --netns: one-way delays added each direction by `supervisor relay` [ms]
+    /// (0: no relay)
+    #[arg(long, value_delimiter = ',', default_value = "0,0.1,0.25", allow_negative_numbers = true)]
+    pub netns_delays_ms: Vec<f64>,
     /// Add hard-rate runs recording and streaming to a running viewer at this address
     /// (no value: the viewer's default), beside the same runs recording only
     #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = crate::viewer_link::DEFAULT_URL,
@@ -267,6 +276,8 @@ pub struct Report {
     pub round_trip: Vec<RoundTrip>,
     /// Hard-rate figures (absent with `--skip-hard-rate`).
     pub hard_rate: Option<HardRate>,
+    /// The loop over Zenoh across two network namespaces (`--netns`).
+    pub netns: Option<Vec<netns::NetnsRun>>,
 }
 
 fn machine_info() -> MachineInfo {
@@ -325,6 +336,9 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     }
     if let Some(r) = args.rates.iter().find(|r| !(r.is_finite() && **r > 0.0 && **r <= 1e6)) {
         return Err(bad("--rates", r.to_string(), "rates in (0, 1e6] Hz"));
+    }
+    if let Some(d) = args.netns_delays_ms.iter().find(|d| !(d.is_finite() && (0.0..=10_000.0).contains(*d))) {
+        return Err(bad("--netns-delays-ms", d.to_string(), "delays in 0..=10000 [ms]"));
     }
     if let Some(p) = &args.json {
         common::config::check_writable("--json", p)?;
@@ -481,12 +495,51 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
 
     let hard_rate = if args.skip_hard_rate { None } else { Some(hard_rate(args, &mut out)?) };
     let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("cmm-bench-exp-{}", std::process::id())));
-    let report = Report { machine, experiment: exp, round_trip, hard_rate };
+    let netns = if args.netns { Some(netns_rows(args, &mut out)?) } else { None };
+    let report = Report { machine, experiment: exp, round_trip, hard_rate, netns };
     if let Some(p) = &args.json {
         let text = serde_json::to_string_pretty(&report).expect("report serialises");
         std::fs::write(p, text + "\n").map_err(|e| Error::Internal(format!("--json {}: {e}", p.display())))?;
     }
     Ok(())
+}
+
+/// `--netns`: the Zenoh loop across two network namespaces at each rate and delay.
+fn netns_rows(args: &BenchArgs, out: &mut impl Write) -> Result<Vec<netns::NetnsRun>, Error> {
+    let mut flags = experiment_flags(&args.experiment)?;
+    if args.experiment.disturbance.is_none() {
+        flags.extend(["--disturbance".into(), args.hard_rate_disturbance.to_string()]);
+    }
+    flags.extend(["--hang-timeout-ms".into(), "10000".into()]);
+    let rows = netns::run(&flags, &args.rates, args.seconds, &args.netns_delays_ms)?;
+    let _ = writeln!(
+        out,
+        "
+zenoh across two network namespaces (veth; the controller in its own), realtime, {} s per run [µs]",
+        args.seconds
+    );
+    let _ = writeln!(
+        out,
+        "{:>6} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8}  fault",
+        "rate", "delay ms", "s→a50", "s→a99", "s→aMax", "miss %", "dmiss %"
+    );
+    for r in &rows {
+        // Every control past its budget: no sense → actuate was measured.
+        let us = |v: f64| if r.sense_to_actuate.count > 0 { format!("{v:.1}") } else { "–".into() };
+        let _ = writeln!(
+            out,
+            "{:>6} {:>9} {:>8} {:>8} {:>8} {:>8.3} {:>8.3}  {}",
+            r.rate,
+            r.delay_ms,
+            us(r.sense_to_actuate.p50_us),
+            us(r.sense_to_actuate.p99_us),
+            us(r.sense_to_actuate.max_us),
+            100.0 * r.miss_rate,
+            100.0 * r.disturbance_miss_rate,
+            r.fault.as_deref().unwrap_or("–")
+        );
+    }
+    Ok(rows)
 }
 
 fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> {
