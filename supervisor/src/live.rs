@@ -49,6 +49,8 @@ pub struct SupervisorBus {
     injector: Option<Injector>,
     /// `--remote-controller`: the spec served to the controller on another host.
     spec_server: Option<net::SpecServer>,
+    /// ... and its control publisher's liveliness (a controller that leaves).
+    remote_controller: Option<net::PeerWatch>,
 }
 
 impl SupervisorBus {
@@ -66,6 +68,7 @@ impl SupervisorBus {
                 None
             },
             spec_server: None,
+            remote_controller: None,
             endpoint,
         })
     }
@@ -170,6 +173,7 @@ fn spawn(claim: RunClaim, spec: &Spec) -> Result<RunGuard<SupervisorBus>, Error>
         let bus = guard.bus.as_mut().expect("just opened");
         let port = bus.endpoint.zenoh().expect("a zenoh run");
         bus.spec_server = Some(port.serve_spec(spec.to_json(), spec.build.clone())?);
+        bus.remote_controller = Some(port.watch(bus::CONTROL, net::Side::Publisher)?);
         eprintln!(
             "waiting for a controller (at most {} s); on its host run:\n  controller --transport zenoh --connect {} --run-id {}",
             spec.connect_timeout_ns() / 1_000_000_000,
@@ -262,7 +266,10 @@ fn supervise(
         let observation = Observation {
             now_ns: now,
             plant: guard.plant.as_mut().and_then(Proc::poll),
-            controller: guard.controller.as_mut().and_then(Proc::poll),
+            controller: match guard.bus().remote_controller.as_ref() {
+                Some(w) => (w.left() > 0).then_some(ChildEnd::Left),
+                None => guard.controller.as_mut().and_then(Proc::poll),
+            },
             at: At(ledger.last_state.map(|s| s.tick)),
             last_state_ns: last_state,
             last_control_ns: last_control,

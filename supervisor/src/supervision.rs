@@ -15,6 +15,9 @@ pub enum ChildEnd {
     Code(i32),
     /// A signal killed it.
     Signal(i32),
+    /// A controller on another host: its Zenoh session went away (its liveliness
+    /// token ended: the process ended or closed its session).
+    Left,
 }
 
 impl ChildEnd {
@@ -32,7 +35,7 @@ impl ChildEnd {
     pub fn exit(self) -> Option<Exit> {
         match self {
             ChildEnd::Code(c) => Exit::from_code(c),
-            ChildEnd::Signal(_) => None,
+            ChildEnd::Signal(_) | ChildEnd::Left => None,
         }
     }
 }
@@ -42,6 +45,7 @@ impl fmt::Display for ChildEnd {
         match self {
             ChildEnd::Code(c) => write!(f, "exited with code {c}"),
             ChildEnd::Signal(s) => write!(f, "was killed by signal {s}"),
+            ChildEnd::Left => f.write_str("on the network went away (its Zenoh session ended)"),
         }
     }
 }
@@ -274,7 +278,11 @@ impl Watch {
             // Keep the loop open until the plant reports its safe state (realtime), so
             // the outputs show how the plant took the loss; lockstep has no deadlines.
             let (since, at, end) = *self.controller_died.get_or_insert((now, o.at, end));
-            if self.cfg.lockstep || o.plant_safe || now.saturating_sub(since) > self.cfg.safe_state_grace_ns {
+            // A controller on the network that leaves was last heard of through a link
+            // of its own: the plant's closing state, on another link, may still be on
+            // its way, so it gets the grace in lockstep too.
+            let lockstep_now = self.cfg.lockstep && end != ChildEnd::Left;
+            if lockstep_now || o.plant_safe || now.saturating_sub(since) > self.cfg.safe_state_grace_ns {
                 let safe_at = if o.plant_safe { o.first_safe_tick } else { None };
                 return Decision::Fault(Fault::ControllerDied { end, at, safe_at, restarts: self.restarts });
             }

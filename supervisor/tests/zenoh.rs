@@ -127,10 +127,11 @@ fn network_flags_are_checked() {
 }
 
 /// A supervisor that starts no controller, and one started by hand 1.5 s later that
-/// joins it: the run equals `sim`. Then a peer of another build asks to join: the supervisor refuses
+/// joins it: the run equals `sim` (and in realtime is not taken for a hung one). One that
+/// is killed mid-run is named as gone, after the plant's safe state, exit 4. Then a peer of another build asks to join: the supervisor refuses
 /// it, names both builds, and exits 2.
 #[test]
-fn a_remote_controller_joins_and_another_build_is_refused() {
+fn a_remote_controller_joins_late_leaves_and_another_build_is_refused() {
     let _g = serial();
     let dir = scratch("a_remote_controller_joins_and_another_build_is_refused");
     let port = free_port("127.0.0.1");
@@ -176,6 +177,33 @@ fn a_remote_controller_joins_and_another_build_is_refused() {
     let sup_out = sup.wait_with_output().unwrap();
     assert!(ctl.status.success(), "controller: {}", stderr(&ctl));
     assert!(sup_out.status.success(), "a controller started late is not a hung one: {}", stderr(&sup_out));
+
+    // A controller that goes away mid-run (SIGKILL: its links close): the plant holds,
+    // then its safe state; the supervisor names it and ends with the controller's code.
+    let port = free_port("127.0.0.1");
+    let locator = format!("tcp/127.0.0.1:{port}");
+    let sum = dir.join("gone.json");
+    let sup = command("supervisor")
+        .args(["--duration", "30", "--transport", "zenoh", "--remote-controller", "--listen", &locator])
+        .args(["--run-id", "tz-gone", "--summary", sum.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut ctl = command("controller")
+        .args(["--transport", "zenoh", "--connect", &locator, "--run-id", "tz-gone"])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    ctl.kill().unwrap();
+    let _ = ctl.wait();
+    let out = sup.wait_with_output().unwrap();
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(4), "{err}");
+    assert!(err.contains("controller on the network went away"), "{err}");
+    let s = json(&sum);
+    assert!(s["misses"]["safe_state_entries"].as_u64() >= Some(1), "the plant went to its safe state: {s}");
 
     let port = free_port("127.0.0.1");
     let locator = format!("tcp/127.0.0.1:{port}");

@@ -387,6 +387,43 @@ impl<T: Payload> NetInlet<T> {
     }
 }
 
+/// Ports of one service side leaving the run, seen as their liveliness tokens end.
+pub struct PeerWatch {
+    _subscriber: Subscriber<()>,
+    left: Arc<AtomicU64>,
+}
+
+impl PeerWatch {
+    /// How many have left so far.
+    pub fn left(&self) -> u64 {
+        self.left.load(Ordering::Relaxed)
+    }
+}
+
+impl Port {
+    /// Watches the ports on `service`'s `side` (a remote controller's publisher): counts
+    /// those that leave. A process that ends closes its TCP links and its tokens end at
+    /// once; a link that is cut ends them only at Zenoh's lease (10 s), so a silent peer
+    /// is the hang timeout's to find.
+    pub fn watch(&self, service: &str, side: Side) -> Result<PeerWatch, BusError> {
+        let key = format!("{}/*", ports_key(&self.run_id, service, side));
+        let left = Arc::new(AtomicU64::new(0));
+        let l = left.clone();
+        let subscriber = self
+            .session
+            .liveliness()
+            .declare_subscriber(&key)
+            .callback(move |sample| {
+                if sample.kind() == zenoh::sample::SampleKind::Delete {
+                    l.fetch_add(1, Ordering::Relaxed);
+                }
+            })
+            .wait()
+            .map_err(|e| zerr(&key, e))?;
+        Ok(PeerWatch { _subscriber: subscriber, left })
+    }
+}
+
 /// The key a supervisor serves its run's spec on, to a controller on another host.
 fn spec_key(run_id: &str) -> String {
     format!("cmm/{run_id}/spec")
