@@ -210,7 +210,14 @@ impl LiveArgs {
             }
         }
         if let Some(l) = &self.listen {
-            common::bus::net::parse_locator("--listen", l)?;
+            if common::bus::net::parse_locator("--listen", l)?.ip().is_unspecified() {
+                // The plant's address is derived from it and handed to the controller.
+                return Err(bad(
+                    "--listen",
+                    l.clone(),
+                    "an address of this host the other hosts reach (not 0.0.0.0 or ::)",
+                ));
+            }
         }
         if self.remote_controller && self.restart.is_some() {
             return Err(bad(

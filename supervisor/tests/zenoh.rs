@@ -100,7 +100,8 @@ fn a_realtime_zenoh_run_completes_with_its_misses_counted() {
 /// Misuse of the network flags: one line, exit 2, nothing started.
 #[test]
 fn network_flags_are_checked() {
-    let cases: [&[&str]; 5] = [
+    let cases: [&[&str]; 6] = [
+        &["--transport", "zenoh", "--listen", "tcp/0.0.0.0:7447"],
         &["--listen", "tcp/127.0.0.1:7447"],
         &["--remote-controller"],
         &["--transport", "zenoh", "--listen", "localhost:7447"],

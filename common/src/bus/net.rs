@@ -155,6 +155,16 @@ pub fn inbox_bit(name: &str) -> u64 {
     1 << (h % 64)
 }
 
+/// `masks[n]`: the inbox mask that wakes the first `n` of `notify` (`send_notifying`).
+fn inbox_masks(notify: &[&str]) -> Vec<u64> {
+    std::iter::once(0)
+        .chain(notify.iter().scan(0u64, |m, name| {
+            *m |= inbox_bit(name);
+            Some(*m)
+        }))
+        .collect()
+}
+
 /// What a blocked receiver waits on: set by the inlets' callbacks (Zenoh's threads).
 #[derive(Default)]
 struct Inbox {
@@ -252,13 +262,7 @@ impl Port {
             .express(true)
             .wait()
             .map_err(|e| zerr(&key, e))?;
-        // masks[n]: the inboxes of the first n receivers.
-        let masks = std::iter::once(0)
-            .chain(notify.iter().scan(0u64, |m, name| {
-                *m |= inbox_bit(name);
-                Some(*m)
-            }))
-            .collect();
+        let masks = inbox_masks(notify);
         let token = self.token(service, Side::Publisher)?;
         Ok(NetOutlet { publisher, masks, _token: token, _t: PhantomData })
     }
@@ -534,6 +538,40 @@ mod tests {
         assert_eq!(decode::<State>(&bytes), Some((0b101, s)));
         assert_eq!(decode::<State>(&bytes[..bytes.len() - 1]), None);
         assert_eq!(decode::<crate::msg::Control>(&bytes), None);
+    }
+
+    #[test]
+    fn a_mask_wakes_exactly_the_first_n_inboxes() {
+        use crate::bus::{INBOX_CONTROLLER, INBOX_INJECTOR, INBOX_SUPERVISOR};
+        let order = [INBOX_CONTROLLER, INBOX_INJECTOR, INBOX_SUPERVISOR];
+        let masks = inbox_masks(&order);
+        assert_eq!(masks.len(), 4);
+        for (n, mask) in masks.iter().enumerate() {
+            for (i, inbox) in order.iter().enumerate() {
+                assert_eq!(mask & inbox_bit(inbox) != 0, i < n, "mask {n}, inbox {inbox}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_notification_is_kept_until_the_wait_that_consumes_it() {
+        let inbox = Inbox::default();
+        inbox.notify();
+        inbox.notify();
+        // A minute stands for "never" here: these waits must end by being woken.
+        let never = Duration::from_secs(60);
+        let t = std::time::Instant::now();
+        inbox.wait(never); // pending: returns at once
+        assert!(!*inbox.pending.lock().unwrap(), "consumed by the wait");
+        inbox.wait(Duration::from_millis(1)); // nothing pending: returns at its timeout
+        let inbox = Arc::new(Inbox::default());
+        let waker = {
+            let inbox = inbox.clone();
+            std::thread::spawn(move || inbox.notify())
+        };
+        inbox.wait(never); // woken by the other thread
+        waker.join().unwrap();
+        assert!(t.elapsed() < never, "a notified wait ran to its timeout");
     }
 
     #[test]
