@@ -12,10 +12,13 @@ fi
 "$venv/bin/rerun" analytics disable > /dev/null 2>&1 || true
 export PATH="$venv/bin:$PATH"
 # The network tests (tests/zenoh.rs, bench --netns) make network namespaces and veth
-# pairs with iproute2, as root.
-if ! command -v ip > /dev/null; then
-    apt-get update -qq && apt-get install -y -qq iproute2 > /dev/null
-fi
+# pairs with iproute2 and drop packets with nftables, as root.
+for tool in ip:iproute2 nft:nftables; do
+    if ! command -v "${tool%%:*}" > /dev/null; then
+        apt-get install -y -qq "${tool#*:}" > /dev/null 2>&1 ||
+            { apt-get update -qq && apt-get install -y -qq "${tool#*:}" > /dev/null; }
+    fi
+done
 
 # Habits first (seconds): formatting, then clippy with warnings as errors (the
 # workspace lints include clippy::undocumented_unsafe_blocks).

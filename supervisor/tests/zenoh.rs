@@ -258,6 +258,30 @@ impl Hosts {
         c
     }
 
+    /// Real packet loss: the kernel drops `per_mille` ‰ of what the controller sends to
+    /// the plant (its controls, and its acknowledgements of states), at random (nftables
+    /// in the controller's namespace; TCP retransmits what is lost).
+    fn lose_to_plant(&self, per_mille: u32) {
+        let ns = &self.ns[1];
+        sh(&format!("ip netns exec {ns} nft add table inet cmmloss"));
+        sh(&format!("ip netns exec {ns} nft add chain inet cmmloss out '{{ type filter hook output priority 0 ; }}'"));
+        sh(&format!(
+            "ip netns exec {ns} nft add rule inet cmmloss out ip daddr {} tcp dport 7448 numgen random mod 1000 '<' {per_mille} counter drop",
+            self.addr[0]
+        ));
+    }
+
+    /// Packets the loss rule dropped so far; the rule is removed.
+    fn lost_to_plant(&self) -> u64 {
+        let ns = &self.ns[1];
+        let out =
+            Command::new("ip").args(["netns", "exec", ns, "nft", "list", "table", "inet", "cmmloss"]).output().unwrap();
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        sh(&format!("ip netns exec {ns} nft delete table inet cmmloss"));
+        let after = text.split("counter packets ").nth(1).expect("the loss rule's counter");
+        after.split_whitespace().next().unwrap().parse().unwrap()
+    }
+
     /// The controller's link goes down (or up again).
     fn controller_link(&self, up: bool) {
         let id = std::process::id() % 10_000;
@@ -386,5 +410,22 @@ fn across_two_network_namespaces() {
     assert!(out.status.success(), "1.5 ms: {}", stderr(&out));
     let far_misses = far["misses"]["control"].as_u64().unwrap();
     assert!(far_misses >= 1350, "3 ms past a 1.6 ms budget: (nearly) every tick misses, {far_misses} of 1500");
+
+    // Real loss, 2 % of the controller's packets to the plant: a lost control cannot
+    // arrive before TCP retransmits it (fast retransmit takes three more segments, 6 ms
+    // at 500 Hz; a timeout at least 200 ms), far past the 1.6 ms budget, and the controls
+    // behind it wait too. So every lost data packet costs at least its tick.
+    hosts.lose_to_plant(20);
+    let (out, lossy, _) = run("loss", &[&slow[..], &["--hang-timeout-ms", "10000"]].concat(), None, None);
+    let dropped = hosts.lost_to_plant();
+    assert!(out.status.success(), "loss: {}", stderr(&out));
+    assert_eq!(lossy["tracking"]["ticks"], 1500);
+    let lossy_misses = lossy["misses"]["control"].as_u64().unwrap();
+    eprintln!("2 % loss to the plant: {dropped} packets dropped, {lossy_misses} control misses of 1500 ticks");
+    assert!(dropped > 0, "the rule dropped nothing");
+    assert!(
+        lossy_misses >= dropped / 2,
+        "{dropped} packets lost (most of them controls, acknowledgements ride with them), {lossy_misses} misses"
+    );
     assert!(far["misses"]["safe_state_entries"].as_u64() >= Some(1), "and the plant goes to its safe state");
 }
