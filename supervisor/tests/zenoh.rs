@@ -134,26 +134,35 @@ fn network_flags_are_checked() {
 #[test]
 fn a_remote_controller_joins_late_leaves_and_another_build_is_refused() {
     let _g = serial();
-    let dir = scratch("a_remote_controller_joins_and_another_build_is_refused");
-    let port = free_port("127.0.0.1");
-    let locator = format!("tcp/127.0.0.1:{port}");
+    let dir = scratch("a_remote_controller_joins_late_leaves_and_another_build_is_refused");
+    // A supervisor waiting for a remote controller on a free loopback port, and that
+    // port's locator.
+    let remote_supervisor = |run_id: &str, args: &[&str]| {
+        let locator = format!("tcp/127.0.0.1:{}", free_port("127.0.0.1"));
+        let sup = command("supervisor")
+            .args(["--transport", "zenoh", "--remote-controller", "--listen", &locator, "--run-id", run_id])
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        (sup, locator)
+    };
+    let controller = |locator: &str, run_id: &str| {
+        let mut c = command("controller");
+        c.args(["--transport", "zenoh", "--connect", locator, "--run-id", run_id]);
+        c
+    };
     let exp = ["--disturbance", "10", "--duration", "1"];
     let csv = dir.join("remote.csv");
-    let sup = command("supervisor")
-        .args(exp)
-        .args(["--transport", "zenoh", "--remote-controller", "--listen", &locator, "--run-id", "tz-remote"])
-        .args(["--clock", "lockstep", "--trace", csv.to_str().unwrap()])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let (sup, locator) = remote_supervisor(
+        "tz-remote",
+        &[&exp[..], &["--clock", "lockstep", "--trace", csv.to_str().unwrap()]].concat(),
+    );
     // Started by hand, later than the hang timeout: the controller's silence counts
     // from the first state, not from the supervisor's start.
     std::thread::sleep(Duration::from_millis(1500));
-    let ctl = command("controller")
-        .args(["--transport", "zenoh", "--connect", &locator, "--run-id", "tz-remote"])
-        .output()
-        .unwrap();
+    let ctl = controller(&locator, "tz-remote").output().unwrap();
     let sup_out = sup.wait_with_output().unwrap();
     assert!(ctl.status.success(), "controller: {}", stderr(&ctl));
     assert!(sup_out.status.success(), "supervisor: {}", stderr(&sup_out));
@@ -161,41 +170,18 @@ fn a_remote_controller_joins_late_leaves_and_another_build_is_refused() {
     assert!(std::fs::read(&csv).unwrap() == sim_trace(&dir, "remote", &exp), "the remote run differs from sim");
 
     // The same late start in realtime, where the plant runs on without an answer.
-    let port = free_port("127.0.0.1");
-    let locator = format!("tcp/127.0.0.1:{port}");
-    let sup = command("supervisor")
-        .args(exp)
-        .args(["--transport", "zenoh", "--remote-controller", "--listen", &locator, "--run-id", "tz-late"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let (sup, locator) = remote_supervisor("tz-late", &exp);
     std::thread::sleep(Duration::from_millis(1500));
-    let ctl = command("controller")
-        .args(["--transport", "zenoh", "--connect", &locator, "--run-id", "tz-late"])
-        .output()
-        .unwrap();
+    let ctl = controller(&locator, "tz-late").output().unwrap();
     let sup_out = sup.wait_with_output().unwrap();
     assert!(ctl.status.success(), "controller: {}", stderr(&ctl));
     assert!(sup_out.status.success(), "a controller started late is not a hung one: {}", stderr(&sup_out));
 
     // A controller that goes away mid-run (SIGKILL: its links close): the plant holds,
     // then its safe state; the supervisor names it and ends with the controller's code.
-    let port = free_port("127.0.0.1");
-    let locator = format!("tcp/127.0.0.1:{port}");
     let sum = dir.join("gone.json");
-    let sup = command("supervisor")
-        .args(["--duration", "30", "--transport", "zenoh", "--remote-controller", "--listen", &locator])
-        .args(["--run-id", "tz-gone", "--summary", sum.to_str().unwrap()])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut ctl = command("controller")
-        .args(["--transport", "zenoh", "--connect", &locator, "--run-id", "tz-gone"])
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let (sup, locator) = remote_supervisor("tz-gone", &["--duration", "30", "--summary", sum.to_str().unwrap()]);
+    let mut ctl = controller(&locator, "tz-gone").stderr(Stdio::null()).spawn().unwrap();
     std::thread::sleep(Duration::from_secs(2));
     ctl.kill().unwrap();
     let _ = ctl.wait();
@@ -206,14 +192,8 @@ fn a_remote_controller_joins_late_leaves_and_another_build_is_refused() {
     let s = json(&sum);
     assert!(s["misses"]["safe_state_entries"].as_u64() >= Some(1), "the plant went to its safe state: {s}");
 
-    let port = free_port("127.0.0.1");
-    let locator = format!("tcp/127.0.0.1:{port}");
-    let sup = command("supervisor")
-        .args(["--transport", "zenoh", "--remote-controller", "--listen", &locator, "--run-id", "tz-refuse"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    // A peer of another build asks to join (this test speaks the handshake itself).
+    let (sup, locator) = remote_supervisor("tz-refuse", &[]);
     let answer = common::bus::net::fetch_spec(&locator, "tz-refuse", "0.0.0+another", Duration::from_secs(20)).unwrap();
     assert_eq!(answer, common::bus::net::Fetched::Refused { supervisor_build: common::version::build().to_owned() });
     let out = sup.wait_with_output().unwrap();
