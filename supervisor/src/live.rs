@@ -282,6 +282,7 @@ fn supervise(
         match watch.check(&observation) {
             Decision::Continue => {}
             Decision::Fault(f) => break Some(f),
+            Decision::Stopped => break None,
             Decision::StopPlant => {
                 let text = format!("stop requested at tick {}: finishing the run", observation.at);
                 status.println(&text);
@@ -367,7 +368,10 @@ fn shut_down(
         None => None,
     };
     if let Some(controller) = guard.controller.as_mut() {
-        if faulted || plant_end.and_then(ChildEnd::exit) != Some(Exit::Success) {
+        // Without a closing sample (a fault, a plant that failed, or one stopped before
+        // its first tick) the controller is told to leave.
+        let closed = ledger.last_state.is_some_and(|s| s.flags & common::msg::FLAG_FINAL != 0);
+        if faulted || plant_end.and_then(ChildEnd::exit) != Some(Exit::Success) || !closed {
             controller.signal(libc::SIGTERM);
         }
         let until = std::time::Instant::now() + REAP_TIMEOUT;

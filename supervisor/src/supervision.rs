@@ -211,6 +211,9 @@ pub enum Decision {
     },
     /// End the run.
     Fault(Fault),
+    /// The plant left on the stop request before its first tick (it had no closing
+    /// sample to send): the run ends as stopped, without a fault.
+    Stopped,
 }
 
 /// The policy's configuration.
@@ -261,6 +264,11 @@ impl Watch {
     pub fn check(&mut self, o: &Observation) -> Decision {
         let now = o.now_ns;
         if let Some(end) = o.plant {
+            // Our SIGTERM may also reach it before it has installed its handlers.
+            let left_on_request = end.exit() == Some(Exit::Success) || end == ChildEnd::Signal(libc::SIGTERM);
+            if self.stopping_since.is_some() && o.at.0.is_none() && left_on_request {
+                return Decision::Stopped;
+            }
             return Decision::Fault(match end.exit() {
                 Some(Exit::Watchdog) => Fault::Watchdog { at: o.at },
                 Some(Exit::Diverged) => Fault::Diverged { at: o.at },
@@ -447,6 +455,29 @@ mod tests {
         assert_eq!(w.check(&o), Decision::Continue);
         let o = Observation { now_ns: first + 500 * MS + 1, last_state_ns: first + 500 * MS, ..late_join };
         assert!(matches!(w.check(&o), Decision::Fault(Fault::ControllerHung { at: At(Some(0)), .. })));
+    }
+
+    /// Ctrl-C while the plant still starts or waits for its readers: it leaves with
+    /// success (or our SIGTERM ends it before its handlers are in) and no closing
+    /// sample; that is the stop, not a dead plant. Once it has ticked, the
+    /// closing sample ends the run, and a plant that exits without one died.
+    #[test]
+    fn a_stop_before_the_first_tick_is_a_stop() {
+        let mut w = watch(false, false);
+        let before = Observation { at: At(None), stop_requested: true, ..healthy(MS) };
+        assert_eq!(w.check(&before), Decision::StopPlant);
+        let left = Observation { plant: Some(ChildEnd::Code(0)), ..before };
+        assert_eq!(w.check(&left), Decision::Stopped);
+        let early = Observation { plant: Some(ChildEnd::Signal(libc::SIGTERM)), ..before };
+        assert_eq!(w.check(&early), Decision::Stopped, "our SIGTERM before its handlers");
+        let killed = Observation { plant: Some(ChildEnd::Signal(libc::SIGKILL)), ..before };
+        assert!(matches!(w.check(&killed), Decision::Fault(Fault::PlantDied { .. })));
+        let mut w = watch(false, false);
+        assert!(matches!(w.check(&left), Decision::Fault(Fault::PlantDied { .. })), "no stop asked: it died");
+        let mut w = watch(false, false);
+        assert_eq!(w.check(&Observation { stop_requested: true, ..healthy(MS) }), Decision::StopPlant);
+        let ticked = Observation { plant: Some(ChildEnd::Code(0)), stop_requested: true, ..healthy(MS) };
+        assert!(matches!(w.check(&ticked), Decision::Fault(Fault::PlantDied { .. })), "it ticked: no closing sample");
     }
 
     #[test]

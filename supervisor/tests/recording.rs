@@ -209,7 +209,8 @@ fn ctrl_c_leaves_a_complete_recording() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let kids = wait_for_children(child.id(), 2, || longer_than(&rrd_path, 200_000));
+    // Past its first batches (about 500 B a tick): the run is under way, not starting.
+    let kids = wait_for_children(child.id(), 2, || longer_than(&rrd_path, 1_000_000));
     // SAFETY: a signal to the child we spawned.
     unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
     let out = child.wait_with_output().unwrap();
