@@ -302,6 +302,30 @@ mod tests {
     use crate::config::{EstimateSpec, ExperimentArgs};
     use proptest::prelude::*;
 
+    /// A spec says Zenoh exactly when it carries the run's addresses, and those are
+    /// locators; a Zenoh spec survives JSON with its addresses, and each peer's route
+    /// comes from them.
+    #[test]
+    fn a_zenoh_spec_carries_its_addresses_and_only_it_does() {
+        use crate::bus::net::{Peer, Rendezvous};
+        use crate::bus::Transport;
+        let exp = ExperimentArgs { duration: Some(0.1), ..Default::default() }.resolve().unwrap();
+        let zenoh = LiveOptions { transport: Transport::Zenoh, ..LiveOptions::default() };
+        let r =
+            Rendezvous { supervisor: "tcp/10.0.0.1:7447".into(), plant: "tcp/10.0.0.1:7448".into(), lossless: false };
+        let spec = Spec { net: Some(r.clone()), ..Spec::new("z", exp.clone(), zenoh) };
+        let back = Spec::from_json(&spec.to_json()).unwrap();
+        assert_eq!(back, spec);
+        assert_eq!(back.route(Peer::Controller).net.unwrap().connect, vec![r.supervisor.clone(), r.plant.clone()]);
+        assert_eq!(Spec::new("s", exp.clone(), LiveOptions::default()).route(Peer::Plant).net, None, "shared memory");
+        let field = |s: &Spec| Spec::from_json(&s.to_json()).unwrap_err().field;
+        assert_eq!(field(&Spec::new("z", exp.clone(), zenoh)), "--spec net", "zenoh without addresses");
+        let shm_with_net = Spec { net: Some(r.clone()), ..Spec::new("s", exp.clone(), LiveOptions::default()) };
+        assert_eq!(field(&shm_with_net), "--spec net", "addresses without zenoh");
+        let bad = Rendezvous { plant: "10.0.0.1:7448".into(), ..r };
+        assert_eq!(field(&Spec { net: Some(bad), ..Spec::new("z", exp, zenoh) }), "--spec net.plant");
+    }
+
     proptest! {
         /// The spec the children get reproduces every float bit for bit: the processes
         /// must compute with exactly the supervisor's numbers.
