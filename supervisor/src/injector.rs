@@ -93,11 +93,15 @@ fn serve(route: &Route, exp: &Experiment, live: LiveOptions, stop: &AtomicBool) 
     let wait = rt::injector_wait(live.wait, rt::allowed_cpus().len());
     let disturbance = exp.disturbance().expect("the injector runs only when D > 0");
     let bus = Endpoint::open(route, "injector", bus::INBOX_INJECTOR, wait)?;
-    let states = bus.inlet::<State>(bus::STATE)?;
     let out = bus.outlet::<Disturbance>(bus::DISTURBANCE, &[bus::INBOX_PLANT])?;
-    // Connected first, then real-time: on a CPU shared with a spinning thread it must
-    // not wait for CPU time before the plant can see it.
+    // Node and publisher first, then real-time: on a CPU shared with a spinning thread
+    // it must not wait for CPU time while it connects. The state subscriber last: the
+    // plant starts ticking once it counts it, and the real-time setup (mlockall of the
+    // whole supervisor, its first pages) must be done by then, or the first answers
+    // come late (3 to 17 disturbance misses at ticks 0.. of every `--rt` run, seen
+    // before this order).
     let rt_granted = rt::setup(live.rt, Role::Injector, live.wait);
+    let states = bus.inlet::<State>(bus::STATE)?;
     let mut nap = (live.naps() && wait == WaitMode::Spin).then(|| Nap::new(exp.period_ns()));
     let mut report = InjectorReport { answered: 0, rt_granted, cpu_seconds: 0.0 };
     let done = |mut r: InjectorReport| {
