@@ -98,24 +98,25 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
     let readers = inboxes.len();
     let connect_deadline = now_ns() + spec.connect_timeout_ns();
     loop {
-        let ready = bus.subscribers::<State>(bus::STATE)? >= readers
-            && bus.publishers::<Control>(bus::CONTROL)? >= 1
-            && (!needs_disturbance || bus.publishers::<Disturbance>(bus::DISTURBANCE)? >= 1);
-        if ready {
+        let waiting_for = [
+            (
+                bus.subscribers::<State>(bus::STATE)? < readers,
+                "a reader of the state (controller, supervisor or injector)",
+            ),
+            (bus.publishers::<Control>(bus::CONTROL)? < 1, "the controller's control publisher"),
+            (
+                needs_disturbance && bus.publishers::<Disturbance>(bus::DISTURBANCE)? < 1,
+                "the injector's disturbance publisher",
+            ),
+        ];
+        let missing: Vec<&str> = waiting_for.iter().filter(|m| m.0).map(|m| m.1).collect();
+        if missing.is_empty() {
             break;
         }
         if signals::stop_requested() || signals::parent_gone(parent) {
             return Ok(Exit::Success);
         }
         if now_ns() > connect_deadline {
-            let missing = [
-                (
-                    bus.subscribers::<State>(bus::STATE)? < readers,
-                    "a reader of the state (controller, supervisor or injector)",
-                ),
-                (bus.publishers::<Control>(bus::CONTROL)? < 1, "the controller's control publisher"),
-            ];
-            let missing: Vec<&str> = missing.iter().filter(|m| m.0).map(|m| m.1).collect();
             return Err(Error::Internal(format!(
                 "not connected within {} s: {}",
                 spec.connect_timeout_ns() / 1_000_000_000,

@@ -50,11 +50,16 @@ pub fn run(args: &[String]) -> Result<Finished, Error> {
         .stderr(std::process::Stdio::piped())
         .output()
         .map_err(|e| Error::io("start a live run", e))?;
-    let summary = match std::fs::read_to_string(&summary) {
-        Ok(text) => Some(serde_json::from_str(&text).map_err(|e| Error::Internal(format!("summary: {e}")))?),
-        Err(_) => None,
-    };
+    let summary = read_summary(&summary)?;
     Ok(Finished { status: out.status, stderr: String::from_utf8_lossy(&out.stderr).trim().to_owned(), summary })
+}
+
+/// The summary a run wrote at `path`; `None` if it wrote none (a refused run).
+pub fn read_summary(path: &std::path::Path) -> Result<Option<serde_json::Value>, Error> {
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok(Some(serde_json::from_str(&text).map_err(|e| Error::Internal(format!("summary: {e}")))?)),
+        Err(_) => Ok(None),
+    }
 }
 
 /// The summary's histogram `name` (`Null` if absent).

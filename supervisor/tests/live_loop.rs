@@ -8,18 +8,9 @@ use std::path::Path;
 use std::process::Stdio;
 
 use support::{
-    alive, children_of, command, json, longer_than, scratch, serial, shm_files, supervisor, wait_for_children,
+    alive, children_of, command, json, longer_than, scratch, serial, shm_files, sim_trace, supervisor,
+    wait_for_children,
 };
-
-fn sim_trace(dir: &Path, name: &str, args: &[&str]) -> Vec<u8> {
-    let csv = dir.join(format!("{name}.sim.csv"));
-    let mut full = vec!["sim"];
-    full.extend_from_slice(args);
-    full.extend(["--trace", csv.to_str().unwrap()]);
-    let out = supervisor(&full);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    std::fs::read(csv).unwrap()
-}
 
 fn live(dir: &Path, name: &str, run_id: &str, args: &[&str]) -> (std::process::Output, Vec<u8>, serde_json::Value) {
     let csv = dir.join(format!("{name}.live.csv"));

@@ -5,18 +5,10 @@
 
 mod support;
 
-use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::Duration;
 
-use support::{bin_dir, command, json, scratch, serial, supervisor};
-
-fn sim_trace(dir: &Path, name: &str, args: &[&str]) -> Vec<u8> {
-    let csv = dir.join(format!("{name}.sim.csv"));
-    let out = supervisor(&[&["sim"], args, &["--trace", csv.to_str().unwrap()]].concat());
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    std::fs::read(csv).unwrap()
-}
+use support::{bin_dir, command, json, scratch, serial, sim_trace, supervisor};
 
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()

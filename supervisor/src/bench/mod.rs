@@ -369,15 +369,20 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             ["--clock", "lockstep", "--wait", &w, "--rate", &rate.to_string(), "--duration", &exp.duration.to_string()]
                 .map(String::from),
         );
+        // The same loop over the network transport, on loopback, with a run id of its own.
+        let zenoh_args: Vec<String> = loop_args
+            .iter()
+            .cloned()
+            .chain([
+                "--transport".into(),
+                "zenoh".into(),
+                "--run-id".into(),
+                format!("benchz{}-{w}", std::process::id()),
+            ])
+            .collect();
         loop_args.extend(["--run-id".into(), format!("bench{}-{w}", std::process::id())]);
         let summary = live_run(&loop_args)?;
         let loop_stats = Stats::of_summary(histogram(&summary, "sense_to_actuate"));
-        // The same loop over the network transport, on loopback.
-        let mut zenoh_args = loop_args.clone();
-        zenoh_args.extend(["--transport".into(), "zenoh".into()]);
-        if let Some(i) = zenoh_args.iter().position(|a| a == "--run-id") {
-            zenoh_args[i + 1] = format!("benchz{}-{w}", std::process::id());
-        }
         let loop_zenoh = Stats::of_summary(histogram(&live_run(&zenoh_args)?, "sense_to_actuate"));
         // The same loop with the injector on the critical path.
         let d = if exp.disturbance > 0.0 { exp.disturbance } else { args.hard_rate_disturbance.max(1.0) };

@@ -10,7 +10,7 @@ use common::error::Error;
 use serde::Serialize;
 
 use super::Stats;
-use crate::summary_run::{histogram, Scratch};
+use crate::summary_run::{histogram, read_summary, Scratch};
 
 /// One realtime run across the namespaces.
 #[derive(Debug, Clone, Serialize)]
@@ -154,14 +154,12 @@ pub fn run(experiment: &[String], rates: &[f64], seconds: f64, delays_ms: &[f64]
             if let Some(r) = relay {
                 end(r);
             }
-            let text = std::fs::read_to_string(&summary).map_err(|_| {
+            let s = read_summary(&summary)?.ok_or_else(|| {
                 Error::Internal(format!(
                     "--netns run at {rate} Hz, {delay_ms} ms: no summary: {}",
                     String::from_utf8_lossy(&out.stderr).trim()
                 ))
             })?;
-            let s: serde_json::Value =
-                serde_json::from_str(&text).map_err(|e| Error::Internal(format!("summary: {e}")))?;
             let ticks = s["tracking"]["ticks"].as_u64().unwrap_or(0);
             let per_tick = |n: &serde_json::Value| n.as_u64().unwrap_or(0) as f64 / (ticks.max(1)) as f64;
             rows.push(NetnsRun {

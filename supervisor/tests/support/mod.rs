@@ -56,6 +56,15 @@ pub fn supervisor(args: &[&str]) -> Output {
     command("supervisor").args(args).output().expect("supervisor runs")
 }
 
+/// The trace of `supervisor sim ARGS`, written as `DIR/NAME.sim.csv`: the reference a
+/// live run must reproduce byte for byte.
+pub fn sim_trace(dir: &Path, name: &str, args: &[&str]) -> Vec<u8> {
+    let csv = dir.join(format!("{name}.sim.csv"));
+    let out = supervisor(&[&["sim"], args, &["--trace", csv.to_str().unwrap()]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    std::fs::read(csv).unwrap()
+}
+
 /// A fresh, empty scratch directory for one test.
 pub fn scratch(test: &str) -> PathBuf {
     let dir = std::env::temp_dir().join("cmm-loop-tests").join(test);
