@@ -47,29 +47,48 @@ pub const RANDOM_HOLD: f64 = 0.01;
 /// rescale, rounding may leave the norm one ulp above the bound; the loop shrinks it
 /// until the computed norm is within, so the guarantee holds in floating point too.
 /// A vector with a NaN has no direction: zero. One whose norm overflows (a huge or an
-/// infinite component) keeps its direction (infinite components dominate).
+/// infinite component) keeps its direction (infinite components dominate). The norm
+/// is [`ball_norm`], so a bound above `sqrt(f64::MAX)` (whose ball holds vectors whose
+/// naive norm overflows) is kept too instead of chasing an infinite norm.
 #[inline]
 pub fn clamp_to_ball(v: V3, bound: f64) -> V3 {
-    let n = v.norm();
+    if v.iter().any(|x| x.is_nan()) {
+        return V3::zeros();
+    }
+    let n = ball_norm(&v);
     if n <= bound {
         return v;
     }
-    if !n.is_finite() {
-        if v.iter().any(|x| x.is_nan()) {
-            return V3::zeros();
-        }
+    let mut out = if n.is_finite() {
+        v * (bound / n)
+    } else {
+        // An infinite component, or finite ones so near f64::MAX that even the scaled
+        // norm overflows: the direction, with infinite components dominating.
         let direction = if v.iter().any(|x| x.is_infinite()) {
             v.map(|x| if x.is_infinite() { x.signum() } else { 0.0 })
         } else {
             v / v.amax()
         };
-        return clamp_to_ball(direction.normalize() * bound, bound);
-    }
-    let mut out = v * (bound / n);
-    while out.norm() > bound {
+        direction * (bound / ball_norm(&direction))
+    };
+    while ball_norm(&out) > bound {
         out *= 1.0 - f64::EPSILON;
     }
     out
+}
+
+/// The Euclidean norm, computed without overflow: the naive `v.norm()` where it is
+/// finite (bit for bit what every caller that checks `‖d‖ ≤ D` computes), otherwise
+/// scaled by the largest component, so a finite vector has a finite norm up to
+/// `f64::MAX`.
+#[inline]
+pub fn ball_norm(v: &V3) -> f64 {
+    let n = v.norm();
+    if n.is_finite() || v.iter().any(|x| !x.is_finite()) {
+        return n;
+    }
+    let m = v.amax();
+    m * (v / m).norm()
 }
 
 /// A configured disturbance.
@@ -272,6 +291,29 @@ mod tests {
         fn clamp_of_any_vector_is_in_the_ball(v in prop::array::uniform3(wild()), bound in 0.0f64..1e3) {
             let c = clamp_to_ball(V3::from(v), bound);
             prop_assert!(c.iter().all(|x| x.is_finite()) && c.norm() <= bound, "{:?} -> {:?}", v, c);
+        }
+
+        /// Any finite bound, up to `f64::MAX`: the ball of a bound above `sqrt(f64::MAX)`
+        /// holds vectors whose naive norm overflows; the clamp still ends (it once
+        /// recursed until the stack overflowed on `--disturbance 1e300`) and lands in the
+        /// ball, measured without overflow, keeping the direction.
+        #[test]
+        fn clamp_to_a_huge_ball_ends_in_it(
+            v in prop::array::uniform3(wild()),
+            exponent in 0.0f64..308.0,
+            mantissa in 1.0f64..1.797,
+        ) {
+            let bound = mantissa * 10f64.powf(exponent);
+            prop_assume!(bound.is_finite());
+            let v = V3::from(v);
+            let c = clamp_to_ball(v, bound);
+            prop_assert!(c.iter().all(|x| x.is_finite()), "{:?} -> {:?}", v, c);
+            prop_assert!(ball_norm(&c) <= bound, "{:?} -> {:?}: {} > {}", v, c, ball_norm(&c), bound);
+            prop_assert_eq!(clamp_to_ball(c, bound), c);
+            if v.iter().all(|x| x.is_finite()) && ball_norm(&v) > bound && bound > 0.0 {
+                let unit = |x: V3| (x / x.amax()).normalize();
+                prop_assert!((unit(c) - unit(v)).norm() < 1e-9, "{:?} -> {:?}", v, c);
+            }
         }
 
         /// Friction opposes the velocity on every axis and depends on nothing else.

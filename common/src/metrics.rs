@@ -110,7 +110,7 @@ impl Metrics {
             self.max_err = self.max_err.sup(&e.abs());
         }
         self.max_tau = self.max_tau.sup(&r.tau.abs());
-        self.max_d = self.max_d.max(r.d.norm());
+        self.max_d = self.max_d.max(crate::disturbance::ball_norm(&r.d));
         self.last_estimates = r.estimates;
     }
 

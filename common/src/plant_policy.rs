@@ -60,7 +60,9 @@ impl PolicyConfig {
 
     /// Whether `d` is a disturbance the plant may apply.
     pub fn disturbance_ok(&self, d: [f64; 3]) -> bool {
-        let norm = V3::from(d).norm();
+        // ball_norm: the profiles' own measure, finite for every finite d (a bound
+        // above sqrt(f64::MAX) is accepted, and its answers' naive norm overflows).
+        let norm = crate::disturbance::ball_norm(&V3::from(d));
         norm.is_finite() && norm <= self.disturbance_bound * (1.0 + DISTURBANCE_BOUND_SLACK)
     }
 }
@@ -454,6 +456,25 @@ mod tests {
 
     fn u(i: u64) -> [f64; 3] {
         [i as f64, -(i as f64), 0.5]
+    }
+
+    /// The plant accepts exactly what the profiles may send: the ball of radius D (with
+    /// the round-off slack), for any finite D, also one whose ball holds vectors whose
+    /// naive norm overflows (`--disturbance 1e300` once had every answer rejected).
+    #[test]
+    fn a_disturbance_is_accepted_exactly_inside_its_ball() {
+        for bound in [1.0, 10.0, 1e150, 1e300, f64::MAX] {
+            let cfg = PolicyConfig { miss_limit: 3, max_force: 1e3, disturbance_bound: bound, lockstep: false };
+            let on_the_sphere = crate::disturbance::clamp_to_ball(V3::new(1e308, -1e308, 1e308), bound);
+            assert!(cfg.disturbance_ok(on_the_sphere.into()), "D = {bound}: {on_the_sphere:?}");
+            assert!(cfg.disturbance_ok([bound, 0.0, 0.0]), "D = {bound}");
+            assert!(cfg.disturbance_ok([0.0; 3]));
+            if bound < f64::MAX / 2.0 {
+                assert!(!cfg.disturbance_ok([0.0, -bound * 1.001, 0.0]), "D = {bound}");
+            }
+            assert!(!cfg.disturbance_ok([f64::NAN, 0.0, 0.0]));
+            assert!(!cfg.disturbance_ok([f64::INFINITY, 0.0, 0.0]));
+        }
     }
 
     #[test]

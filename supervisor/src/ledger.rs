@@ -272,7 +272,7 @@ impl<'a> Ledger<'a> {
         let out = ControlOutput { tau: V3::from(st.applied_tau), s: self.last_s, estimates: self.last_estimates };
         let x = Measurement { q: V3::from(prev.q), dq: V3::from(prev.dq), ddq: V3::from(prev.ddq) };
         let row = common::sim::trace_row(&self.law, &self.truth, exp, prev.tick, &x, &out, V3::from(st.applied_d));
-        self.max_applied_d = self.max_applied_d.max(row.d.norm());
+        self.max_applied_d = self.max_applied_d.max(common::disturbance::ball_norm(&row.d));
         self.metrics.add(&row);
         if let Some(t) = self.trace.as_mut() {
             if let Err(e) = t.write(&row) {

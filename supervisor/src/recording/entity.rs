@@ -154,7 +154,7 @@ fn log_rows(
     send(ESTIMATE_RATIO, k, rows.iter().flat_map(|(r, _)| estimate_ratio(&r.estimates[..k], truth)).collect())?;
     send_constant(TRUTH_RATIO, &[1.0])?;
     send(LYAPUNOV, 1, rows.iter().map(|(r, _)| r.v).collect())?;
-    send(DISTURBANCE_NORM, 1, rows.iter().map(|(r, _)| r.d.norm()).collect())?;
+    send(DISTURBANCE_NORM, 1, rows.iter().map(|(r, _)| common::disturbance::ball_norm(&r.d)).collect())?;
     send_constant(DISTURBANCE_BOUND, &[bound])?;
     if rows.iter().all(|(_, t)| t.is_some()) {
         let us = |ns: u64| ns as f64 / 1e3;
