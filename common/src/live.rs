@@ -43,6 +43,10 @@ pub struct LiveOptions {
     pub wait: WaitMode,
     /// Real-time setup of the loop processes.
     pub rt: bool,
+    /// The CPU placement of `rt` alone (affinity, which needs no privileges); `rt`
+    /// implies it (absent in the spec of an older build: off).
+    #[serde(default)]
+    pub pin: bool,
     /// Control values beyond this magnitude (or non-finite) are rejected by the plant
     /// and count as a miss [N].
     pub max_force: f64,
@@ -70,6 +74,7 @@ impl Default for LiveOptions {
             watchdog_ms: 2000,
             wait: WaitMode::Event,
             rt: false,
+            pin: false,
             max_force: 1e7,
             wake_spin_us: 80,
             max_lag_ms: 200,
@@ -113,6 +118,16 @@ impl LiveOptions {
     }
 
     /// Whether spinning readers nap between ticks ([`Nap`]): spin, `--rt`, realtime.
+    /// What the loop participants set up for real time: everything with `rt`, the
+    /// CPU placement alone with `pin`.
+    pub fn rt_setup(&self) -> crate::rt::Setup {
+        match (self.rt, self.pin) {
+            (true, _) => crate::rt::Setup::Full,
+            (false, true) => crate::rt::Setup::Placement,
+            (false, false) => crate::rt::Setup::Off,
+        }
+    }
+
     pub fn naps(&self) -> bool {
         self.wait == WaitMode::Spin && self.rt && self.clock == ClockMode::Realtime
     }

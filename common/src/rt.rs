@@ -83,6 +83,26 @@ impl RtRequest {
     }
 }
 
+/// How much of its request a loop participant applies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Setup {
+    /// Nothing: the normal scheduler places and runs it.
+    Off,
+    /// The CPU placement alone (`--pin`): affinity needs no privileges, and it is the
+    /// part that matters for event-driven wake-ups on a VM (the three participants take
+    /// turns, so one CPU serves them and every wake-up stays on that core).
+    Placement,
+    /// Everything (`--rt`).
+    Full,
+}
+
+impl RtRequest {
+    /// This request's CPU placement alone.
+    pub fn placement_only(self) -> RtRequest {
+        RtRequest { cpu: self.cpu, fifo_priority: None, mlock: false, mlock_future: false, min_timer_slack: false }
+    }
+}
+
 /// How the disturbance injector waits for `wait` on a host with `n_cpus`: spinning only
 /// where it gets a core of its own (three or more CPUs), event-driven otherwise.
 pub fn injector_wait(wait: WaitMode, n_cpus: usize) -> WaitMode {
@@ -92,13 +112,15 @@ pub fn injector_wait(wait: WaitMode, n_cpus: usize) -> WaitMode {
     }
 }
 
-/// Sets the calling process up for `role` when `enabled` (the `--rt` flag); returns the
-/// `RT_*` bits actually granted (0 when not enabled).
-pub fn setup(enabled: bool, role: Role, wait: WaitMode) -> u32 {
-    if !enabled {
-        return 0;
+/// Sets the calling process up for `role` as `setup` says (`--rt`, `--pin`); returns
+/// the `RT_*` bits actually granted (0 when off).
+pub fn setup(setup: Setup, role: Role, wait: WaitMode) -> u32 {
+    let request = RtRequest::for_role(role, wait, &allowed_cpus());
+    match setup {
+        Setup::Off => 0,
+        Setup::Placement => apply(&request.placement_only()),
+        Setup::Full => apply(&request),
     }
-    apply(&RtRequest::for_role(role, wait, &allowed_cpus()))
 }
 
 /// The CPUs this process may run on (its affinity mask), ascending.
@@ -177,6 +199,37 @@ mod tests {
             assert_eq!(p.fifo_priority, Some(FIFO_PRIORITY));
         }
         assert_eq!(RtRequest::for_role(Role::Controller, WaitMode::Spin, &[0]).cpu, Some(0));
+    }
+
+    /// `--pin` is `--rt`'s placement and nothing else: the same CPU for every role and
+    /// wait, no priority, no memory lock, no timer slack (each of which needs privileges
+    /// or changes more than where the thread runs).
+    #[test]
+    fn pin_is_the_placement_of_rt_alone() {
+        let cpus = [0, 1, 2, 3];
+        for role in [Role::Plant, Role::Controller, Role::Injector] {
+            for wait in [WaitMode::Event, WaitMode::Spin] {
+                let full = RtRequest::for_role(role, wait, &cpus);
+                let pin = full.placement_only();
+                assert_eq!(pin.cpu, full.cpu);
+                assert_eq!(
+                    pin,
+                    RtRequest {
+                        cpu: full.cpu,
+                        fifo_priority: None,
+                        mlock: false,
+                        mlock_future: false,
+                        min_timer_slack: false
+                    }
+                );
+            }
+        }
+        let live = |rt, pin| crate::live::LiveOptions { rt, pin, ..Default::default() };
+        assert_eq!(live(false, false).rt_setup(), Setup::Off);
+        assert_eq!(live(false, true).rt_setup(), Setup::Placement);
+        assert_eq!(live(true, false).rt_setup(), Setup::Full);
+        assert_eq!(live(true, true).rt_setup(), Setup::Full);
+        assert_eq!(setup(Setup::Off, Role::Plant, WaitMode::Event), 0);
     }
 
     #[test]

@@ -71,7 +71,7 @@ impl Inputs {
 fn run(spec: &Spec) -> Result<Exit, Error> {
     let exp = &spec.experiment;
     let live = &spec.live;
-    let rt_granted = rt::setup(live.rt, Role::Plant, live.wait);
+    let rt_granted = rt::setup(live.rt_setup(), Role::Plant, live.wait);
     let bus = Endpoint::open(&spec.route(Peer::Plant), "plant", bus::INBOX_PLANT, live.wait)?;
     let needs_disturbance = exp.disturbance().is_some();
     // Inbox order matters (`send_notifying`): those on the critical path first, every

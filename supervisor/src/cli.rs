@@ -42,6 +42,10 @@ pub struct LiveArgs {
     /// Real-time setup: CPU affinity, SCHED_FIFO, mlockall, 1 ns timer slack
     #[arg(long)]
     pub rt: bool,
+    /// The CPU placement of --rt alone (affinity needs no privileges): event-driven,
+    /// plant, controller and injector share the last CPU, so no wake-up crosses cores
+    #[arg(long)]
+    pub pin: bool,
     /// Isolates this run's shared memory from other runs [default: cmm<pid>]
     #[arg(long)]
     pub run_id: Option<String>,
@@ -130,6 +134,9 @@ impl LiveArgs {
         if self.rt {
             a.push("--rt".into());
         }
+        if self.pin {
+            a.push("--pin".into());
+        }
         if self.remote_controller {
             a.push("--remote-controller".into());
         }
@@ -162,6 +169,7 @@ impl LiveArgs {
             watchdog_ms: self.watchdog_ms,
             wait: self.wait,
             rt: self.rt,
+            pin: self.pin,
             max_force: self.max_force,
             wake_spin_us: self.wake_spin_us,
             max_lag_ms: self.max_lag_ms,
@@ -448,6 +456,7 @@ mod tests {
             watchdog_ms in 1u64..100_000,
             spin in any::<bool>(),
             rt in any::<bool>(),
+            pin in any::<bool>(),
             hang in 1u64..100_000,
             max_force in 1.0f64..1e12,
             wake_spin_us in 0u64..1000,
@@ -467,6 +476,7 @@ mod tests {
                 watchdog_ms,
                 wait: if spin { WaitMode::Spin } else { WaitMode::Event },
                 rt,
+                pin,
                 run_id,
                 hang_timeout_ms: hang,
                 max_force,

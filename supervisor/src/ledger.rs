@@ -198,7 +198,7 @@ impl<'a> Ledger<'a> {
             self.waiting.push_back((prev, st));
         }
         self.close_settled(false);
-        if !self.rt_logged && self.live.rt && st.tick >= 1 {
+        if !self.rt_logged && self.live.rt_setup() != common::rt::Setup::Off && st.tick >= 1 {
             self.rt_logged = true;
             let text = format!(
                 "real-time granted: plant {}; controller {}",

@@ -179,7 +179,7 @@ pub fn live(
         run_id,
         if stopped_by_signal { " (stopped early by signal)" } else { "" }
     );
-    if live.rt {
+    if live.rt_setup() != rt::Setup::Off {
         let inj = rt_injector.as_ref().map(|r| format!("; injector {r}")).unwrap_or_default();
         let _ = writeln!(out, "real-time granted: plant {rt_plant}; controller {rt_controller}{inj}");
     }

@@ -128,9 +128,19 @@ fn bench_hard_rate_part_reports_every_figure() {
     let runs = hr["runs"].as_array().unwrap();
     assert_eq!(
         runs.len(),
-        6,
-        "event, event --rt, event --rt with plain sleep, spin --rt, event --record, event --rt --record"
+        10,
+        "event, event --pin, event --rt, event --rt with plain sleep, spin --rt, event --record, event --rt \
+         --record, and event, event --pin, event --rt answering the state-dependent worst case"
     );
+    let on_the_state: Vec<_> = runs.iter().filter(|r| r["profile"] == "worst-case").collect();
+    assert_eq!(on_the_state.len(), 3, "three rows answer on the state");
+    assert!(runs.iter().filter(|r| r["profile"] != "worst-case").all(|r| r["profile"] == "smooth"));
+    // Answered on the state, every tick's disturbance has a latency (the default profile
+    // is held before the state goes out: latency 0 at every tick).
+    for r in &on_the_state {
+        assert!(r["disturbance_latency"]["p50_us"].as_f64().unwrap() > 0.0, "{r}");
+    }
+    assert_eq!(runs.iter().filter(|r| r["pin"] == true).count(), 2);
     for r in runs {
         keys(
             r,
@@ -138,6 +148,8 @@ fn bench_hard_rate_part_reports_every_figure() {
                 "rate",
                 "wait",
                 "rt",
+                "pin",
+                "profile",
                 "record",
                 "rt_granted",
                 "ticks",

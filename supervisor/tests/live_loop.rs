@@ -72,6 +72,16 @@ fn lockstep_is_byte_identical_to_sim() {
         live(&dir, "spin", "t-lockstep-spin", &[&exp[..], &["--clock", "lockstep", "--wait", "spin"]].concat());
     assert!(out.status.success(), "spin: {}", String::from_utf8_lossy(&out.stderr));
     assert!(live_trace == sim_trace(&dir, "spin", &exp), "spin: the lockstep trace differs from sim");
+    // `--pin` places the three participants (affinity, no privileges needed) and
+    // changes nothing else: each reports affinity alone, and the trace is sim's.
+    let exp = ["--disturbance", "10", "--profile", "worst-case", "--duration", "1"];
+    let (out, live_trace, summary) =
+        live(&dir, "pin", "t-lockstep-pin", &[&exp[..], &["--clock", "lockstep", "--pin"]].concat());
+    assert!(out.status.success(), "pin: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(live_trace == sim_trace(&dir, "pin", &exp), "pin: the lockstep trace differs from sim");
+    for who in ["plant", "controller", "injector"] {
+        assert_eq!(summary["rt_granted"][who], "affinity", "{who}: {}", summary["rt_granted"]);
+    }
 }
 
 /// A realtime run at 1 kHz: exactly duration × rate ticks on the k·T grid, histogram

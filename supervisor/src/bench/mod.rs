@@ -6,9 +6,12 @@
 //!    it), the floor (bare iceoryx2 ping-pong with the same payloads and waits) and the
 //!    baseline (the same loop over a Unix domain socket).
 //! 2. Hard rate: the host-stall profile of a spinning thread, `cyclictest` at each rate,
-//!    then realtime runs at each rate (event; event + `--rt`; spin + `--rt`; event with
-//!    `--record`, without and with `--rt`), so the plant's wake lateness and misses can be read against the
-//!    machine's own.
+//!    then realtime runs at each rate (event; event + `--pin`; event + `--rt`, with the
+//!    wake spin and with the plain sleep; spin + `--rt`; event with `--record`, without
+//!    and with `--rt`; and, unless the user chose a profile, event, event + `--pin` and
+//!    event + `--rt` with the state-dependent `worst-case` profile, whose answer is on
+//!    the critical path), so the plant's wake lateness and misses, and the disturbance
+//!    answer against the control, can be read against the machine's own.
 
 pub mod host;
 pub mod netns;
@@ -171,6 +174,11 @@ pub struct HardRateRun {
     pub wait: WaitMode,
     /// `--rt` asked.
     pub rt: bool,
+    /// `--pin` asked (the placement of `--rt` alone).
+    pub pin: bool,
+    /// The disturbance profile (a state-dependent one is answered on the state, the
+    /// others a tick ahead).
+    pub profile: String,
     /// Recording on.
     pub record: bool,
     /// Streaming to a viewer too (`--viewer`).
@@ -232,9 +240,12 @@ pub struct HostStallsAt {
 struct RunConfig {
     wait: WaitMode,
     rt: bool,
+    pin: bool,
     record: bool,
     viewer: bool,
     wake_spin_us: u64,
+    /// Run the state-dependent `worst-case` profile instead of the experiment's.
+    answered_on_the_state: bool,
 }
 
 /// The budget of the hard-rate runs at `rate` (the default `--budget`, 0.8 T) [ns].
@@ -608,24 +619,47 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
     // The plant's default wake margin, and once the plain sleep, so the table shows
     // what the spin buys and costs; recording, and (with --viewer) streaming too.
     let default_spin = common::live::LiveOptions::default().wake_spin_us;
-    let config = |wait, rt, record, viewer, wake_spin_us| RunConfig { wait, rt, record, viewer, wake_spin_us };
+    let config = |wait, rt, record, viewer, wake_spin_us| RunConfig {
+        wait,
+        rt,
+        pin: false,
+        record,
+        viewer,
+        wake_spin_us,
+        answered_on_the_state: false,
+    };
+    let pinned = |c: RunConfig| RunConfig { pin: true, ..c };
+    let on_the_state = |c: RunConfig| RunConfig { answered_on_the_state: true, ..c };
     let mut configs = vec![
         config(WaitMode::Event, false, false, false, default_spin),
+        pinned(config(WaitMode::Event, false, false, false, default_spin)),
         config(WaitMode::Event, true, false, false, default_spin),
         config(WaitMode::Event, true, false, false, 0),
         config(WaitMode::Spin, true, false, false, default_spin),
         config(WaitMode::Event, false, true, false, default_spin),
         config(WaitMode::Event, true, true, false, default_spin),
     ];
+    // The default profile is answered a tick ahead (its latency is 0); a state-dependent
+    // one shows the injector's answer against the controller's, unless the user chose
+    // the profile (then every row runs it).
+    if args.experiment.profile.is_none() {
+        configs.push(on_the_state(config(WaitMode::Event, false, false, false, default_spin)));
+        configs.push(on_the_state(pinned(config(WaitMode::Event, false, false, false, default_spin))));
+        configs.push(on_the_state(config(WaitMode::Event, true, false, false, default_spin)));
+    }
     if args.viewer.is_some() {
         configs.push(config(WaitMode::Event, false, true, true, default_spin));
         configs.push(config(WaitMode::Event, true, true, true, default_spin));
     }
     let rrd_dir = std::env::temp_dir().join(format!("cmm-bench-rrd-{}", std::process::id()));
     for &rate in &args.rates {
-        for &RunConfig { wait, rt, record, viewer, wake_spin_us } in &configs {
+        for &RunConfig { wait, rt, pin, record, viewer, wake_spin_us, answered_on_the_state } in &configs {
             let w = crate::report::kebab(&wait);
-            let mut a: Vec<String> = experiment_flags(&args.experiment)?;
+            let mut experiment = args.experiment.clone();
+            if answered_on_the_state {
+                experiment.profile = Some(common::disturbance::Profile::WorstCase);
+            }
+            let mut a: Vec<String> = experiment_flags(&experiment)?;
             if args.experiment.disturbance.is_none() {
                 a.extend(["--disturbance".into(), args.hard_rate_disturbance.to_string()]);
             }
@@ -638,6 +672,9 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
             a.extend(["--miss-limit".into(), u32::MAX.to_string(), "--hang-timeout-ms".into(), "10000".into()]);
             if rt {
                 a.push("--rt".into());
+            }
+            if pin {
+                a.push("--pin".into());
             }
             if record {
                 std::fs::create_dir_all(&rrd_dir).map_err(|e| Error::Internal(e.to_string()))?;
@@ -657,6 +694,8 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
                 rate,
                 wait,
                 rt,
+                pin,
+                profile: s["experiment"]["profile"].as_str().unwrap_or("?").to_string(),
                 record,
                 viewer,
                 viewer_report: s["recording"]["viewer"].clone(),
@@ -708,12 +747,14 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
     );
     for r in &runs {
         let cfg = format!(
-            "{}{}{}{}{}",
+            "{}{}{}{}{}{}{}",
             crate::report::kebab(&r.wait),
             if r.rt { " --rt" } else { "" },
+            if r.pin { " --pin" } else { "" },
             if r.record { " --record" } else { "" },
             if r.viewer { " --viewer" } else { "" },
-            if r.wake_spin_us == 0 { " spin 0" } else { "" }
+            if r.wake_spin_us == 0 { " spin 0" } else { "" },
+            if r.profile == "smooth" { "".to_string() } else { format!(" {}", r.profile) }
         );
         let cyc =
             r.cyclictest.as_ref().map(|c| format!("{:.0}/{:.0}", c.p50_us, c.p99_us)).unwrap_or_else(|| "n/a".into());
