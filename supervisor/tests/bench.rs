@@ -175,6 +175,10 @@ fn bench_hard_rate_part_reports_every_figure() {
             keys(&r[part], &STATS, part);
         }
         keys(&r["cpu_seconds"], &["plant", "controller", "injector", "supervisor"], "cpu_seconds");
+        if !r["cyclictest"].is_null() {
+            let late = r["cyclictest"]["late_over_budget_per_tick"].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&late), "a share of wake-ups: {late}");
+        }
         assert!(r["cpu_seconds"]["plant"].as_f64().unwrap() > 0.0, "the plant ran");
         assert_eq!(r["ticks"], 300);
         assert_eq!(r["wake_lateness"]["count"], 300);

@@ -97,11 +97,17 @@ pub struct Cyclictest {
     pub p99_us: f64,
     /// Max.
     pub max_us: f64,
+    /// Wake-ups later than the loop's budget at this rate (0.8 T), overflows of the
+    /// 10 ms histogram included, per wake-up: how often the host kept a *sleeping*
+    /// thread from running for longer than a control may take. The spinning stall probe
+    /// never halts its vCPU, so it cannot see the late exits from halt an event-driven
+    /// loop meets every period.
+    pub late_over_budget_per_tick: f64,
 }
 
 /// Runs cyclictest at `rate` Hz for `seconds` (one thread, SCHED_FIFO 80 if allowed,
 /// mlockall, histogram up to 10 ms); `None` if it is not installed.
-pub fn cyclictest(rate: f64, seconds: f64, rt: bool) -> Option<Result<Cyclictest, String>> {
+pub fn cyclictest(rate: f64, seconds: f64, rt: bool, budget_us: u64) -> Option<Result<Cyclictest, String>> {
     let exe = ["/usr/bin/cyclictest", "/usr/sbin/cyclictest"].into_iter().find(|p| std::path::Path::new(p).exists())?;
     let interval = (1e6 / rate).round().max(1.0) as u64;
     let loops = (seconds * rate).round().max(1.0) as u64;
@@ -124,10 +130,44 @@ pub fn cyclictest(rate: f64, seconds: f64, rt: bool) -> Option<Result<Cyclictest
     if !out.status.success() {
         return Some(Err(format!("{command}: {}", String::from_utf8_lossy(&out.stderr).trim())));
     }
-    // Histogram lines: "<µs> <count>"; overflows are in "# Histogram Overflows".
     let text = String::from_utf8_lossy(&out.stdout);
+    let h = parse_histogram(&text, budget_us);
+    Some(Ok(Cyclictest {
+        interval_us: interval,
+        command,
+        count: h.count,
+        p50_us: h.p50_us,
+        p99_us: h.p99_us,
+        max_us: h.max_us,
+        late_over_budget_per_tick: if h.count + h.overflows > 0 {
+            h.over_budget as f64 / (h.count + h.overflows) as f64
+        } else {
+            f64::NAN
+        },
+    }))
+}
+
+/// What `cyclictest -q -h<N>` printed, read.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct CyclictestHistogram {
+    /// Samples inside the histogram.
+    count: u64,
+    /// Samples beyond it (`# Histogram Overflows`).
+    overflows: u64,
+    /// Samples above `budget_us` (overflows included).
+    over_budget: u64,
+    p50_us: f64,
+    p99_us: f64,
+    max_us: f64,
+}
+
+/// Histogram lines are "<µs> <count>" (one count column per thread; we run one);
+/// `# Histogram Overflows: N` counts samples beyond the last bucket, `# Max Latencies: M`
+/// is the largest.
+fn parse_histogram(text: &str, budget_us: u64) -> CyclictestHistogram {
     let mut buckets: Vec<(u64, u64)> = Vec::new();
-    let mut max_us = 0.0;
+    let (mut max_us, mut overflows) = (0.0, 0);
+    let first_number = |rest: &str| rest.split_whitespace().next().and_then(|v| v.parse::<u64>().ok());
     for line in text.lines() {
         let f: Vec<&str> = line.split_whitespace().collect();
         if f.len() == 2 && !line.starts_with('#') {
@@ -138,10 +178,14 @@ pub fn cyclictest(rate: f64, seconds: f64, rt: bool) -> Option<Result<Cyclictest
             }
         }
         if let Some(rest) = line.strip_prefix("# Max Latencies:") {
-            max_us = rest.split_whitespace().next().and_then(|v| v.parse().ok()).unwrap_or(0.0);
+            max_us = first_number(rest).unwrap_or(0) as f64;
+        }
+        if let Some(rest) = line.strip_prefix("# Histogram Overflows:") {
+            overflows = first_number(rest).unwrap_or(0);
         }
     }
     let count: u64 = buckets.iter().map(|b| b.1).sum();
+    let over_budget = buckets.iter().filter(|b| b.0 > budget_us).map(|b| b.1).sum::<u64>() + overflows;
     let pct = |q: f64| {
         let target = (q * count as f64).ceil() as u64;
         let mut seen = 0;
@@ -153,5 +197,25 @@ pub fn cyclictest(rate: f64, seconds: f64, rt: bool) -> Option<Result<Cyclictest
         }
         max_us
     };
-    Some(Ok(Cyclictest { interval_us: interval, command, count, p50_us: pct(0.5), p99_us: pct(0.99), max_us }))
+    CyclictestHistogram { count, overflows, over_budget, p50_us: pct(0.5), p99_us: pct(0.99), max_us }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The shape of `cyclictest -q -t1 -h10000` output: buckets, then the summary lines.
+    #[test]
+    fn cyclictest_histogram_counts_what_is_later_than_the_budget() {
+        let text = "# /dev/cpu_dma_latency set to 0us\n\
+                    000000 000000\n000020 000090\n000021 000005\n000799 000001\n000800 000001\n\
+                    000801 000002\n009999 000000\n\
+                    # Total: 000000099\n# Min Latencies: 00020\n# Avg Latencies: 00030\n\
+                    # Max Latencies: 12000\n# Histogram Overflows: 00003\n# Histogram Overflow at cycle number:\n";
+        let h = parse_histogram(text, 800);
+        assert_eq!((h.count, h.overflows), (99, 3));
+        assert_eq!(h.over_budget, 2 + 3, "801 µs twice and the three beyond 10 ms; 800 is within");
+        assert_eq!((h.p50_us, h.p99_us, h.max_us), (20.0, 801.0, 12000.0));
+        assert_eq!(parse_histogram("", 800).count, 0);
+    }
 }

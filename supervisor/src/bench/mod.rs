@@ -575,7 +575,7 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
     let mut cyclic: Vec<(f64, bool, Option<host::Cyclictest>)> = Vec::new();
     for &rate in &args.rates {
         for rt in [false, true] {
-            let c = match host::cyclictest(rate, args.seconds, rt) {
+            let c = match host::cyclictest(rate, args.seconds, rt, budget_ns(rate) / 1000) {
                 None => None,
                 Some(Ok(c)) => Some(c),
                 Some(Err(e)) => {
@@ -600,7 +600,13 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
             .iter()
             .filter_map(|&(rt, name)| {
                 let c = cyclic.iter().find(|c| c.0 == h.rate && c.1 == rt).and_then(|c| c.2.as_ref())?;
-                Some(format!("; cyclictest {name} p50/p99/max {:.0}/{:.0}/{:.0} µs", c.p50_us, c.p99_us, c.max_us))
+                Some(format!(
+                    "; cyclictest {name} p50/p99/max {:.0}/{:.0}/{:.0} µs, later than the budget {:.4} %",
+                    c.p50_us,
+                    c.p99_us,
+                    c.max_us,
+                    100.0 * c.late_over_budget_per_tick
+                ))
             })
             .collect();
         let _ = writeln!(
@@ -728,7 +734,7 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
     let _ = writeln!(out, "\nhard rate, {} s per run [µs]; cyclictest at the same rate and priority", args.seconds);
     let _ = writeln!(
         out,
-        "{:>6} {:<26} {:>7} {:>7} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8} {:>8} {:>9} {:>10} {:>11}",
+        "{:>6} {:<26} {:>7} {:>7} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8} {:>8} {:>9} {:>9} {:>10} {:>11}",
         "rate",
         "config",
         "wake50",
@@ -742,6 +748,7 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
         "dmiss %",
         "overrun %",
         "stall>bud %",
+        "cyc>bud %",
         "cyclic50/99",
         "cpu p/c/i/s %"
     );
@@ -758,12 +765,17 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
         );
         let cyc =
             r.cyclictest.as_ref().map(|c| format!("{:.0}/{:.0}", c.p50_us, c.p99_us)).unwrap_or_else(|| "n/a".into());
+        let cyc_late = r
+            .cyclictest
+            .as_ref()
+            .map(|c| format!("{:.3}", 100.0 * c.late_over_budget_per_tick))
+            .unwrap_or_else(|| "n/a".into());
         let secs = r.ticks as f64 / r.rate;
         let pct = |k: &str| r.cpu_seconds[k].as_f64().map(|c| format!("{:.0}", 100.0 * c / secs)).unwrap_or("-".into());
         let cpu = format!("{}/{}/{}/{}", pct("plant"), pct("controller"), pct("injector"), pct("supervisor"));
         let _ = writeln!(
             out,
-            "{:>6} {:<26} {:>7.1} {:>7.1} {:>8.1} {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>7.3} {:>8.3} {:>8.3} {:>9.3} {:>10} {:>11}",
+            "{:>6} {:<26} {:>7.1} {:>7.1} {:>8.1} {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>7.3} {:>8.3} {:>8.3} {:>9.3} {:>9} {:>10} {:>11}",
             r.rate,
             cfg,
             r.wake_lateness.p50_us,
@@ -777,6 +789,7 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
             100.0 * r.disturbance_miss_rate,
             100.0 * r.overrun_rate,
             100.0 * r.host_stall_rate_over_budget,
+            cyc_late,
             cyc,
             cpu
         );
