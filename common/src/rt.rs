@@ -167,6 +167,40 @@ pub fn apply(req: &RtRequest) -> u32 {
     granted
 }
 
+/// The calling thread bound to one CPU until this is dropped, when its previous
+/// affinity mask comes back. Processes it spawns meanwhile inherit the binding, which
+/// is how the bench puts a leader and its peer on one CPU without telling the peer.
+pub struct PinnedThread {
+    saved: libc::cpu_set_t,
+}
+
+impl PinnedThread {
+    /// Binds the calling thread to `cpu`; `None` if the kernel refuses.
+    pub fn to(cpu: usize) -> Option<PinnedThread> {
+        // SAFETY: zeroed cpu_set_t values are valid empty sets; the calls get the sizes
+        // of the sets we own, for the calling thread (pid 0).
+        unsafe {
+            let mut saved: libc::cpu_set_t = std::mem::zeroed();
+            if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut saved) != 0 {
+                return None;
+            }
+            let mut one: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut one);
+            (libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &one) == 0)
+                .then_some(PinnedThread { saved })
+        }
+    }
+}
+
+impl Drop for PinnedThread {
+    fn drop(&mut self) {
+        // SAFETY: restores the mask read in `to`, for the calling thread.
+        unsafe {
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &self.saved);
+        }
+    }
+}
+
 /// Human-readable `RT_*` bits.
 pub fn describe(bits: u32) -> String {
     let names: Vec<&str> =
@@ -230,6 +264,22 @@ mod tests {
         assert_eq!(live(true, false).rt_setup(), Setup::Full);
         assert_eq!(live(true, true).rt_setup(), Setup::Full);
         assert_eq!(setup(Setup::Off, Role::Plant, WaitMode::Event), 0);
+    }
+
+    /// The binding holds while the guard lives, and the previous mask comes back on drop.
+    #[test]
+    fn a_pinned_thread_gets_its_mask_back() {
+        std::thread::spawn(|| {
+            let before = allowed_cpus();
+            let cpu = *before.last().unwrap();
+            {
+                let _pin = PinnedThread::to(cpu).expect("affinity to an allowed CPU");
+                assert_eq!(allowed_cpus(), vec![cpu]);
+            }
+            assert_eq!(allowed_cpus(), before);
+        })
+        .join()
+        .unwrap();
     }
 
     #[test]

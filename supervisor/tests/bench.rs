@@ -47,6 +47,7 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
             r,
             &[
                 "wait",
+                "one_cpu",
                 "loop_iceoryx2",
                 "floor_pingpong",
                 "socket_loop",
@@ -79,6 +80,32 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
                 s["p50_us"].as_f64().unwrap() <= s["p99_us"].as_f64().unwrap()
                     && s["p99_us"].as_f64().unwrap() <= s["max_us"].as_f64().unwrap()
             );
+        }
+        // Event waits: loop, floor and baseline again with both ends on one CPU; spin
+        // has none (two spinners cannot share a CPU).
+        if r["wait"] == "event" {
+            let o = &r["one_cpu"];
+            keys(
+                o,
+                &[
+                    "cpu",
+                    "loop_iceoryx2",
+                    "floor_pingpong",
+                    "socket_loop",
+                    "socket_over_loop_p50",
+                    "socket_over_loop_p99",
+                    "loop_over_floor_p50",
+                ],
+                "one_cpu",
+            );
+            for part in ["loop_iceoryx2", "floor_pingpong", "socket_loop"] {
+                assert_eq!(o[part]["count"], 2000, "one CPU, {part}: one sample per tick");
+            }
+            let ratio = o["socket_over_loop_p50"].as_f64().unwrap();
+            let expect = o["socket_loop"]["p50_us"].as_f64().unwrap() / o["loop_iceoryx2"]["p50_us"].as_f64().unwrap();
+            assert!((ratio - expect).abs() < 1e-9, "{ratio} is socket p50 / loop p50 ({expect})");
+        } else {
+            assert!(r["one_cpu"].is_null(), "{}", r["one_cpu"]);
         }
     }
     // Same laws, same ticks: the socket loop's trace is sim's, byte for byte (and sim's

@@ -126,9 +126,32 @@ impl Stats {
     }
 }
 
+/// Loop, floor and socket baseline with both ends on one CPU (event waits): no wake-up
+/// crosses cores, so what is left is each mechanism's own cost, not the VM's IPI.
+#[derive(Debug, Clone, Serialize)]
+pub struct OneCpu {
+    /// The CPU (the last allowed one, where `--pin` puts an event-driven loop).
+    pub cpu: usize,
+    /// The full loop with `--pin`.
+    pub loop_iceoryx2: Stats,
+    /// The bare ping-pong, leader and echo on the CPU.
+    pub floor_pingpong: Stats,
+    /// The socket loop, leader and controller on the CPU.
+    pub socket_loop: Stats,
+    /// socket / loop at p50 (> 1: the loop is faster).
+    pub socket_over_loop_p50: f64,
+    /// ... at p99.
+    pub socket_over_loop_p99: f64,
+    /// loop / floor at p50.
+    pub loop_over_floor_p50: f64,
+}
+
 /// The round-trip part for one wait strategy.
 #[derive(Debug, Clone, Serialize)]
 pub struct RoundTrip {
+    /// Event waits: the same three on one CPU (`None` for spin: two spinners cannot
+    /// share a CPU).
+    pub one_cpu: Option<OneCpu>,
     /// Wait strategy.
     pub wait: WaitMode,
     /// Full loop over iceoryx2 (sense → actuate).
@@ -337,6 +360,38 @@ fn bad(field: &str, value: String, accepted: &str) -> Error {
     common::config::ConfigError { field: field.into(), value, accepted: accepted.into() }.into()
 }
 
+/// Loop, floor and socket baseline on one CPU (event waits). The loop places itself
+/// (`--pin`); the floor's and the baseline's leaders are this thread, bound to the CPU
+/// while they run, and their peers inherit the binding when they are spawned.
+fn one_cpu_round_trip(exp: &common::config::Experiment, loop_args: &[String], w: &str) -> Result<OneCpu, Error> {
+    let cpus = common::rt::allowed_cpus();
+    let cpu = common::rt::RtRequest::for_role(common::rt::Role::Plant, WaitMode::Event, &cpus).cpu.unwrap_or(0);
+    let mut pinned_args = loop_args.to_vec();
+    if let Some(id) = pinned_args.iter().position(|a| a == "--run-id") {
+        pinned_args[id + 1] = format!("bench{}-{w}-pin", std::process::id());
+    }
+    pinned_args.push("--pin".into());
+    let loop_iceoryx2 = Stats::of_summary(histogram(&live_run(&pinned_args)?, "sense_to_actuate"));
+    let (floor, sock) = {
+        let _pin = common::rt::PinnedThread::to(cpu)
+            .ok_or_else(|| Error::Internal(format!("cannot bind the bench to CPU {cpu}")))?;
+        let id = format!("benchpp{}-{w}-pin", std::process::id());
+        let floor = pingpong::lead(&id, exp.ticks(), 1000.min(exp.ticks()), WaitMode::Event);
+        common::bus::remove_run_files(&id);
+        (floor?, socket::run(exp, WaitMode::Event, |_| {})?)
+    };
+    let (floor_pingpong, socket_loop) = (Stats::of(&floor), Stats::of(&sock));
+    Ok(OneCpu {
+        cpu,
+        socket_over_loop_p50: ratio(socket_loop.p50_us, loop_iceoryx2.p50_us),
+        socket_over_loop_p99: ratio(socket_loop.p99_us, loop_iceoryx2.p99_us),
+        loop_over_floor_p50: ratio(loop_iceoryx2.p50_us, floor_pingpong.p50_us),
+        loop_iceoryx2,
+        floor_pingpong,
+        socket_loop,
+    })
+}
+
 /// Runs the benchmark; prints the tables and writes the JSON.
 pub fn run(args: &BenchArgs) -> Result<(), Error> {
     if args.ticks == 0 {
@@ -435,7 +490,10 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             return Err(Error::Internal(format!("--socket-trace: {e}")));
         }
         let sock = Stats::of(&sock);
+        let one_cpu =
+            if wait == WaitMode::Event { Some(one_cpu_round_trip(&exp, &loop_args, w.as_str())?) } else { None };
         round_trip.push(RoundTrip {
+            one_cpu,
             wait,
             loop_over_floor_p50: ratio(loop_stats.p50_us, floor.p50_us),
             loop_over_floor_p99: ratio(loop_stats.p99_us, floor.p99_us),
@@ -500,6 +558,30 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             r.disturbance_over_control_p50,
             r.disturbance_over_control_p99
         );
+        if let Some(o) = &r.one_cpu {
+            for (name, s) in [
+                ("loop over iceoryx2, one CPU", &o.loop_iceoryx2),
+                ("floor: ping-pong, one CPU", &o.floor_pingpong),
+                ("baseline: socket loop, one CPU", &o.socket_loop),
+            ] {
+                let _ = writeln!(
+                    out,
+                    "{:<34} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1}",
+                    format!("{name} ({w})"),
+                    s.count,
+                    s.p50_us,
+                    s.p90_us,
+                    s.p99_us,
+                    s.p999_us,
+                    s.max_us
+                );
+            }
+            let _ = writeln!(
+                out,
+                "  ratios ({w}, all on CPU {}): loop/floor p50 {:.2}; socket/loop p50 {:.2}, p99 {:.2}",
+                o.cpu, o.loop_over_floor_p50, o.socket_over_loop_p50, o.socket_over_loop_p99
+            );
+        }
         if let Some(cpu) = r.floor_pingpong_semaphore_cpu {
             let _ = writeln!(
                 out,
