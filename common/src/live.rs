@@ -47,6 +47,10 @@ pub struct LiveOptions {
     /// implies it (absent in the spec of an older build: off).
     #[serde(default)]
     pub pin: bool,
+    /// Realtime: the plant keeps its CPU from idling with a `SCHED_IDLE` spinner
+    /// ([`crate::rt::KeepAwake`]); needs `rt` or `pin` (absent in an older spec: off).
+    #[serde(default)]
+    pub keep_awake: bool,
     /// Control values beyond this magnitude (or non-finite) are rejected by the plant
     /// and count as a miss [N].
     pub max_force: f64,
@@ -75,6 +79,7 @@ impl Default for LiveOptions {
             wait: WaitMode::Event,
             rt: false,
             pin: false,
+            keep_awake: false,
             max_force: 1e7,
             wake_spin_us: 80,
             max_lag_ms: 200,
@@ -114,10 +119,16 @@ impl LiveOptions {
         if crate::clock::user_ms_to_ns(self.max_lag_ms).is_none() {
             return Err(bad("--max-lag-ms", self.max_lag_ms.to_string(), MS_ACCEPTED));
         }
+        if self.keep_awake && self.rt_setup() == crate::rt::Setup::Off {
+            return Err(bad(
+                "--keep-awake",
+                "on".into(),
+                "with --rt or --pin (it spins on the loop's CPU, which only they choose)",
+            ));
+        }
         Ok(())
     }
 
-    /// Whether spinning readers nap between ticks ([`Nap`]): spin, `--rt`, realtime.
     /// What the loop participants set up for real time: everything with `rt`, the
     /// CPU placement alone with `pin`.
     pub fn rt_setup(&self) -> crate::rt::Setup {
@@ -128,6 +139,7 @@ impl LiveOptions {
         }
     }
 
+    /// Whether spinning readers nap between ticks ([`Nap`]): spin, `--rt`, realtime.
     pub fn naps(&self) -> bool {
         self.wait == WaitMode::Spin && self.rt && self.clock == ClockMode::Realtime
     }

@@ -12,6 +12,8 @@ pub const RT_FIFO: u32 = 1 << 1;
 pub const RT_MLOCK: u32 = 1 << 2;
 /// Timer slack of 1 ns granted.
 pub const RT_TIMERSLACK: u32 = 1 << 3;
+/// The CPU kept from idling (`--keep-awake`, the plant's).
+pub const RT_KEEP_AWAKE: u32 = 1 << 4;
 
 /// The `SCHED_FIFO` priority of the loop processes (and of cyclictest in the bench, so
 /// the two are compared at the same priority). Below the kernel's threaded IRQs (50 is
@@ -201,14 +203,79 @@ impl Drop for PinnedThread {
     }
 }
 
+/// A thread that keeps the calling thread's CPU from idling (`--keep-awake`): it spins
+/// at `SCHED_IDLE`, the lowest policy there is, on the CPU it inherits from its creator
+/// (a placed loop participant), so any other thread that wakes there preempts it at
+/// once. What it buys: an idle CPU halts, and on a VM a halted vCPU is a thread of the
+/// host that must be woken before a timer or wake-up reaches the guest; a CPU that never
+/// halts takes them directly (what `idle=poll` or disabling C-states does for a whole
+/// host, here for the loop's CPU alone). What it costs: that CPU, fully, as the host
+/// sees it. Stopped and joined on drop.
+pub struct KeepAwake {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl KeepAwake {
+    /// Starts the spinner on the CPUs the calling thread may use (one, once placed).
+    /// `None` if the thread cannot be made or refused `SCHED_IDLE`.
+    pub fn start() -> Option<KeepAwake> {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        let flag = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name("keep-awake".into())
+            .spawn(move || {
+                let param = libc::sched_param { sched_priority: 0 };
+                // SAFETY: plain values for the calling thread (pid 0).
+                let idle = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } == 0;
+                let _ = ready_tx.send(idle);
+                if !idle {
+                    return;
+                }
+                while !flag.load(Ordering::Relaxed) {
+                    std::hint::spin_loop();
+                }
+            })
+            .ok()?;
+        let mut awake = KeepAwake { stop, thread: Some(thread) };
+        match ready_rx.recv() {
+            Ok(true) => Some(awake),
+            _ => {
+                awake.finish();
+                None
+            }
+        }
+    }
+
+    fn finish(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for KeepAwake {
+    fn drop(&mut self) {
+        self.finish();
+    }
+}
+
 /// Human-readable `RT_*` bits.
 pub fn describe(bits: u32) -> String {
-    let names: Vec<&str> =
-        [(RT_AFFINITY, "affinity"), (RT_FIFO, "SCHED_FIFO"), (RT_MLOCK, "mlockall"), (RT_TIMERSLACK, "timerslack=1ns")]
-            .iter()
-            .filter(|(b, _)| bits & b != 0)
-            .map(|(_, n)| *n)
-            .collect();
+    let names: Vec<&str> = [
+        (RT_AFFINITY, "affinity"),
+        (RT_FIFO, "SCHED_FIFO"),
+        (RT_MLOCK, "mlockall"),
+        (RT_TIMERSLACK, "timerslack=1ns"),
+        (RT_KEEP_AWAKE, "kept awake"),
+    ]
+    .iter()
+    .filter(|(b, _)| bits & b != 0)
+    .map(|(_, n)| *n)
+    .collect();
     if names.is_empty() {
         "none".to_owned()
     } else {
@@ -277,6 +344,34 @@ mod tests {
                 assert_eq!(allowed_cpus(), vec![cpu]);
             }
             assert_eq!(allowed_cpus(), before);
+        })
+        .join()
+        .unwrap();
+    }
+
+    /// The spinner runs at SCHED_IDLE on the creator's CPU, and stops on drop.
+    #[test]
+    fn keep_awake_spins_at_idle_policy_on_the_creators_cpu_until_dropped() {
+        std::thread::spawn(|| {
+            let cpu = *allowed_cpus().last().unwrap();
+            let _pin = PinnedThread::to(cpu).unwrap();
+            let awake = KeepAwake::start().expect("SCHED_IDLE needs no privileges");
+            let tid = {
+                // The spinner is the process's thread named keep-awake.
+                let tasks = std::fs::read_dir("/proc/self/task").unwrap();
+                tasks
+                    .flatten()
+                    .find(|t| std::fs::read_to_string(t.path().join("comm")).is_ok_and(|c| c.trim() == "keep-awake"))
+                    .map(|t| t.file_name().to_string_lossy().parse::<i32>().unwrap())
+                    .expect("a keep-awake thread")
+            };
+            // SAFETY: reads the policy of a thread of this process.
+            assert_eq!(unsafe { libc::sched_getscheduler(tid) }, libc::SCHED_IDLE);
+            let status = std::fs::read_to_string(format!("/proc/self/task/{tid}/status")).unwrap();
+            let allowed = status.lines().find(|l| l.starts_with("Cpus_allowed_list:")).unwrap();
+            assert_eq!(allowed.split_whitespace().last().unwrap(), cpu.to_string(), "{allowed}");
+            drop(awake);
+            assert!(!std::path::Path::new(&format!("/proc/self/task/{tid}")).exists(), "joined on drop");
         })
         .join()
         .unwrap();

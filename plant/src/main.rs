@@ -72,6 +72,12 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
     let exp = &spec.experiment;
     let live = &spec.live;
     let rt_granted = rt::setup(live.rt_setup(), Role::Plant, live.wait);
+    // --keep-awake: the spinner inherits the placement just set, so the loop's CPU never
+    // halts between ticks (realtime only: a lockstep loop never idles). Lives until the
+    // run returns.
+    let awake =
+        (live.keep_awake && live.clock == common::live::ClockMode::Realtime).then(rt::KeepAwake::start).flatten();
+    let rt_granted = rt_granted | if awake.is_some() { rt::RT_KEEP_AWAKE } else { 0 };
     let bus = Endpoint::open(&spec.route(Peer::Plant), "plant", bus::INBOX_PLANT, live.wait)?;
     let needs_disturbance = exp.disturbance().is_some();
     // Inbox order matters (`send_notifying`): those on the critical path first, every

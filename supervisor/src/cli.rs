@@ -46,6 +46,11 @@ pub struct LiveArgs {
     /// plant, controller and injector share the last CPU, so no wake-up crosses cores
     #[arg(long)]
     pub pin: bool,
+    /// Realtime, with --rt or --pin: keep the loop's CPU from idling (a SCHED_IDLE
+    /// spinner in the plant, preempted by anything else): a halted vCPU wakes late;
+    /// costs that CPU, fully
+    #[arg(long)]
+    pub keep_awake: bool,
     /// Isolates this run's shared memory from other runs [default: cmm<pid>]
     #[arg(long)]
     pub run_id: Option<String>,
@@ -137,6 +142,9 @@ impl LiveArgs {
         if self.pin {
             a.push("--pin".into());
         }
+        if self.keep_awake {
+            a.push("--keep-awake".into());
+        }
         if self.remote_controller {
             a.push("--remote-controller".into());
         }
@@ -170,6 +178,7 @@ impl LiveArgs {
             wait: self.wait,
             rt: self.rt,
             pin: self.pin,
+            keep_awake: self.keep_awake,
             max_force: self.max_force,
             wake_spin_us: self.wake_spin_us,
             max_lag_ms: self.max_lag_ms,
@@ -457,6 +466,7 @@ mod tests {
             spin in any::<bool>(),
             rt in any::<bool>(),
             pin in any::<bool>(),
+            keep_awake in any::<bool>(),
             hang in 1u64..100_000,
             max_force in 1.0f64..1e12,
             wake_spin_us in 0u64..1000,
@@ -477,6 +487,7 @@ mod tests {
                 wait: if spin { WaitMode::Spin } else { WaitMode::Event },
                 rt,
                 pin,
+                keep_awake,
                 run_id,
                 hang_timeout_ms: hang,
                 max_force,

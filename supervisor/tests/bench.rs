@@ -155,10 +155,11 @@ fn bench_hard_rate_part_reports_every_figure() {
     let runs = hr["runs"].as_array().unwrap();
     assert_eq!(
         runs.len(),
-        10,
-        "event, event --pin, event --rt, event --rt with plain sleep, spin --rt, event --record, event --rt \
-         --record, and event, event --pin, event --rt answering the state-dependent worst case"
+        11,
+        "event, event --pin, event --rt, event --rt --keep-awake, event --rt with plain sleep, spin --rt, event \
+         --record, event --rt --record, and event, event --pin, event --rt answering the state-dependent worst case"
     );
+    assert_eq!(runs.iter().filter(|r| r["keep_awake"] == true).count(), 1);
     let on_the_state: Vec<_> = runs.iter().filter(|r| r["profile"] == "worst-case").collect();
     assert_eq!(on_the_state.len(), 3, "three rows answer on the state");
     assert!(runs.iter().filter(|r| r["profile"] != "worst-case").all(|r| r["profile"] == "smooth"));
@@ -176,6 +177,7 @@ fn bench_hard_rate_part_reports_every_figure() {
                 "wait",
                 "rt",
                 "pin",
+                "keep_awake",
                 "profile",
                 "record",
                 "rt_granted",

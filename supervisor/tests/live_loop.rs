@@ -120,9 +120,12 @@ fn realtime_run_keeps_the_grid_and_matches_sim_until_a_miss() {
         let total = format!("Total count    = {:>12}]", h["count"].as_u64().unwrap());
         assert!(text.contains(&total), "{name}: {total} not in\n{text}");
     }
-    let reference = sim_trace(&dir, "rt", &exp);
-    let first_miss = summary["misses"]["first_miss_tick"].as_u64();
-    match first_miss {
+    same_as_sim_until_the_first_miss(&live_trace, &sim_trace(&dir, "rt", &exp), &summary);
+}
+
+/// A realtime trace equals `sim`'s up to its first miss (all of it without one).
+fn same_as_sim_until_the_first_miss(live_trace: &[u8], reference: &[u8], summary: &serde_json::Value) {
+    match summary["misses"]["first_miss_tick"].as_u64() {
         None => assert!(live_trace == reference, "no miss, yet the trace differs from sim"),
         Some(m) => {
             let live_lines: Vec<&[u8]> = live_trace.split(|&b| b == b'\n').collect();
@@ -134,6 +137,21 @@ fn realtime_run_keeps_the_grid_and_matches_sim_until_a_miss() {
             }
         }
     }
+}
+
+/// `--keep-awake` with `--pin`: the plant reports its CPU kept awake, the others their
+/// placement, and the physics is untouched (sim's trace until the first miss).
+#[test]
+fn a_kept_awake_pinned_run_is_the_same_run() {
+    let _g = serial();
+    let dir = scratch("a_kept_awake_pinned_run_is_the_same_run");
+    let exp = ["--disturbance", "10", "--profile", "worst-case", "--duration", "1"];
+    let (out, live_trace, summary) = live(&dir, "awake", "t-awake", &[&exp[..], &["--pin", "--keep-awake"]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(summary["rt_granted"]["plant"], "affinity, kept awake", "{}", summary["rt_granted"]);
+    assert_eq!(summary["rt_granted"]["controller"], "affinity");
+    assert_eq!(summary["tracking"]["ticks"], 1000);
+    same_as_sim_until_the_first_miss(&live_trace, &sim_trace(&dir, "awake", &exp), &summary);
 }
 
 /// Two live runs at once with different run ids: neither sees the other (both still
@@ -218,6 +236,7 @@ fn bad_live_options_start_nothing() {
         (vec!["--miss-rate", "0.1"], "--miss-rate"),
         (vec!["--progress", "NaN"], "--progress"),
         (vec!["--progress", "86401"], "--progress"),
+        (vec!["--keep-awake"], "--keep-awake"),
     ] {
         let dir = scratch("bad_live_options_start_nothing");
         let trace = dir.join("never.csv");

@@ -107,7 +107,16 @@ pub struct Cyclictest {
 
 /// Runs cyclictest at `rate` Hz for `seconds` (one thread, SCHED_FIFO 80 if allowed,
 /// mlockall, histogram up to 10 ms); `None` if it is not installed.
-pub fn cyclictest(rate: f64, seconds: f64, rt: bool, budget_us: u64) -> Option<Result<Cyclictest, String>> {
+///
+/// `on_cpu`: bind cyclictest's thread to that CPU (`-a`), where the bench keeps a
+/// `--keep-awake` spinner for the floor of the loop's kept-awake runs.
+pub fn cyclictest(
+    rate: f64,
+    seconds: f64,
+    rt: bool,
+    budget_us: u64,
+    on_cpu: Option<usize>,
+) -> Option<Result<Cyclictest, String>> {
     let exe = ["/usr/bin/cyclictest", "/usr/sbin/cyclictest"].into_iter().find(|p| std::path::Path::new(p).exists())?;
     let interval = (1e6 / rate).round().max(1.0) as u64;
     let loops = (seconds * rate).round().max(1.0) as u64;
@@ -121,6 +130,9 @@ pub fn cyclictest(rate: f64, seconds: f64, rt: bool, budget_us: u64) -> Option<R
     ];
     if rt {
         args.push("-p80".into());
+    }
+    if let Some(cpu) = on_cpu {
+        args.push(format!("-a{cpu}"));
     }
     let command = format!("cyclictest {}", args.join(" "));
     let out = match std::process::Command::new(exe).args(&args).output() {
@@ -145,6 +157,13 @@ pub fn cyclictest(rate: f64, seconds: f64, rt: bool, budget_us: u64) -> Option<R
             f64::NAN
         },
     }))
+}
+
+/// `cpu` kept from idling as `--keep-awake` keeps the loop's: a spinner at `SCHED_IDLE`
+/// bound there (it inherits the binding; this thread gets its own mask back at once).
+pub fn keep_awake_on(cpu: usize) -> Option<common::rt::KeepAwake> {
+    let _bound = common::rt::PinnedThread::to(cpu)?;
+    common::rt::KeepAwake::start()
 }
 
 /// What `cyclictest -q -h<N>` printed, read.

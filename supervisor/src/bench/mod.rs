@@ -199,6 +199,8 @@ pub struct HardRateRun {
     pub rt: bool,
     /// `--pin` asked (the placement of `--rt` alone).
     pub pin: bool,
+    /// `--keep-awake` asked (the loop's CPU kept from idling).
+    pub keep_awake: bool,
     /// The disturbance profile (a state-dependent one is answered on the state, the
     /// others a tick ahead).
     pub profile: String,
@@ -264,6 +266,7 @@ struct RunConfig {
     wait: WaitMode,
     rt: bool,
     pin: bool,
+    keep_awake: bool,
     record: bool,
     viewer: bool,
     wake_spin_us: u64,
@@ -654,10 +657,21 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
         100.0 * sp.stalled_fraction,
         sp.max_gap_us
     );
-    let mut cyclic: Vec<(f64, bool, Option<host::Cyclictest>)> = Vec::new();
+    // cyclictest plain, at the loop's priority, and at that priority on the loop's CPU
+    // kept awake as `--keep-awake` keeps it (so that row has its own floor).
+    let loop_cpu =
+        common::rt::RtRequest::for_role(common::rt::Role::Plant, WaitMode::Event, &common::rt::allowed_cpus())
+            .cpu
+            .unwrap_or(0);
+    let mut cyclic: Vec<(f64, bool, bool, Option<host::Cyclictest>)> = Vec::new();
     for &rate in &args.rates {
-        for rt in [false, true] {
-            let c = match host::cyclictest(rate, args.seconds, rt, budget_ns(rate) / 1000) {
+        for (rt, awake) in [(false, false), (true, false), (true, true)] {
+            let kept = if awake { host::keep_awake_on(loop_cpu) } else { None };
+            if awake && kept.is_none() {
+                continue;
+            }
+            let on_cpu = kept.as_ref().map(|_| loop_cpu);
+            let c = match host::cyclictest(rate, args.seconds, rt, budget_ns(rate) / 1000, on_cpu) {
                 None => None,
                 Some(Ok(c)) => Some(c),
                 Some(Err(e)) => {
@@ -665,7 +679,8 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
                     None
                 }
             };
-            cyclic.push((rate, rt, c));
+            drop(kept);
+            cyclic.push((rate, rt, awake, c));
         }
     }
     let host_stalls_over_budget: Vec<HostStallsAt> = args
@@ -678,10 +693,11 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
         })
         .collect();
     for h in &host_stalls_over_budget {
-        let cyc: String = [(false, "plain"), (true, "--rt")]
+        let cyc: String = [(false, false, "plain"), (true, false, "--rt"), (true, true, "--rt, CPU kept awake")]
             .iter()
-            .filter_map(|&(rt, name)| {
-                let c = cyclic.iter().find(|c| c.0 == h.rate && c.1 == rt).and_then(|c| c.2.as_ref())?;
+            .filter_map(|&(rt, awake, name)| {
+                let c =
+                    cyclic.iter().find(|c| c.0 == h.rate && c.1 == rt && c.2 == awake).and_then(|c| c.3.as_ref())?;
                 Some(format!(
                     "; cyclictest {name} p50/p99/max {:.0}/{:.0}/{:.0} µs, later than the budget {:.4} %",
                     c.p50_us,
@@ -711,17 +727,20 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
         wait,
         rt,
         pin: false,
+        keep_awake: false,
         record,
         viewer,
         wake_spin_us,
         answered_on_the_state: false,
     };
     let pinned = |c: RunConfig| RunConfig { pin: true, ..c };
+    let awake = |c: RunConfig| RunConfig { keep_awake: true, ..c };
     let on_the_state = |c: RunConfig| RunConfig { answered_on_the_state: true, ..c };
     let mut configs = vec![
         config(WaitMode::Event, false, false, false, default_spin),
         pinned(config(WaitMode::Event, false, false, false, default_spin)),
         config(WaitMode::Event, true, false, false, default_spin),
+        awake(config(WaitMode::Event, true, false, false, default_spin)),
         config(WaitMode::Event, true, false, false, 0),
         config(WaitMode::Spin, true, false, false, default_spin),
         config(WaitMode::Event, false, true, false, default_spin),
@@ -741,7 +760,7 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
     }
     let rrd_dir = std::env::temp_dir().join(format!("cmm-bench-rrd-{}", std::process::id()));
     for &rate in &args.rates {
-        for &RunConfig { wait, rt, pin, record, viewer, wake_spin_us, answered_on_the_state } in &configs {
+        for &RunConfig { wait, rt, pin, keep_awake, record, viewer, wake_spin_us, answered_on_the_state } in &configs {
             let w = crate::report::kebab(&wait);
             let mut experiment = args.experiment.clone();
             if answered_on_the_state {
@@ -764,6 +783,9 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
             if pin {
                 a.push("--pin".into());
             }
+            if keep_awake {
+                a.push("--keep-awake".into());
+            }
             if record {
                 std::fs::create_dir_all(&rrd_dir).map_err(|e| Error::Internal(e.to_string()))?;
                 a.extend(["--record".into(), rrd_dir.join("run.rrd").display().to_string()]);
@@ -783,6 +805,7 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
                 wait,
                 rt,
                 pin,
+                keep_awake,
                 profile: s["experiment"]["profile"].as_str().unwrap_or("?").to_string(),
                 record,
                 viewer,
@@ -808,7 +831,10 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
                 overruns,
                 overrun_rate: ratio(overruns as f64, ticks as f64),
                 host_stall_rate_over_budget: sp.rate_over(&stall_hist, budget_ns(rate)) / rate,
-                cyclictest: cyclic.iter().find(|c| c.0 == rate && c.1 == rt).and_then(|c| c.2.clone()),
+                cyclictest: cyclic
+                    .iter()
+                    .find(|c| c.0 == rate && c.1 == rt && c.2 == keep_awake)
+                    .and_then(|c| c.3.clone()),
             });
         }
     }
@@ -836,10 +862,11 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
     );
     for r in &runs {
         let cfg = format!(
-            "{}{}{}{}{}{}{}",
+            "{}{}{}{}{}{}{}{}",
             crate::report::kebab(&r.wait),
             if r.rt { " --rt" } else { "" },
             if r.pin { " --pin" } else { "" },
+            if r.keep_awake { " --keep-awake" } else { "" },
             if r.record { " --record" } else { "" },
             if r.viewer { " --viewer" } else { "" },
             if r.wake_spin_us == 0 { " spin 0" } else { "" },
