@@ -281,6 +281,9 @@ pub enum BenchPeer {
         run_id: String,
         #[arg(long, value_enum)]
         wait: WaitMode,
+        /// Woken through a futex word instead of iceoryx2's event
+        #[arg(long)]
+        futex: bool,
     },
     /// Echo of the ping-pong floor over the semaphore event.
     PingpongSemaphore {

@@ -48,6 +48,7 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
             &[
                 "wait",
                 "one_cpu",
+                "floor_pingpong_futex",
                 "loop_iceoryx2",
                 "floor_pingpong",
                 "socket_loop",
@@ -91,6 +92,7 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
                     "cpu",
                     "loop_iceoryx2",
                     "floor_pingpong",
+                    "floor_pingpong_futex",
                     "socket_loop",
                     "socket_over_loop_p50",
                     "socket_over_loop_p99",
@@ -98,9 +100,10 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
                 ],
                 "one_cpu",
             );
-            for part in ["loop_iceoryx2", "floor_pingpong", "socket_loop"] {
+            for part in ["loop_iceoryx2", "floor_pingpong", "floor_pingpong_futex", "socket_loop"] {
                 assert_eq!(o[part]["count"], 2000, "one CPU, {part}: one sample per tick");
             }
+            assert_eq!(r["floor_pingpong_futex"]["count"], 2000, "the futex floor: one sample per tick");
             let ratio = o["socket_over_loop_p50"].as_f64().unwrap();
             let expect = o["socket_loop"]["p50_us"].as_f64().unwrap() / o["loop_iceoryx2"]["p50_us"].as_f64().unwrap();
             assert!((ratio - expect).abs() < 1e-9, "{ratio} is socket p50 / loop p50 ({expect})");

@@ -6,6 +6,7 @@
 //! [`Inlet`] (samples copied out, oldest first); every wait of every process goes through
 //! [`Endpoint::wait`].
 
+pub mod futex;
 pub mod net;
 pub mod shm;
 

@@ -1,9 +1,12 @@
 //! The transport's floor: a bare iceoryx2 ping-pong between two processes with the loop's
 //! own payloads (a `State` out, a `Control` back), the same ports, inbox events and wait
 //! strategy as the loop (`bus::Endpoint`), and no law, no physics, no third process.
+//! With `futex`, the same samples are woken for through a futex word in shared memory
+//! (`bus::futex`) instead of iceoryx2's event (event waits only).
 
 use std::time::Duration;
 
+use common::bus::futex::FutexInbox;
 use common::bus::{Endpoint, Inlet, Route};
 use common::clock::now_ns;
 use common::error::Error;
@@ -18,13 +21,46 @@ const INBOX_ECHO: &str = "cmm/bench/inbox/echo";
 /// Tick value that tells the echo to leave.
 const STOP: u64 = u64::MAX;
 
-/// Waits for the next sample on `inlet` with the endpoint's wait strategy.
-fn next<T: common::bus::Payload>(bus: &Endpoint, inlet: &Inlet<T>) -> Result<T, Error> {
-    loop {
-        if let Some(v) = inlet.receive()? {
-            return Ok(v);
+/// How a side is woken: the endpoint's own inbox, or a futex word of its own.
+enum Wake {
+    Bus,
+    Futex { own: FutexInbox, peer: FutexInbox },
+}
+
+impl Wake {
+    fn open(futex: bool, run_id: &str, own: &str, peer: &str) -> Result<Wake, Error> {
+        if !futex {
+            return Ok(Wake::Bus);
         }
-        bus.wait(Duration::from_millis(100))?;
+        let open = |n: &str| FutexInbox::open(run_id, n).map_err(|e| Error::io(format!("futex inbox {n}"), e));
+        Ok(Wake::Futex { own: open(own)?, peer: open(peer)? })
+    }
+
+    /// The peer's inboxes the outlet itself notifies (none with a futex).
+    fn outlet_inboxes<'a>(&self, peer: &'a str) -> Vec<&'a str> {
+        match self {
+            Wake::Bus => vec![peer],
+            Wake::Futex { .. } => vec![],
+        }
+    }
+
+    fn notify_peer(&self) {
+        if let Wake::Futex { peer, .. } = self {
+            peer.notify();
+        }
+    }
+
+    /// Waits for the next sample on `inlet`.
+    fn next<T: common::bus::Payload>(&self, bus: &Endpoint, inlet: &Inlet<T>) -> Result<T, Error> {
+        loop {
+            if let Some(v) = inlet.receive()? {
+                return Ok(v);
+            }
+            match self {
+                Wake::Bus => bus.wait(Duration::from_millis(100))?,
+                Wake::Futex { own, .. } => own.wait(Duration::from_millis(100)),
+            }
+        }
     }
 }
 
@@ -33,14 +69,22 @@ pub fn state_with_tick(tick: u64) -> State {
     State { tick, ..State::default() }
 }
 
-/// The leader: `n` round trips after `warmup`, the round-trip times in ns.
-pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode) -> Result<Histogram<u64>, Error> {
+/// The leader: `n` round trips after `warmup`, the round-trip times in ns. `futex`:
+/// woken through futex words instead of iceoryx2's event (event waits).
+pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode, futex: bool) -> Result<Histogram<u64>, Error> {
     let bus = Endpoint::open(&Route::shm(run_id), "bench-leader", INBOX_LEADER, wait)?;
-    let ping = bus.outlet::<State>(PING, &[INBOX_ECHO])?;
+    let wake = Wake::open(futex, run_id, INBOX_LEADER, INBOX_ECHO)?;
+    let ping = bus.outlet::<State>(PING, &wake.outlet_inboxes(INBOX_ECHO))?;
     let pong = bus.inlet::<Control>(PONG)?;
     let exe = std::env::current_exe().map_err(|e| Error::io("find own executable", e))?;
+    let mut args = vec!["bench-peer", "pingpong", "--run-id", run_id, "--wait"];
+    let w = crate::report::kebab(&wait);
+    args.push(&w);
+    if futex {
+        args.push("--futex");
+    }
     let mut echo = std::process::Command::new(&exe)
-        .args(["bench-peer", "pingpong", "--run-id", run_id, "--wait", crate::report::kebab(&wait).as_str()])
+        .args(&args)
         .spawn()
         .map_err(|source| Error::Spawn { program: exe.display().to_string(), source })?;
     while bus.subscribers::<State>(PING)? < 1 || bus.publishers::<Control>(PONG)? < 1 {
@@ -50,7 +94,8 @@ pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode) -> Result<Histogr
     for i in 0..warmup + n {
         let t0 = now_ns();
         ping.send(state_with_tick(i))?;
-        let c = next(&bus, &pong)?;
+        wake.notify_peer();
+        let c = wake.next(&bus, &pong)?;
         let rtt = now_ns() - t0;
         if c.tick != i {
             return Err(Error::Internal(format!("ping-pong out of order: sent {i}, got {}", c.tick)));
@@ -60,23 +105,26 @@ pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode) -> Result<Histogr
         }
     }
     ping.send(state_with_tick(STOP))?;
+    wake.notify_peer();
     let _ = echo.wait();
     Ok(h)
 }
 
 /// The echo peer (`supervisor bench-peer pingpong`): answers each ping with a `Control`.
-pub fn echo(run_id: &str, wait: WaitMode) -> Result<(), Error> {
+pub fn echo(run_id: &str, wait: WaitMode, futex: bool) -> Result<(), Error> {
     common::signals::install_child_handlers();
     let bus = Endpoint::open(&Route::shm(run_id), "bench-echo", INBOX_ECHO, wait)?;
+    let wake = Wake::open(futex, run_id, INBOX_ECHO, INBOX_LEADER)?;
     let ping = bus.inlet::<State>(PING)?;
-    let pong = bus.outlet::<Control>(PONG, &[INBOX_LEADER])?;
+    let pong = bus.outlet::<Control>(PONG, &wake.outlet_inboxes(INBOX_LEADER))?;
     let mut reply = Control::default();
     loop {
-        let s = next(&bus, &ping)?;
+        let s = wake.next(&bus, &ping)?;
         if s.tick == STOP || common::signals::stop_requested() {
             return Ok(());
         }
         reply.tick = s.tick;
         pong.send(reply)?;
+        wake.notify_peer();
     }
 }
