@@ -368,6 +368,15 @@ fn bad(field: &str, value: String, accepted: &str) -> Error {
     common::config::ConfigError { field: field.into(), value, accepted: accepted.into() }.into()
 }
 
+/// One line of the round-trip table.
+fn round_trip_row(out: &mut impl Write, name: &str, s: &Stats) {
+    let _ = writeln!(
+        out,
+        "{:<34} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1}",
+        name, s.count, s.p50_us, s.p90_us, s.p99_us, s.p999_us, s.max_us
+    );
+}
+
 /// Loop, floor and socket baseline on one CPU (event waits). The loop places itself
 /// (`--pin`); the floor's and the baseline's leaders are this thread, bound to the CPU
 /// while they run, and their peers inherit the binding when they are spawned.
@@ -560,17 +569,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             ("  its disturbance latency", Some(&r.disturbance_latency)),
         ] {
             let Some(s) = s else { continue };
-            let _ = writeln!(
-                out,
-                "{:<34} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1}",
-                format!("{name} ({w})"),
-                s.count,
-                s.p50_us,
-                s.p90_us,
-                s.p99_us,
-                s.p999_us,
-                s.max_us
-            );
+            round_trip_row(&mut out, &format!("{name} ({w})"), s);
         }
         let _ = writeln!(
             out,
@@ -591,17 +590,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
                 ("floor, futex event, one CPU", &o.floor_pingpong_futex),
                 ("baseline: socket loop, one CPU", &o.socket_loop),
             ] {
-                let _ = writeln!(
-                    out,
-                    "{:<34} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1}",
-                    format!("{name} ({w})"),
-                    s.count,
-                    s.p50_us,
-                    s.p90_us,
-                    s.p99_us,
-                    s.p999_us,
-                    s.max_us
-                );
+                round_trip_row(&mut out, &format!("{name} ({w})"), s);
             }
             let _ = writeln!(
                 out,
