@@ -281,9 +281,9 @@ pub enum BenchPeer {
         run_id: String,
         #[arg(long, value_enum)]
         wait: WaitMode,
-        /// Woken through a futex word instead of iceoryx2's event
+        /// Woken through iceoryx2 events instead of the loop's inboxes
         #[arg(long)]
-        futex: bool,
+        iceoryx2_event: bool,
     },
     /// Echo of the ping-pong floor over the semaphore event.
     PingpongSemaphore {

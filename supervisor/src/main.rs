@@ -31,7 +31,9 @@ fn run(cli: &cli::Cli) -> Result<Exit, Error> {
     match &cli.command {
         Some(Command::Bench(b)) => bench::run(b).map(|()| Exit::Success),
         Some(Command::BenchPeer { peer }) => match peer {
-            BenchPeer::Pingpong { run_id, wait, futex } => bench::pingpong::echo(run_id, *wait, *futex),
+            BenchPeer::Pingpong { run_id, wait, iceoryx2_event } => {
+                bench::pingpong::echo(run_id, *wait, *iceoryx2_event)
+            }
             BenchPeer::PingpongSemaphore { run_id } => bench::sem_floor::echo(run_id),
             BenchPeer::SocketController { socket, spec } => {
                 bench::socket::controller(socket, &common::live::Spec::from_json(spec)?)

@@ -48,7 +48,7 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
             &[
                 "wait",
                 "one_cpu",
-                "floor_pingpong_futex",
+                "floor_pingpong_iceoryx2_event",
                 "loop_iceoryx2",
                 "floor_pingpong",
                 "socket_loop",
@@ -92,7 +92,7 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
                     "cpu",
                     "loop_iceoryx2",
                     "floor_pingpong",
-                    "floor_pingpong_futex",
+                    "floor_pingpong_iceoryx2_event",
                     "socket_loop",
                     "socket_over_loop_p50",
                     "socket_over_loop_p99",
@@ -100,10 +100,13 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
                 ],
                 "one_cpu",
             );
-            for part in ["loop_iceoryx2", "floor_pingpong", "floor_pingpong_futex", "socket_loop"] {
+            for part in ["loop_iceoryx2", "floor_pingpong", "floor_pingpong_iceoryx2_event", "socket_loop"] {
                 assert_eq!(o[part]["count"], 2000, "one CPU, {part}: one sample per tick");
             }
-            assert_eq!(r["floor_pingpong_futex"]["count"], 2000, "the futex floor: one sample per tick");
+            assert_eq!(
+                r["floor_pingpong_iceoryx2_event"]["count"], 2000,
+                "the iceoryx2 event floor: one sample per tick"
+            );
             let ratio = o["socket_over_loop_p50"].as_f64().unwrap();
             let expect = o["socket_loop"]["p50_us"].as_f64().unwrap() / o["loop_iceoryx2"]["p50_us"].as_f64().unwrap();
             assert!((ratio - expect).abs() < 1e-9, "{ratio} is socket p50 / loop p50 ({expect})");
@@ -211,7 +214,12 @@ fn bench_hard_rate_part_reports_every_figure() {
             let late = r["cyclictest"]["late_over_budget_per_tick"].as_f64().unwrap();
             assert!((0.0..=1.0).contains(&late), "a share of wake-ups: {late}");
         }
-        assert!(r["cpu_seconds"]["plant"].as_f64().unwrap() > 0.0, "the plant ran");
+        // /proc's CPU time has 10 ms resolution: a 0.3 s event-driven plant may read 0; it
+        // can never exceed what its run could use (two CPUs, start-up included).
+        for who in ["plant", "controller", "injector"] {
+            let cpu = r["cpu_seconds"][who].as_f64().unwrap();
+            assert!((0.0..=2.0 * (0.3 + 2.0)).contains(&cpu), "{who}: {cpu} s of CPU");
+        }
         assert_eq!(r["ticks"], 300);
         assert_eq!(r["wake_lateness"]["count"], 300);
     }

@@ -1,18 +1,22 @@
-//! A wake-up through a futex word in shared memory (`/dev/shm/cmm_<run>_futex_<inbox>`):
-//! `notify` bumps the word and wakes its sleepers, `wait` sleeps while the word is what
-//! it last saw. Two system calls per wake-up (`FUTEX_WAKE`, `FUTEX_WAIT`), where
-//! iceoryx2 0.10's datagram event costs a `sendto`, a `ppoll` and the `recvfrom` calls
-//! that consume it. The bench measures it as a floor beside the default event
-//! (`supervisor bench`, "floor, futex event"); the loop does not use it yet.
+//! The loop's inboxes on one host: a futex word in shared memory
+//! (`/dev/shm/cmm_<run>_futex_<inbox>`). `notify` bumps the word and wakes its sleeper,
+//! `wait` sleeps while the word is what it last saw. At most two system calls per
+//! wake-up (`FUTEX_WAKE`, `FUTEX_WAIT`, the deadline as its timeout, nanosecond
+//! resolution), and none for a notification to a receiver that is not asleep (it is
+//! spinning, or busy, and will see the word). iceoryx2 0.10's datagram event costs a
+//! `sendto`, a `ppoll` and the `recvfrom` calls that consume it: on one CPU its
+//! ping-pong takes 11 µs where this one takes 3 (`supervisor bench`, BENCHMARKS.md §1).
+//! The samples themselves stay in iceoryx2's zero-copy pub-sub.
 
 use std::fs::OpenOptions;
 use std::os::fd::AsRawFd;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 
-/// One inbox word, mapped shared.
+/// One inbox, mapped shared: the word at offset 0, the count of its sleepers at 4.
 pub struct FutexInbox {
     word: *const AtomicU32,
+    sleepers: *const AtomicU32,
     /// The value this side last consumed (only `wait` reads it: one waiter per inbox).
     seen: std::cell::Cell<u32>,
 }
@@ -48,9 +52,9 @@ impl FutexInbox {
             return Err(std::io::Error::last_os_error());
         }
         let word = p as *const AtomicU32;
-        // SAFETY: the mapping is page-aligned and at least 4 bytes long.
-        let seen = unsafe { (*word).load(Ordering::Acquire) };
-        Ok(FutexInbox { word, seen: std::cell::Cell::new(seen) })
+        // SAFETY: the mapping is page-aligned and a page long: two aligned words fit.
+        let (sleepers, seen) = unsafe { (word.add(1), (*word).load(Ordering::Acquire)) };
+        Ok(FutexInbox { word, sleepers, seen: std::cell::Cell::new(seen) })
     }
 
     fn word(&self) -> &AtomicU32 {
@@ -58,19 +62,29 @@ impl FutexInbox {
         unsafe { &*self.word }
     }
 
-    /// Marks the inbox and wakes whoever sleeps on it.
+    fn sleepers(&self) -> &AtomicU32 {
+        // SAFETY: mapped for the lifetime of self.
+        unsafe { &*self.sleepers }
+    }
+
+    /// Marks the inbox and wakes whoever sleeps on it. The word is bumped before the
+    /// sleepers are read, and a waiter counts itself before it reads the word (all
+    /// SeqCst): either the waiter sees the new word and does not sleep, or this sees
+    /// the waiter and wakes it. A notification is never lost.
     #[inline]
     pub fn notify(&self) {
-        self.word().fetch_add(1, Ordering::Release);
-        // SAFETY: FUTEX_WAKE on a mapped, aligned word (shared: no PRIVATE flag).
-        unsafe { libc::syscall(libc::SYS_futex, self.word, libc::FUTEX_WAKE, i32::MAX, 0, 0, 0) };
+        self.word().fetch_add(1, Ordering::SeqCst);
+        if self.sleepers().load(Ordering::SeqCst) > 0 {
+            // SAFETY: FUTEX_WAKE on a mapped, aligned word (shared: no PRIVATE flag).
+            unsafe { libc::syscall(libc::SYS_futex, self.word, libc::FUTEX_WAKE, i32::MAX, 0, 0, 0) };
+        }
     }
 
     /// Returns at once if notified since the last call, else sleeps until notified or
     /// `timeout` passes (a signal ends it too: the caller checks its stop flag).
     #[inline]
     pub fn wait(&self, timeout: Duration) {
-        let now = self.word().load(Ordering::Acquire);
+        let now = self.word().load(Ordering::SeqCst);
         if now != self.seen.get() {
             self.seen.set(now);
             return;
@@ -79,10 +93,16 @@ impl FutexInbox {
             tv_sec: timeout.as_secs() as libc::time_t,
             tv_nsec: timeout.subsec_nanos() as libc::c_long,
         };
-        // SAFETY: FUTEX_WAIT (relative timeout, CLOCK_MONOTONIC) on a mapped word,
-        // sleeping only while it still holds `now`.
-        unsafe { libc::syscall(libc::SYS_futex, self.word, libc::FUTEX_WAIT, now, &ts as *const libc::timespec, 0, 0) };
-        self.seen.set(self.word().load(Ordering::Acquire));
+        self.sleepers().fetch_add(1, Ordering::SeqCst);
+        if self.word().load(Ordering::SeqCst) == now {
+            // SAFETY: FUTEX_WAIT (relative timeout, CLOCK_MONOTONIC) on a mapped word,
+            // sleeping only while it still holds `now`.
+            unsafe {
+                libc::syscall(libc::SYS_futex, self.word, libc::FUTEX_WAIT, now, &ts as *const libc::timespec, 0, 0)
+            };
+        }
+        self.sleepers().fetch_sub(1, Ordering::SeqCst);
+        self.seen.set(self.word().load(Ordering::SeqCst));
     }
 }
 

@@ -2,9 +2,13 @@
 //! of QoS for every service, and the port builders. Every process builds its ports
 //! through here, so open-or-create never fails on mismatched QoS.
 //!
-//! Each receiver has one *inbox* event service that all of its senders notify after a
-//! `send()`: a subscriber has no file descriptor, so this is what a blocked process waits
-//! on (notifications coalesce; the receiver drains its subscribers after every wake-up).
+//! Each receiver has one *inbox* that all of its senders notify after a `send()`: a
+//! subscriber has no file descriptor, so this is what a blocked process waits on
+//! (notifications coalesce; the receiver drains its subscribers after every wake-up).
+//! The inbox is a futex word in the run's shared memory ([`super::futex`]), not an
+//! iceoryx2 event service: on one CPU the event's Unix datagrams made a ping-pong 11 µs
+//! where the futex takes 3. The iceoryx2 event wait stays here ([`wait_event`]) for the
+//! bench's floor, which measures the two side by side.
 
 use std::fmt::Debug;
 use std::time::Duration;
@@ -15,6 +19,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
+use super::futex::FutexInbox;
 use super::{err, BusError, Payload, BUFFER};
 
 /// The transport: inter-process, ports are not `Send` (create each on its own thread).
@@ -132,17 +137,18 @@ fn subscriber<T: Debug + ZeroCopySend + 'static>(
 }
 
 /// A notifier of the inbox `name`.
-fn notifier(node: &Node<Svc>, name: &str) -> Result<Notifier<Svc>, BusError> {
+pub fn notifier(node: &Node<Svc>, name: &str) -> Result<Notifier<Svc>, BusError> {
     event(node, name)?.notifier_builder().create().map_err(|e| err(name, e))
 }
 
 /// The listener of the inbox `name`.
-fn listener(node: &Node<Svc>, name: &str) -> Result<Listener<Svc>, BusError> {
+pub fn listener(node: &Node<Svc>, name: &str) -> Result<Listener<Svc>, BusError> {
     event(node, name)?.listener_builder().create().map_err(|e| err(name, e))
 }
 
-/// Blocks on an inbox until it is notified or `timeout` passes (the event half of
-/// [`super::Endpoint::wait`]).
+/// Blocks on an iceoryx2 event listener until it is notified or `timeout` passes: how
+/// the loop waited before its inboxes were futex words, kept for the bench's floor
+/// (`supervisor bench`, "floor: iceoryx2 ping-pong").
 ///
 /// Notifications are consumed *before* blocking, and a pending one returns at once:
 /// iceoryx2's event coalesces (a notifier whose event id is still marked pending sends
@@ -156,7 +162,7 @@ fn listener(node: &Node<Svc>, name: &str) -> Result<Listener<Svc>, BusError> {
 /// deadline miss into a multi-millisecond overrun of the plant. A signal interrupting
 /// the wait is a normal wake-up (the caller checks its stop flag).
 #[inline]
-fn wait_event(inbox: &Listener<Svc>, timeout: Duration) -> Result<(), BusError> {
+pub fn wait_event(inbox: &Listener<Svc>, timeout: Duration) -> Result<(), BusError> {
     let mut pending = false;
     match inbox.try_wait(|_| pending = true) {
         Ok(_) | Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => {}
@@ -178,21 +184,27 @@ fn wait_event(inbox: &Listener<Svc>, timeout: Duration) -> Result<(), BusError> 
 /// One process's presence on shared memory: its node and its inbox.
 pub struct Port {
     node: Node<Svc>,
-    inbox: Listener<Svc>,
+    run_id: String,
+    inbox: FutexInbox,
+}
+
+/// The futex inbox `name` of run `run_id`.
+fn futex_inbox(run_id: &str, name: &str) -> Result<FutexInbox, BusError> {
+    FutexInbox::open(run_id, name).map_err(|e| err(&format!("inbox {name}"), e))
 }
 
 impl Port {
     /// Joins run `run_id` as node `name`, listening on the inbox `inbox`.
     pub fn open(run_id: &str, name: &str, inbox: &str) -> Result<Port, BusError> {
         let node = node(&config(run_id)?, name)?;
-        let inbox = listener(&node, inbox)?;
-        Ok(Port { node, inbox })
+        let inbox = futex_inbox(run_id, inbox)?;
+        Ok(Port { node, run_id: run_id.to_owned(), inbox })
     }
 
     /// A publisher on `service` notifying the inboxes `notify`.
     pub fn outlet<T: Payload>(&self, service: &str, notify: &[&str]) -> Result<ShmOutlet<T>, BusError> {
         let publisher = publisher::<T>(&self.node, service)?;
-        let notifiers = notify.iter().map(|n| notifier(&self.node, n)).collect::<Result<Vec<_>, _>>()?;
+        let notifiers = notify.iter().map(|n| futex_inbox(&self.run_id, n)).collect::<Result<Vec<_>, _>>()?;
         Ok(ShmOutlet { publisher, notifiers })
     }
 
@@ -201,10 +213,12 @@ impl Port {
         Ok(ShmInlet { subscriber: subscriber::<T>(&self.node, service)? })
     }
 
-    /// Blocks on the inbox (see [`wait_event`]).
+    /// Blocks on the inbox until notified or `timeout` (returns at once if notified
+    /// since the last wait: [`FutexInbox::wait`]).
     #[inline]
     pub fn wait(&self, timeout: Duration) -> Result<(), BusError> {
-        wait_event(&self.inbox, timeout)
+        self.inbox.wait(timeout);
+        Ok(())
     }
 
     /// Number of subscribers of the pub-sub service `service`.
@@ -221,7 +235,7 @@ impl Port {
 /// A publisher with the inboxes of its receivers.
 pub struct ShmOutlet<T: Payload> {
     publisher: Publisher<Svc, T, ()>,
-    notifiers: Vec<Notifier<Svc>>,
+    notifiers: Vec<FutexInbox>,
 }
 
 impl<T: Payload> ShmOutlet<T> {
@@ -235,8 +249,8 @@ impl<T: Payload> ShmOutlet<T> {
     pub fn send_notifying(&self, value: T, n: usize) -> Result<(), BusError> {
         let sample = self.publisher.loan_uninit().map_err(|e| err("loan", e))?;
         sample.write_payload(value).send().map_err(|e| err("send", e))?;
-        for notifier in self.notifiers.iter().take(n) {
-            notifier.notify().map_err(|e| err("notify", e))?;
+        for inbox in self.notifiers.iter().take(n) {
+            inbox.notify();
         }
         Ok(())
     }

@@ -134,10 +134,10 @@ pub struct OneCpu {
     pub cpu: usize,
     /// The full loop with `--pin`.
     pub loop_iceoryx2: Stats,
-    /// The bare ping-pong, leader and echo on the CPU.
+    /// The bare ping-pong, leader and echo on the CPU (the loop's futex inboxes).
     pub floor_pingpong: Stats,
-    /// The same ping-pong woken through futex words (`bus::futex`) instead.
-    pub floor_pingpong_futex: Stats,
+    /// The same ping-pong woken through iceoryx2 events instead.
+    pub floor_pingpong_iceoryx2_event: Stats,
     /// The socket loop, leader and controller on the CPU.
     pub socket_loop: Stats,
     /// socket / loop at p50 (> 1: the loop is faster).
@@ -168,9 +168,9 @@ pub struct RoundTrip {
     pub zenoh_over_socket_p50: f64,
     /// ... at p99.
     pub zenoh_over_socket_p99: f64,
-    /// The ping-pong floor woken through futex words in shared memory instead of
-    /// iceoryx2's event (event waits only).
-    pub floor_pingpong_futex: Option<Stats>,
+    /// The ping-pong floor woken through iceoryx2 events instead of the loop's futex
+    /// inboxes (event waits only).
+    pub floor_pingpong_iceoryx2_event: Option<Stats>,
     /// The ping-pong floor with a shared-memory semaphore as the event (event waits only).
     pub floor_pingpong_semaphore: Option<Stats>,
     /// Share of a core its leader used (the semaphore's timed wait polls).
@@ -389,17 +389,18 @@ fn one_cpu_round_trip(exp: &common::config::Experiment, loop_args: &[String], w:
     }
     pinned_args.push("--pin".into());
     let loop_iceoryx2 = Stats::of_summary(histogram(&live_run(&pinned_args)?, "sense_to_actuate"));
-    let (floor, futex, sock) = {
+    let (floor, event, sock) = {
         let _pin = common::rt::PinnedThread::to(cpu)
             .ok_or_else(|| Error::Internal(format!("cannot bind the bench to CPU {cpu}")))?;
         let id = format!("benchpp{}-{w}-pin", std::process::id());
         let floor = pingpong::lead(&id, exp.ticks(), 1000.min(exp.ticks()), WaitMode::Event, false);
         common::bus::remove_run_files(&id);
-        let futex = pingpong::lead(&id, exp.ticks(), 1000.min(exp.ticks()), WaitMode::Event, true);
+        let event = pingpong::lead(&id, exp.ticks(), 1000.min(exp.ticks()), WaitMode::Event, true);
         common::bus::remove_run_files(&id);
-        (floor?, futex?, socket::run(exp, WaitMode::Event, |_| {})?)
+        (floor?, event?, socket::run(exp, WaitMode::Event, |_| {})?)
     };
-    let (floor_pingpong, floor_pingpong_futex, socket_loop) = (Stats::of(&floor), Stats::of(&futex), Stats::of(&sock));
+    let (floor_pingpong, floor_pingpong_iceoryx2_event, socket_loop) =
+        (Stats::of(&floor), Stats::of(&event), Stats::of(&sock));
     Ok(OneCpu {
         cpu,
         socket_over_loop_p50: ratio(socket_loop.p50_us, loop_iceoryx2.p50_us),
@@ -407,7 +408,7 @@ fn one_cpu_round_trip(exp: &common::config::Experiment, loop_args: &[String], w:
         loop_over_floor_p50: ratio(loop_iceoryx2.p50_us, floor_pingpong.p50_us),
         loop_iceoryx2,
         floor_pingpong,
-        floor_pingpong_futex,
+        floor_pingpong_iceoryx2_event,
         socket_loop,
     })
 }
@@ -485,8 +486,8 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
         )?;
         common::bus::remove_run_files(&format!("benchpp{}-{w}", std::process::id()));
         let floor = Stats::of(&floor);
-        let floor_pingpong_futex = if wait == WaitMode::Event {
-            let id = format!("benchfx{}", std::process::id());
+        let floor_pingpong_iceoryx2_event = if wait == WaitMode::Event {
+            let id = format!("benchev{}", std::process::id());
             let r = pingpong::lead(&id, exp.ticks(), 1000.min(exp.ticks()), wait, true);
             common::bus::remove_run_files(&id);
             Some(Stats::of(&r?))
@@ -537,7 +538,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             loop_zenoh,
             loop_iceoryx2: loop_stats,
             floor_pingpong: floor,
-            floor_pingpong_futex,
+            floor_pingpong_iceoryx2_event,
             floor_pingpong_semaphore,
             floor_pingpong_semaphore_cpu,
             socket_loop: sock,
@@ -561,7 +562,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
         for (name, s) in [
             ("loop over iceoryx2", Some(&r.loop_iceoryx2)),
             ("floor: iceoryx2 ping-pong", Some(&r.floor_pingpong)),
-            ("floor, futex event", r.floor_pingpong_futex.as_ref()),
+            ("floor, iceoryx2 event", r.floor_pingpong_iceoryx2_event.as_ref()),
             ("floor, semaphore event", sem.as_ref()),
             ("baseline: loop over Unix socket", Some(&r.socket_loop)),
             ("loop over Zenoh, loopback TCP", Some(&r.loop_zenoh)),
@@ -587,7 +588,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             for (name, s) in [
                 ("loop over iceoryx2, one CPU", &o.loop_iceoryx2),
                 ("floor: ping-pong, one CPU", &o.floor_pingpong),
-                ("floor, futex event, one CPU", &o.floor_pingpong_futex),
+                ("floor, iceoryx2 event, one CPU", &o.floor_pingpong_iceoryx2_event),
                 ("baseline: socket loop, one CPU", &o.socket_loop),
             ] {
                 round_trip_row(&mut out, &format!("{name} ({w})"), s);

@@ -1,18 +1,21 @@
 //! The transport's floor: a bare iceoryx2 ping-pong between two processes with the loop's
-//! own payloads (a `State` out, a `Control` back), the same ports, inbox events and wait
-//! strategy as the loop (`bus::Endpoint`), and no law, no physics, no third process.
-//! With `futex`, the same samples are woken for through a futex word in shared memory
-//! (`bus::futex`) instead of iceoryx2's event (event waits only).
+//! own payloads (a `State` out, a `Control` back), the same ports, inboxes and wait
+//! strategy as the loop (`bus::Endpoint`: a futex word per inbox), and no law, no
+//! physics, no third process. Without `futex` (event waits), each side is woken
+//! through an iceoryx2 event service instead, as the loop was before, so the bench
+//! shows what the futex inbox saves.
 
 use std::time::Duration;
 
-use common::bus::futex::FutexInbox;
+use common::bus::shm::{self, Svc};
 use common::bus::{Endpoint, Inlet, Route};
 use common::clock::now_ns;
 use common::error::Error;
 use common::live::WaitMode;
 use common::msg::{Control, State};
 use hdrhistogram::Histogram;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
 
 const PING: &str = "cmm/bench/ping";
 const PONG: &str = "cmm/bench/pong";
@@ -21,33 +24,43 @@ const INBOX_ECHO: &str = "cmm/bench/inbox/echo";
 /// Tick value that tells the echo to leave.
 const STOP: u64 = u64::MAX;
 
-/// How a side is woken: the endpoint's own inbox, or a futex word of its own.
+/// How a side is woken: the endpoint's own inbox (the loop's futex word), or an
+/// iceoryx2 event service of its own (its listener, the peer's notifier).
 enum Wake {
     Bus,
-    Futex { own: FutexInbox, peer: FutexInbox },
+    Iceoryx2Event(Box<EventEnds>),
+}
+
+/// An iceoryx2 event inbox: this side's listener, the peer's notifier, their node.
+struct EventEnds {
+    listener: Listener<Svc>,
+    peer: Notifier<Svc>,
+    _node: iceoryx2::node::Node<Svc>,
 }
 
 impl Wake {
-    fn open(futex: bool, run_id: &str, own: &str, peer: &str) -> Result<Wake, Error> {
-        if !futex {
+    fn open(event: bool, run_id: &str, name: &str, own: &str, peer: &str) -> Result<Wake, Error> {
+        if !event {
             return Ok(Wake::Bus);
         }
-        let open = |n: &str| FutexInbox::open(run_id, n).map_err(|e| Error::io(format!("futex inbox {n}"), e));
-        Ok(Wake::Futex { own: open(own)?, peer: open(peer)? })
+        let node = shm::node(&shm::config(run_id)?, &format!("{name}-event"))?;
+        let (listener, peer) = (shm::listener(&node, own)?, shm::notifier(&node, peer)?);
+        Ok(Wake::Iceoryx2Event(Box::new(EventEnds { listener, peer, _node: node })))
     }
 
-    /// The peer's inboxes the outlet itself notifies (none with a futex).
+    /// The peer's inboxes the outlet itself notifies (none when the event does it).
     fn outlet_inboxes<'a>(&self, peer: &'a str) -> Vec<&'a str> {
         match self {
             Wake::Bus => vec![peer],
-            Wake::Futex { .. } => vec![],
+            Wake::Iceoryx2Event(_) => vec![],
         }
     }
 
-    fn notify_peer(&self) {
-        if let Wake::Futex { peer, .. } = self {
-            peer.notify();
+    fn notify_peer(&self) -> Result<(), Error> {
+        if let Wake::Iceoryx2Event(ends) = self {
+            ends.peer.notify().map_err(|e| Error::Internal(format!("notify: {e:?}")))?;
         }
+        Ok(())
     }
 
     /// Waits for the next sample on `inlet`.
@@ -58,7 +71,7 @@ impl Wake {
             }
             match self {
                 Wake::Bus => bus.wait(Duration::from_millis(100))?,
-                Wake::Futex { own, .. } => own.wait(Duration::from_millis(100)),
+                Wake::Iceoryx2Event(ends) => shm::wait_event(&ends.listener, Duration::from_millis(100))?,
             }
         }
     }
@@ -69,19 +82,19 @@ pub fn state_with_tick(tick: u64) -> State {
     State { tick, ..State::default() }
 }
 
-/// The leader: `n` round trips after `warmup`, the round-trip times in ns. `futex`:
-/// woken through futex words instead of iceoryx2's event (event waits).
-pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode, futex: bool) -> Result<Histogram<u64>, Error> {
+/// The leader: `n` round trips after `warmup`, the round-trip times in ns. Woken through
+/// the loop's inboxes, or with `iceoryx2_event` (event waits) through iceoryx2 events.
+pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode, iceoryx2_event: bool) -> Result<Histogram<u64>, Error> {
     let bus = Endpoint::open(&Route::shm(run_id), "bench-leader", INBOX_LEADER, wait)?;
-    let wake = Wake::open(futex, run_id, INBOX_LEADER, INBOX_ECHO)?;
+    let wake = Wake::open(iceoryx2_event, run_id, "bench-leader", INBOX_LEADER, INBOX_ECHO)?;
     let ping = bus.outlet::<State>(PING, &wake.outlet_inboxes(INBOX_ECHO))?;
     let pong = bus.inlet::<Control>(PONG)?;
     let exe = std::env::current_exe().map_err(|e| Error::io("find own executable", e))?;
     let mut args = vec!["bench-peer", "pingpong", "--run-id", run_id, "--wait"];
     let w = crate::report::kebab(&wait);
     args.push(&w);
-    if futex {
-        args.push("--futex");
+    if iceoryx2_event {
+        args.push("--iceoryx2-event");
     }
     let mut echo = std::process::Command::new(&exe)
         .args(&args)
@@ -94,7 +107,7 @@ pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode, futex: bool) -> R
     for i in 0..warmup + n {
         let t0 = now_ns();
         ping.send(state_with_tick(i))?;
-        wake.notify_peer();
+        wake.notify_peer()?;
         let c = wake.next(&bus, &pong)?;
         let rtt = now_ns() - t0;
         if c.tick != i {
@@ -105,16 +118,16 @@ pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode, futex: bool) -> R
         }
     }
     ping.send(state_with_tick(STOP))?;
-    wake.notify_peer();
+    wake.notify_peer()?;
     let _ = echo.wait();
     Ok(h)
 }
 
 /// The echo peer (`supervisor bench-peer pingpong`): answers each ping with a `Control`.
-pub fn echo(run_id: &str, wait: WaitMode, futex: bool) -> Result<(), Error> {
+pub fn echo(run_id: &str, wait: WaitMode, iceoryx2_event: bool) -> Result<(), Error> {
     common::signals::install_child_handlers();
     let bus = Endpoint::open(&Route::shm(run_id), "bench-echo", INBOX_ECHO, wait)?;
-    let wake = Wake::open(futex, run_id, INBOX_ECHO, INBOX_LEADER)?;
+    let wake = Wake::open(iceoryx2_event, run_id, "bench-echo", INBOX_ECHO, INBOX_LEADER)?;
     let ping = bus.inlet::<State>(PING)?;
     let pong = bus.outlet::<Control>(PONG, &wake.outlet_inboxes(INBOX_LEADER))?;
     let mut reply = Control::default();
@@ -125,6 +138,6 @@ pub fn echo(run_id: &str, wait: WaitMode, futex: bool) -> Result<(), Error> {
         }
         reply.tick = s.tick;
         pong.send(reply)?;
-        wake.notify_peer();
+        wake.notify_peer()?;
     }
 }
