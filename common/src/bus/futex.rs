@@ -81,28 +81,34 @@ impl FutexInbox {
     }
 
     /// Returns at once if notified since the last call, else sleeps until notified or
-    /// `timeout` passes (a signal ends it too: the caller checks its stop flag).
+    /// `timeout` passes (a signal ends it too: the caller checks its stop flag). `false`
+    /// when the sleep ended by its timeout or a signal rather than a notification (the
+    /// caller drains its inlets either way).
     #[inline]
-    pub fn wait(&self, timeout: Duration) {
+    pub fn wait(&self, timeout: Duration) -> bool {
         let now = self.word().load(Ordering::SeqCst);
         if now != self.seen.get() {
             self.seen.set(now);
-            return;
+            return true;
         }
         let ts = libc::timespec {
             tv_sec: timeout.as_secs() as libc::time_t,
             tv_nsec: timeout.subsec_nanos() as libc::c_long,
         };
         self.sleepers().fetch_add(1, Ordering::SeqCst);
+        let mut ran_out = false;
         if self.word().load(Ordering::SeqCst) == now {
             // SAFETY: FUTEX_WAIT (relative timeout, CLOCK_MONOTONIC) on a mapped word,
             // sleeping only while it still holds `now`.
-            unsafe {
+            let r = unsafe {
                 libc::syscall(libc::SYS_futex, self.word, libc::FUTEX_WAIT, now, &ts as *const libc::timespec, 0, 0)
             };
+            let errno = std::io::Error::last_os_error().raw_os_error();
+            ran_out = r != 0 && matches!(errno, Some(libc::ETIMEDOUT | libc::EINTR));
         }
         self.sleepers().fetch_sub(1, Ordering::SeqCst);
         self.seen.set(self.word().load(Ordering::SeqCst));
+        !ran_out
     }
 }
 
@@ -129,7 +135,7 @@ mod tests {
         let t0 = std::time::Instant::now();
         rx.wait(Duration::from_secs(5));
         assert!(t0.elapsed() < Duration::from_secs(4), "a pending notification returns at once");
-        rx.wait(Duration::from_millis(30)); // nothing pending: sleeps (or wakes spuriously)
+        assert!(!rx.wait(Duration::from_millis(30)), "nothing pending: its timeout passes");
         let notifier = std::thread::spawn(move || {
             std::thread::sleep(Duration::from_millis(50));
             tx.notify();
@@ -139,7 +145,59 @@ mod tests {
         assert!(t0.elapsed() < Duration::from_secs(9), "woken by the notification, not the timeout");
         notifier.join().unwrap();
         assert_eq!(super::super::shm::leftover_shm(&run).len(), 1);
+        drop(rx);
         super::super::shm::remove_run_files(&run);
         assert!(super::super::shm::leftover_shm(&run).is_empty());
+    }
+
+    /// Two threads ping-pong 100 000 times, each blocking with a long timeout: a
+    /// notification lost between a waiter's check and its sleep would end a wait by
+    /// its timeout, and none may (the SeqCst handshake of `notify` and `wait`). The
+    /// first such wait ends the test (a lost one would otherwise cost its timeout each).
+    #[test]
+    fn no_notification_is_lost_in_a_long_ping_pong() {
+        use std::sync::atomic::AtomicBool;
+        use std::sync::Arc;
+        const ROUNDS: u32 = 100_000;
+        const LONG: Duration = Duration::from_secs(2);
+        let run = format!("futexpp{}", std::process::id());
+        let stop = Arc::new(AtomicBool::new(false));
+        // Both inboxes exist before anyone notifies (as in the loop: receivers open their
+        // inbox before they subscribe, and the plant sends nothing before that).
+        let (echo_own, echo_peer) = (FutexInbox::open(&run, "b").unwrap(), FutexInbox::open(&run, "a").unwrap());
+        let (own, peer) = (FutexInbox::open(&run, "a").unwrap(), FutexInbox::open(&run, "b").unwrap());
+        let echo = {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                let (own, peer) = (echo_own, echo_peer);
+                for i in 0..ROUNDS {
+                    if !own.wait(LONG) {
+                        stop.store(true, Ordering::SeqCst);
+                        return Some(i);
+                    }
+                    if stop.load(Ordering::SeqCst) {
+                        return None;
+                    }
+                    peer.notify();
+                }
+                None
+            })
+        };
+        let mut lost = None;
+        for i in 0..ROUNDS {
+            peer.notify();
+            if stop.load(Ordering::SeqCst) {
+                break;
+            }
+            if !own.wait(LONG) {
+                lost = Some(i);
+                stop.store(true, Ordering::SeqCst);
+                peer.notify();
+                break;
+            }
+        }
+        let echo_lost = echo.join().unwrap();
+        super::super::shm::remove_run_files(&run);
+        assert_eq!((lost, echo_lost), (None, None), "a wait ended by its timeout at that round");
     }
 }

@@ -217,7 +217,7 @@ impl Port {
     /// since the last wait: [`FutexInbox::wait`]).
     #[inline]
     pub fn wait(&self, timeout: Duration) -> Result<(), BusError> {
-        self.inbox.wait(timeout);
+        let _ = self.inbox.wait(timeout);
         Ok(())
     }
 
