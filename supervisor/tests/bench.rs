@@ -4,12 +4,25 @@
 
 mod support;
 
-use support::{scratch, serial, supervisor};
+use support::{command, scratch, serial, supervisor};
 
 fn keys(v: &serde_json::Value, want: &[&str], at: &str) {
     for k in want {
         assert!(v.get(k).is_some(), "{at}: missing field {k} in {v}");
     }
+}
+
+/// Runs `supervisor <args>` with a temp dir of its own, and checks that the bench and its
+/// child runs left nothing in it (experiment files, recordings, sockets). The dir is
+/// short (`/tmp/cmmb<pid>-<tag>`): a Unix socket's path must fit in 108 bytes.
+fn bench_leaving_nothing(tag: &str, args: &[&str]) -> std::process::Output {
+    let tmp = std::env::temp_dir().join(format!("cmmb{}-{tag}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    let out = command("supervisor").args(args).env("TMPDIR", &tmp).output().unwrap();
+    let left: Vec<_> = std::fs::read_dir(&tmp).unwrap().flatten().map(|e| e.file_name()).collect();
+    let _ = std::fs::remove_dir_all(&tmp);
+    assert!(left.is_empty(), "the bench left {left:?} in its temp dir");
+    out
 }
 
 const STATS: [&str; 6] = ["count", "p50_us", "p90_us", "p99_us", "p999_us", "max_us"];
@@ -127,19 +140,22 @@ fn bench_hard_rate_part_reports_every_figure() {
     let _g = serial();
     let dir = scratch("bench_hard_rate_part_reports_every_figure");
     let json = dir.join("bench.json");
-    let out = supervisor(&[
-        "bench",
-        "--ticks",
-        "200",
-        "--waits",
-        "event",
-        "--rates",
-        "1000",
-        "--seconds",
-        "0.3",
-        "--json",
-        json.to_str().unwrap(),
-    ]);
+    let out = bench_leaving_nothing(
+        "hr",
+        &[
+            "bench",
+            "--ticks",
+            "200",
+            "--waits",
+            "event",
+            "--rates",
+            "1000",
+            "--seconds",
+            "0.3",
+            "--json",
+            json.to_str().unwrap(),
+        ],
+    );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let hr = &v["hard_rate"];
@@ -287,23 +303,26 @@ fn bench_netns_rows_run_across_namespaces_with_and_without_delay() {
     let _g = serial();
     let dir = scratch("bench_netns_rows_run_across_namespaces_with_and_without_delay");
     let json = dir.join("bench.json");
-    let out = supervisor(&[
-        "bench",
-        "--ticks",
-        "200",
-        "--waits",
-        "event",
-        "--skip-hard-rate",
-        "--netns",
-        "--rates",
-        "500",
-        "--seconds",
-        "1",
-        "--netns-delays-ms",
-        "0,0.3",
-        "--json",
-        json.to_str().unwrap(),
-    ]);
+    let out = bench_leaving_nothing(
+        "netns",
+        &[
+            "bench",
+            "--ticks",
+            "200",
+            "--waits",
+            "event",
+            "--skip-hard-rate",
+            "--netns",
+            "--rates",
+            "500",
+            "--seconds",
+            "1",
+            "--netns-delays-ms",
+            "0,0.3",
+            "--json",
+            json.to_str().unwrap(),
+        ],
+    );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("zenoh across two network namespaces"), "{stdout}");

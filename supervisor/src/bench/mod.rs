@@ -346,9 +346,7 @@ fn live_run(args: &[String]) -> Result<serde_json::Value, Error> {
 /// The user's experiment flags for a child run: written as an experiment TOML file
 /// (same keys as the flags), so every flag the bench was given reaches the live runs
 /// exactly as it reaches the in-process floor and baseline.
-fn experiment_flags(args: &ExperimentArgs) -> Result<Vec<String>, Error> {
-    let dir = std::env::temp_dir().join(format!("cmm-bench-exp-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| Error::Internal(e.to_string()))?;
+fn experiment_flags(dir: &std::path::Path, args: &ExperimentArgs) -> Result<Vec<String>, Error> {
     let path = dir.join("experiment.toml");
     let text = toml::to_string(args).map_err(|e| Error::Internal(format!("experiment as TOML: {e}")))?;
     std::fs::write(&path, text).map_err(|e| Error::io(path.display().to_string(), e))?;
@@ -433,6 +431,8 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     if let Some(p) = &args.socket_trace {
         common::config::check_writable("--socket-trace", p)?;
     }
+    // Experiment files and recordings of the child runs; removed on every way out.
+    let scratch = crate::summary_run::Scratch::new("cmm-bench")?;
     let rate = args.experiment.rate.unwrap_or(1000.0);
     let exp = ExperimentArgs { duration: Some(args.ticks as f64 / rate), ..args.experiment.clone() }.resolve()?;
     let machine = machine_info();
@@ -451,7 +451,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     let waits: &[WaitMode] = if args.host_only { &[] } else { &args.waits };
     for &wait in waits {
         let w = crate::report::kebab(&wait);
-        let mut loop_args: Vec<String> = experiment_flags(&args.experiment)?;
+        let mut loop_args: Vec<String> = experiment_flags(&scratch.0, &args.experiment)?;
         loop_args.extend(
             ["--clock", "lockstep", "--wait", &w, "--rate", &rate.to_string(), "--duration", &exp.duration.to_string()]
                 .map(String::from),
@@ -608,9 +608,8 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
         }
     }
 
-    let hard_rate = if args.skip_hard_rate { None } else { Some(hard_rate(args, &mut out)?) };
-    let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("cmm-bench-exp-{}", std::process::id())));
-    let netns = if args.netns { Some(netns_rows(args, &mut out)?) } else { None };
+    let hard_rate = if args.skip_hard_rate { None } else { Some(hard_rate(args, &scratch.0, &mut out)?) };
+    let netns = if args.netns { Some(netns_rows(args, &scratch.0, &mut out)?) } else { None };
     let report = Report { machine, experiment: exp, round_trip, hard_rate, netns };
     if let Some(p) = &args.json {
         let text = serde_json::to_string_pretty(&report).expect("report serialises");
@@ -620,8 +619,8 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
 }
 
 /// `--netns`: the Zenoh loop across two network namespaces at each rate and delay.
-fn netns_rows(args: &BenchArgs, out: &mut impl Write) -> Result<Vec<netns::NetnsRun>, Error> {
-    let mut flags = experiment_flags(&args.experiment)?;
+fn netns_rows(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> Result<Vec<netns::NetnsRun>, Error> {
+    let mut flags = experiment_flags(dir, &args.experiment)?;
     if args.experiment.disturbance.is_none() {
         flags.extend(["--disturbance".into(), args.hard_rate_disturbance.to_string()]);
     }
@@ -657,7 +656,7 @@ zenoh across two network namespaces (veth; the controller in its own), realtime,
     Ok(rows)
 }
 
-fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> {
+fn hard_rate(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> Result<HardRate, Error> {
     let _ = writeln!(out, "\nhost: a spinning thread for {} s", args.seconds);
     let (stall_profile, stall_hist) = host::stall_profile(args.seconds);
     let sp = &stall_profile;
@@ -772,7 +771,7 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
         configs.push(config(WaitMode::Event, false, true, true, default_spin));
         configs.push(config(WaitMode::Event, true, true, true, default_spin));
     }
-    let rrd_dir = std::env::temp_dir().join(format!("cmm-bench-rrd-{}", std::process::id()));
+    let rrd_dir = dir.join("rrd");
     for &rate in &args.rates {
         for &RunConfig { wait, rt, pin, keep_awake, record, viewer, wake_spin_us, answered_on_the_state } in &configs {
             let w = crate::report::kebab(&wait);
@@ -780,7 +779,7 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
             if answered_on_the_state {
                 experiment.profile = Some(common::disturbance::Profile::WorstCase);
             }
-            let mut a: Vec<String> = experiment_flags(&experiment)?;
+            let mut a: Vec<String> = experiment_flags(dir, &experiment)?;
             if args.experiment.disturbance.is_none() {
                 a.extend(["--disturbance".into(), args.hard_rate_disturbance.to_string()]);
             }
@@ -852,7 +851,6 @@ fn hard_rate(args: &BenchArgs, out: &mut impl Write) -> Result<HardRate, Error> 
             });
         }
     }
-    let _ = std::fs::remove_dir_all(&rrd_dir);
     let _ = writeln!(out, "\nhard rate, {} s per run [µs]; cyclictest at the same rate and priority", args.seconds);
     let _ = writeln!(
         out,

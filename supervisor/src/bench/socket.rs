@@ -37,9 +37,9 @@ fn read_sample<T: bytemuck::Pod>(s: &mut UnixStream, wait: WaitMode) -> std::io:
 /// Runs the experiment's loop for `exp.ticks()` ticks with the law in a peer process;
 /// returns the sense → actuate round trips [ns] and the trace rows.
 pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) -> Result<Histogram<u64>, Error> {
-    let dir = std::env::temp_dir().join(format!("cmm-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| Error::Internal(e.to_string()))?;
-    let path = dir.join(format!("loop-{}.sock", crate::report::kebab(&wait)));
+    // The socket's directory, removed on every way out.
+    let scratch = crate::summary_run::Scratch::new("cmm-bench-socket")?;
+    let path = scratch.0.join(format!("loop-{}.sock", crate::report::kebab(&wait)));
     let _ = std::fs::remove_file(&path);
     let listener = UnixListener::bind(&path).map_err(|e| Error::Internal(format!("bind {}: {e}", path.display())))?;
     let spec = common::live::Spec::new(
@@ -82,7 +82,6 @@ pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) ->
     }
     drop(stream);
     let _ = peer.wait();
-    let _ = std::fs::remove_dir_all(&dir);
     Ok(h)
 }
 
