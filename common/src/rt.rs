@@ -117,11 +117,28 @@ pub fn injector_wait(wait: WaitMode, n_cpus: usize) -> WaitMode {
 /// Sets the calling process up for `role` as `setup` says (`--rt`, `--pin`); returns
 /// the `RT_*` bits actually granted (0 when off).
 pub fn setup(setup: Setup, role: Role, wait: WaitMode) -> u32 {
+    if setup == Setup::Off {
+        return 0;
+    }
     let request = RtRequest::for_role(role, wait, &allowed_cpus());
-    match setup {
-        Setup::Off => 0,
-        Setup::Placement => apply(&request.placement_only()),
-        Setup::Full => apply(&request),
+    apply(&if setup == Setup::Placement { request.placement_only() } else { request })
+}
+
+/// The CPU an event-driven loop is placed on (`--rt`, `--pin`): where the bench puts
+/// the floors it compares with such a loop.
+pub fn event_loop_cpu() -> usize {
+    let cpus = allowed_cpus();
+    RtRequest::for_role(Role::Plant, WaitMode::Event, &cpus).cpu.unwrap_or(0)
+}
+
+/// Binds the calling thread to `cpu`; whether the kernel took it.
+fn bind_calling_thread(cpu: usize) -> bool {
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; we pass its own size, pid 0 is
+    // the calling thread.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
     }
 }
 
@@ -145,12 +162,8 @@ pub fn apply(req: &RtRequest) -> u32 {
     let mut granted = 0;
     // SAFETY: the libc calls below take plain values or pointers to locals.
     unsafe {
-        if let Some(cpu) = req.cpu {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(cpu, &mut set);
-            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0 {
-                granted |= RT_AFFINITY;
-            }
+        if req.cpu.is_some_and(bind_calling_thread) {
+            granted |= RT_AFFINITY;
         }
         if req.min_timer_slack && libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) == 0 {
             granted |= RT_TIMERSLACK;
@@ -179,18 +192,12 @@ pub struct PinnedThread {
 impl PinnedThread {
     /// Binds the calling thread to `cpu`; `None` if the kernel refuses.
     pub fn to(cpu: usize) -> Option<PinnedThread> {
-        // SAFETY: zeroed cpu_set_t values are valid empty sets; the calls get the sizes
-        // of the sets we own, for the calling thread (pid 0).
-        unsafe {
-            let mut saved: libc::cpu_set_t = std::mem::zeroed();
-            if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut saved) != 0 {
-                return None;
-            }
-            let mut one: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(cpu, &mut one);
-            (libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &one) == 0)
-                .then_some(PinnedThread { saved })
-        }
+        // SAFETY: a zeroed cpu_set_t is a valid (empty) set.
+        let mut saved: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+        // SAFETY: sched_getaffinity fills the set we own, of the size we pass, for the
+        // calling thread (pid 0).
+        let read = unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut saved) } == 0;
+        (read && bind_calling_thread(cpu)).then_some(PinnedThread { saved })
     }
 }
 

@@ -151,11 +151,7 @@ pub fn cyclictest(
         p50_us: h.p50_us,
         p99_us: h.p99_us,
         max_us: h.max_us,
-        late_over_budget_per_tick: if h.count + h.overflows > 0 {
-            h.over_budget as f64 / (h.count + h.overflows) as f64
-        } else {
-            f64::NAN
-        },
+        late_over_budget_per_tick: super::ratio(h.over_budget as f64, (h.count + h.overflows) as f64),
     }))
 }
 

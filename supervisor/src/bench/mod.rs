@@ -353,7 +353,7 @@ fn experiment_flags(dir: &std::path::Path, args: &ExperimentArgs) -> Result<Vec<
     Ok(vec!["--config".into(), path.display().to_string()])
 }
 
-fn ratio(a: f64, b: f64) -> f64 {
+pub(crate) fn ratio(a: f64, b: f64) -> f64 {
     if b > 0.0 {
         a / b
     } else {
@@ -375,30 +375,30 @@ fn round_trip_row(out: &mut impl Write, name: &str, s: &Stats) {
     );
 }
 
-/// Loop, floor and socket baseline on one CPU (event waits). The loop places itself
-/// (`--pin`); the floor's and the baseline's leaders are this thread, bound to the CPU
-/// while they run, and their peers inherit the binding when they are spawned.
-fn one_cpu_round_trip(exp: &common::config::Experiment, loop_args: &[String], w: &str) -> Result<OneCpu, Error> {
-    let cpus = common::rt::allowed_cpus();
-    let cpu = common::rt::RtRequest::for_role(common::rt::Role::Plant, WaitMode::Event, &cpus).cpu.unwrap_or(0);
-    let mut pinned_args = loop_args.to_vec();
-    if let Some(id) = pinned_args.iter().position(|a| a == "--run-id") {
-        pinned_args[id + 1] = format!("bench{}-{w}-pin", std::process::id());
-    }
-    pinned_args.push("--pin".into());
-    let loop_iceoryx2 = Stats::of_summary(histogram(&live_run(&pinned_args)?, "sense_to_actuate"));
-    let (floor, event, sock) = {
+/// The ping-pong floor of run `id` (its files removed after, whatever the outcome).
+fn floor(id: &str, exp: &common::config::Experiment, wait: WaitMode, iceoryx2_event: bool) -> Result<Stats, Error> {
+    let h = pingpong::lead(id, exp.ticks(), 1000.min(exp.ticks()), wait, iceoryx2_event);
+    common::bus::remove_run_files(id);
+    Ok(Stats::of(&h?))
+}
+
+/// Loop, floor and socket baseline on one CPU (event waits). The loop (`pinned_loop`:
+/// the D = 0 loop's flags with `--pin`) places itself; the floor's and the baseline's
+/// leaders are this thread, bound to the CPU while they run, and their peers inherit the
+/// binding when they are spawned.
+fn one_cpu_round_trip(exp: &common::config::Experiment, pinned_loop: &[String], w: &str) -> Result<OneCpu, Error> {
+    let cpu = common::rt::event_loop_cpu();
+    let loop_iceoryx2 = Stats::of_summary(histogram(&live_run(pinned_loop)?, "sense_to_actuate"));
+    let (floor_pingpong, floor_pingpong_iceoryx2_event, socket_loop) = {
         let _pin = common::rt::PinnedThread::to(cpu)
             .ok_or_else(|| Error::Internal(format!("cannot bind the bench to CPU {cpu}")))?;
         let id = format!("benchpp{}-{w}-pin", std::process::id());
-        let floor = pingpong::lead(&id, exp.ticks(), 1000.min(exp.ticks()), WaitMode::Event, false);
-        common::bus::remove_run_files(&id);
-        let event = pingpong::lead(&id, exp.ticks(), 1000.min(exp.ticks()), WaitMode::Event, true);
-        common::bus::remove_run_files(&id);
-        (floor?, event?, socket::run(exp, WaitMode::Event, |_| {})?)
+        (
+            floor(&id, exp, WaitMode::Event, false)?,
+            floor(&id, exp, WaitMode::Event, true)?,
+            Stats::of(&socket::run(exp, WaitMode::Event, |_| {})?),
+        )
     };
-    let (floor_pingpong, floor_pingpong_iceoryx2_event, socket_loop) =
-        (Stats::of(&floor), Stats::of(&event), Stats::of(&sock));
     Ok(OneCpu {
         cpu,
         socket_over_loop_p50: ratio(socket_loop.p50_us, loop_iceoryx2.p50_us),
@@ -451,46 +451,32 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     let waits: &[WaitMode] = if args.host_only { &[] } else { &args.waits };
     for &wait in waits {
         let w = crate::report::kebab(&wait);
-        let mut loop_args: Vec<String> = experiment_flags(&scratch.0, &args.experiment)?;
-        loop_args.extend(
+        let mut base: Vec<String> = experiment_flags(&scratch.0, &args.experiment)?;
+        base.extend(
             ["--clock", "lockstep", "--wait", &w, "--rate", &rate.to_string(), "--duration", &exp.duration.to_string()]
                 .map(String::from),
         );
-        // The same loop over the network transport, on loopback, with a run id of its own.
-        let zenoh_args: Vec<String> = loop_args
-            .iter()
-            .cloned()
-            .chain([
-                "--transport".into(),
-                "zenoh".into(),
-                "--run-id".into(),
-                format!("benchz{}-{w}", std::process::id()),
-            ])
-            .collect();
-        loop_args.extend(["--run-id".into(), format!("bench{}-{w}", std::process::id())]);
+        // Every variant of the loop is the base with flags of its own (and a run id of
+        // its own): over iceoryx2, over Zenoh on loopback, with D > 0, on one CPU.
+        let variant = |extra: &[String]| -> Vec<String> { base.iter().chain(extra).cloned().collect() };
+        let loop_args = variant(&["--run-id".into(), format!("bench{}-{w}", std::process::id())]);
         let summary = live_run(&loop_args)?;
         let loop_stats = Stats::of_summary(histogram(&summary, "sense_to_actuate"));
+        let zenoh_args = variant(&[
+            "--transport".into(),
+            "zenoh".into(),
+            "--run-id".into(),
+            format!("benchz{}-{w}", std::process::id()),
+        ]);
         let loop_zenoh = Stats::of_summary(histogram(&live_run(&zenoh_args)?, "sense_to_actuate"));
         // The same loop with the injector on the critical path.
         let d = if exp.disturbance > 0.0 { exp.disturbance } else { args.hard_rate_disturbance.max(1.0) };
-        loop_args.extend(["--disturbance".into(), d.to_string()]);
-        let with_d = live_run(&loop_args)?;
+        let with_d = live_run(&[&loop_args[..], &["--disturbance".into(), d.to_string()]].concat())?;
         let loop_with_disturbance = Stats::of_summary(histogram(&with_d, "sense_to_actuate"));
         let disturbance_latency = Stats::of_summary(histogram(&with_d, "disturbance_latency"));
-        let floor = pingpong::lead(
-            &format!("benchpp{}-{w}", std::process::id()),
-            exp.ticks(),
-            1000.min(exp.ticks()),
-            wait,
-            false,
-        )?;
-        common::bus::remove_run_files(&format!("benchpp{}-{w}", std::process::id()));
-        let floor = Stats::of(&floor);
+        let floor_stats = floor(&format!("benchpp{}-{w}", std::process::id()), &exp, wait, false)?;
         let floor_pingpong_iceoryx2_event = if wait == WaitMode::Event {
-            let id = format!("benchev{}", std::process::id());
-            let r = pingpong::lead(&id, exp.ticks(), 1000.min(exp.ticks()), wait, true);
-            common::bus::remove_run_files(&id);
-            Some(Stats::of(&r?))
+            Some(floor(&format!("benchev{}", std::process::id()), &exp, wait, true)?)
         } else {
             None
         };
@@ -524,20 +510,24 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             return Err(Error::Internal(format!("--socket-trace: {e}")));
         }
         let sock = Stats::of(&sock);
-        let one_cpu =
-            if wait == WaitMode::Event { Some(one_cpu_round_trip(&exp, &loop_args, w.as_str())?) } else { None };
+        let one_cpu = if wait == WaitMode::Event {
+            let pinned = variant(&["--run-id".into(), format!("bench{}-{w}-pin", std::process::id()), "--pin".into()]);
+            Some(one_cpu_round_trip(&exp, &pinned, w.as_str())?)
+        } else {
+            None
+        };
         round_trip.push(RoundTrip {
             one_cpu,
             wait,
-            loop_over_floor_p50: ratio(loop_stats.p50_us, floor.p50_us),
-            loop_over_floor_p99: ratio(loop_stats.p99_us, floor.p99_us),
+            loop_over_floor_p50: ratio(loop_stats.p50_us, floor_stats.p50_us),
+            loop_over_floor_p99: ratio(loop_stats.p99_us, floor_stats.p99_us),
             socket_over_loop_p50: ratio(sock.p50_us, loop_stats.p50_us),
             socket_over_loop_p99: ratio(sock.p99_us, loop_stats.p99_us),
             zenoh_over_socket_p50: ratio(loop_zenoh.p50_us, sock.p50_us),
             zenoh_over_socket_p99: ratio(loop_zenoh.p99_us, sock.p99_us),
             loop_zenoh,
             loop_iceoryx2: loop_stats,
-            floor_pingpong: floor,
+            floor_pingpong: floor_stats,
             floor_pingpong_iceoryx2_event,
             floor_pingpong_semaphore,
             floor_pingpong_semaphore_cpu,
@@ -672,10 +662,7 @@ fn hard_rate(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> R
     );
     // cyclictest plain, at the loop's priority, and at that priority on the loop's CPU
     // kept awake as `--keep-awake` keeps it (so that row has its own floor).
-    let loop_cpu =
-        common::rt::RtRequest::for_role(common::rt::Role::Plant, WaitMode::Event, &common::rt::allowed_cpus())
-            .cpu
-            .unwrap_or(0);
+    let loop_cpu = common::rt::event_loop_cpu();
     let mut cyclic: Vec<(f64, bool, bool, Option<host::Cyclictest>)> = Vec::new();
     for &rate in &args.rates {
         for (rt, awake) in [(false, false), (true, false), (true, true)] {
@@ -696,6 +683,9 @@ fn hard_rate(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> R
             cyclic.push((rate, rt, awake, c));
         }
     }
+    let cyclic_at = |rate: f64, rt: bool, awake: bool| {
+        cyclic.iter().find(|c| c.0 == rate && c.1 == rt && c.2 == awake).and_then(|c| c.3.as_ref())
+    };
     let host_stalls_over_budget: Vec<HostStallsAt> = args
         .rates
         .iter()
@@ -709,8 +699,7 @@ fn hard_rate(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> R
         let cyc: String = [(false, false, "plain"), (true, false, "--rt"), (true, true, "--rt, CPU kept awake")]
             .iter()
             .filter_map(|&(rt, awake, name)| {
-                let c =
-                    cyclic.iter().find(|c| c.0 == h.rate && c.1 == rt && c.2 == awake).and_then(|c| c.3.as_ref())?;
+                let c = cyclic_at(h.rate, rt, awake)?;
                 Some(format!(
                     "; cyclictest {name} p50/p99/max {:.0}/{:.0}/{:.0} µs, later than the budget {:.4} %",
                     c.p50_us,
@@ -844,10 +833,7 @@ fn hard_rate(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> R
                 overruns,
                 overrun_rate: ratio(overruns as f64, ticks as f64),
                 host_stall_rate_over_budget: sp.rate_over(&stall_hist, budget_ns(rate)) / rate,
-                cyclictest: cyclic
-                    .iter()
-                    .find(|c| c.0 == rate && c.1 == rt && c.2 == keep_awake)
-                    .and_then(|c| c.3.clone()),
+                cyclictest: cyclic_at(rate, rt, keep_awake).cloned(),
             });
         }
     }
