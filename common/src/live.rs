@@ -43,8 +43,9 @@ pub struct LiveOptions {
     pub wait: WaitMode,
     /// Real-time setup of the loop processes.
     pub rt: bool,
-    /// The CPU placement of `rt` alone (affinity, which needs no privileges); `rt`
-    /// implies it (absent in the spec of an older build: off).
+    /// The CPU placement of `rt` alone (affinity, which needs no privileges): `--pin`,
+    /// or the default where [`LiveOptions::pins_by_default`]; `rt` implies it (absent in
+    /// the spec of an older build: off).
     #[serde(default)]
     pub pin: bool,
     /// Realtime: the plant keeps its CPU from idling with a `SCHED_IDLE` spinner
@@ -78,6 +79,8 @@ impl Default for LiveOptions {
             watchdog_ms: 2000,
             wait: WaitMode::Event,
             rt: false,
+            // The flags resolve it from clock, wait and transport (`pins_by_default`);
+            // a spec built from this default is placed only if asked.
             pin: false,
             keep_awake: false,
             max_force: 1e7,
@@ -123,7 +126,8 @@ impl LiveOptions {
             return Err(bad(
                 "--keep-awake",
                 "on".into(),
-                "with --rt or --pin (it spins on the loop's CPU, which only they choose)",
+                "with --rt, or the one-CPU placement (--pin, the default of realtime event-driven runs over \
+                 iceoryx2; not --no-pin): it spins on the loop's CPU, which only they choose",
             ));
         }
         Ok(())
@@ -137,6 +141,19 @@ impl LiveOptions {
             (false, true) => crate::rt::Setup::Placement,
             (false, false) => crate::rt::Setup::Off,
         }
+    }
+
+    /// Whether a run is placed on one CPU when neither `--pin` nor `--no-pin` is given:
+    /// realtime, event-driven, over shared memory. There the three participants take
+    /// turns, and on the 2-vCPU VM of BENCHMARKS.md a wake-up that crosses vCPUs costs
+    /// 20–70 µs (an IPI to a halted vCPU) where one on the same CPU costs a few:
+    /// unplaced, the answer woken second (the injector's, on a state-dependent
+    /// profile) came about twice as late as the controller's, and `--pin` took the
+    /// ratio to 1.0. Lockstep keeps the kernel's placement (it measures the loop
+    /// across CPUs, beside its socket baseline); spinning needs a core per spinner;
+    /// over Zenoh the runtime's threads need the other CPUs.
+    pub fn pins_by_default(clock: ClockMode, wait: WaitMode, transport: crate::bus::Transport) -> bool {
+        clock == ClockMode::Realtime && wait == WaitMode::Event && transport == crate::bus::Transport::Iceoryx2
     }
 
     /// Whether spinning readers nap between ticks ([`Nap`]): spin, `--rt`, realtime.

@@ -43,9 +43,14 @@ pub struct LiveArgs {
     #[arg(long)]
     pub rt: bool,
     /// The CPU placement of --rt alone (affinity needs no privileges): event-driven,
-    /// plant, controller and injector share the last CPU, so no wake-up crosses cores
+    /// plant, controller and injector share the last CPU, so no wake-up crosses cores.
+    /// The default for realtime event-driven runs over iceoryx2 (--no-pin: off)
     #[arg(long)]
     pub pin: bool,
+    /// Leave CPU placement to the kernel (realtime, event-driven, iceoryx2: the three
+    /// participants share the last CPU otherwise)
+    #[arg(long)]
+    pub no_pin: bool,
     /// Realtime, with --rt or --pin: keep the loop's CPU from idling (a SCHED_IDLE
     /// spinner in the plant, preempted by anything else): a halted vCPU wakes late;
     /// costs that CPU, fully
@@ -142,6 +147,9 @@ impl LiveArgs {
         if self.pin {
             a.push("--pin".into());
         }
+        if self.no_pin {
+            a.push("--no-pin".into());
+        }
         if self.keep_awake {
             a.push("--keep-awake".into());
         }
@@ -177,19 +185,23 @@ impl LiveArgs {
             watchdog_ms: self.watchdog_ms,
             wait: self.wait,
             rt: self.rt,
-            pin: self.pin,
+            pin: self.pin || (!self.no_pin && LiveOptions::pins_by_default(self.clock, self.wait, self.transport)),
             keep_awake: self.keep_awake,
             max_force: self.max_force,
             wake_spin_us: self.wake_spin_us,
             max_lag_ms: self.max_lag_ms,
             transport: self.transport,
         };
-        live.validate()?;
         let bad = |field: &str, value: String, accepted: &str| ConfigError {
             field: field.into(),
             value,
             accepted: accepted.into(),
         };
+        if self.no_pin && (self.pin || self.rt) {
+            let other = if self.rt { "--rt" } else { "--pin" };
+            return Err(bad("--no-pin", "set".into(), &format!("without {other} (it places the loop)")));
+        }
+        live.validate()?;
         if let Some(p) = self.progress {
             if !(p.is_finite() && (0.1..=86_400.0).contains(&p)) {
                 return Err(bad("--progress", p.to_string(), "seconds in 0.1..=86400"));
@@ -442,7 +454,8 @@ mod tests {
     fn the_flags_defaults_are_the_live_options_defaults() {
         let cli = Cli::try_parse_from(["supervisor"]).unwrap();
         let (live, _) = cli.live.resolve().unwrap();
-        assert_eq!(live, LiveOptions::default());
+        // `pin` is resolved from clock, wait and transport: on for these defaults.
+        assert_eq!(live, LiveOptions { pin: true, ..LiveOptions::default() });
     }
 
     use proptest::prelude::*;
@@ -458,6 +471,26 @@ mod tests {
         assert_eq!(parse(&d.to_argv()), d);
     }
 
+    /// Realtime event-driven runs over iceoryx2 are on one CPU unless `--no-pin`; lockstep,
+    /// spinning and Zenoh runs are not unless `--pin`; `--rt` places every run.
+    #[test]
+    fn the_one_cpu_placement_is_the_default_of_realtime_event_waits_over_iceoryx2() {
+        use common::rt::Setup;
+        let setup = |args: &[&str]| parse(&args.iter().map(|s| s.to_string()).collect::<Vec<_>>()).resolve();
+        let placed = |args: &[&str]| setup(args).unwrap().0.rt_setup();
+        assert_eq!(placed(&[]), Setup::Placement);
+        assert_eq!(placed(&["--no-pin"]), Setup::Off);
+        assert_eq!(placed(&["--clock", "lockstep"]), Setup::Off);
+        assert_eq!(placed(&["--clock", "lockstep", "--pin"]), Setup::Placement);
+        assert_eq!(placed(&["--wait", "spin"]), Setup::Off);
+        assert_eq!(placed(&["--transport", "zenoh"]), Setup::Off);
+        assert_eq!(placed(&["--rt"]), Setup::Full);
+        assert_eq!(placed(&["--keep-awake"]), Setup::Placement, "the default placement takes --keep-awake");
+        for refused in [&["--no-pin", "--pin"][..], &["--no-pin", "--rt"], &["--no-pin", "--keep-awake"]] {
+            assert!(setup(refused).is_err(), "{refused:?}");
+        }
+    }
+
     proptest! {
         /// A child given `to_argv()` runs with exactly these options.
         #[test]
@@ -469,6 +502,7 @@ mod tests {
             spin in any::<bool>(),
             rt in any::<bool>(),
             pin in any::<bool>(),
+            no_pin in any::<bool>(),
             keep_awake in any::<bool>(),
             hang in 1u64..100_000,
             max_force in 1.0f64..1e12,
@@ -490,6 +524,7 @@ mod tests {
                 wait: if spin { WaitMode::Spin } else { WaitMode::Event },
                 rt,
                 pin,
+                no_pin,
                 keep_awake,
                 run_id,
                 hang_timeout_ms: hang,

@@ -178,8 +178,8 @@ fn bench_hard_rate_part_reports_every_figure() {
     assert_eq!(
         runs.len(),
         11,
-        "event, event --pin, event --rt, event --rt --keep-awake, event --rt with plain sleep, spin --rt, event \
-         --record, event --rt --record, and event, event --pin, event --rt answering the state-dependent worst case"
+        "event --no-pin, event, event --rt, event --rt --keep-awake, event --rt with plain sleep, spin --rt, event \
+         --record, event --rt --record, and event --no-pin, event, event --rt answering the state-dependent worst case"
     );
     assert_eq!(runs.iter().filter(|r| r["keep_awake"] == true).count(), 1);
     let on_the_state: Vec<_> = runs.iter().filter(|r| r["profile"] == "worst-case").collect();
@@ -190,7 +190,12 @@ fn bench_hard_rate_part_reports_every_figure() {
     for r in &on_the_state {
         assert!(r["disturbance_latency"]["p50_us"].as_f64().unwrap() > 0.0, "{r}");
     }
-    assert_eq!(runs.iter().filter(|r| r["pin"] == true).count(), 2);
+    // Event-driven without --rt is on one CPU unless the row says --no-pin.
+    assert_eq!(runs.iter().filter(|r| r["pin"] == true).count(), 3);
+    for r in runs.iter().filter(|r| r["rt"] == false) {
+        let placed = if r["pin"] == true { "affinity" } else { "none" };
+        assert_eq!(r["rt_granted"], format!("plant {placed}; controller {placed}"), "{r}");
+    }
     for r in runs {
         keys(
             r,

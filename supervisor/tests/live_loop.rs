@@ -96,6 +96,11 @@ fn realtime_run_keeps_the_grid_and_matches_sim_until_a_miss() {
     let (out, live_trace, summary) =
         live(&dir, "rt", "t-realtime", &[&exp[..], &["--histograms", hgrm.to_str().unwrap()]].concat());
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // Realtime, event-driven, iceoryx2: the three share one CPU by default (`--no-pin`
+    // leaves them to the kernel), with nothing else of --rt.
+    for who in ["plant", "controller", "injector"] {
+        assert_eq!(summary["rt_granted"][who], "affinity", "{who}: {}", summary["rt_granted"]);
+    }
     let (_, rows) = common::trace::read(&dir.join("rt.live.csv")).unwrap();
     assert_eq!(rows.len(), 2000);
     for (k, r) in rows.iter().enumerate() {
@@ -236,7 +241,10 @@ fn bad_live_options_start_nothing() {
         (vec!["--miss-rate", "0.1"], "--miss-rate"),
         (vec!["--progress", "NaN"], "--progress"),
         (vec!["--progress", "86401"], "--progress"),
-        (vec!["--keep-awake"], "--keep-awake"),
+        (vec!["--keep-awake", "--no-pin"], "--keep-awake"),
+        (vec!["--keep-awake", "--clock", "lockstep"], "--keep-awake"),
+        (vec!["--no-pin", "--pin"], "--no-pin"),
+        (vec!["--no-pin", "--rt"], "--no-pin"),
     ] {
         let dir = scratch("bad_live_options_start_nothing");
         let trace = dir.join("never.csv");
@@ -303,8 +311,8 @@ fn killed_controller_puts_the_plant_in_its_safe_state() {
     assert!(shm_files(run_id).is_empty(), "left in /dev/shm: {:?}", shm_files(run_id));
 }
 
-/// A rate this machine cannot keep (100 kHz: one round trip over iceoryx2 takes longer
-/// than the 10 µs period) is an outcome: the plant falls behind by more than
+/// A rate this machine cannot keep (1 MHz: the 1 µs period is below the loop's floor, a
+/// one-CPU futex ping-pong of about 3 µs, so no placement keeps it) is an outcome: the plant falls behind by more than
 /// `--max-lag-ms` and the run stops with its own exit code, naming the rate asked and
 /// the rate sustained; nothing is left behind.
 #[test]
@@ -315,7 +323,7 @@ fn a_rate_that_cannot_be_kept_stops_the_run() {
         "--run-id",
         "t-rate",
         "--rate",
-        "100000",
+        "1000000",
         "--duration",
         "20",
         "--max-lag-ms",
@@ -325,10 +333,10 @@ fn a_rate_that_cannot_be_kept_stops_the_run() {
     ]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(i32::from(common::exit::Exit::RateNotKept.code())), "{err}");
-    assert!(err.contains("asked 100000 Hz") && err.contains("sustained"), "{err}");
+    assert!(err.contains("asked 1000000 Hz") && err.contains("sustained"), "{err}");
     let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("run.json")).unwrap()).unwrap();
     let sustained = s["behind_schedule"]["sustained_hz"].as_f64().unwrap();
-    assert!(sustained > 0.0 && sustained < 100_000.0, "{sustained}");
+    assert!(sustained > 0.0 && sustained < 1_000_000.0, "{sustained}");
     // The summary has the lateness of the ticks that were closed (the one past the
     // bound never was): late, but within the bound (to the histogram's 3 digits).
     let max_ms = s["behind_schedule"]["max_ms"].as_f64().unwrap();

@@ -6,10 +6,11 @@
 //!    it), the floor (bare iceoryx2 ping-pong with the same payloads and waits) and the
 //!    baseline (the same loop over a Unix domain socket).
 //! 2. Hard rate: the host-stall profile of a spinning thread, `cyclictest` at each rate,
-//!    then realtime runs at each rate (event; event + `--pin`; event + `--rt`, with the
-//!    wake spin and with the plain sleep; spin + `--rt`; event with `--record`, without
-//!    and with `--rt`; and, unless the user chose a profile, event, event + `--pin` and
-//!    event + `--rt` with the state-dependent `worst-case` profile, whose answer is on
+//!    then realtime runs at each rate (event with `--no-pin`; event, on one CPU by
+//!    default; event + `--rt`, with the wake spin and with the plain sleep; spin +
+//!    `--rt`; event with `--record`, without and with `--rt`; and, unless the user chose
+//!    a profile, event + `--no-pin`, event and event + `--rt` with the state-dependent
+//!    `worst-case` profile, whose answer is on
 //!    the critical path), so the plant's wake lateness and misses, and the disturbance
 //!    answer against the control, can be read against the machine's own.
 
@@ -202,7 +203,8 @@ pub struct HardRateRun {
     pub wait: WaitMode,
     /// `--rt` asked.
     pub rt: bool,
-    /// `--pin` asked (the placement of `--rt` alone).
+    /// On one CPU without `--rt` (the placement of `--rt` alone: the default of event
+    /// waits; `false` there is `--no-pin`).
     pub pin: bool,
     /// `--keep-awake` asked (the loop's CPU kept from idling).
     pub keep_awake: bool,
@@ -277,6 +279,12 @@ struct RunConfig {
     wake_spin_us: u64,
     /// Run the state-dependent `worst-case` profile instead of the experiment's.
     answered_on_the_state: bool,
+}
+
+/// Whether a hard-rate row leaves the placement to the kernel where the default would
+/// place it (event-driven without `--rt`).
+fn no_pin(wait: WaitMode, rt: bool, pin: bool) -> bool {
+    wait == WaitMode::Event && !rt && !pin
 }
 
 /// The budget of the hard-rate runs at `rate` (the default `--budget`, 0.8 T) [ns].
@@ -725,22 +733,25 @@ fn hard_rate(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> R
     // The plant's default wake margin, and once the plain sleep, so the table shows
     // what the spin buys and costs; recording, and (with --viewer) streaming too.
     let default_spin = common::live::LiveOptions::default().wake_spin_us;
+    // Every row runs the flags' defaults except where it says otherwise: event-driven
+    // without --rt is on one CPU (`LiveOptions::pins_by_default`), and the `--no-pin`
+    // rows show what that placement buys.
     let config = |wait, rt, record, viewer, wake_spin_us| RunConfig {
         wait,
         rt,
-        pin: false,
+        pin: wait == WaitMode::Event && !rt,
         keep_awake: false,
         record,
         viewer,
         wake_spin_us,
         answered_on_the_state: false,
     };
-    let pinned = |c: RunConfig| RunConfig { pin: true, ..c };
+    let unplaced = |c: RunConfig| RunConfig { pin: false, ..c };
     let awake = |c: RunConfig| RunConfig { keep_awake: true, ..c };
     let on_the_state = |c: RunConfig| RunConfig { answered_on_the_state: true, ..c };
     let mut configs = vec![
+        unplaced(config(WaitMode::Event, false, false, false, default_spin)),
         config(WaitMode::Event, false, false, false, default_spin),
-        pinned(config(WaitMode::Event, false, false, false, default_spin)),
         config(WaitMode::Event, true, false, false, default_spin),
         awake(config(WaitMode::Event, true, false, false, default_spin)),
         config(WaitMode::Event, true, false, false, 0),
@@ -752,8 +763,8 @@ fn hard_rate(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> R
     // one shows the injector's answer against the controller's, unless the user chose
     // the profile (then every row runs it).
     if args.experiment.profile.is_none() {
+        configs.push(on_the_state(unplaced(config(WaitMode::Event, false, false, false, default_spin))));
         configs.push(on_the_state(config(WaitMode::Event, false, false, false, default_spin)));
-        configs.push(on_the_state(pinned(config(WaitMode::Event, false, false, false, default_spin))));
         configs.push(on_the_state(config(WaitMode::Event, true, false, false, default_spin)));
     }
     if args.viewer.is_some() {
@@ -782,8 +793,8 @@ fn hard_rate(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> R
             if rt {
                 a.push("--rt".into());
             }
-            if pin {
-                a.push("--pin".into());
+            if no_pin(wait, rt, pin) {
+                a.push("--no-pin".into());
             }
             if keep_awake {
                 a.push("--keep-awake".into());
@@ -863,7 +874,7 @@ fn hard_rate(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> R
             "{}{}{}{}{}{}{}{}",
             crate::report::kebab(&r.wait),
             if r.rt { " --rt" } else { "" },
-            if r.pin { " --pin" } else { "" },
+            if no_pin(r.wait, r.rt, r.pin) { " --no-pin" } else { "" },
             if r.keep_awake { " --keep-awake" } else { "" },
             if r.record { " --record" } else { "" },
             if r.viewer { " --viewer" } else { "" },
