@@ -9,6 +9,7 @@ pub mod bus;
 pub mod clock;
 pub mod config;
 pub mod control;
+pub mod cpu_claim;
 pub mod disturbance;
 pub mod divergence;
 pub mod error;

@@ -52,6 +52,12 @@ pub struct LiveOptions {
     /// ([`crate::rt::KeepAwake`]); needs `rt` or `pin` (absent in an older spec: off).
     #[serde(default)]
     pub keep_awake: bool,
+    /// The CPU an event-driven loop placed on one CPU goes on, claimed for this run by
+    /// the supervisor ([`crate::cpu_claim`]) so that runs side by side take different
+    /// ones; `None`: each process takes the last CPU of its own mask (absent in an older
+    /// spec: `None`).
+    #[serde(default)]
+    pub loop_cpu: Option<usize>,
     /// Control values beyond this magnitude (or non-finite) are rejected by the plant
     /// and count as a miss [N].
     pub max_force: f64,
@@ -83,6 +89,7 @@ impl Default for LiveOptions {
             // a spec built from this default is placed only if asked.
             pin: false,
             keep_awake: false,
+            loop_cpu: None,
             max_force: 1e7,
             wake_spin_us: 80,
             max_lag_ms: 200,
@@ -154,6 +161,15 @@ impl LiveOptions {
     /// over Zenoh the runtime's threads need the other CPUs.
     pub fn pins_by_default(clock: ClockMode, wait: WaitMode, transport: crate::bus::Transport) -> bool {
         clock == ClockMode::Realtime && wait == WaitMode::Event && transport == crate::bus::Transport::Iceoryx2
+    }
+
+    /// Whether this run's loop is placed on one CPU of this host (the event column of
+    /// the placement: `--pin`, its default, or `--rt` with event waits, over shared
+    /// memory), which the supervisor then claims ([`crate::cpu_claim`]).
+    pub fn on_one_cpu(&self) -> bool {
+        self.rt_setup() != crate::rt::Setup::Off
+            && self.wait == WaitMode::Event
+            && self.transport == crate::bus::Transport::Iceoryx2
     }
 
     /// Whether spinning readers nap between ticks ([`Nap`]): spin, `--rt`, realtime.

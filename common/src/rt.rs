@@ -105,6 +105,13 @@ impl RtRequest {
     }
 }
 
+#[cfg(test)]
+impl RtRequest {
+    fn with_cpu(self, cpu: usize) -> RtRequest {
+        RtRequest { cpu: Some(cpu), ..self }
+    }
+}
+
 /// How the disturbance injector waits for `wait` on a host with `n_cpus`: spinning only
 /// where it gets a core of its own (three or more CPUs), event-driven otherwise.
 pub fn injector_wait(wait: WaitMode, n_cpus: usize) -> WaitMode {
@@ -114,14 +121,29 @@ pub fn injector_wait(wait: WaitMode, n_cpus: usize) -> WaitMode {
     }
 }
 
-/// Sets the calling process up for `role` as `setup` says (`--rt`, `--pin`); returns
-/// the `RT_*` bits actually granted (0 when off).
-pub fn setup(setup: Setup, role: Role, wait: WaitMode) -> u32 {
+/// What `role` of a run with `live` asks for, on a host where it may use `cpus`
+/// (`None` when `live` sets nothing up): its request for the run's wait strategy, as
+/// much of it as `live.rt_setup()` says, on the run's claimed CPU when it has one
+/// (event waits: `live.loop_cpu`).
+pub fn request(live: &crate::live::LiveOptions, role: Role, cpus: &[usize]) -> Option<RtRequest> {
+    let setup = live.rt_setup();
     if setup == Setup::Off {
+        return None;
+    }
+    let mut request = RtRequest::for_role(role, live.wait, cpus);
+    if let (WaitMode::Event, Some(cpu)) = (live.wait, live.loop_cpu) {
+        request.cpu = Some(cpu);
+    }
+    Some(if setup == Setup::Placement { request.placement_only() } else { request })
+}
+
+/// Sets the calling process up for `role` as `live` says (`--rt`, `--pin`); returns
+/// the `RT_*` bits actually granted (0 when off).
+pub fn setup(live: &crate::live::LiveOptions, role: Role) -> u32 {
+    if live.rt_setup() == Setup::Off {
         return 0;
     }
-    let request = RtRequest::for_role(role, wait, &allowed_cpus());
-    apply(&if setup == Setup::Placement { request.placement_only() } else { request })
+    request(live, role, &allowed_cpus()).map_or(0, |r| apply(&r))
 }
 
 /// The CPU an event-driven loop is placed on (`--rt`, `--pin`): where the bench puts
@@ -337,7 +359,25 @@ mod tests {
         assert_eq!(live(false, true).rt_setup(), Setup::Placement);
         assert_eq!(live(true, false).rt_setup(), Setup::Full);
         assert_eq!(live(true, true).rt_setup(), Setup::Full);
-        assert_eq!(setup(Setup::Off, Role::Plant, WaitMode::Event), 0);
+        assert_eq!(setup(&live(false, false), Role::Plant), 0);
+    }
+
+    /// A claimed loop CPU places every participant of an event-driven run there (with
+    /// `--pin`: affinity alone; with `--rt`: everything) and changes nothing for
+    /// spinning, whose participants need a CPU each.
+    #[test]
+    fn a_claimed_cpu_places_event_driven_participants_only() {
+        let cpus = [0, 1, 2, 3];
+        let live = |rt, pin, wait| crate::live::LiveOptions { rt, pin, wait, loop_cpu: Some(2), ..Default::default() };
+        for role in [Role::Plant, Role::Controller, Role::Injector] {
+            let pinned = request(&live(false, true, WaitMode::Event), role, &cpus).unwrap();
+            assert_eq!(pinned, RtRequest::for_role(role, WaitMode::Event, &cpus).placement_only().with_cpu(2));
+            let full = request(&live(true, false, WaitMode::Event), role, &cpus).unwrap();
+            assert_eq!(full, RtRequest::for_role(role, WaitMode::Event, &cpus).with_cpu(2));
+            let spin = request(&live(true, false, WaitMode::Spin), role, &cpus).unwrap();
+            assert_eq!(spin, RtRequest::for_role(role, WaitMode::Spin, &cpus), "spinning ignores the claim");
+            assert_eq!(request(&live(false, false, WaitMode::Event), role, &cpus), None);
+        }
     }
 
     /// The binding holds while the guard lives, and the previous mask comes back on drop.

@@ -49,18 +49,11 @@ impl RunClaim {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(format!("create {}", dir.display()), e))?;
         sweep_dead_runs(dir);
         let path = claim_path(dir, run_id);
-        loop {
-            let mut file = std::fs::OpenOptions::new()
-                .read(true)
-                .write(true)
-                .create(true)
-                .truncate(false)
-                .open(&path)
-                .map_err(|e| Error::io(format!("open {}", path.display()), e))?;
-            if !try_lock(&file) {
+        match lock_exclusive(&path).map_err(|e| Error::io(format!("open {}", path.display()), e))? {
+            Err(mut held) => {
                 let mut pid = String::new();
-                let _ = file.read_to_string(&mut pid);
-                return Err(ConfigError {
+                let _ = held.read_to_string(&mut pid);
+                Err(ConfigError {
                     field: "--run-id".into(),
                     value: run_id.into(),
                     accepted: format!(
@@ -68,24 +61,17 @@ impl RunClaim {
                         pid.trim()
                     ),
                 }
-                .into());
+                .into())
             }
-            // The previous holder may have unlinked the file between our open and our
-            // lock: then we hold a lock on a file nobody else can find. Start again.
-            let same = match (file.metadata(), std::fs::metadata(&path)) {
-                (Ok(a), Ok(b)) => a.ino() == b.ino() && a.dev() == b.dev(),
-                _ => false,
-            };
-            if !same {
-                continue;
+            Ok(mut file) => {
+                // A dead run with this very id may have left files behind: ours to remove now.
+                crate::bus::remove_run_files(run_id);
+                file.set_len(0)
+                    .and_then(|_| file.rewind())
+                    .and_then(|_| write!(file, "{}", std::process::id()))
+                    .map_err(|e| Error::io(format!("write {}", path.display()), e))?;
+                Ok(RunClaim { file, path, run_id: run_id.to_owned() })
             }
-            // A dead run with this very id may have left files behind: ours to remove now.
-            crate::bus::remove_run_files(run_id);
-            file.set_len(0)
-                .and_then(|_| file.rewind())
-                .and_then(|_| write!(file, "{}", std::process::id()))
-                .map_err(|e| Error::io(format!("write {}", path.display()), e))?;
-            return Ok(RunClaim { file, path, run_id: run_id.to_owned() });
         }
     }
 
@@ -102,6 +88,27 @@ impl Drop for RunClaim {
         // (and `acquire_in` re-checks the inode for the one who opened it just before).
         let _ = std::fs::remove_file(&self.path);
         let _ = self.file.flush();
+    }
+}
+
+/// Opens `path` (creating it) and takes its exclusive lock without blocking: `Ok` with
+/// the file holding it, or `Err` with the file open but held by another process. A
+/// holder unlinks its file while it still holds the lock (`Drop` of the claims), so a
+/// lock taken on a file that is no longer at `path` is a lock nobody else can find:
+/// then it opens again.
+pub(crate) fn lock_exclusive(path: &Path) -> std::io::Result<Result<File, File>> {
+    loop {
+        let file = std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(path)?;
+        if !try_lock(&file) {
+            return Ok(Err(file));
+        }
+        let same = match (file.metadata(), std::fs::metadata(path)) {
+            (Ok(a), Ok(b)) => a.ino() == b.ino() && a.dev() == b.dev(),
+            _ => false,
+        };
+        if same {
+            return Ok(Ok(file));
+        }
     }
 }
 

@@ -98,7 +98,7 @@ fn spec_from_args() -> Result<(Spec, bool), Error> {
 
 fn run(spec: &Spec, remote: bool) -> Result<(), Error> {
     let exp = &spec.experiment;
-    let rt_granted = rt::setup(spec.live.rt_setup(), Role::Controller, spec.live.wait);
+    let rt_granted = rt::setup(&spec.live, Role::Controller);
     let bus = Endpoint::open(&spec.route(Peer::Controller), "controller", bus::INBOX_CONTROLLER, spec.live.wait)?;
     let states = bus.inlet::<State>(bus::STATE)?;
     // Only the plant waits for controls; the supervisor collects them when it closes a

@@ -71,7 +71,7 @@ impl Inputs {
 fn run(spec: &Spec) -> Result<Exit, Error> {
     let exp = &spec.experiment;
     let live = &spec.live;
-    let rt_granted = rt::setup(live.rt_setup(), Role::Plant, live.wait);
+    let rt_granted = rt::setup(live, Role::Plant);
     // --keep-awake: the spinner inherits the placement just set, so the loop's CPU never
     // halts between ticks (realtime only: a lockstep loop never idles). Lives until the
     // run returns.

@@ -187,6 +187,8 @@ impl LiveArgs {
             rt: self.rt,
             pin: self.pin || (!self.no_pin && LiveOptions::pins_by_default(self.clock, self.wait, self.transport)),
             keep_awake: self.keep_awake,
+            // Claimed by the run once it starts (`cpu_claim`).
+            loop_cpu: None,
             max_force: self.max_force,
             wake_spin_us: self.wake_spin_us,
             max_lag_ms: self.max_lag_ms,

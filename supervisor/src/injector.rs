@@ -100,7 +100,7 @@ fn serve(route: &Route, exp: &Experiment, live: LiveOptions, stop: &AtomicBool) 
     // whole supervisor, its first pages) must be done by then, or the first answers
     // come late (3 to 17 disturbance misses at ticks 0.. of every `--rt` run, seen
     // before this order).
-    let rt_granted = rt::setup(live.rt_setup(), Role::Injector, live.wait);
+    let rt_granted = rt::setup(&live, Role::Injector);
     let states = bus.inlet::<State>(bus::STATE)?;
     let mut nap = (live.naps() && wait == WaitMode::Spin).then(|| Nap::new(exp.period_ns()));
     let mut report = InjectorReport { answered: 0, rt_granted, cpu_seconds: 0.0 };

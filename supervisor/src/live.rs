@@ -15,6 +15,7 @@ use common::bus::net::{self, Peer, Rendezvous};
 use common::bus::{self, Endpoint, Inlet, Transport};
 use common::clock::{now_ns, user_ms_to_ns};
 use common::config::Experiment;
+use common::cpu_claim::CpuClaim;
 use common::error::Error;
 use common::exit::Exit;
 use common::live::{ClockMode, Spec, WaitMode};
@@ -87,7 +88,7 @@ impl SupervisorBus {
 /// Runs the live loop; returns the exit code.
 pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exit, Error> {
     refuse_sim_only_faults(exp)?;
-    let (live, run_id) = live_args.resolve()?;
+    let (mut live, run_id) = live_args.resolve()?;
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();
@@ -97,6 +98,16 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
     crate::children::check_builds()?;
     // Refuses an id a live run holds; removes what dead runs left behind.
     let claim = RunClaim::acquire(&run_id)?;
+    // A loop placed on one CPU claims it for the run, so runs side by side take
+    // different ones (held until this returns, after the children are reaped).
+    let cpu_claim = if live.on_one_cpu() { Some(CpuClaim::take(&common::rt::allowed_cpus())?) } else { None };
+    if let Some(c) = cpu_claim.as_ref().filter(|c| c.shared()) {
+        eprintln!(
+            "note: every CPU this run may use holds another run's loop; sharing CPU {} (--no-pin, or taskset, gives each run its own)",
+            c.cpu()
+        );
+    }
+    live.loop_cpu = cpu_claim.as_ref().map(CpuClaim::cpu);
     let start = format!(
         "live start: {}; {} clock, wait {}, over {}, run id {run_id}",
         report::exp_line(exp),

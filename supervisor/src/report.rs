@@ -181,7 +181,8 @@ pub fn live(
     );
     if live.rt_setup() != rt::Setup::Off {
         let inj = rt_injector.as_ref().map(|r| format!("; injector {r}")).unwrap_or_default();
-        let _ = writeln!(out, "real-time granted: plant {rt_plant}; controller {rt_controller}{inj}");
+        let on = live.loop_cpu.map(|c| format!(" (loop on CPU {c})")).unwrap_or_default();
+        let _ = writeln!(out, "real-time granted{on}: plant {rt_plant}; controller {rt_controller}{inj}");
     }
     let _ = timing.print(&mut out);
     let f = &ledger.faults;

@@ -186,6 +186,57 @@ fn concurrent_runs_with_different_ids_do_not_interfere() {
     }
 }
 
+/// Realtime runs side by side, each placed on one CPU by default, take different CPUs
+/// (the supervisor claims its loop's CPU): each run's plant and controller are bound
+/// to the CPU its summary names, and the two differ while there are two to take.
+#[test]
+fn realtime_runs_side_by_side_take_different_cpus() {
+    let _g = serial();
+    let dir = scratch("realtime_runs_side_by_side_take_different_cpus");
+    let cpus = common::rt::allowed_cpus();
+    let spawn = |id: &str| {
+        let sum = dir.join(format!("{id}.json"));
+        let child = command("supervisor")
+            .args(["--run-id", id, "--disturbance", "10", "--duration", "3", "--summary", sum.to_str().unwrap()])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        (child, sum)
+    };
+    let (a, sum_a) = spawn("t-side-a");
+    let kids_a = wait_for_children(a.id(), 2, || true);
+    let (b, sum_b) = spawn("t-side-b");
+    let kids_b = wait_for_children(b.id(), 2, || true);
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    // Cpus_allowed_list of each child once it has placed itself (a single CPU).
+    let bound = |kids: &[u32]| -> Vec<String> {
+        kids.iter()
+            .map(|k| {
+                let status = std::fs::read_to_string(format!("/proc/{k}/status")).unwrap_or_default();
+                status.lines().find_map(|l| l.strip_prefix("Cpus_allowed_list:")).unwrap_or("").trim().to_string()
+            })
+            .collect()
+    };
+    let (bound_a, bound_b) = (bound(&kids_a), bound(&kids_b));
+    let mut claimed = Vec::new();
+    for (c, sum, bound) in [(a, sum_a, bound_a), (b, sum_b, bound_b)] {
+        let out = c.wait_with_output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let cpu = json(&sum)["live"]["loop_cpu"].as_u64().expect("a placed run names its CPU");
+        assert_eq!(bound, vec![cpu.to_string(); 2], "plant and controller bound to the claimed CPU");
+        claimed.push(cpu);
+    }
+    if cpus.len() >= 2 {
+        assert_ne!(claimed[0], claimed[1], "two runs side by side on one CPU");
+    }
+    assert_eq!(
+        claimed[0],
+        *common::cpu_claim::candidates(&cpus).first().unwrap() as u64,
+        "the first takes the highest"
+    );
+}
+
 /// Ctrl-C (SIGINT to the supervisor) in the middle of a run: exit 0, complete outputs,
 /// no child left, nothing of the run left in /dev/shm.
 #[test]
