@@ -155,13 +155,39 @@ pub fn event_loop_cpu() -> usize {
 
 /// Binds the calling thread to `cpu`; whether the kernel took it.
 fn bind_calling_thread(cpu: usize) -> bool {
+    bind_calling_thread_to(&[cpu])
+}
+
+/// Binds the calling thread to the CPUs `cpus`; whether the kernel took it.
+fn bind_calling_thread_to(cpus: &[usize]) -> bool {
     // SAFETY: a zeroed cpu_set_t is a valid empty set; we pass its own size, pid 0 is
     // the calling thread.
     unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
+        for &cpu in cpus {
+            libc::CPU_SET(cpu, &mut set);
+        }
         libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
     }
+}
+
+/// The CPUs of `cpus` but `loop_cpu`, where the supervisor's own threads go while a
+/// loop is placed on `loop_cpu`; `None` when nothing would be left.
+pub fn off_the_loop(cpus: &[usize], loop_cpu: usize) -> Option<Vec<usize>> {
+    let rest: Vec<usize> = cpus.iter().copied().filter(|&c| c != loop_cpu).collect();
+    (!rest.is_empty()).then_some(rest)
+}
+
+/// Moves the calling thread (and every thread and process it starts from now on) off
+/// `loop_cpu`, onto the rest of its mask; whether it moved. The supervisor's main
+/// thread does this once a run's loop has its CPU: the trace, the recorder, the status
+/// line and the supervision then never run where the plant, the controller and the
+/// injector run. Under a non-preemptible kernel (`PREEMPT_NONE`, this VM's) a
+/// SCHED_FIFO thread woken while such a thread is in a system call (a trace write)
+/// waits until it leaves the kernel. Children and the injector thread place themselves
+/// on the loop's CPU afterwards, so they are not kept off it.
+pub fn keep_calling_thread_off(loop_cpu: usize) -> bool {
+    off_the_loop(&allowed_cpus(), loop_cpu).is_some_and(|rest| bind_calling_thread_to(&rest))
 }
 
 /// The CPUs this process may run on (its affinity mask), ascending.
@@ -360,6 +386,14 @@ mod tests {
         assert_eq!(live(true, false).rt_setup(), Setup::Full);
         assert_eq!(live(true, true).rt_setup(), Setup::Full);
         assert_eq!(setup(&live(false, false), Role::Plant), 0);
+    }
+
+    #[test]
+    fn the_supervisors_threads_go_on_every_cpu_but_the_loops() {
+        assert_eq!(off_the_loop(&[0, 1], 1), Some(vec![0]));
+        assert_eq!(off_the_loop(&[0, 1, 2, 3], 2), Some(vec![0, 1, 3]));
+        assert_eq!(off_the_loop(&[3], 3), None, "one CPU: nowhere else to go");
+        assert_eq!(off_the_loop(&[0, 1], 5), Some(vec![0, 1]), "a loop CPU outside the mask takes nothing");
     }
 
     /// A claimed loop CPU places every participant of an event-driven run there (with

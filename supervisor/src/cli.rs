@@ -65,10 +65,10 @@ pub struct LiveArgs {
     /// Control forces beyond this (or non-finite) are rejected and count as misses [N]
     #[arg(long, default_value_t = 1e7, allow_negative_numbers = true)]
     pub max_force: f64,
-    /// Realtime with --rt: the plant sleeps to this long (at most a quarter period)
+    /// Realtime with --rt: the plant sleeps to this long (at most half a period)
     /// before each deadline, then spins to it, so it wakes on time (0: plain sleep;
     /// costs up to this much CPU per period) [µs]
-    #[arg(long, default_value_t = 80)]
+    #[arg(long, default_value_t = 150)]
     pub wake_spin_us: u64,
     /// Realtime: a plant more than this far behind its schedule stops the run: the
     /// rate cannot be kept on this machine [ms]

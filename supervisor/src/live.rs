@@ -108,6 +108,11 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
         );
     }
     live.loop_cpu = cpu_claim.as_ref().map(CpuClaim::cpu);
+    // Before anything is spawned: every thread this one starts (recorder, viewer link)
+    // inherits it; the children and the injector place themselves on the loop's CPU.
+    if let Some(cpu) = live.loop_cpu {
+        common::rt::keep_calling_thread_off(cpu);
+    }
     let start = format!(
         "live start: {}; {} clock, wait {}, over {}, run id {run_id}",
         report::exp_line(exp),

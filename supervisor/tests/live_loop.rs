@@ -188,7 +188,8 @@ fn concurrent_runs_with_different_ids_do_not_interfere() {
 
 /// Realtime runs side by side, each placed on one CPU by default, take different CPUs
 /// (the supervisor claims its loop's CPU): each run's plant and controller are bound
-/// to the CPU its summary names, and the two differ while there are two to take.
+/// to the CPU its summary names, the supervisor's main thread is kept off it, and the
+/// two runs' CPUs differ while there are two to take.
 #[test]
 fn realtime_runs_side_by_side_take_different_cpus() {
     let _g = serial();
@@ -209,22 +210,32 @@ fn realtime_runs_side_by_side_take_different_cpus() {
     let (b, sum_b) = spawn("t-side-b");
     let kids_b = wait_for_children(b.id(), 2, || true);
     std::thread::sleep(std::time::Duration::from_millis(500));
-    // Cpus_allowed_list of each child once it has placed itself (a single CPU).
-    let bound = |kids: &[u32]| -> Vec<String> {
-        kids.iter()
-            .map(|k| {
-                let status = std::fs::read_to_string(format!("/proc/{k}/status")).unwrap_or_default();
-                status.lines().find_map(|l| l.strip_prefix("Cpus_allowed_list:")).unwrap_or("").trim().to_string()
+    // The CPUs a process's main thread may use (its Cpus_allowed_list: "0", "0,2-3").
+    let allowed = |pid: u32| -> Vec<u64> {
+        let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+        let list = status.lines().find_map(|l| l.strip_prefix("Cpus_allowed_list:")).unwrap_or("").trim().to_string();
+        list.split(',')
+            .filter(|r| !r.is_empty())
+            .flat_map(|r| {
+                let (lo, hi) = r.split_once('-').unwrap_or((r, r));
+                lo.parse::<u64>().unwrap()..=hi.parse::<u64>().unwrap()
             })
             .collect()
     };
-    let (bound_a, bound_b) = (bound(&kids_a), bound(&kids_b));
+    let placed = |sup: u32, kids: &[u32]| (allowed(sup), kids.iter().map(|&k| allowed(k)).collect::<Vec<_>>());
+    let (placed_a, placed_b) = (placed(a.id(), &kids_a), placed(b.id(), &kids_b));
     let mut claimed = Vec::new();
-    for (c, sum, bound) in [(a, sum_a, bound_a), (b, sum_b, bound_b)] {
+    for (c, sum, (supervisor, kids)) in [(a, sum_a, placed_a), (b, sum_b, placed_b)] {
         let out = c.wait_with_output().unwrap();
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         let cpu = json(&sum)["live"]["loop_cpu"].as_u64().expect("a placed run names its CPU");
-        assert_eq!(bound, vec![cpu.to_string(); 2], "plant and controller bound to the claimed CPU");
+        assert_eq!(kids, vec![vec![cpu]; 2], "plant and controller bound to the claimed CPU");
+        if cpus.len() >= 2 {
+            assert!(
+                !supervisor.is_empty() && !supervisor.contains(&cpu),
+                "supervisor on {supervisor:?}, loop on {cpu}"
+            );
+        }
         claimed.push(cpu);
     }
     if cpus.len() >= 2 {
