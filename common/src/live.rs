@@ -61,7 +61,7 @@ pub struct LiveOptions {
     /// Control values beyond this magnitude (or non-finite) are rejected by the plant
     /// and count as a miss [N].
     pub max_force: f64,
-    /// Realtime with `rt`: the plant sleeps to this long (at most T/2) before each
+    /// Realtime with `rt`: the plant sleeps to this long (at most T/3) before each
     /// deadline, then spins to it (0, or no `rt`: plain sleep) [µs].
     pub wake_spin_us: u64,
     /// Realtime: how far behind its schedule the plant may fall before the run stops

@@ -140,16 +140,16 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
         lockstep,
     });
     let period_ns = exp.period_ns();
-    // Only with --rt, and at most half the period. At 10 kHz an 80 µs spin kept a
+    // Only with --rt, and at most a third of the period. At 10 kHz an 80 µs spin kept a
     // SCHED_FIFO plant on its CPU 80 % of the time and the kernel's RT throttle then
-    // stopped it for 50 ms (wake p99 43 ms, 8 % overruns); half (50 µs) leaves the loop's
-    // work and the rest of the CPU under the throttle's 95 %, and against a quarter
-    // (25 µs, below a halted vCPU's typical timer delay here) it took the wake p50 from
-    // 4.7-5.2 to 0.1 µs and p99 from 113-125 to 56-82 µs (two 10 s runs each). Without --rt a spinning plant
+    // stopped it for 50 ms (wake p99 43 ms, 8 % overruns). Against a quarter (25 µs,
+    // about a halted vCPU's typical timer delay here) a third (33 µs) takes the 10 kHz
+    // wake p50 from 4.7-5.2 to 0.1 µs; half did the same but put the loop's CPU at 78 %
+    // SCHED_FIFO time (the kernel's rt_time), too near the throttle's 95 %; a third 63 %. Without --rt a spinning plant
     // competes with the controller under the normal scheduler: at 10 kHz, D = 0, 73 %
     // misses against 0.6 % with the plain sleep (measured on the 2-vCPU VM of
     // BENCHMARKS.md: `supervisor --rate 10000 --duration 5 --wake-spin-us 80 | 0`).
-    let spin_margin_ns = if live.rt { live.wake_spin_us.saturating_mul(1000).min(period_ns / 2) } else { 0 };
+    let spin_margin_ns = if live.rt { live.wake_spin_us.saturating_mul(1000).min(period_ns / 3) } else { 0 };
     let max_lag_ns = live.max_lag_ms.saturating_mul(1_000_000);
     let window_ns = if lockstep { live.watchdog_ns() } else { live.budget_ns(exp.period()) };
     let schedule = Schedule { start_ns: now_ns() + 2 * period_ns.max(1_000_000), period_ns };

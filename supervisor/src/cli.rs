@@ -65,7 +65,7 @@ pub struct LiveArgs {
     /// Control forces beyond this (or non-finite) are rejected and count as misses [N]
     #[arg(long, default_value_t = 1e7, allow_negative_numbers = true)]
     pub max_force: f64,
-    /// Realtime with --rt: the plant sleeps to this long (at most half a period)
+    /// Realtime with --rt: the plant sleeps to this long (at most a third of the period)
     /// before each deadline, then spins to it, so it wakes on time (0: plain sleep;
     /// costs up to this much CPU per period) [µs]
     #[arg(long, default_value_t = 150)]
