@@ -59,11 +59,16 @@ impl RtRequest {
     /// vCPU (~70 µs measured here). The disturbance injector answers the same states, so
     /// event-driven it joins them. Spinning, each needs a core of its own: the plant on
     /// the last CPU, the controller on the one before, the injector (spinning too) on the
-    /// one before that when there are three or more; on two CPUs it shares the
-    /// controller's CPU and waits event-driven ([`injector_wait`]) one priority above
-    /// it: blocked, it takes nothing from the spinning controller, and woken it
-    /// preempts it for the microsecond it needs. (Below it, a controller spinning for
-    /// its first state starved the injector before it had even connected.) CPU 0 is
+    /// one before that when there are three or more; on two CPUs it shares the plant's
+    /// CPU and waits event-driven ([`injector_wait`]) one priority above it: the plant
+    /// wakes it on its own CPU (no cross-CPU wake-up), it preempts the plant's spin for
+    /// the microsecond its answer takes, and the controller's CPU is the controller's
+    /// alone. Beside the controller instead (until this was measured), every answer was
+    /// a wake-up across vCPUs into a CPU that the controller's nap may have halted, and
+    /// it preempted the controller: at 10 kHz 190-309 disturbance misses in 10 s
+    /// against 0-1, the controller's s->a p50 12 against 6 us, the injector's CPU 26 %
+    /// against 4 %. (Below its neighbour, a thread spinning for its first state starved
+    /// the injector before it had even connected.) CPU 0 is
     /// left to the supervisor's other threads and the rest of the machine where there
     /// are more than two (or three, spinning).
     ///
@@ -77,7 +82,7 @@ impl RtRequest {
             (WaitMode::Event, _) | (WaitMode::Spin, Role::Plant) => (last, FIFO_PRIORITY),
             (WaitMode::Spin, Role::Controller) => (last.saturating_sub(1), FIFO_PRIORITY),
             (WaitMode::Spin, Role::Injector) if n_cpus >= 3 => (last - 2, FIFO_PRIORITY),
-            (WaitMode::Spin, Role::Injector) => (last.saturating_sub(1), FIFO_PRIORITY + 1),
+            (WaitMode::Spin, Role::Injector) => (last, FIFO_PRIORITY + 1),
         };
         let cpu = cpus.get(index).copied().unwrap_or(index);
         let mlock_future = role != Role::Injector;
@@ -476,9 +481,11 @@ mod tests {
         let i = RtRequest::for_role(Role::Injector, WaitMode::Spin, &[0, 1, 2, 3]);
         assert_eq!((i.cpu, i.fifo_priority), (Some(1), Some(FIFO_PRIORITY)));
         let i = RtRequest::for_role(Role::Injector, WaitMode::Spin, &[0, 1]);
+        let p = RtRequest::for_role(Role::Plant, WaitMode::Spin, &[0, 1]);
         let c = RtRequest::for_role(Role::Controller, WaitMode::Spin, &[0, 1]);
-        assert_eq!(i.cpu, c.cpu, "two CPUs: beside the controller");
-        assert!(i.fifo_priority > c.fifo_priority, "... above it, since it blocks");
+        assert_eq!(i.cpu, p.cpu, "two CPUs: beside the plant, which wakes it");
+        assert_ne!(i.cpu, c.cpu, "... leaving the spinning controller its CPU");
+        assert!(i.fifo_priority > p.fifo_priority, "... above the plant, since it blocks");
         assert_eq!(injector_wait(WaitMode::Spin, 2), WaitMode::Event, "... not spinning");
         assert_eq!(injector_wait(WaitMode::Spin, 3), WaitMode::Spin);
         assert_eq!(injector_wait(WaitMode::Event, 8), WaitMode::Event);
