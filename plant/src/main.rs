@@ -145,10 +145,11 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
     // stopped it for 50 ms (wake p99 43 ms, 8 % overruns). Against a quarter (25 µs,
     // about a halted vCPU's typical timer delay here) a third (33 µs) takes the 10 kHz
     // wake p50 from 4.7-5.2 to 0.1 µs; half did the same but put the loop's CPU at 78 %
-    // SCHED_FIFO time (the kernel's rt_time), too near the throttle's 95 %; a third 63 %. Without --rt a spinning plant
-    // competes with the controller under the normal scheduler: at 10 kHz, D = 0, 73 %
-    // misses against 0.6 % with the plain sleep (measured on the 2-vCPU VM of
-    // BENCHMARKS.md: `supervisor --rate 10000 --duration 5 --wake-spin-us 80 | 0`).
+    // SCHED_FIFO time (the kernel's rt_time), too near the throttle's 95 %; a third 63 %.
+    // Without --rt a spinning plant competes with the controller under the normal
+    // scheduler: at 10 kHz, D = 0, 73 % misses against 0.6 % with the plain sleep
+    // (measured on the 2-vCPU VM of BENCHMARKS.md: `supervisor --rate 10000 --duration 5
+    // --wake-spin-us 80 | 0`).
     let spin_margin_ns = if live.rt { live.wake_spin_us.saturating_mul(1000).min(period_ns / 3) } else { 0 };
     let max_lag_ns = live.max_lag_ms.saturating_mul(1_000_000);
     let window_ns = if lockstep { live.watchdog_ns() } else { live.budget_ns(exp.period()) };
