@@ -198,7 +198,7 @@ fn realtime_runs_side_by_side_take_different_cpus() {
     let spawn = |id: &str| {
         let sum = dir.join(format!("{id}.json"));
         let child = command("supervisor")
-            .args(["--run-id", id, "--disturbance", "10", "--duration", "3", "--summary", sum.to_str().unwrap()])
+            .args(["--run-id", id, "--disturbance", "10", "--duration", "5", "--summary", sum.to_str().unwrap()])
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
