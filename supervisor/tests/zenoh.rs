@@ -14,9 +14,17 @@ fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
-/// A free TCP port on `ip` (bound, then released for the run to take).
+/// A free TCP port P on `ip` whose next port is free too (both bound, then released for
+/// the run to take): a supervisor listening on P puts its plant on P + 1, and refuses
+/// the run when that one is busy (seen once in CI: the controller then found nobody).
 fn free_port(ip: &str) -> u16 {
-    std::net::TcpListener::bind((ip, 0)).unwrap().local_addr().unwrap().port()
+    loop {
+        let first = std::net::TcpListener::bind((ip, 0)).unwrap();
+        let port = first.local_addr().unwrap().port();
+        if port < u16::MAX && std::net::TcpListener::bind((ip, port + 1)).is_ok() {
+            return port;
+        }
+    }
 }
 
 /// Lockstep over Zenoh reproduces `sim` byte for byte: every law, a profile of the
@@ -156,7 +164,7 @@ fn a_remote_controller_joins_late_leaves_and_another_build_is_refused() {
     std::thread::sleep(Duration::from_millis(1500));
     let ctl = controller(&locator, "tz-remote").output().unwrap();
     let sup_out = sup.wait_with_output().unwrap();
-    assert!(ctl.status.success(), "controller: {}", stderr(&ctl));
+    assert!(ctl.status.success(), "controller: {}\nsupervisor: {}", stderr(&ctl), stderr(&sup_out));
     assert!(sup_out.status.success(), "supervisor: {}", stderr(&sup_out));
     assert!(stderr(&sup_out).contains(&format!("--connect {locator} --run-id tz-remote")), "{}", stderr(&sup_out));
     assert!(std::fs::read(&csv).unwrap() == sim_trace(&dir, "remote", &exp), "the remote run differs from sim");
@@ -166,7 +174,7 @@ fn a_remote_controller_joins_late_leaves_and_another_build_is_refused() {
     std::thread::sleep(Duration::from_millis(1500));
     let ctl = controller(&locator, "tz-late").output().unwrap();
     let sup_out = sup.wait_with_output().unwrap();
-    assert!(ctl.status.success(), "controller: {}", stderr(&ctl));
+    assert!(ctl.status.success(), "controller: {}\nsupervisor: {}", stderr(&ctl), stderr(&sup_out));
     assert!(sup_out.status.success(), "a controller started late is not a hung one: {}", stderr(&sup_out));
 
     // A controller that goes away mid-run (SIGKILL: its links close): the plant holds,
