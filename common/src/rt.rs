@@ -68,9 +68,9 @@ impl RtRequest {
     /// it preempted the controller: at 10 kHz 190-309 disturbance misses in 10 s
     /// against 0-1, the controller's s->a p50 12 against 6 us, the injector's CPU 26 %
     /// against 4 %. (Below its neighbour, a thread spinning for its first state starved
-    /// the injector before it had even connected.) CPU 0 is
-    /// left to the supervisor's other threads and the rest of the machine where there
-    /// are more than two (or three, spinning).
+    /// the injector before it had even connected.) CPU 0 is left to the supervisor's
+    /// other threads and the rest of the machine where there are more than two (or
+    /// three, spinning).
     ///
     /// `cpus` are the CPUs the process may use (its affinity mask, ascending): "last"
     /// is the highest of them, so `taskset -c 0,5-7 supervisor --rt` puts the loop on
