@@ -90,6 +90,21 @@ mod tests {
         assert!(candidates(&[]).is_empty());
     }
 
+    /// A run alone takes the CPU an unclaimed event-driven placement would take, which
+    /// is where the bench puts the floors it compares with a loop (`rt::event_loop_cpu`).
+    #[test]
+    fn a_run_alone_takes_the_cpu_of_the_unclaimed_placement() {
+        use crate::live::WaitMode;
+        use crate::rt::{Role, RtRequest};
+        for cpus in [&[0][..], &[0, 1], &[0, 1, 2, 3], &[0, 5, 6, 7], &[2, 3]] {
+            assert_eq!(
+                Some(candidates(cpus)[0]),
+                RtRequest::for_role(Role::Plant, WaitMode::Event, cpus).cpu,
+                "{cpus:?}"
+            );
+        }
+    }
+
     /// Runs side by side take different CPUs while there are free ones, then share the
     /// highest; a dropped claim frees its CPU and removes its file.
     #[test]

@@ -151,8 +151,9 @@ pub fn setup(live: &crate::live::LiveOptions, role: Role) -> u32 {
     request(live, role, &allowed_cpus()).map_or(0, |r| apply(&r))
 }
 
-/// The CPU an event-driven loop is placed on (`--rt`, `--pin`): where the bench puts
-/// the floors it compares with such a loop.
+/// The CPU an event-driven loop is placed on (`--rt`, `--pin`) when no other run holds
+/// it (the first of [`crate::cpu_claim::candidates`], which a test keeps equal to this):
+/// where the bench puts the floors it compares with such a loop.
 pub fn event_loop_cpu() -> usize {
     let cpus = allowed_cpus();
     RtRequest::for_role(Role::Plant, WaitMode::Event, &cpus).cpu.unwrap_or(0)
