@@ -188,6 +188,14 @@ fn bad(field: &str, value: impl std::fmt::Display, accepted: &str) -> ConfigErro
     ConfigError { field: field.to_owned(), value: value.to_string(), accepted: accepted.to_owned() }
 }
 
+/// The most ticks a run may have: `sim` with a trace writes some 2e5 ticks/s here, so
+/// 1e10 is about half a day; a realtime run of as many ticks at 1 kHz lasts 116 days,
+/// and the live loop refuses more than [`MAX_LIVE_SECONDS`] on its own.
+pub const MAX_TICKS: f64 = 1e10;
+
+/// The longest realtime live run [s]: a day.
+pub const MAX_LIVE_SECONDS: f64 = 86_400.0;
+
 /// A fully resolved and validated experiment.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Experiment {
@@ -355,6 +363,13 @@ impl ExperimentArgs {
         finite("--rate", rate, rate > 0.0 && rate <= 1e6, "a finite number in (0, 1e6] Hz")?;
         if (duration * rate).round() < 1.0 {
             return Err(bad("--duration", duration, "at least one control period (duration × rate ≥ 1)"));
+        }
+        if duration * rate > MAX_TICKS {
+            return Err(bad(
+                "--duration",
+                duration,
+                &format!("at most {MAX_TICKS:e} ticks at --rate {rate} (duration × rate): more would run for days"),
+            ));
         }
         let substeps = self.substeps.unwrap_or(1);
         if !(1..=10_000).contains(&substeps) {

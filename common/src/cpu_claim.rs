@@ -1,7 +1,7 @@
 //! Which CPU a live run's loop goes on when it is placed on one (event waits with
 //! `--pin`, its default, or `--rt`: docs/REALTIME.md). The supervisor holds an exclusive
-//! `flock` on `/tmp/cmm-loop/cpus/<cpu>.lock` for as long as the run lasts, so runs
-//! started side by side take different CPUs instead of all binding to the last one: each
+//! `flock` on `/tmp/cmm-loop-<uid>/cpus/<cpu>.lock` for as long as the run lasts, so
+//! one user's runs started side by side take different CPUs instead of all binding to the last one: each
 //! takes the highest CPU of its affinity mask that no other live run holds, and shares
 //! the highest when every one is held. CPU 0 is left to the rest of the machine where
 //! there are more than two. The kernel drops a lock when its process dies, however it
@@ -11,9 +11,6 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 
 use crate::error::Error;
-
-/// Where the claims live (one file per claimed CPU).
-pub const CPU_CLAIM_DIR: &str = "/tmp/cmm-loop/cpus";
 
 /// The CPU of a placed loop, held for this run (or shared, when every candidate was
 /// held by another run).
@@ -33,9 +30,10 @@ pub fn candidates(cpus: &[usize]) -> Vec<usize> {
 }
 
 impl CpuClaim {
-    /// Claims a loop CPU from `cpus` in [`CPU_CLAIM_DIR`].
+    /// Claims a loop CPU from `cpus` in this user's claims (`user_dir::cpus`: another
+    /// user's runs cannot be seen, and do not hold a CPU against this user's).
     pub fn take(cpus: &[usize]) -> Result<CpuClaim, Error> {
-        CpuClaim::take_in(Path::new(CPU_CLAIM_DIR), cpus)
+        CpuClaim::take_in(&crate::user_dir::cpus(), cpus)
     }
 
     /// [`CpuClaim::take`] with the claims in `dir`.
@@ -44,7 +42,7 @@ impl CpuClaim {
         let Some(&first) = order.first() else {
             return Err(Error::Internal("no CPU in this process's affinity mask".into()));
         };
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(format!("create {}", dir.display()), e))?;
+        crate::run_claim::create_private(dir)?;
         for cpu in order {
             let path = dir.join(format!("{cpu}.lock"));
             match crate::run_claim::lock_exclusive(&path) {

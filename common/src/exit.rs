@@ -25,14 +25,19 @@ pub enum Exit {
     /// Realtime: the plant fell further behind its schedule than `--max-lag-ms`: this
     /// machine cannot keep the rate asked for.
     RateNotKept = 8,
-    /// The run diverged: state non-finite or beyond `divergence::STATE_BOUND`, or
-    /// estimates non-finite. Outputs are complete up to that tick.
+    /// The run diverged: state non-finite or beyond the travel or
+    /// `divergence::STATE_BOUND`, or estimates non-finite or beyond
+    /// `divergence::EstimateBound`. Outputs are complete up to that tick.
     Diverged = 9,
+    /// The run completed but the supervisor did not see every state (it fell further
+    /// behind than the bus holds): the summary lists the lost ticks, the trace marks
+    /// them, the metrics leave them out.
+    SamplesLost = 10,
 }
 
 impl Exit {
     /// Every code, for tables and tests.
-    pub const ALL: [Exit; 10] = [
+    pub const ALL: [Exit; 11] = [
         Exit::Success,
         Exit::Internal,
         Exit::BadInput,
@@ -43,6 +48,7 @@ impl Exit {
         Exit::Orphaned,
         Exit::RateNotKept,
         Exit::Diverged,
+        Exit::SamplesLost,
     ];
 
     /// The process exit status.

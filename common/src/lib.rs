@@ -26,9 +26,11 @@ pub mod run_claim;
 pub mod sensor;
 pub mod signals;
 pub mod sim;
+pub mod summary;
 pub mod timing_faults;
 pub mod trace;
 pub mod trajectory;
+pub mod user_dir;
 pub mod version;
 
 pub use nalgebra;

@@ -129,6 +129,15 @@ impl LiveOptions {
         if crate::clock::user_ms_to_ns(self.max_lag_ms).is_none() {
             return Err(bad("--max-lag-ms", self.max_lag_ms.to_string(), MS_ACCEPTED));
         }
+        if let Some(cpu) = self.loop_cpu {
+            // CPU_SET beyond the set's size is out of bounds; a CPU the machine does not
+            // have would fail at sched_setaffinity in a child, mid-start. (Not this
+            // process's mask: a child starts off the loop's CPU and moves onto it.)
+            let n = crate::rt::configured_cpus();
+            if cpu >= n {
+                return Err(bad("--spec live.loop_cpu", cpu.to_string(), &format!("a CPU of this machine, 0..{n}")));
+            }
+        }
         if self.keep_awake && self.rt_setup() == crate::rt::Setup::Off {
             return Err(bad(
                 "--keep-awake",
@@ -266,7 +275,11 @@ impl Spec {
 
     /// Where process `peer` of this run meets the others.
     pub fn route(&self, peer: crate::bus::net::Peer) -> crate::bus::Route {
-        crate::bus::Route { run_id: self.run_id.clone(), net: self.net.as_ref().map(|r| r.links(peer)) }
+        crate::bus::Route {
+            run_id: self.run_id.clone(),
+            net: self.net.as_ref().map(|r| r.links(peer)),
+            hold: crate::bus::hold_for(self.experiment.rate),
+        }
     }
 
     /// Refuses a spec written by a supervisor of another build (`ours_as`: this

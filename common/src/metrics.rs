@@ -2,7 +2,7 @@
 //! the transient, max |τ|, the largest disturbance, the Lyapunov function, the final
 //! estimates against the truth).
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::config::Experiment;
 use crate::control::{LawKind, MAX_ESTIMATES};
@@ -36,10 +36,11 @@ pub struct Metrics {
 pub type Axes = [f64; 3];
 
 /// One estimate at the end of a run.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct EstimateReport {
     /// Column name.
-    pub name: &'static str,
+    pub name: String,
     /// Value used at the last tick.
     pub last: f64,
     /// True value.
@@ -47,7 +48,8 @@ pub struct EstimateReport {
 }
 
 /// The tracking part of a run's summary.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TrackingSummary {
     /// Ticks seen.
     pub ticks: u64,
@@ -131,7 +133,11 @@ impl Metrics {
             estimates: names
                 .iter()
                 .enumerate()
-                .map(|(i, &name)| EstimateReport { name, last: self.last_estimates[i], truth: self.truth[i] })
+                .map(|(i, &name)| EstimateReport {
+                    name: name.to_owned(),
+                    last: self.last_estimates[i],
+                    truth: self.truth[i],
+                })
                 .collect(),
         }
     }

@@ -90,7 +90,8 @@ impl Default for Physical {
 }
 
 /// The geometry behind `l1`, `l2`, `I_CM`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Geometry {
     /// Distance from the combined centre of mass to belt 1 (end A) [m].
     pub l1: f64,

@@ -22,7 +22,7 @@ pub const FLAG_FINAL: u32 = 1 << 4;
 /// `State_k`: the plant at `t_k`, and what happened over the previous tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[repr(C)]
-#[type_name("cmm::State/v2")]
+#[type_name("cmm::State/v3")]
 pub struct State {
     /// `k`.
     pub tick: u64,
@@ -65,6 +65,8 @@ pub struct State {
     pub overruns: u64,
     /// Control samples rejected so far (non-finite or beyond the force limit).
     pub rejected: u64,
+    /// Disturbance samples rejected so far (non-finite or beyond the bound D).
+    pub rejected_disturbances: u64,
 }
 
 /// `Control_k`: the controller's answer to `State_k`.

@@ -142,6 +142,51 @@ pub fn request(live: &crate::live::LiveOptions, role: Role, cpus: &[usize]) -> O
     Some(if setup == Setup::Placement { request.placement_only() } else { request })
 }
 
+/// The CPUs the loop participants of a run with `live` are placed on, on a host where
+/// they may use `cpus` (empty when `live` places nothing).
+pub fn loop_cpus(live: &crate::live::LiveOptions, cpus: &[usize]) -> Vec<usize> {
+    let mut taken: Vec<usize> = [Role::Plant, Role::Controller, Role::Injector]
+        .into_iter()
+        .filter_map(|role| request(live, role, cpus).and_then(|r| r.cpu))
+        .collect();
+    taken.sort_unstable();
+    taken.dedup();
+    taken
+}
+
+/// Whether a loop process sets up real time before it opens its bus (iceoryx2, which
+/// starts no thread: the order the hard-rate figures were measured with; set up after
+/// the bus, spinning iceoryx2 runs missed 4 % of their controls at 1 kHz here), or
+/// after it (Zenoh). Zenoh starts its runtime's threads when the session opens, and a
+/// thread inherits its creator's CPU mask and SCHED_FIFO: a spinning participant would
+/// starve the threads that deliver its input. For Zenoh this moves the calling thread
+/// off the loop's CPUs first ([`before_opening_the_bus`]).
+pub fn setup_before_the_bus(live: &crate::live::LiveOptions) -> bool {
+    if live.transport == crate::bus::Transport::Iceoryx2 {
+        return true;
+    }
+    before_opening_the_bus(live);
+    false
+}
+
+/// Before a loop process opens a bus that starts threads: moves the calling thread off
+/// the loop's CPUs, so that the transport's threads inherit an ordinary mask without
+/// them and never compete with a spinning or SCHED_FIFO participant. The real-time
+/// setup ([`setup`]) then comes after the bus is open and applies to the calling thread
+/// alone (affinity and policy are per thread; `mlockall` covers what is mapped). Nothing
+/// moves when the loop takes every CPU.
+pub fn before_opening_the_bus(live: &crate::live::LiveOptions) {
+    let cpus = allowed_cpus();
+    let taken = loop_cpus(live, &cpus);
+    if taken.is_empty() {
+        return;
+    }
+    let rest: Vec<usize> = cpus.iter().copied().filter(|c| !taken.contains(c)).collect();
+    if !rest.is_empty() {
+        bind_calling_thread_to(&rest);
+    }
+}
+
 /// Sets the calling process up for `role` as `live` says (`--rt`, `--pin`); returns
 /// the `RT_*` bits actually granted (0 when off).
 pub fn setup(live: &crate::live::LiveOptions, role: Role) -> u32 {
@@ -194,6 +239,13 @@ pub fn off_the_loop(cpus: &[usize], loop_cpu: usize) -> Option<Vec<usize>> {
 /// on the loop's CPU afterwards, so they are not kept off it.
 pub fn keep_calling_thread_off(loop_cpu: usize) -> bool {
     off_the_loop(&allowed_cpus(), loop_cpu).is_some_and(|rest| bind_calling_thread_to(&rest))
+}
+
+/// CPUs this machine is configured with (at most `CPU_SETSIZE`, what a CPU set holds).
+pub fn configured_cpus() -> usize {
+    // SAFETY: sysconf reads a constant of the system; no memory is passed.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_CONF) };
+    usize::try_from(n).unwrap_or(1).clamp(1, libc::CPU_SETSIZE as usize)
 }
 
 /// The CPUs this process may run on (its affinity mask), ascending.

@@ -1,5 +1,5 @@
 //! Who owns a run id. A live run holds an exclusive `flock` on
-//! `/tmp/cmm-loop/runs/<id>.lock` (its pid inside) for as long as it runs; the kernel
+//! `/tmp/cmm-loop-<uid>/runs/<id>.lock` (its pid inside; `user_dir`) for as long as it runs; the kernel
 //! drops the lock when the process dies, however it dies (even SIGKILL). So a second run
 //! with the same id is refused while the first is alive, and any run can tell which
 //! runs' shared-memory files are orphans: those whose lock nobody holds.
@@ -7,14 +7,11 @@
 use std::fs::File;
 use std::io::{Read, Seek, Write};
 use std::os::fd::AsRawFd;
-use std::os::unix::fs::MetadataExt;
+use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
 use std::path::{Path, PathBuf};
 
 use crate::config::ConfigError;
 use crate::error::Error;
-
-/// Where the claims live (one file per run id).
-pub const CLAIM_DIR: &str = "/tmp/cmm-loop/runs";
 
 /// A held claim on a run id. Dropping it removes the run's shared-memory files and the
 /// claim file, then releases the lock.
@@ -36,17 +33,18 @@ fn claim_path(dir: &Path, run_id: &str) -> PathBuf {
 }
 
 impl RunClaim {
-    /// Claims `run_id` in [`CLAIM_DIR`], first removing the files of dead runs.
+    /// Claims `run_id` in this user's claims (`user_dir::runs`), first removing the
+    /// files of dead runs.
     ///
     /// # Errors
     /// [`Error::Input`] naming the id and the pid of the live run holding it.
     pub fn acquire(run_id: &str) -> Result<RunClaim, Error> {
-        RunClaim::acquire_in(Path::new(CLAIM_DIR), run_id)
+        RunClaim::acquire_in(&crate::user_dir::runs(), run_id)
     }
 
     /// [`RunClaim::acquire`] with the claims in `dir`.
     pub fn acquire_in(dir: &Path, run_id: &str) -> Result<RunClaim, Error> {
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(format!("create {}", dir.display()), e))?;
+        create_private(dir)?;
         sweep_dead_runs(dir);
         let path = claim_path(dir, run_id);
         match lock_exclusive(&path).map_err(|e| Error::io(format!("open {}", path.display()), e))? {
@@ -91,6 +89,17 @@ impl Drop for RunClaim {
     }
 }
 
+/// Creates a claims directory: this user's own (0700) when it is under `user_dir`, as
+/// asked otherwise (tests use a temp dir).
+pub(crate) fn create_private(dir: &Path) -> Result<(), Error> {
+    let made = if dir.starts_with(crate::user_dir::base()) {
+        crate::user_dir::ensure(dir)
+    } else {
+        std::fs::create_dir_all(dir)
+    };
+    made.map_err(|e| Error::io(format!("create {}", dir.display()), e))
+}
+
 /// Opens `path` (creating it) and takes its exclusive lock without blocking: `Ok` with
 /// the file holding it, or `Err` with the file open but held by another process. A
 /// holder unlinks its file while it still holds the lock (`Drop` of the claims), so a
@@ -98,7 +107,8 @@ impl Drop for RunClaim {
 /// then it opens again.
 pub(crate) fn lock_exclusive(path: &Path) -> std::io::Result<Result<File, File>> {
     loop {
-        let file = std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(path)?;
+        let file =
+            std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).mode(0o600).open(path)?;
         if !try_lock(&file) {
             return Ok(Err(file));
         }

@@ -38,10 +38,12 @@ pub fn trace_row(
 }
 
 /// How a `sim` run ended.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Outcome {
     /// The plant policy's counters.
     pub counters: Counters,
+    /// What the policy did, as a summary reports it.
+    pub policy: crate::summary::Policy,
     /// The tick at which the run diverged (the rows end just before it), and what diverged.
     pub diverged: Option<(u64, Divergence)>,
 }
@@ -78,6 +80,8 @@ pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl F
         lockstep: false,
     });
     let mut shown = (V3::zeros(), law.estimates());
+    let mut watch = crate::summary::PolicyWatch::default();
+    let bound = divergence::EstimateBound::around(&law.estimates()[..exp.controller.n_estimates()]);
     // `--delay-ticks N`: the output computed from x_k is applied at tick k + N; the first
     // N ticks apply zero force (the pipeline filling), not counted as misses.
     let delay = exp.delay_ticks as usize;
@@ -88,7 +92,7 @@ pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl F
         let x = machine.measurement();
         // As the live plant: a diverged state ends the run before its tick (no row).
         if let Some(d) = divergence::check_state(&x.q, &x.dq) {
-            return Outcome { counters: policy.counters(), diverged: Some((k, d)) };
+            return Outcome { counters: policy.counters(), policy: watch.report(), diverged: Some((k, d)) };
         }
         let frozen = policy.safe().then(|| law.estimates());
         let computed = law.step(t, &exp.sensor.read(k, &x), dt);
@@ -115,17 +119,18 @@ pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl F
             policy.disturbance(k, d.into(), publish);
         }
         let applied = policy.close(false).expect("a realtime policy never faults");
+        watch.observe(k, &policy.counters(), policy.safe(), applied.control_tick);
         if applied.control_tick == k {
             shown = (out.s, out.estimates);
         }
-        if let Some(d) = divergence::check_estimates(&computed.estimates) {
-            return Outcome { counters: policy.counters(), diverged: Some((k, d)) };
+        if let Some(d) = divergence::check_estimates(&computed.estimates, &bound) {
+            return Outcome { counters: policy.counters(), policy: watch.report(), diverged: Some((k, d)) };
         }
         let row = ControlOutput { tau: applied.tau, s: shown.0, estimates: shown.1 };
         sink(&trace_row(&law, &truth, exp, k, &x, &row, applied.d));
         machine.step(&applied.tau, &applied.d);
     }
-    Outcome { counters: policy.counters(), diverged: None }
+    Outcome { counters: policy.counters(), policy: watch.report(), diverged: None }
 }
 
 #[cfg(test)]
@@ -152,7 +157,7 @@ mod tests {
         for r in &v {
             assert!(divergence::check_state(&r.q, &r.dq).is_none(), "tick {}: diverged before", r.tick);
         }
-        assert!(d.value.abs() > divergence::STATE_BOUND || !d.value.is_finite(), "{d}");
+        assert!(d.value.abs() > d.bound || !d.value.is_finite(), "{d}");
         // The paper's rate does not diverge.
         let exp = ExperimentArgs { duration: Some(2.0), ..Default::default() }.resolve().unwrap();
         assert_eq!(run(&exp, |_| {}).diverged, None);

@@ -91,6 +91,18 @@ impl<W: Write> TraceWriter<W> {
         Ok(())
     }
 
+    /// Appends the marker row of a tick whose samples never reached the writer: its tick
+    /// and time, every other field `NaN` (no value from another tick stands in).
+    pub fn write_lost(&mut self, tick: u64, t: f64) -> std::io::Result<()> {
+        let f = &mut self.fields;
+        f.clear();
+        f.push(tick.to_string());
+        f.push(t.to_string());
+        f.resize(header(self.kind).len(), "NaN".to_owned());
+        self.out.write_record(&*f)?;
+        Ok(())
+    }
+
     /// Flushes everything written so far.
     pub fn flush(&mut self) -> std::io::Result<()> {
         self.out.flush()

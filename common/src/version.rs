@@ -6,7 +6,7 @@
 use crate::error::Error;
 
 /// The sample type names (iceoryx2 type names, versioned by hand in `msg`).
-pub const SAMPLE_TYPES: [&str; 3] = ["cmm::State/v2", "cmm::Control/v2", "cmm::Disturbance/v1"];
+pub const SAMPLE_TYPES: [&str; 3] = ["cmm::State/v3", "cmm::Control/v2", "cmm::Disturbance/v1"];
 
 static BUILD: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
     format!("{}+{} ({})", env!("CARGO_PKG_VERSION"), env!("CMM_GIT_COMMIT"), SAMPLE_TYPES.join(", "))
@@ -15,7 +15,7 @@ static BUILD: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
 /// What a spec without a build says (a supervisor older than this check).
 pub const NO_BUILD: &str = "(no build: older than the build check)";
 
-/// This build: `<version>+<commit> (cmm::State/v2, ...)`.
+/// This build: `<version>+<commit> (cmm::State/v3, ...)`.
 pub fn build() -> &'static str {
     &BUILD
 }

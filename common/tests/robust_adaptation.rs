@@ -53,28 +53,34 @@ fn leakage_and_the_dead_zone_hold_the_drift_of_iv_a() {
     assert!(drift(LawKind::MultiInput, Leakage::Sigma, 0.01) > sigma);
 }
 
-/// The price: σ-modification biases the estimates toward `a₀`, so from `a₀ = 0.5 a` on the
-/// exciting trajectory they converge less far than without it (e-modification's leak
-/// vanishes with the error: unit test in `multi_input`).
+/// σ-modification with the excitation preset's large Γ is unstable as the law
+/// integrates it (explicit Euler: the leak multiplies `â_i − a0_i` by `1 − Γ_i σ T` each
+/// tick, and Γ_8 σ T ≈ 400 at σ = 0.1, far beyond 2). Such a run is an outcome of its
+/// own: it diverges, within a few ticks (each multiplies the error by about 400, and
+/// the bound is 1e3 times the largest initial estimate), on an estimate, instead of
+/// running on with estimates of 1e9 and a plant in its safe state.
 #[test]
-fn sigma_modification_biases_the_estimates_toward_the_prior() {
-    let converge = |leakage: Leakage| {
-        estimate_error(
-            &ExperimentArgs {
-                controller: Some(LawKind::MultiInput),
-                trajectory: Some(Trajectory::Exciting),
-                gains: Some(GainPreset::Excitation),
-                leakage: Some(leakage),
-                sigma: Some(0.1),
-                duration: Some(30.0),
-                ..Default::default()
-            }
-            .resolve()
-            .unwrap(),
-        )
-    };
-    let (none, sigma) = (converge(Leakage::None), converge(Leakage::Sigma));
-    assert!(sigma > 2.0 * none, "σ-modification should leave a bias: {sigma} against {none}");
+fn an_unstable_leak_is_caught_as_a_divergence_of_the_estimates() {
+    let exp = ExperimentArgs {
+        controller: Some(LawKind::MultiInput),
+        trajectory: Some(Trajectory::Exciting),
+        gains: Some(GainPreset::Excitation),
+        leakage: Some(Leakage::Sigma),
+        sigma: Some(0.1),
+        duration: Some(30.0),
+        ..Default::default()
+    }
+    .resolve()
+    .unwrap();
+    let mut rows = 0u64;
+    let outcome = common::sim::run(&exp, |_| rows += 1);
+    let (k, d) = outcome.diverged.expect("σ = 0.1 with the preset's Γ diverges");
+    assert!(d.what.starts_with("ahat"), "an estimate diverges first: {d}");
+    assert!(k < 10, "within a few ticks: tick {k}, {d}");
+    assert_eq!(rows, k, "the rows end before the divergence");
+    // Without the leak the same run stays bounded for its 30 s.
+    let plain = ExperimentArgs { leakage: Some(Leakage::None), ..exp.to_args() }.resolve().unwrap();
+    assert_eq!(common::sim::run(&plain, |_| {}).diverged, None);
 }
 
 #[test]

@@ -98,9 +98,15 @@ fn spec_from_args() -> Result<(Spec, bool), Error> {
 
 fn run(spec: &Spec, remote: bool) -> Result<(), Error> {
     let exp = &spec.experiment;
-    let rt_granted = rt::setup(&spec.live, Role::Controller);
+    let early = rt::setup_before_the_bus(&spec.live);
+    let mut rt_granted = if early { rt::setup(&spec.live, Role::Controller) } else { 0 };
     let bus = Endpoint::open(&spec.route(Peer::Controller), "controller", bus::INBOX_CONTROLLER, spec.live.wait)?;
     let states = bus.inlet::<State>(bus::STATE)?;
+    if !early {
+        rt_granted = rt::setup(&spec.live, Role::Controller);
+    }
+    // The plant starts ticking once this publisher exists: only after the real-time
+    // setup (mlockall can take tens of ms), so tick 0 finds the controller ready.
     // Only the plant waits for controls; the supervisor collects them when it closes a
     // tick, so its inbox is not notified.
     let control_out = bus.outlet::<Control>(bus::CONTROL, &[bus::INBOX_PLANT])?;

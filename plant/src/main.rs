@@ -71,13 +71,17 @@ impl Inputs {
 fn run(spec: &Spec) -> Result<Exit, Error> {
     let exp = &spec.experiment;
     let live = &spec.live;
-    let rt_granted = rt::setup(live, Role::Plant);
     // --keep-awake: the spinner inherits the placement just set, so the loop's CPU never
     // halts between ticks (realtime only: a lockstep loop never idles). Lives until the
     // run returns.
-    let awake =
-        (live.keep_awake && live.clock == common::live::ClockMode::Realtime).then(rt::KeepAwake::start).flatten();
-    let rt_granted = rt_granted | if awake.is_some() { rt::RT_KEEP_AWAKE } else { 0 };
+    let real_time = || {
+        let granted = rt::setup(live, Role::Plant);
+        let awake =
+            (live.keep_awake && live.clock == common::live::ClockMode::Realtime).then(rt::KeepAwake::start).flatten();
+        (granted | if awake.is_some() { rt::RT_KEEP_AWAKE } else { 0 }, awake)
+    };
+    let early = rt::setup_before_the_bus(live);
+    let (mut rt_granted, mut awake) = if early { real_time() } else { (0, None) };
     let bus = Endpoint::open(&spec.route(Peer::Plant), "plant", bus::INBOX_PLANT, live.wait)?;
     let needs_disturbance = exp.disturbance().is_some();
     // Inbox order matters (`send_notifying`): those on the critical path first, every
@@ -97,6 +101,10 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
         control: bus.inlet::<Control>(bus::CONTROL)?,
         disturbance: if needs_disturbance { Some(bus.inlet::<Disturbance>(bus::DISTURBANCE)?) } else { None },
     };
+    if !early {
+        (rt_granted, awake) = real_time();
+    }
+    let _awake = awake;
     let parent = signals::parent_pid();
 
     // Tick 0 only once everyone listens: controller, supervisor (and its injector)
@@ -219,6 +227,7 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
             longest_miss_run: c.longest_miss_run,
             overruns: c.overruns,
             rejected: c.rejected,
+            rejected_disturbances: c.rejected_disturbances,
         };
         state_out.send_notifying(state, if last { inboxes.len() } else { critical })?;
         if let Some(d) = diverged {

@@ -19,10 +19,16 @@ pub struct Cli {
     pub run: RunArgs,
     #[command(flatten)]
     pub live: LiveArgs,
+    /// Every live option at once, as a JSON file (the form `sweep --live` hands each of
+    /// its runs); no other live flag with it
+    #[arg(long, value_name = "FILE.json")]
+    pub live_options: Option<PathBuf>,
 }
 
-/// Options of the live loop (not of `sim`).
-#[derive(Debug, Clone, PartialEq, Args)]
+/// Options of the live loop (not of `sim`). Serialised whole for a child run
+/// (`--live-options`): every field is required, none is read with a default.
+#[derive(Debug, Clone, PartialEq, Args, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct LiveArgs {
     /// Plant clock: absolute deadlines, or lockstep (deterministic, the throughput test)
     #[arg(long, value_enum, default_value = "realtime")]
@@ -101,7 +107,8 @@ pub struct LiveArgs {
 }
 
 /// Which child `--restart` re-spawns.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Restart {
     /// The controller (the plant holds, then its safe state, until it is back).
     Controller,
@@ -123,57 +130,31 @@ impl Default for LiveArgs {
 }
 
 impl LiveArgs {
-    /// These options as the command line that gives them (every flag, explicitly), for a
-    /// child run (`sweep --live`). `parse(to_argv(x)) == x` (a property test).
-    pub fn to_argv(&self) -> Vec<String> {
-        let mut a: Vec<String> = [
-            ("--clock", crate::report::kebab(&self.clock)),
-            ("--budget", self.budget.to_string()),
-            ("--miss-limit", self.miss_limit.to_string()),
-            ("--watchdog-ms", self.watchdog_ms.to_string()),
-            ("--wait", crate::report::kebab(&self.wait)),
-            ("--hang-timeout-ms", self.hang_timeout_ms.to_string()),
-            ("--max-force", self.max_force.to_string()),
-            ("--wake-spin-us", self.wake_spin_us.to_string()),
-            ("--max-lag-ms", self.max_lag_ms.to_string()),
-            ("--transport", crate::report::kebab(&self.transport)),
-        ]
-        .into_iter()
-        .flat_map(|(flag, value)| [flag.to_string(), value])
-        .collect();
-        if self.rt {
-            a.push("--rt".into());
-        }
-        if self.pin {
-            a.push("--pin".into());
-        }
-        if self.no_pin {
-            a.push("--no-pin".into());
-        }
-        if self.keep_awake {
-            a.push("--keep-awake".into());
-        }
-        if self.remote_controller {
-            a.push("--remote-controller".into());
-        }
-        let optional = [
-            ("--run-id", self.run_id.clone()),
-            ("--histograms", self.histograms.as_ref().map(|p| p.display().to_string())),
-            ("--progress", self.progress.map(|p| p.to_string())),
-            ("--listen", self.listen.clone()),
-            (
-                "--restart",
-                self.restart.map(|r| match r {
-                    Restart::Controller => "controller".to_string(),
-                }),
-            ),
-        ];
-        for (flag, value) in optional {
-            if let Some(v) = value {
-                a.extend([flag.to_string(), v]);
-            }
-        }
-        a
+    /// Writes these options to `path` for a child run's `--live-options`.
+    pub fn write(&self, path: &std::path::Path) -> Result<(), common::error::Error> {
+        let text = serde_json::to_string_pretty(self).expect("live options serialise");
+        std::fs::write(path, text).map_err(|e| common::error::Error::io(format!("write {}", path.display()), e))
+    }
+
+    /// The options in the file `path` (`--live-options`).
+    pub fn read(path: &std::path::Path) -> Result<LiveArgs, ConfigError> {
+        let bad = |why: String| ConfigError {
+            field: "--live-options".into(),
+            value: path.display().to_string(),
+            accepted: format!("a JSON file of every live option ({why})"),
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
+        serde_json::from_str(&text).map_err(|e| bad(e.to_string()))
+    }
+
+    /// The live flags given on the command line of `matches` (not by default).
+    fn given_on_the_command_line(matches: &clap::ArgMatches) -> Option<String> {
+        use clap::CommandFactory;
+        LiveOnly::command().get_arguments().find_map(|a| {
+            let id = a.get_id().as_str();
+            (matches.value_source(id) == Some(clap::parser::ValueSource::CommandLine))
+                .then(|| a.get_long().map_or(id.to_owned(), |l| format!("--{l}")))
+        })
     }
 
     /// The validated live options and the run id.
@@ -202,6 +183,18 @@ impl LiveArgs {
         if self.no_pin && (self.pin || self.rt) {
             let other = if self.rt { "--rt" } else { "--pin" };
             return Err(bad("--no-pin", "set".into(), &format!("without {other} (it places the loop)")));
+        }
+        let cpus = common::rt::allowed_cpus().len();
+        if self.transport == Transport::Zenoh && self.wait == WaitMode::Spin && cpus < 3 {
+            // Measured at 1 kHz on 2 CPUs: 15 % of the controls missed, placed or not.
+            return Err(bad(
+                "--wait",
+                "spin".into(),
+                &format!(
+                    "event with --transport zenoh on {cpus} CPUs: spinning plant and controller take both CPUs \
+                     from Zenoh's threads, which deliver their samples (spinning over Zenoh needs 3 CPUs)"
+                ),
+            ));
         }
         live.validate()?;
         if let Some(p) = self.progress {
@@ -431,10 +424,14 @@ impl RunArgs {
 /// Parses the command line; a usage error becomes one line on stderr and exit code 2
 /// (help and version print as usual).
 pub fn parse() -> Cli {
-    match Cli::try_parse() {
+    match try_parse(std::env::args_os()) {
         Ok(cli) => cli,
-        Err(e) if !e.use_stderr() => e.exit(),
-        Err(e) => {
+        Err(Parsed::Input(e)) => {
+            eprintln!("error: {}", common::error::Error::from(e));
+            std::process::exit(2);
+        }
+        Err(Parsed::Clap(e)) if !e.use_stderr() => e.exit(),
+        Err(Parsed::Clap(e)) => {
             let text = e.to_string();
             let line = text
                 .lines()
@@ -446,6 +443,32 @@ pub fn parse() -> Cli {
             std::process::exit(2);
         }
     }
+}
+
+/// Why the command line did not parse.
+enum Parsed {
+    /// clap's own error (or help, version).
+    Clap(clap::Error),
+    /// `--live-options` unreadable, or given with live flags.
+    Input(ConfigError),
+}
+
+/// Parses `argv`; `--live-options FILE` replaces every live flag (none may be given).
+fn try_parse(argv: impl IntoIterator<Item = std::ffi::OsString>) -> Result<Cli, Parsed> {
+    use clap::{CommandFactory, FromArgMatches};
+    let matches = Cli::command().try_get_matches_from(argv).map_err(Parsed::Clap)?;
+    let mut cli = Cli::from_arg_matches(&matches).map_err(Parsed::Clap)?;
+    if let Some(path) = &cli.live_options {
+        if let Some(flag) = LiveArgs::given_on_the_command_line(&matches) {
+            return Err(Parsed::Input(ConfigError {
+                field: flag,
+                value: "set".into(),
+                accepted: "not with --live-options (the file holds every live option)".into(),
+            }));
+        }
+        cli.live = LiveArgs::read(path).map_err(Parsed::Input)?;
+    }
+    Ok(cli)
 }
 
 #[cfg(test)]
@@ -470,7 +493,36 @@ mod tests {
     fn the_default_is_what_no_flags_give() {
         let d = LiveArgs::default();
         assert_eq!((d.clock, d.budget, d.rt, d.run_id.clone()), (ClockMode::Realtime, 0.8, false, None));
-        assert_eq!(parse(&d.to_argv()), d);
+    }
+
+    /// `--live-options FILE` gives a run exactly the options in the file, and refuses
+    /// to be given with a live flag (one would silently lose to the other).
+    #[test]
+    fn the_live_options_file_replaces_every_live_flag() {
+        let dir = crate::summary_run::Scratch::new("cmm-live-options").unwrap();
+        let path = dir.0.join("live.json");
+        let given = LiveArgs { rt: true, budget: 0.5, run_id: Some("x".into()), ..LiveArgs::default() };
+        given.write(&path).unwrap();
+        let argv = |extra: &[&str]| {
+            ["supervisor", "--live-options", path.to_str().unwrap()]
+                .iter()
+                .chain(extra)
+                .map(|s| s.into())
+                .collect::<Vec<std::ffi::OsString>>()
+        };
+        let cli = try_parse(argv(&["--duration", "1"])).ok().unwrap();
+        assert_eq!(cli.live, given);
+        match try_parse(argv(&["--wait", "spin"])) {
+            Err(Parsed::Input(e)) => assert_eq!(e.field, "--wait"),
+            _ => panic!("a live flag beside --live-options is refused"),
+        }
+        std::fs::write(&path, r#"{"clock": "realtime"}"#).unwrap();
+        match try_parse(argv(&[])) {
+            Err(Parsed::Input(e)) => {
+                assert!(e.field == "--live-options" && e.accepted.contains("missing field"), "{e}")
+            }
+            _ => panic!("a file missing a field is refused"),
+        }
     }
 
     /// Realtime event-driven runs over iceoryx2 are on one CPU unless `--no-pin`; lockstep,
@@ -494,7 +546,7 @@ mod tests {
     }
 
     proptest! {
-        /// A child given `to_argv()` runs with exactly these options.
+        /// A child given these options as its `--live-options` file runs with exactly them.
         #[test]
         fn live_options_survive_the_command_line(
             lockstep in any::<bool>(),
@@ -540,7 +592,8 @@ mod tests {
                 listen: listen.map(|p| format!("tcp/127.0.0.1:{p}")),
                 remote_controller,
             };
-            prop_assert_eq!(parse(&given.to_argv()), given);
+            let back: LiveArgs = serde_json::from_str(&serde_json::to_string(&given).unwrap()).unwrap();
+            prop_assert_eq!(back, given);
         }
     }
 }

@@ -2,7 +2,6 @@
 //! the supervisor prints at the end of a live run.
 
 use hdrhistogram::Histogram;
-use serde::Serialize;
 
 /// Names, in table order.
 pub const NAMES: [&str; 6] = [
@@ -19,44 +18,22 @@ pub struct Timing {
     hists: Vec<Histogram<u64>>,
 }
 
-/// One row of the table.
-#[derive(Debug, Clone, Serialize)]
-pub struct Row {
-    /// Histogram name.
-    pub name: &'static str,
-    /// Samples.
-    pub count: u64,
-    /// Min [ns].
-    pub min_ns: u64,
-    /// p50, p90, p99, p99.9, p99.99, max [ns].
-    pub p50_ns: u64,
-    /// p90.
-    pub p90_ns: u64,
-    /// p99.
-    pub p99_ns: u64,
-    /// p99.9.
-    pub p999_ns: u64,
-    /// p99.99.
-    pub p9999_ns: u64,
-    /// Max.
-    pub max_ns: u64,
-}
+/// One row of the table (the summary's histogram row).
+pub type Row = common::summary::HistogramRow;
 
-impl Row {
-    /// The figures of `h` (all 0 when it is empty).
-    pub fn of(name: &'static str, h: &Histogram<u64>) -> Row {
-        let p = |q: f64| if h.is_empty() { 0 } else { h.value_at_percentile(q) };
-        Row {
-            name,
-            count: h.len(),
-            min_ns: if h.is_empty() { 0 } else { h.min() },
-            p50_ns: p(50.0),
-            p90_ns: p(90.0),
-            p99_ns: p(99.0),
-            p999_ns: p(99.9),
-            p9999_ns: p(99.99),
-            max_ns: if h.is_empty() { 0 } else { h.max() },
-        }
+/// The figures of `h` (all 0 when it is empty).
+pub fn row_of(name: &str, h: &Histogram<u64>) -> Row {
+    let p = |q: f64| if h.is_empty() { 0 } else { h.value_at_percentile(q) };
+    Row {
+        name: name.to_owned(),
+        count: h.len(),
+        min_ns: if h.is_empty() { 0 } else { h.min() },
+        p50_ns: p(50.0),
+        p90_ns: p(90.0),
+        p99_ns: p(99.0),
+        p999_ns: p(99.9),
+        p9999_ns: p(99.99),
+        max_ns: if h.is_empty() { 0 } else { h.max() },
     }
 }
 
@@ -108,7 +85,7 @@ impl Timing {
 
     /// The table rows.
     pub fn rows(&self) -> Vec<Row> {
-        NAMES.iter().zip(&self.hists).map(|(&name, h)| Row::of(name, h)).collect()
+        NAMES.iter().zip(&self.hists).map(|(&name, h)| row_of(name, h)).collect()
     }
 
     /// Each histogram as 50 linear bars from 0 to its p99.9 (the tail beyond is one more
@@ -147,32 +124,32 @@ impl Timing {
         }
         Ok(())
     }
+}
 
-    /// Prints the table (µs).
-    pub fn print(&self, out: &mut impl std::io::Write) -> std::io::Result<()> {
+/// Prints the table of `rows`.
+pub fn print_rows(rows: &[Row], out: &mut impl std::io::Write) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "{:<20} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}  [µs]",
+        "histogram", "count", "min", "p50", "p90", "p99", "p99.9", "p99.99", "max"
+    )?;
+    let us = |ns: u64| ns as f64 / 1e3;
+    for r in rows {
         writeln!(
             out,
-            "{:<20} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}  [µs]",
-            "histogram", "count", "min", "p50", "p90", "p99", "p99.9", "p99.99", "max"
+            "{:<20} {:>8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+            r.name,
+            r.count,
+            us(r.min_ns),
+            us(r.p50_ns),
+            us(r.p90_ns),
+            us(r.p99_ns),
+            us(r.p999_ns),
+            us(r.p9999_ns),
+            us(r.max_ns)
         )?;
-        let us = |ns: u64| ns as f64 / 1e3;
-        for r in self.rows() {
-            writeln!(
-                out,
-                "{:<20} {:>8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
-                r.name,
-                r.count,
-                us(r.min_ns),
-                us(r.p50_ns),
-                us(r.p90_ns),
-                us(r.p99_ns),
-                us(r.p999_ns),
-                us(r.p9999_ns),
-                us(r.max_ns)
-            )?;
-        }
-        Ok(())
     }
+    Ok(())
 }
 
 /// HdrHistogram's `outputPercentileDistribution` text: value, percentile, total count

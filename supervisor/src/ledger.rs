@@ -7,6 +7,7 @@ use std::collections::VecDeque;
 
 use common::config::Experiment;
 use common::control::{ControlLaw, ControlOutput, Law, Measurement, MAX_ESTIMATES};
+use common::divergence::{self, Divergence, EstimateBound};
 use common::live::{ClockMode, LiveOptions};
 use common::metrics::Metrics;
 use common::model::{Params, V3};
@@ -17,16 +18,17 @@ use common::trace::TraceWriter;
 use crate::histograms::{Kind, Timing};
 use crate::recording::{Level, Recorder, TickTiming};
 
-/// Recent control samples by tick (the plant may apply an older one on a miss).
+/// Recent control samples by tick (the plant may apply an older one on a miss). It
+/// keeps at least what the bus holds: after a stall the supervisor drains a whole
+/// buffer of controls before the states they answer.
 struct ControlLog {
     recent: VecDeque<Control>,
+    keep: usize,
 }
 
 impl ControlLog {
-    const KEEP: usize = 4096;
-
     fn push(&mut self, c: Control) {
-        if self.recent.len() == Self::KEEP {
+        if self.recent.len() == self.keep {
             self.recent.pop_front();
         }
         self.recent.push_back(c);
@@ -58,9 +60,24 @@ pub struct Faults {
     pub first_safe_state_tick: Option<u64>,
     /// Tick of the last control applied before the first safe state.
     pub last_control_before_safe_state: Option<u64>,
+    /// First tick whose control the plant rejected.
+    pub first_rejected_tick: Option<u64>,
     /// States whose tick did not follow the newest one (a duplicate or one from the
     /// past): dropped, never closed into the trace.
     pub out_of_order_states: u64,
+    /// Ticks whose row could not be closed because the supervisor never saw a state it
+    /// needed (it fell more than the bus holds behind), as half-open ranges.
+    pub lost: Vec<common::summary::TickRange>,
+    /// Rows closed without the control sample the plant applied (it never reached the
+    /// supervisor): their sliding variable and estimates are NaN, not another tick's.
+    pub rows_without_their_control: u64,
+}
+
+impl Faults {
+    /// Ticks in [`Faults::lost`].
+    pub fn lost_ticks(&self) -> u64 {
+        self.lost.iter().map(|r| r.end - r.start).sum()
+    }
 }
 
 /// The ledger.
@@ -103,6 +120,10 @@ pub struct Ledger<'a> {
     pub rt_controller: u32,
     /// When the plant published its first state.
     first_publish_ns: Option<u64>,
+    /// The plausible range of the controller's estimates (from its initial ones).
+    estimate_bound: EstimateBound,
+    /// The first control whose estimates diverged: its tick and what.
+    pub diverged: Option<(u64, Divergence)>,
 }
 
 impl<'a> Ledger<'a> {
@@ -114,7 +135,10 @@ impl<'a> Ledger<'a> {
         recorder: Option<Recorder>,
     ) -> Self {
         let law = exp.law();
+        let estimate_bound = EstimateBound::around(&law.estimates()[..exp.controller.n_estimates()]);
         Ledger {
+            estimate_bound,
+            diverged: None,
             exp,
             live,
             last_estimates: law.estimates(),
@@ -122,7 +146,10 @@ impl<'a> Ledger<'a> {
             truth: exp.params(),
             metrics: Metrics::new(exp),
             timing: Timing::new(),
-            controls: ControlLog { recent: VecDeque::with_capacity(ControlLog::KEEP) },
+            controls: {
+                let keep = common::bus::hold_for(exp.rate) + MAX_WAITING;
+                ControlLog { recent: VecDeque::with_capacity(keep), keep }
+            },
             trace,
             trace_error: None,
             recorder,
@@ -179,6 +206,9 @@ impl<'a> Ledger<'a> {
         // own receive time would only say how often it polls).
         self.timing.record(Kind::StateOneWay, c.state_latency_ns);
         self.rt_controller = c.rt_granted;
+        if self.diverged.is_none() {
+            self.diverged = divergence::check_estimates(&c.estimates, &self.estimate_bound).map(|d| (c.tick, d));
+        }
         self.controls.push(c);
         self.close_settled(false);
     }
@@ -195,7 +225,18 @@ impl<'a> Ledger<'a> {
         self.rt_plant = st.rt_granted;
         self.first_publish_ns.get_or_insert(st.publish_ns);
         if let Some(prev) = self.pending.take() {
-            self.waiting.push_back((prev, st));
+            if prev.tick.checked_add(1) == Some(st.tick) {
+                self.waiting.push_back((prev, st));
+            } else {
+                // States prev+1 .. st-1 never came: the rows from prev's to st's are
+                // lost (prev's row needs the next state's applied inputs).
+                self.close_settled(true);
+                self.lose(prev.tick, st.tick);
+            }
+        } else if self.last_state.is_none() {
+            // The run starts at tick 0: a first state after it means the earlier ones
+            // were lost before the supervisor read any.
+            self.lose(0, st.tick);
         }
         self.close_settled(false);
         if !self.rt_logged && self.live.rt_setup() != common::rt::Setup::Off && st.tick >= 1 {
@@ -244,6 +285,29 @@ impl<'a> Ledger<'a> {
         (line, last)
     }
 
+    /// Records ticks `start..end` as lost: counted, an event, a marker row for each in
+    /// the trace (tick and time, every other field NaN), nothing in the metrics.
+    fn lose(&mut self, start: u64, end: u64) {
+        if end <= start {
+            return;
+        }
+        self.faults.lost.push(common::summary::TickRange { start, end });
+        let text = format!(
+            "lost ticks {start}..{end}: the supervisor fell more than the bus holds behind and never saw the states between; no rows for them"
+        );
+        if let Some(r) = self.recorder.as_mut() {
+            r.event(start, self.exp.time_of(start), Level::Error, text);
+        }
+        if let Some(t) = self.trace.as_mut() {
+            for k in start..end {
+                if let Err(e) = t.write_lost(k, self.exp.time_of(k)) {
+                    self.trace_error.get_or_insert(e);
+                    break;
+                }
+            }
+        }
+    }
+
     /// Closes, in order, every waiting tick whose control is settled (all: `force`).
     fn close_settled(&mut self, force: bool) {
         while let Some((prev, st)) = self.waiting.front().copied() {
@@ -265,11 +329,20 @@ impl<'a> Ledger<'a> {
     fn close(&mut self, prev: &State, st: &State) {
         let exp = self.exp;
         let used = self.controls.find(st.applied_control_tick).copied();
-        if let Some(c) = used {
-            self.last_estimates = c.estimates;
-            self.last_s = V3::from(c.s);
-        }
-        let out = ControlOutput { tau: V3::from(st.applied_tau), s: self.last_s, estimates: self.last_estimates };
+        let (s, estimates) = match used {
+            Some(c) => {
+                self.last_estimates = c.estimates;
+                self.last_s = V3::from(c.s);
+                (self.last_s, self.last_estimates)
+            }
+            // The safe state applies no control; the law holds its estimates.
+            None if st.applied_control_tick == u64::MAX => (self.last_s, self.last_estimates),
+            None => {
+                self.faults.rows_without_their_control += 1;
+                (V3::repeat(f64::NAN), [f64::NAN; MAX_ESTIMATES])
+            }
+        };
+        let out = ControlOutput { tau: V3::from(st.applied_tau), s, estimates };
         let x = Measurement { q: V3::from(prev.q), dq: V3::from(prev.dq), ddq: V3::from(prev.ddq) };
         let row = common::sim::trace_row(&self.law, &self.truth, exp, prev.tick, &x, &out, V3::from(st.applied_d));
         self.max_applied_d = self.max_applied_d.max(common::disturbance::ball_norm(&row.d));
@@ -316,6 +389,9 @@ impl<'a> Ledger<'a> {
         }
         self.in_miss_run = st.flags & msg::FLAG_MISS != 0;
         self.in_overrun_run = st.flags & msg::FLAG_OVERRUN != 0;
+        if st.rejected > self.rejected_seen {
+            self.faults.first_rejected_tick.get_or_insert(prev.tick);
+        }
         self.rejected_seen = st.rejected;
         if self.live.clock == ClockMode::Realtime {
             self.timing.record(Kind::WakeLateness, st.prev_wake_lateness_ns.max(0) as u64);
@@ -413,16 +489,17 @@ mod tests {
         #![proptest_config(ProptestConfig { cases: 256, failure_persistence: None, ..ProptestConfig::default() })]
 
         /// Arbitrary states and controls (NaN everywhere, any flags and stamps, ticks in
-        /// and out of order): the ledger never panics, drops and counts every state that
-        /// does not follow the newest one, and closes one trace row per state it took
-        /// (the final one only closes the previous tick).
+        /// and out of order, with gaps): the ledger never panics, drops and counts every
+        /// state that does not follow the newest one, and accounts for every tick from 0
+        /// to the newest state it took exactly once: a row closed by its next state, or
+        /// a lost tick (a gap before a state).
         #[test]
         fn arbitrary_samples_never_panic_and_out_of_order_states_are_dropped(
             samples in prop::collection::vec((any::<bool>(), prop::collection::vec(any::<u8>(), 1..64), 0u64..12, any::<bool>()), 1..60),
         ) {
             let exp = common::config::ExperimentArgs { duration: Some(0.1), ..Default::default() }.resolve().unwrap();
             let mut ledger = Ledger::new(&exp, LiveOptions::default(), None, None);
-            let (mut newest, mut dropped, mut taken, mut finished) = (None::<u64>, 0u64, 0u64, false);
+            let (mut newest, mut dropped, mut finished) = (None::<u64>, 0u64, false);
             for (is_state, bytes, step, backwards) in samples {
                 let base = newest.unwrap_or(0);
                 let tick = if backwards { base.saturating_sub(step) } else { base + step };
@@ -437,7 +514,6 @@ mod tests {
                         prop_assert!(!last, "a dropped state does not finish the run");
                     } else {
                         newest = Some(tick);
-                        taken += 1;
                         finished = last;
                     }
                 } else {
@@ -446,7 +522,7 @@ mod tests {
             }
             ledger.close_all();
             prop_assert_eq!(ledger.faults.out_of_order_states, dropped);
-            prop_assert_eq!(ledger.metrics.summary().ticks, taken.saturating_sub(1));
+            prop_assert_eq!(ledger.metrics.summary().ticks + ledger.faults.lost_ticks(), newest.unwrap_or(0));
         }
     }
 }

@@ -112,6 +112,9 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
     // inherits it; the children and the injector place themselves on the loop's CPU.
     if let Some(cpu) = live.loop_cpu {
         common::rt::keep_calling_thread_off(cpu);
+    } else {
+        // Spinning: off every CPU a participant spins on (Zenoh's runtime threads too).
+        common::rt::before_opening_the_bus(&live);
     }
     let start = format!(
         "live start: {}; {} clock, wait {}, over {}, run id {run_id}",
@@ -153,6 +156,15 @@ fn refuse_sim_only_faults(exp: &Experiment) -> Result<(), Error> {
     }
     if exp.miss_rate != 0.0 {
         return Err(bad("--miss-rate", exp.miss_rate.to_string()).into());
+    }
+    // Lockstep runs as fast as the processes go, but no faster than sim: the same bound.
+    if exp.duration > common::config::MAX_LIVE_SECONDS {
+        return Err(common::config::ConfigError {
+            field: "--duration".into(),
+            value: exp.duration.to_string(),
+            accepted: format!("at most {} s (a day) in a live run", common::config::MAX_LIVE_SECONDS),
+        }
+        .into());
     }
     Ok(())
 }
@@ -269,6 +281,10 @@ fn supervise(
         }
         if bus.drain_controls(ledger)? {
             last_control = now_ns();
+        }
+        if let Some((at, d)) = ledger.diverged {
+            ledger.event(Level::Error, format!("the controller's estimates diverged at tick {at}: {d}"));
+            break Some(Fault::EstimatesDiverged { at, what: d.to_string() });
         }
         if finished {
             break None;

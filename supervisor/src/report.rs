@@ -11,8 +11,8 @@ use common::error::Error;
 use common::exit::Exit;
 use common::live::LiveOptions;
 use common::metrics::Metrics;
-use common::plant_policy::Counters;
 use common::rt;
+use common::summary::{self, Summary};
 
 use crate::cli::{LiveArgs, RunArgs};
 use crate::histograms::Kind;
@@ -39,8 +39,33 @@ pub fn exp_line(exp: &Experiment) -> String {
 }
 
 /// The derived geometry and parameters, for the summary (Table I leaves l1, l2, I_CM out).
-pub fn plant_json(exp: &Experiment) -> serde_json::Value {
-    serde_json::json!({ "geometry": exp.plant.geometry(), "a": exp.params().a })
+pub fn plant_report(exp: &Experiment) -> summary::PlantReport {
+    summary::PlantReport { geometry: exp.plant.geometry(), a: exp.params().a.to_vec() }
+}
+
+/// The summary's form of a divergence at tick `k`.
+pub fn diverged_report(exp: &Experiment, k: u64, d: &Divergence) -> summary::Diverged {
+    summary::Diverged { tick: k, t: exp.time_of(k), what: d.what.to_owned(), value: d.value.to_string() }
+}
+
+/// One line of what the plant's policy did, `None` when it did nothing.
+pub fn policy_line(p: &summary::Policy) -> Option<String> {
+    let quiet = p.control == 0 && p.disturbance == 0 && p.safe_state_entries == 0 && p.rejected_disturbances == 0;
+    let at = |k: Option<u64>| k.map(|k| format!(" (first at tick {k})")).unwrap_or_default();
+    (!quiet).then(|| {
+        format!(
+            "plant policy         {} control misses{} (longest run {}), {} disturbance misses, {} rejected controls{}, {} rejected disturbances, {} safe-state entries{}",
+            p.control,
+            at(p.first_miss_tick),
+            p.longest_run,
+            p.disturbance,
+            p.rejected_controls,
+            at(p.first_rejected_tick),
+            p.rejected_disturbances,
+            p.safe_state_entries,
+            at(p.first_safe_state_tick)
+        )
+    })
 }
 
 /// One line with the derived geometry.
@@ -55,10 +80,9 @@ pub fn plant_line(exp: &Experiment) -> String {
     )
 }
 
-/// Writes `json` to `path`, pretty-printed.
-pub fn write_json(path: &Path, json: &serde_json::Value) -> Result<(), Error> {
-    let text = serde_json::to_string_pretty(json).expect("summary serialises");
-    std::fs::write(path, text + "\n").map_err(|e| Error::io(format!("--summary {}", path.display()), e))
+/// Writes `summary` to `path`.
+pub fn write_summary(path: &Path, summary: &Summary) -> Result<(), Error> {
+    std::fs::write(path, summary.to_json() + "\n").map_err(|e| Error::io(format!("--summary {}", path.display()), e))
 }
 
 /// The end of `supervisor sim`: closes the recording, prints, writes the summary.
@@ -68,7 +92,7 @@ pub fn sim(
     metrics: &Metrics,
     recorder: Option<Recorder>,
     ticks_per_s: f64,
-    scripted: Option<Counters>,
+    policy: summary::Policy,
     diverged: Option<(u64, Divergence)>,
 ) -> Result<Exit, Error> {
     let tracking = metrics.summary();
@@ -83,12 +107,8 @@ pub fn sim(
     });
     let mut out = std::io::stdout().lock();
     let _ = writeln!(out, "sim: {} ({ticks_per_s:.0} ticks/s in this process)", exp_line(exp));
-    if let Some(c) = &scripted {
-        let _ = writeln!(
-            out,
-            "scripted misses      {} control (longest run {}), {} disturbance",
-            c.misses, c.longest_miss_run, c.disturbance_misses
-        );
+    if let Some(line) = policy_line(&policy) {
+        let _ = writeln!(out, "{line}");
     }
     let _ = writeln!(out, "{}", plant_line(exp));
     let _ = tracking.print(&mut out);
@@ -96,14 +116,30 @@ pub fn sim(
         let _ = writeln!(out, "{}", crate::recording::describe(r));
     }
     if let Some(p) = &args.summary {
-        let misses = scripted.map(|c| {
-            serde_json::json!({ "control": c.misses, "disturbance": c.disturbance_misses, "longest_run": c.longest_miss_run })
-        });
-        let diverged = diverged.map(|(k, d)| {
-            serde_json::json!({ "tick": k, "t": exp.time_of(k), "what": d.what, "value": d.value.to_string() })
-        });
-        let json = serde_json::json!({ "mode": "sim", "experiment": exp, "plant": plant_json(exp), "scripted_misses": misses, "diverged": diverged, "tracking": tracking, "recording": recording });
-        write_json(p, &json)?;
+        let summary = Summary {
+            schema: summary::SCHEMA,
+            mode: summary::Mode::Sim,
+            run_id: None,
+            experiment: exp.clone(),
+            plant: plant_report(exp),
+            live: None,
+            stopped_by_signal: false,
+            fault: diverged_line
+                .as_ref()
+                .map(|line| summary::FaultReport { code: Exit::Diverged.code(), message: line.clone() }),
+            diverged: diverged.map(|(k, d)| diverged_report(exp, k, &d)),
+            misses: policy,
+            lost: summary::Lost::default(),
+            behind_schedule: None,
+            rt_granted: None,
+            disturbances_sent: None,
+            cpu_seconds: None,
+            histograms: Vec::new(),
+            max_applied_disturbance_norm: None,
+            tracking,
+            recording,
+        };
+        write_summary(p, &summary)?;
     }
     if let Some(line) = diverged_line {
         eprintln!("error: {line}");
@@ -112,18 +148,7 @@ pub fn sim(
     Ok(Exit::Success)
 }
 
-/// CPU time each part of a live run used [s] (`None`: not measured).
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
-pub struct CpuSeconds {
-    /// The plant process.
-    pub plant: Option<f64>,
-    /// The controller process (the last one, after restarts).
-    pub controller: Option<f64>,
-    /// The disturbance injector thread.
-    pub injector: Option<f64>,
-    /// The supervisor's other threads (main, recorder).
-    pub supervisor: Option<f64>,
-}
+pub use common::summary::CpuSeconds;
 
 /// How a live run ended.
 pub struct Ended {
@@ -140,7 +165,8 @@ pub struct Ended {
 }
 
 /// The end of a live run: closes trace and recording, prints the timing table, the
-/// misses and the tracking, writes the summary and the histograms; the exit code.
+/// misses and the tracking, writes the summary and the histograms; the exit code. A run
+/// without another fault whose supervisor lost states ends as [`Fault::SamplesLost`].
 pub fn live(
     args: &RunArgs,
     live_args: &LiveArgs,
@@ -150,11 +176,13 @@ pub fn live(
     mut ledger: Ledger,
     ended: Ended,
 ) -> Result<Exit, Error> {
-    let Ended { fault, stopped_by_signal, restarts, injector, cpu } = ended;
-    let rt_injector = injector.map(|i| rt::describe(i.rt_granted));
+    let Ended { mut fault, stopped_by_signal, restarts, injector, cpu } = ended;
+    if fault.is_none() && !ledger.faults.lost.is_empty() {
+        let ranges = ledger.faults.lost.iter().map(|r| format!("{}..{}", r.start, r.end)).collect::<Vec<_>>();
+        fault = Some(Fault::SamplesLost { ticks: ledger.faults.lost_ticks(), ranges: ranges.join(", ") });
+    }
     let trace_error = ledger.finish_trace();
     let tracking = ledger.metrics.summary();
-    let last = ledger.last_state.unwrap_or_default();
     let recording = ledger.recorder.take().map(|mut r| {
         let k = tracking.ticks.saturating_sub(1);
         match &fault {
@@ -164,8 +192,79 @@ pub fn live(
         r.histograms(ledger.timing.bars());
         r.finish()
     });
+    let rt_granted = summary::RtGranted {
+        plant: rt::describe(ledger.rt_plant),
+        controller: rt::describe(ledger.rt_controller),
+        injector: injector.map(|i| rt::describe(i.rt_granted)),
+    };
     let timing = &ledger.timing;
-    let (rt_plant, rt_controller) = (rt::describe(ledger.rt_plant), rt::describe(ledger.rt_controller));
+    let last = ledger.last_state.unwrap_or_default();
+    let f = &ledger.faults;
+    let misses = summary::Policy {
+        control: last.misses,
+        disturbance: last.disturbance_misses,
+        longest_run: last.longest_miss_run,
+        overruns: last.overruns,
+        safe_state_entries: f.safe_state_entries,
+        first_miss_tick: f.first_miss_tick,
+        first_safe_state_tick: f.first_safe_state_tick,
+        last_control_before_safe_state: f.last_control_before_safe_state,
+        rejected_controls: last.rejected,
+        first_rejected_tick: f.first_rejected_tick,
+        rejected_disturbances: last.rejected_disturbances,
+        out_of_order_states: f.out_of_order_states,
+        controller_restarts: restarts,
+    };
+    let max_ms = if timing.count(Kind::WakeLateness) > 0 { timing.max(Kind::WakeLateness) as f64 / 1e6 } else { 0.0 };
+    let summary = Summary {
+        schema: summary::SCHEMA,
+        mode: summary::Mode::Live,
+        run_id: Some(run_id.to_owned()),
+        experiment: exp.clone(),
+        plant: plant_report(exp),
+        live: Some(*live),
+        stopped_by_signal,
+        fault: fault.as_ref().map(|f| summary::FaultReport { code: f.exit().code(), message: f.to_string() }),
+        diverged: ledger.diverged.map(|(k, d)| diverged_report(exp, k, &d)),
+        misses,
+        lost: summary::Lost {
+            ticks: f.lost_ticks(),
+            ranges: f.lost.clone(),
+            rows_without_their_control: f.rows_without_their_control,
+        },
+        behind_schedule: Some(summary::BehindSchedule {
+            ticks_more_than_a_period_late: last.overruns,
+            max_ms,
+            bound_ms: live.max_lag_ms as f64,
+            sustained_hz: ledger.sustained_rate(),
+        }),
+        rt_granted: Some(rt_granted),
+        disturbances_sent: injector.map(|i| i.answered),
+        cpu_seconds: Some(cpu),
+        histograms: timing.rows(),
+        max_applied_disturbance_norm: Some(ledger.max_applied_d),
+        tracking,
+        recording,
+    };
+    print_live(&summary, exp, live);
+    if let Some(f) = &fault {
+        eprintln!("error: {f}");
+    }
+    if let Some(p) = &args.summary {
+        write_summary(p, &summary)?;
+    }
+    if let Some(dir) = &live_args.histograms {
+        timing.write_hgrm(dir).map_err(|e| Error::io(format!("--histograms {}", dir.display()), e))?;
+    }
+    if let Some(e) = trace_error {
+        return Err(Error::io("--trace: writing failed", e));
+    }
+    Ok(fault.map(|f| f.exit()).unwrap_or(Exit::Success))
+}
+
+/// Prints a live run's summary: the experiment, the real-time setup, the timing table,
+/// the misses, what was lost, the CPU times, the tracking.
+fn print_live(s: &Summary, exp: &Experiment, live: &LiveOptions) {
     let mut out = std::io::stdout().lock();
     let _ = writeln!(
         out,
@@ -176,93 +275,59 @@ pub fn live(
         kebab(&live.clock),
         kebab(&live.wait),
         kebab(&live.transport),
-        run_id,
-        if stopped_by_signal { " (stopped early by signal)" } else { "" }
+        s.run_id.as_deref().unwrap_or(""),
+        if s.stopped_by_signal { " (stopped early by signal)" } else { "" }
     );
-    if live.rt_setup() != rt::Setup::Off {
-        let inj = rt_injector.as_ref().map(|r| format!("; injector {r}")).unwrap_or_default();
+    if let (true, Some(rt)) = (live.rt_setup() != rt::Setup::Off, &s.rt_granted) {
+        let inj = rt.injector.as_ref().map(|r| format!("; injector {r}")).unwrap_or_default();
         let on = live.loop_cpu.map(|c| format!(" (loop on CPU {c})")).unwrap_or_default();
-        let _ = writeln!(out, "real-time granted{on}: plant {rt_plant}; controller {rt_controller}{inj}");
+        let _ = writeln!(out, "real-time granted{on}: plant {}; controller {}{inj}", rt.plant, rt.controller);
     }
-    let _ = timing.print(&mut out);
-    let f = &ledger.faults;
+    let _ = crate::histograms::print_rows(&s.histograms, &mut out);
+    let m = &s.misses;
     let _ = writeln!(
         out,
         "deadline misses      {} control ({:.3} %), {} disturbance, longest run {}, overruns {}, safe-state entries {}, rejected controls {}, controller restarts {}",
-        last.misses,
-        100.0 * last.misses as f64 / tracking.ticks.max(1) as f64,
-        last.disturbance_misses,
-        last.longest_miss_run,
-        last.overruns,
-        f.safe_state_entries,
-        last.rejected,
-        restarts
+        m.control,
+        100.0 * m.control as f64 / s.tracking.ticks.max(1) as f64,
+        m.disturbance,
+        m.longest_run,
+        m.overruns,
+        m.safe_state_entries,
+        m.rejected_controls,
+        m.controller_restarts
     );
-    let max_behind_ms =
-        if timing.count(Kind::WakeLateness) > 0 { timing.max(Kind::WakeLateness) as f64 / 1e6 } else { 0.0 };
-    if last.overruns > 0 {
+    if s.lost.ticks > 0 || s.lost.rows_without_their_control > 0 {
+        let _ = writeln!(
+            out,
+            "lost                 {} ticks the supervisor never saw ({} ranges, first {}), {} rows without their control",
+            s.lost.ticks,
+            s.lost.ranges.len(),
+            s.lost.ranges.first().map(|r| format!("{}..{}", r.start, r.end)).unwrap_or_else(|| "–".into()),
+            s.lost.rows_without_their_control
+        );
+    }
+    if let Some(b) = s.behind_schedule.as_ref().filter(|b| b.ticks_more_than_a_period_late > 0) {
         let _ = writeln!(
             out,
             "behind schedule      {} ticks started more than a period late; at most {:.3} ms behind (bound --max-lag-ms {})",
-            last.overruns, max_behind_ms, live.max_lag_ms
+            b.ticks_more_than_a_period_late, b.max_ms, b.bound_ms
         );
     }
-    let s = |v: Option<f64>| v.map(|v| format!("{v:.2} s")).unwrap_or_else(|| "–".into());
+    let cpu = s.cpu_seconds.unwrap_or_default();
+    let secs = |v: Option<f64>| v.map(|v| format!("{v:.2} s")).unwrap_or_else(|| "–".into());
     let _ = writeln!(
         out,
         "cpu time             plant {}, controller {}, injector {}, supervisor {} (run of {:.2} s)",
-        s(cpu.plant),
-        s(cpu.controller),
-        s(cpu.injector),
-        s(cpu.supervisor),
-        tracking.ticks as f64 * exp.period()
+        secs(cpu.plant),
+        secs(cpu.controller),
+        secs(cpu.injector),
+        secs(cpu.supervisor),
+        s.tracking.ticks as f64 * exp.period()
     );
     let _ = writeln!(out, "{}", plant_line(exp));
-    let _ = tracking.print(&mut out);
-    if let Some(r) = &recording {
+    let _ = s.tracking.print(&mut out);
+    if let Some(r) = &s.recording {
         let _ = writeln!(out, "{}", crate::recording::describe(r));
     }
-    if let Some(f) = &fault {
-        eprintln!("error: {f}");
-    }
-    if let Some(p) = &args.summary {
-        let json = serde_json::json!({
-            "mode": "live",
-            "run_id": run_id,
-            "experiment": exp,
-            "plant": plant_json(exp),
-            "live": live,
-            "stopped_by_signal": stopped_by_signal,
-            "fault": fault.as_ref().map(|f| serde_json::json!({"code": f.exit().code(), "message": f.to_string()})),
-            "misses": {
-                "control": last.misses,
-                "disturbance": last.disturbance_misses,
-                "longest_run": last.longest_miss_run,
-                "overruns": last.overruns,
-                "safe_state_entries": f.safe_state_entries,
-                "first_miss_tick": f.first_miss_tick,
-                "first_safe_state_tick": f.first_safe_state_tick,
-                "last_control_before_safe_state": f.last_control_before_safe_state,
-                "rejected_controls": last.rejected,
-                "out_of_order_states": f.out_of_order_states,
-                "controller_restarts": restarts,
-            },
-            "behind_schedule": { "ticks_more_than_a_period_late": last.overruns, "max_ms": max_behind_ms, "bound_ms": live.max_lag_ms, "sustained_hz": ledger.sustained_rate() },
-            "rt_granted": { "plant": rt_plant, "controller": rt_controller, "injector": rt_injector },
-            "disturbances_sent": injector.map(|i| i.answered),
-            "cpu_seconds": cpu,
-            "histograms": timing.rows(),
-            "max_applied_disturbance_norm": ledger.max_applied_d,
-            "tracking": tracking,
-            "recording": recording,
-        });
-        write_json(p, &json)?;
-    }
-    if let Some(dir) = &live_args.histograms {
-        timing.write_hgrm(dir).map_err(|e| Error::io(format!("--histograms {}", dir.display()), e))?;
-    }
-    if let Some(e) = trace_error {
-        return Err(Error::io("--trace: writing failed", e));
-    }
-    Ok(fault.map(|f| f.exit()).unwrap_or(Exit::Success))
 }

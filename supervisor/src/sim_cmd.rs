@@ -36,7 +36,5 @@ pub fn run(args: &RunArgs, exp: &Experiment, faults: &TimingFaults) -> Result<co
         return Err(Error::io("--trace: writing failed", e));
     }
     let ticks_per_s = metrics.summary().ticks as f64 / elapsed.max(1e-9);
-    let scripted = (!faults.lost_controls.is_empty() || !faults.lost_disturbances.is_empty() || exp.miss_rate > 0.0)
-        .then_some(outcome.counters);
-    report::sim(args, exp, &metrics, recorder, ticks_per_s, scripted, outcome.diverged)
+    report::sim(args, exp, &metrics, recorder, ticks_per_s, outcome.policy, outcome.diverged)
 }

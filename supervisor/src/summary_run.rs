@@ -14,7 +14,7 @@ pub struct Finished {
     /// What it wrote to stderr.
     pub stderr: String,
     /// Its summary, if it wrote one (a refused run does not).
-    pub summary: Option<serde_json::Value>,
+    pub summary: Option<common::summary::Summary>,
 }
 
 /// A scratch directory, removed when dropped.
@@ -54,18 +54,12 @@ pub fn run(args: &[String]) -> Result<Finished, Error> {
     Ok(Finished { status: out.status, stderr: String::from_utf8_lossy(&out.stderr).trim().to_owned(), summary })
 }
 
-/// The summary a run wrote at `path`; `None` if it wrote none (a refused run).
-pub fn read_summary(path: &std::path::Path) -> Result<Option<serde_json::Value>, Error> {
-    match std::fs::read_to_string(path) {
-        Ok(text) => Ok(Some(serde_json::from_str(&text).map_err(|e| Error::Internal(format!("summary: {e}")))?)),
-        Err(_) => Ok(None),
+/// The summary a run wrote at `path`; `None` if it wrote none (a refused run). One that
+/// is there but does not read as this build's summary is an error.
+pub fn read_summary(path: &std::path::Path) -> Result<Option<common::summary::Summary>, Error> {
+    if path.exists() {
+        common::summary::Summary::read(path).map(Some)
+    } else {
+        Ok(None)
     }
-}
-
-/// The summary's histogram `name` (`Null` if absent).
-pub fn histogram<'a>(summary: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
-    summary["histograms"]
-        .as_array()
-        .and_then(|a| a.iter().find(|h| h["name"] == name))
-        .unwrap_or(&serde_json::Value::Null)
 }

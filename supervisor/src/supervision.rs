@@ -124,6 +124,23 @@ pub enum Fault {
         /// The newest tick.
         at: At,
     },
+    /// The controller's estimates diverged (non-finite or beyond
+    /// `divergence::EstimateBound`): the loop is stopped.
+    #[error("the run diverged at tick {at}: the controller's {what}")]
+    EstimatesDiverged {
+        /// The tick of the control sample.
+        at: u64,
+        /// What and how far (`divergence::Divergence`'s line).
+        what: String,
+    },
+    /// The supervisor did not see every state: the outputs have gaps.
+    #[error("the supervisor lost {ticks} ticks ({ranges}): it fell more than the bus holds behind; the trace marks them with NaN rows, the metrics leave them out")]
+    SamplesLost {
+        /// Ticks without a row.
+        ticks: u64,
+        /// Their ranges, as `a..b, c..d`.
+        ranges: String,
+    },
     /// A stop was requested but the plant did not finish.
     #[error("the plant did not finish within {} s of the stop request", STOP_GRACE_NS / 1_000_000_000)]
     StopTimeout,
@@ -151,7 +168,8 @@ impl Fault {
             Fault::PlantDied { .. } => Exit::PlantDied,
             Fault::Watchdog { .. } => Exit::Watchdog,
             Fault::RateNotKept { .. } => Exit::RateNotKept,
-            Fault::Diverged { .. } => Exit::Diverged,
+            Fault::Diverged { .. } | Fault::EstimatesDiverged { .. } => Exit::Diverged,
+            Fault::SamplesLost { .. } => Exit::SamplesLost,
             Fault::ControllerDied { .. } => Exit::ControllerDied,
             Fault::PlantHung { .. } | Fault::ControllerHung { .. } | Fault::StopTimeout => Exit::Hung,
             Fault::ControllerRefused { .. } => Exit::BadInput,

@@ -63,25 +63,7 @@ pub struct Link {
 }
 
 /// How the live view went, for the summary.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct Report {
-    /// The viewer's address.
-    pub url: String,
-    /// Whether a viewer was connected at some point.
-    pub connected: bool,
-    /// Rerun messages sent to the viewer / dropped for want of one (before it came,
-    /// after it went).
-    pub forwarded: u64,
-    /// See `forwarded`.
-    pub dropped: u64,
-    /// The loop's messages (batches of rows, events) offered to the live view / lost
-    /// because its thread was behind (a slow viewer): the loop never waits for it.
-    pub offered: u64,
-    /// See `offered`.
-    pub behind: u64,
-    /// How the link ended.
-    pub state: String,
-}
+pub type Report = common::summary::ViewerReport;
 
 impl Link {
     /// Takes the lines not yet reported.

@@ -291,7 +291,7 @@ fn an_internal_error_mid_run_leaves_nothing_behind() {
         assert!(!alive(*k), "child {k} outlived the supervisor's error");
     }
     assert!(shm_files("t-internal").is_empty(), "{:?}", shm_files("t-internal"));
-    assert!(!Path::new("/tmp/cmm-loop/runs/t-internal.lock").exists(), "the claim is released");
+    assert!(!common::user_dir::runs().join("t-internal.lock").exists(), "the claim is released");
 }
 
 /// While a run holds its id, a second run with the same id is refused (one line naming
@@ -393,4 +393,94 @@ fn the_injector_keeps_answering_while_the_supervisor_stalls() {
     let (_, rows) = common::trace::read(&dir.join("run.csv")).unwrap();
     assert_eq!(rows.len(), 3000, "the trace is complete after the stall");
     assert!(shm_files("t-stall").is_empty());
+}
+
+/// The trace's lines by tick (the header dropped), and the ticks whose line is a lost
+/// tick's marker (every field after tick and time NaN).
+fn trace_lines(path: &Path) -> (Vec<(u64, String)>, Vec<u64>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut rows = Vec::new();
+    let mut lost = Vec::new();
+    for line in text.lines().skip(1) {
+        let tick: u64 = line.split(',').next().unwrap().parse().unwrap();
+        if line.split(',').skip(2).all(|f| f == "NaN") {
+            lost.push(tick);
+        } else {
+            rows.push((tick, line.to_owned()));
+        }
+    }
+    (rows, lost)
+}
+
+/// What a stalled run left: its exit code, its summary, the trace's rows (tick, line)
+/// and lost ticks, and `sim`'s lines of the same experiment by tick.
+struct Stalled {
+    code: i32,
+    summary: common::summary::Summary,
+    rows: Vec<(u64, String)>,
+    lost: Vec<u64>,
+    sim: std::collections::HashMap<u64, String>,
+}
+
+/// Stops the supervisor (SIGSTOP) for `stop_ms` once its 10 kHz run, D = 0, is 1.5 s in,
+/// then lets it go on.
+fn stalled_supervisor(run_id: &str, stop_ms: u64, duration: &str) -> Stalled {
+    let dir = scratch(run_id);
+    let flags = ["--rate", "10000", "--duration", duration, "--disturbance", "0"];
+    let mut sup = start(run_id, &dir, &flags);
+    wait_for_children(sup.id(), 2, || longer_than(dir.join("run.csv"), 1_000));
+    std::thread::sleep(Duration::from_millis(1500));
+    kill(sup.id(), libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(stop_ms));
+    kill(sup.id(), libc::SIGCONT);
+    let code = sup.wait().unwrap().code().expect("exited");
+    let summary = support::summary(&dir.join("run.json"));
+    let (rows, lost) = trace_lines(&dir.join("run.csv"));
+    let sim_trace = dir.join("sim.csv");
+    let o = supervisor(&[&["sim"][..], &flags, &["--trace", sim_trace.to_str().unwrap()]].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (sim, _) = trace_lines(&sim_trace);
+    Stalled { code, summary, rows, lost, sim: sim.into_iter().collect() }
+}
+
+/// A supervisor stopped for 1 s at 10 kHz (10 000 ticks, within the 3 s the bus holds
+/// for it) loses nothing: every tick has its row, in order, and a run without a miss is
+/// `sim` line for line (each row is what the plant measured and applied).
+#[test]
+fn a_supervisor_stopped_for_a_second_loses_no_row() {
+    let _g = serial();
+    let Stalled { code, summary: s, rows, lost, sim } = stalled_supervisor("t-stall-1s", 1000, "4");
+    assert_eq!(code, 0, "{:?} {:?}", s.fault, s.lost);
+    assert_eq!((s.lost.ticks, lost.len()), (0, 0), "{:?}", s.lost);
+    assert_eq!(rows.iter().map(|r| r.0).collect::<Vec<_>>(), (0..40_000).collect::<Vec<_>>(), "every tick, once");
+    if s.misses.control == 0 {
+        for (k, line) in &rows {
+            assert_eq!(Some(line), sim.get(k), "tick {k}");
+        }
+    }
+}
+
+/// Stopped for 5 s (50 000 ticks, more than the bus holds): the lost ticks are counted
+/// exactly (each tick is a row or a lost tick's marker, never both, never neither; the
+/// summary's ranges are the markers), no row pairs one tick with another's samples
+/// (without a miss every row is `sim`'s), and the run ends with its own exit code.
+#[test]
+fn a_supervisor_stopped_beyond_what_the_bus_holds_counts_every_lost_tick() {
+    let _g = serial();
+    let Stalled { code, summary: s, rows, lost, sim } = stalled_supervisor("t-stall-5s", 5000, "8");
+    assert_eq!(code, common::exit::Exit::SamplesLost.code() as i32, "{:?}", s.fault);
+    assert!(s.lost.ticks > 0, "{:?}", s.lost);
+    assert_eq!(s.lost.ticks, lost.len() as u64, "the summary counts the trace's markers");
+    let from_ranges: Vec<u64> = s.lost.ranges.iter().flat_map(|r| r.start..r.end).collect();
+    assert_eq!(from_ranges, lost, "the summary's ranges are the marked ticks");
+    let mut all: Vec<u64> = rows.iter().map(|r| r.0).chain(lost.iter().copied()).collect();
+    all.sort_unstable();
+    assert_eq!(all, (0..80_000).collect::<Vec<_>>(), "each tick a row or a marker, once");
+    assert_eq!(s.tracking.ticks, rows.len() as u64, "the metrics cover the rows alone");
+    assert!(s.fault.as_ref().unwrap().message.contains(&format!("lost {} ticks", s.lost.ticks)));
+    if s.misses.control == 0 && s.lost.rows_without_their_control == 0 {
+        for (k, line) in &rows {
+            assert_eq!(Some(line), sim.get(k), "tick {k}: a row from other ticks' samples");
+        }
+    }
 }

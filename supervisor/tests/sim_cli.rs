@@ -132,3 +132,43 @@ fn bad_input_is_one_line_naming_the_field() {
         assert!(!trace.exists(), "{args:?}: an output was written");
     }
 }
+
+/// `sim` says what the plant's policy did without any scripted fault: with a force
+/// limit below the law's forces every control is rejected (each a miss too), the tenth
+/// consecutive miss enters the safe state, and both the printed line and the summary
+/// say so; a run where the policy does nothing prints no policy line and counts zeros.
+#[test]
+fn sim_reports_what_the_policy_did_unscripted() {
+    let dir = scratch("sim_reports_what_the_policy_did_unscripted");
+    let json = dir.join("s.json");
+    let out = supervisor(&["sim", "--max-force", "1000", "--duration", "2", "--summary", json.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let p = support::summary(&json).misses;
+    assert!(p.rejected_controls > 0, "{p:?}");
+    assert!(p.control >= p.rejected_controls, "a rejected control is a miss: {p:?}");
+    let first = p.first_miss_tick.expect("a first miss");
+    assert_eq!(p.first_rejected_tick, Some(first), "the rejections are the misses here: {p:?}");
+    assert_eq!(p.first_safe_state_tick, Some(first + 9), "the 10th consecutive miss (--miss-limit 10): {p:?}");
+    assert!(p.safe_state_entries >= 1, "{p:?}");
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text.lines().find(|l| l.starts_with("plant policy")).expect("a policy line");
+    assert!(line.contains(&format!("{} rejected controls", p.rejected_controls)), "{line}");
+
+    let out = supervisor(&["sim", "--duration", "1", "--summary", json.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(support::summary(&json).misses, common::summary::Policy::default());
+    assert!(!String::from_utf8_lossy(&out.stdout).contains("plant policy"));
+}
+
+/// A duration that would run for days is refused before anything starts, in `sim` and
+/// live alike.
+#[test]
+fn a_run_of_days_is_refused_in_one_line() {
+    for args in [&["sim", "--duration", "1e15"][..], &["--duration", "1e6"]] {
+        let out = supervisor(args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = stderr(&out);
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        assert!(err.starts_with("error: invalid --duration"), "{err}");
+    }
+}

@@ -68,6 +68,7 @@ fn every_row_is_the_sim_run_of_its_combination() {
         assert_eq!(row["rms_error"], t["rms_error"], "{d} {law}");
         assert_eq!(row["max_tau"], t["max_abs_tau"], "{d} {law}");
         assert_eq!(row["v_max_rise"], t["lyapunov_max_rise"], "{d} {law}");
+        assert_eq!(row["policy"], json(&summary)["misses"], "what the policy did, {d} {law}");
         assert_eq!(row["ticks"], 3000);
         assert!(row["diverged"].is_null());
     }
@@ -176,7 +177,9 @@ fn a_lockstep_live_sweep_equals_the_sim_sweep() {
         for k in ["values", "ticks", "rms_error", "max_error", "max_tau", "estimate_error", "v_max_rise", "diverged"] {
             assert_eq!(x[k], y[k], "{k} of {}", x["values"]);
         }
-        assert_eq!(y["live"]["misses"], 0, "lockstep has no deadline: {y}");
+        assert_eq!(y["policy"]["control"], 0, "lockstep has no deadline: {y}");
+        assert_eq!(x["policy"], y["policy"], "the same policy record: {y}");
+        assert_eq!(y["live"]["lost_ticks"], 0, "{y}");
     }
 }
 
@@ -204,18 +207,18 @@ fn a_live_sweep_runs_the_real_loop_once_per_combination() {
         assert_eq!(row["ticks"], 1500, "{row}");
         assert!(row["rms_error"][0].as_f64().is_some_and(|v| v.is_finite() && v > 0.0), "{row}");
         let live = &row["live"];
-        assert!(live["misses"].as_u64().is_some() && live["fault"].is_null(), "{row}");
+        assert!(row["policy"]["control"].as_u64().is_some() && live["fault"].is_null(), "{row}");
+        assert_eq!(live["lost_ticks"], 0, "{row}");
         let s2a = live["sense_to_actuate_us"].as_array().unwrap();
         assert!(s2a[0].as_f64().unwrap() > 0.0 && s2a[1].as_f64().unwrap() >= s2a[0].as_f64().unwrap());
         let dl = live["disturbance_latency_us"][0].as_f64().unwrap();
         assert_eq!(dl > 0.0, d > 0.0, "a disturbance latency only with D > 0: {row}");
     }
     let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
-    assert!(csv
-        .lines()
-        .next()
-        .unwrap()
-        .ends_with("misses,disturbance_misses,s2a_p50_us,s2a_p99_us,d_p50_us,d_p99_us,fault"));
+    assert!(csv.lines().next().unwrap().ends_with(
+        "misses,disturbance_misses,rejected_controls,rejected_disturbances,safe_state_entries,\
+             first_safe_state_tick,lost_ticks,s2a_p50_us,s2a_p99_us,d_p50_us,d_p99_us,fault"
+    ));
     let left: Vec<_> = std::fs::read_dir(std::env::temp_dir())
         .unwrap()
         .flatten()
@@ -227,7 +230,7 @@ fn a_live_sweep_runs_the_real_loop_once_per_combination() {
         .unwrap()
         .flatten()
         .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with("cmm_sweep"))
+        .filter(|n| n.starts_with(&format!("cmm_{}_sweep", common::user_dir::uid())))
         .collect();
     assert!(shm.is_empty(), "{shm:?}");
 }

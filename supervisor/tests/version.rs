@@ -80,7 +80,7 @@ fn the_supervisor_refuses_a_plant_of_another_build() {
     assert!(!trace.exists(), "an output was written");
     assert!(children_of(pid).is_empty());
     assert!(shm_files("t-build-sup").is_empty());
-    assert!(!std::path::Path::new("/tmp/cmm-loop/runs/t-build-sup.lock").exists(), "the run id was claimed");
+    assert!(!common::user_dir::runs().join("t-build-sup.lock").exists(), "the run id was claimed");
     // The copies are large.
     let _ = std::fs::remove_dir_all(&dir);
 }

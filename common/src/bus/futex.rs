@@ -1,5 +1,5 @@
 //! The loop's inboxes on one host: a futex word in shared memory
-//! (`/dev/shm/cmm_<run>_futex_<inbox>`). `notify` bumps the word and wakes its sleeper,
+//! (`/dev/shm/cmm_<uid>_<run>_futex_<inbox>`). `notify` bumps the word and wakes its sleeper,
 //! `wait` sleeps while the word is what it last saw. At most two system calls per
 //! wake-up (`FUTEX_WAKE`, `FUTEX_WAIT`, the deadline as its timeout, nanosecond
 //! resolution), and none for a notification to a receiver that is not asleep (it is
@@ -10,6 +10,7 @@
 
 use std::fs::OpenOptions;
 use std::os::fd::AsRawFd;
+use std::os::unix::fs::OpenOptionsExt;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 
@@ -33,7 +34,8 @@ impl FutexInbox {
     pub fn open(run_id: &str, name: &str) -> std::io::Result<FutexInbox> {
         let file_name = format!("{}futex_{}", super::shm::prefix(run_id), name.replace('/', "_"));
         let path = std::path::Path::new("/dev/shm").join(file_name);
-        let file = OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path)?;
+        // Mode 0600: another user can neither map nor wake this run's inboxes.
+        let file = OpenOptions::new().read(true).write(true).create(true).truncate(false).mode(0o600).open(&path)?;
         if file.metadata()?.len() < MAP_LEN as u64 {
             file.set_len(MAP_LEN as u64)?;
         }

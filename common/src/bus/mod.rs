@@ -37,9 +37,26 @@ pub const INBOX_SUPERVISOR: &str = "cmm/inbox/supervisor";
 /// The disturbance injector's inbox (notified by the plant every tick when `D > 0`).
 pub const INBOX_INJECTOR: &str = "cmm/inbox/injector";
 
-/// Samples a subscriber can hold before samples are lost. The supervisor is not
-/// real-time and may fall behind by this many ticks without losing any.
+/// The fewest samples a subscriber holds before samples are lost.
 pub const BUFFER: usize = 4096;
+/// The most: the shared-memory segments are sized for every subscriber's full buffer
+/// (at 65 536 a state publisher's segment is about 90 MiB).
+pub const MAX_HOLD: usize = 65_536;
+/// How long the supervisor, which is not real-time, may stop (a stall, SIGSTOP, a
+/// swapped-out page) at any rate up to `MAX_HOLD / HOLD_S` Hz without losing a sample.
+pub const HOLD_S: f64 = 3.0;
+
+/// Samples each subscriber of a run at `rate` Hz holds: [`HOLD_S`] seconds of ticks,
+/// at least [`BUFFER`], at most [`MAX_HOLD`]. Every process of a run computes it from
+/// the same spec, so the services' QoS agree.
+pub fn hold_for(rate: f64) -> usize {
+    let ticks = (rate * HOLD_S).ceil();
+    if ticks.is_finite() && ticks > 0.0 {
+        (ticks as usize).clamp(BUFFER, MAX_HOLD)
+    } else {
+        BUFFER
+    }
+}
 
 /// What travels on the bus: a plain `#[repr(C)]` value, placed in shared memory as it is
 /// (iceoryx2) or sent as its bytes (Zenoh).
@@ -95,12 +112,14 @@ pub struct Route {
     pub run_id: String,
     /// `None`: shared memory. Otherwise the Zenoh links of this process.
     pub net: Option<net::Links>,
+    /// Samples each subscriber holds ([`hold_for`] the run's rate).
+    pub hold: usize,
 }
 
 impl Route {
-    /// The run's shared memory.
+    /// The run's shared memory, with the smallest buffers.
     pub fn shm(run_id: &str) -> Route {
-        Route { run_id: run_id.to_owned(), net: None }
+        Route { run_id: run_id.to_owned(), net: None, hold: BUFFER }
     }
 }
 
@@ -122,8 +141,8 @@ impl Endpoint {
     /// Joins `route`'s run as node `name`, listening on the inbox `inbox`.
     pub fn open(route: &Route, name: &str, inbox: &str, wait: WaitMode) -> Result<Endpoint, BusError> {
         let port = match &route.net {
-            None => Port::Shm(shm::Port::open(&route.run_id, name, inbox)?),
-            Some(links) => Port::Net(net::Port::open(&route.run_id, links, name, inbox)?),
+            None => Port::Shm(shm::Port::open(&route.run_id, name, inbox, route.hold)?),
+            Some(links) => Port::Net(net::Port::open(&route.run_id, links, name, inbox, route.hold)?),
         };
         Ok(Endpoint { port, wait })
     }
@@ -137,7 +156,7 @@ impl Endpoint {
         })
     }
 
-    /// A subscriber on `service` with the full buffer.
+    /// A subscriber on `service` holding the route's `hold` samples.
     pub fn inlet<T: Payload>(&self, service: &str) -> Result<Inlet<T>, BusError> {
         Ok(match &self.port {
             Port::Shm(p) => Inlet::Shm(p.inlet(service)?),

@@ -28,7 +28,7 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::{Session, Wait};
 
-use super::{BusError, Payload, BUFFER};
+use super::{BusError, Payload};
 use crate::config::ConfigError;
 
 /// How long a process waits to reach every peer it connects to before it gives up.
@@ -198,6 +198,7 @@ pub struct Port {
     inbox: Arc<Inbox>,
     lossless: bool,
     ports: AtomicU64,
+    hold: usize,
 }
 
 fn config(links: &Links) -> Result<zenoh::Config, BusError> {
@@ -224,7 +225,7 @@ fn config(links: &Links) -> Result<zenoh::Config, BusError> {
 impl Port {
     /// Joins run `run_id` as node `name` over `links`, listening on inbox `inbox`. Blocks
     /// until every peer in `links.connect` is reached, at most [`CONNECT_TIMEOUT_MS`].
-    pub fn open(run_id: &str, links: &Links, name: &str, inbox: &str) -> Result<Port, BusError> {
+    pub fn open(run_id: &str, links: &Links, name: &str, inbox: &str, hold: usize) -> Result<Port, BusError> {
         let session = zenoh::open(config(links)?).wait().map_err(|e| {
             zerr(&format!("open a session listening on {:?}, connecting to {:?}", links.listen, links.connect), e)
         })?;
@@ -236,6 +237,7 @@ impl Port {
             inbox: Arc::new(Inbox::default()),
             lossless: links.lossless,
             ports: AtomicU64::new(0),
+            hold,
         })
     }
 
@@ -267,10 +269,10 @@ impl Port {
         Ok(NetOutlet { publisher, masks, _token: token, _t: PhantomData })
     }
 
-    /// A subscriber on `service` holding up to [`BUFFER`] samples.
+    /// A subscriber on `service` holding up to the route's `hold` samples.
     pub fn inlet<T: Payload>(&self, service: &str) -> Result<NetInlet<T>, BusError> {
         let key = key(&self.run_id, service);
-        let (tx, rx): (SyncSender<T>, Receiver<T>) = std::sync::mpsc::sync_channel(BUFFER);
+        let (tx, rx): (SyncSender<T>, Receiver<T>) = std::sync::mpsc::sync_channel(self.hold);
         let malformed = Arc::new(AtomicU64::new(0));
         let (inbox, bit, bad) = (self.inbox.clone(), self.inbox_bit, malformed.clone());
         let subscriber = self
@@ -280,7 +282,7 @@ impl Port {
                 let bytes = sample.payload().to_bytes();
                 match decode::<T>(&bytes) {
                     Some((mask, value)) => {
-                        // Full: the reader is more than BUFFER samples behind; this one is lost.
+                        // Full: the reader is more than `hold` samples behind; this one is lost.
                         let _ = tx.try_send(value);
                         if mask & bit != 0 {
                             inbox.notify();

@@ -20,20 +20,26 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
 use super::futex::FutexInbox;
-use super::{err, BusError, Payload, BUFFER};
+use super::{err, BusError, Payload};
 
 /// The transport: inter-process, ports are not `Send` (create each on its own thread).
 pub type Svc = ipc::Service;
 
-/// The file prefix of a run: everything iceoryx2 creates for it starts with this.
+/// The file prefix of a run of this user: everything iceoryx2 creates for it in
+/// `/dev/shm` starts with this (users of one host may pick the same run id).
 pub fn prefix(run_id: &str) -> String {
-    format!("cmm_{run_id}_")
+    format!("cmm_{}_{run_id}_", crate::user_dir::uid())
 }
 
-/// The iceoryx2 config of a run: its own prefix, so runs never see each other.
+/// The iceoryx2 config of a run: its own prefix, so runs never see each other, and
+/// this user's root (`user_dir`), so users never share iceoryx2's directories.
 pub fn config(run_id: &str) -> Result<Config, BusError> {
     let mut cfg = Config::default();
     cfg.global.prefix = FileName::new(prefix(run_id).as_bytes()).map_err(|e| err("run prefix", e))?;
+    let root = crate::user_dir::iceoryx2_root();
+    crate::user_dir::ensure(&root).map_err(|e| err(&format!("create {}", root.display()), e))?;
+    let path = Path::new(root.to_string_lossy().as_bytes()).map_err(|e| err("iceoryx2 root", e))?;
+    cfg.global.set_root_path(&path);
     Ok(cfg)
 }
 
@@ -55,10 +61,12 @@ fn service_name(name: &str) -> Result<ServiceName, BusError> {
 }
 
 /// The one publish-subscribe QoS: no history, safe overflow on (a dead subscriber with a
-/// full buffer must never block the publisher), room for a restarted controller.
+/// full buffer must never block the publisher), room for a restarted controller, and
+/// `hold` samples per subscriber (the run's [`super::hold_for`]).
 pub fn pubsub<T: Debug + ZeroCopySend + 'static>(
     node: &Node<Svc>,
     name: &str,
+    hold: usize,
 ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, T, ()>, BusError> {
     let open = || {
         node.service_builder(&service_name(name)?)
@@ -67,7 +75,7 @@ pub fn pubsub<T: Debug + ZeroCopySend + 'static>(
             .max_subscribers(6)
             .max_nodes(8)
             .history_size(0)
-            .subscriber_max_buffer_size(BUFFER)
+            .subscriber_max_buffer_size(hold)
             .enable_safe_overflow(true)
             .open_or_create()
             .map_err(|e| err(name, e))
@@ -124,16 +132,18 @@ pub fn sweep_dead_nodes(cfg: &Config) {
 fn publisher<T: Debug + ZeroCopySend + 'static>(
     node: &Node<Svc>,
     name: &str,
+    hold: usize,
 ) -> Result<Publisher<Svc, T, ()>, BusError> {
-    pubsub::<T>(node, name)?.publisher_builder().max_loaned_samples(2).create().map_err(|e| err(name, e))
+    pubsub::<T>(node, name, hold)?.publisher_builder().max_loaned_samples(2).create().map_err(|e| err(name, e))
 }
 
 /// A subscriber on `name` with the full buffer.
 fn subscriber<T: Debug + ZeroCopySend + 'static>(
     node: &Node<Svc>,
     name: &str,
+    hold: usize,
 ) -> Result<Subscriber<Svc, T, ()>, BusError> {
-    pubsub::<T>(node, name)?.subscriber_builder().buffer_size(BUFFER).create().map_err(|e| err(name, e))
+    pubsub::<T>(node, name, hold)?.subscriber_builder().buffer_size(hold).create().map_err(|e| err(name, e))
 }
 
 /// A notifier of the inbox `name`.
@@ -186,6 +196,7 @@ pub struct Port {
     node: Node<Svc>,
     run_id: String,
     inbox: FutexInbox,
+    hold: usize,
 }
 
 /// The futex inbox `name` of run `run_id`.
@@ -194,23 +205,24 @@ fn futex_inbox(run_id: &str, name: &str) -> Result<FutexInbox, BusError> {
 }
 
 impl Port {
-    /// Joins run `run_id` as node `name`, listening on the inbox `inbox`.
-    pub fn open(run_id: &str, name: &str, inbox: &str) -> Result<Port, BusError> {
+    /// Joins run `run_id` as node `name`, listening on the inbox `inbox`; every
+    /// subscriber of the run holds `hold` samples.
+    pub fn open(run_id: &str, name: &str, inbox: &str, hold: usize) -> Result<Port, BusError> {
         let node = node(&config(run_id)?, name)?;
         let inbox = futex_inbox(run_id, inbox)?;
-        Ok(Port { node, run_id: run_id.to_owned(), inbox })
+        Ok(Port { node, run_id: run_id.to_owned(), inbox, hold })
     }
 
     /// A publisher on `service` notifying the inboxes `notify`.
     pub fn outlet<T: Payload>(&self, service: &str, notify: &[&str]) -> Result<ShmOutlet<T>, BusError> {
-        let publisher = publisher::<T>(&self.node, service)?;
+        let publisher = publisher::<T>(&self.node, service, self.hold)?;
         let notifiers = notify.iter().map(|n| futex_inbox(&self.run_id, n)).collect::<Result<Vec<_>, _>>()?;
         Ok(ShmOutlet { publisher, notifiers })
     }
 
     /// A subscriber on `service` with the full buffer.
     pub fn inlet<T: Payload>(&self, service: &str) -> Result<ShmInlet<T>, BusError> {
-        Ok(ShmInlet { subscriber: subscriber::<T>(&self.node, service)? })
+        Ok(ShmInlet { subscriber: subscriber::<T>(&self.node, service, self.hold)? })
     }
 
     /// Blocks on the inbox until notified or `timeout` (returns at once if notified
@@ -223,12 +235,12 @@ impl Port {
 
     /// Number of subscribers of the pub-sub service `service`.
     pub fn subscribers<T: Payload>(&self, service: &str) -> Result<usize, BusError> {
-        subscribers::<T>(&self.node, service)
+        subscribers::<T>(&self.node, service, self.hold)
     }
 
     /// Number of publishers of the pub-sub service `service`.
     pub fn publishers<T: Payload>(&self, service: &str) -> Result<usize, BusError> {
-        publishers::<T>(&self.node, service)
+        publishers::<T>(&self.node, service, self.hold)
     }
 }
 
@@ -276,21 +288,26 @@ impl<T: Payload> ShmInlet<T> {
 
 /// Number of subscribers of a pub-sub service / listeners of an event service: how the
 /// plant knows everyone is connected before tick 0.
-fn subscribers<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, name: &str) -> Result<usize, BusError> {
-    Ok(pubsub::<T>(node, name)?.dynamic_config().number_of_subscribers())
+fn subscribers<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<Svc>,
+    name: &str,
+    hold: usize,
+) -> Result<usize, BusError> {
+    Ok(pubsub::<T>(node, name, hold)?.dynamic_config().number_of_subscribers())
 }
 
 /// Number of publishers of a pub-sub service.
-fn publishers<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, name: &str) -> Result<usize, BusError> {
-    Ok(pubsub::<T>(node, name)?.dynamic_config().number_of_publishers())
+fn publishers<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, name: &str, hold: usize) -> Result<usize, BusError> {
+    Ok(pubsub::<T>(node, name, hold)?.dynamic_config().number_of_publishers())
 }
 
-/// Removes every file of the run `run_id` from `/dev/shm` and iceoryx2's folder under
-/// `/tmp` (each prefix would otherwise leave a management file behind forever).
+/// Removes every file of the run `run_id` from `/dev/shm` and this user's iceoryx2
+/// root (each prefix would otherwise leave a management file behind forever).
 pub fn remove_run_files(run_id: &str) {
     let p = prefix(run_id);
-    for dir in ["/dev/shm", "/tmp/iceoryx2", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"] {
-        remove_prefixed(std::path::Path::new(dir), &p);
+    let root = crate::user_dir::iceoryx2_root();
+    for dir in [std::path::PathBuf::from("/dev/shm"), root.clone(), root.join("nodes"), root.join("services")] {
+        remove_prefixed(&dir, &p);
     }
 }
 

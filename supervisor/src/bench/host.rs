@@ -66,7 +66,7 @@ pub fn stall_profile(seconds: f64) -> (StallProfile, Histogram<u64>) {
         }
     }
     let count = |ns: u64| at_or_above(&h, ns);
-    let r = crate::histograms::Row::of("stalls", &h);
+    let r = crate::histograms::row_of("stalls", &h);
     let us = |ns: u64| ns as f64 / 1e3;
     let profile = StallProfile {
         seconds,

@@ -30,7 +30,7 @@ use common::live::WaitMode;
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
-use crate::summary_run::histogram;
+use common::summary::Summary;
 
 /// `supervisor bench` flags.
 #[derive(Debug, Clone, Args)]
@@ -101,7 +101,11 @@ pub struct Stats {
 
 impl Stats {
     fn of(h: &Histogram<u64>) -> Stats {
-        let r = crate::histograms::Row::of("", h);
+        Stats::of_row(&crate::histograms::row_of("", h))
+    }
+
+    /// From a histogram row of a supervisor summary.
+    fn of_row(r: &crate::histograms::Row) -> Stats {
         let us = |ns: u64| ns as f64 / 1e3;
         Stats {
             count: r.count,
@@ -113,17 +117,11 @@ impl Stats {
         }
     }
 
-    /// From a histogram row of a supervisor summary.
-    fn of_summary(row: &serde_json::Value) -> Stats {
-        let us = |k: &str| row[k].as_f64().unwrap_or(0.0) / 1e3;
-        Stats {
-            count: row["count"].as_u64().unwrap_or(0),
-            p50_us: us("p50_ns"),
-            p90_us: us("p90_ns"),
-            p99_us: us("p99_ns"),
-            p999_us: us("p999_ns"),
-            max_us: us("max_ns"),
-        }
+    /// The histogram `name` of a live run's summary; a summary without it is an error.
+    fn of_summary(s: &Summary, name: &str) -> Result<Stats, Error> {
+        s.histogram(name)
+            .map(Stats::of_row)
+            .ok_or_else(|| Error::Internal(format!("a live run's summary has no histogram {name}")))
     }
 }
 
@@ -216,7 +214,7 @@ pub struct HardRateRun {
     /// Streaming to a viewer too (`--viewer`).
     pub viewer: bool,
     /// The live view's summary (`recording.viewer`), if streaming.
-    pub viewer_report: serde_json::Value,
+    pub viewer_report: Option<common::summary::ViewerReport>,
     /// What `--rt` got (plant; controller).
     pub rt_granted: String,
     /// Ticks run.
@@ -238,7 +236,7 @@ pub struct HardRateRun {
     /// Disturbance misses / ticks.
     pub disturbance_miss_rate: f64,
     /// CPU time of plant, controller, injector, supervisor [s] (the run's summary).
-    pub cpu_seconds: serde_json::Value,
+    pub cpu_seconds: common::summary::CpuSeconds,
     /// The plant's wake spin margin [µs] (0: plain sleep).
     pub wake_spin_us: u64,
     /// Control deadline misses.
@@ -343,7 +341,7 @@ fn machine_info() -> MachineInfo {
 
 /// Runs `supervisor <args>` (this executable) and returns its summary JSON; a run that
 /// does not succeed is an error (the bench's runs are set up never to fault).
-fn live_run(args: &[String]) -> Result<serde_json::Value, Error> {
+fn live_run(args: &[String]) -> Result<Summary, Error> {
     let run = crate::summary_run::run(args)?;
     match run.summary {
         Some(summary) if run.status.success() => Ok(summary),
@@ -396,7 +394,7 @@ fn floor(id: &str, exp: &common::config::Experiment, wait: WaitMode, iceoryx2_ev
 /// binding when they are spawned.
 fn one_cpu_round_trip(exp: &common::config::Experiment, pinned_loop: &[String], w: &str) -> Result<OneCpu, Error> {
     let cpu = common::rt::event_loop_cpu();
-    let loop_iceoryx2 = Stats::of_summary(histogram(&live_run(pinned_loop)?, "sense_to_actuate"));
+    let loop_iceoryx2 = Stats::of_summary(&live_run(pinned_loop)?, "sense_to_actuate")?;
     let (floor_pingpong, floor_pingpong_iceoryx2_event, socket_loop) = {
         let _pin = common::rt::PinnedThread::to(cpu)
             .ok_or_else(|| Error::Internal(format!("cannot bind the bench to CPU {cpu}")))?;
@@ -469,19 +467,19 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
         let variant = |extra: &[String]| -> Vec<String> { base.iter().chain(extra).cloned().collect() };
         let loop_args = variant(&["--run-id".into(), format!("bench{}-{w}", std::process::id())]);
         let summary = live_run(&loop_args)?;
-        let loop_stats = Stats::of_summary(histogram(&summary, "sense_to_actuate"));
+        let loop_stats = Stats::of_summary(&summary, "sense_to_actuate")?;
         let zenoh_args = variant(&[
             "--transport".into(),
             "zenoh".into(),
             "--run-id".into(),
             format!("benchz{}-{w}", std::process::id()),
         ]);
-        let loop_zenoh = Stats::of_summary(histogram(&live_run(&zenoh_args)?, "sense_to_actuate"));
+        let loop_zenoh = Stats::of_summary(&live_run(&zenoh_args)?, "sense_to_actuate")?;
         // The same loop with the injector on the critical path.
         let d = if exp.disturbance > 0.0 { exp.disturbance } else { args.hard_rate_disturbance.max(1.0) };
         let with_d = live_run(&[&loop_args[..], &["--disturbance".into(), d.to_string()]].concat())?;
-        let loop_with_disturbance = Stats::of_summary(histogram(&with_d, "sense_to_actuate"));
-        let disturbance_latency = Stats::of_summary(histogram(&with_d, "disturbance_latency"));
+        let loop_with_disturbance = Stats::of_summary(&with_d, "sense_to_actuate")?;
+        let disturbance_latency = Stats::of_summary(&with_d, "disturbance_latency")?;
         let floor_stats = floor(&format!("benchpp{}-{w}", std::process::id()), &exp, wait, false)?;
         let floor_pingpong_iceoryx2_event = if wait == WaitMode::Event {
             Some(floor(&format!("benchev{}", std::process::id()), &exp, wait, true)?)
@@ -807,37 +805,35 @@ fn hard_rate(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> R
                 a.extend(["--viewer".into(), url.to_string()]);
             }
             let s = live_run(&a)?;
-            let ticks = s["tracking"]["ticks"].as_u64().unwrap_or(0);
-            let misses = s["misses"]["control"].as_u64().unwrap_or(0);
-            let disturbance_misses = s["misses"]["disturbance"].as_u64().unwrap_or(0);
-            let sense_to_actuate = Stats::of_summary(histogram(&s, "sense_to_actuate"));
-            let disturbance_latency = Stats::of_summary(histogram(&s, "disturbance_latency"));
-            let overruns = s["misses"]["overruns"].as_u64().unwrap_or(0);
+            let ticks = s.tracking.ticks;
+            let (misses, disturbance_misses, overruns) = (s.misses.control, s.misses.disturbance, s.misses.overruns);
+            let sense_to_actuate = Stats::of_summary(&s, "sense_to_actuate")?;
+            let disturbance_latency = Stats::of_summary(&s, "disturbance_latency")?;
+            let granted = s
+                .rt_granted
+                .as_ref()
+                .ok_or_else(|| Error::Internal("a live run's summary has no rt_granted".into()))?;
             runs.push(HardRateRun {
                 rate,
                 wait,
                 rt,
                 pin,
                 keep_awake,
-                profile: s["experiment"]["profile"].as_str().unwrap_or("?").to_string(),
+                profile: crate::report::kebab(&s.experiment.profile),
                 record,
                 viewer,
-                viewer_report: s["recording"]["viewer"].clone(),
-                rt_granted: format!(
-                    "plant {}; controller {}",
-                    s["rt_granted"]["plant"].as_str().unwrap_or(""),
-                    s["rt_granted"]["controller"].as_str().unwrap_or("")
-                ),
+                viewer_report: s.recording.as_ref().and_then(|r| r.viewer.clone()),
+                rt_granted: format!("plant {}; controller {}", granted.plant, granted.controller),
                 ticks,
-                wake_lateness: Stats::of_summary(histogram(&s, "wake_lateness")),
-                period_jitter: Stats::of_summary(histogram(&s, "period_jitter")),
+                wake_lateness: Stats::of_summary(&s, "wake_lateness")?,
+                period_jitter: Stats::of_summary(&s, "period_jitter")?,
                 disturbance_over_control_p50: ratio(disturbance_latency.p50_us, sense_to_actuate.p50_us),
                 disturbance_over_control_p99: ratio(disturbance_latency.p99_us, sense_to_actuate.p99_us),
                 sense_to_actuate,
                 disturbance_latency,
                 disturbance_misses,
                 disturbance_miss_rate: ratio(disturbance_misses as f64, ticks as f64),
-                cpu_seconds: s["cpu_seconds"].clone(),
+                cpu_seconds: s.cpu_seconds.unwrap_or_default(),
                 wake_spin_us,
                 misses,
                 miss_rate: ratio(misses as f64, ticks as f64),
@@ -889,8 +885,9 @@ fn hard_rate(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> R
             .map(|c| format!("{:.3}", 100.0 * c.late_over_budget_per_tick))
             .unwrap_or_else(|| "n/a".into());
         let secs = r.ticks as f64 / r.rate;
-        let pct = |k: &str| r.cpu_seconds[k].as_f64().map(|c| format!("{:.0}", 100.0 * c / secs)).unwrap_or("-".into());
-        let cpu = format!("{}/{}/{}/{}", pct("plant"), pct("controller"), pct("injector"), pct("supervisor"));
+        let pct = |v: Option<f64>| v.map(|c| format!("{:.0}", 100.0 * c / secs)).unwrap_or("-".into());
+        let c = &r.cpu_seconds;
+        let cpu = format!("{}/{}/{}/{}", pct(c.plant), pct(c.controller), pct(c.injector), pct(c.supervisor));
         let _ = writeln!(
             out,
             "{:>6} {:<26} {:>7.1} {:>7.1} {:>8.1} {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>7.3} {:>8.3} {:>8.3} {:>9.3} {:>9} {:>10} {:>11}",
@@ -916,17 +913,15 @@ fn hard_rate(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> R
         let _ = writeln!(out, "  --rt granted: {}", r.rt_granted);
     }
     for r in runs.iter().filter(|r| r.viewer) {
-        let v = &r.viewer_report;
-        let _ = writeln!(
-            out,
-            "  --viewer at {} Hz{}: {}, {} rerun messages sent, {} of {} batches lost while the viewer was behind",
-            r.rate,
-            if r.rt { " --rt" } else { "" },
-            v["state"].as_str().unwrap_or("?"),
-            v["forwarded"],
-            v["behind"],
-            v["offered"]
-        );
+        let rt = if r.rt { " --rt" } else { "" };
+        let _ = match &r.viewer_report {
+            Some(v) => writeln!(
+                out,
+                "  --viewer at {} Hz{rt}: {}, {} rerun messages sent, {} of {} batches lost while the viewer was behind",
+                r.rate, v.state, v.forwarded, v.behind, v.offered
+            ),
+            None => writeln!(out, "  --viewer at {} Hz{rt}: the run's summary has no live view", r.rate),
+        };
     }
     Ok(HardRate { stall_profile, host_stalls_over_budget, runs })
 }

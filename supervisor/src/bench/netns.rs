@@ -10,7 +10,7 @@ use common::error::Error;
 use serde::Serialize;
 
 use super::Stats;
-use crate::summary_run::{histogram, read_summary, Scratch};
+use crate::summary_run::{read_summary, Scratch};
 
 /// One realtime run across the namespaces.
 #[derive(Debug, Clone, Serialize)]
@@ -160,16 +160,16 @@ pub fn run(experiment: &[String], rates: &[f64], seconds: f64, delays_ms: &[f64]
                     String::from_utf8_lossy(&out.stderr).trim()
                 ))
             })?;
-            let ticks = s["tracking"]["ticks"].as_u64().unwrap_or(0);
-            let per_tick = |n: &serde_json::Value| n.as_u64().unwrap_or(0) as f64 / (ticks.max(1)) as f64;
+            let ticks = s.tracking.ticks;
+            let per_tick = |n: u64| n as f64 / (ticks.max(1)) as f64;
             rows.push(NetnsRun {
                 rate,
                 delay_ms,
                 ticks,
-                sense_to_actuate: Stats::of_summary(histogram(&s, "sense_to_actuate")),
-                miss_rate: per_tick(&s["misses"]["control"]),
-                disturbance_miss_rate: per_tick(&s["misses"]["disturbance"]),
-                fault: s["fault"]["message"].as_str().map(str::to_owned),
+                sense_to_actuate: Stats::of_summary(&s, "sense_to_actuate")?,
+                miss_rate: per_tick(s.misses.control),
+                disturbance_miss_rate: per_tick(s.misses.disturbance),
+                fault: s.fault.as_ref().map(|f| f.message.clone()),
             });
         }
     }

@@ -34,6 +34,38 @@ fn read_sample<T: bytemuck::Pod>(s: &mut UnixStream, wait: WaitMode) -> std::io:
     Ok(v)
 }
 
+/// How long the socket controller has to connect (it starts in milliseconds).
+const ACCEPT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// The connection of `peer` on `listener`, or an error if it exits first or does not
+/// connect within `timeout`: a peer that died must not hang the bench.
+fn accept_from(
+    listener: &UnixListener,
+    peer: &mut std::process::Child,
+    timeout: std::time::Duration,
+) -> Result<UnixStream, Error> {
+    let io = |e: std::io::Error| Error::Internal(format!("the socket baseline's accept: {e}"));
+    listener.set_nonblocking(true).map_err(io)?;
+    let until = std::time::Instant::now() + timeout;
+    loop {
+        match listener.accept() {
+            Ok((stream, _)) => {
+                stream.set_nonblocking(false).map_err(io)?;
+                return Ok(stream);
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
+            Err(e) => return Err(io(e)),
+        }
+        if let Some(status) = peer.try_wait().map_err(io)? {
+            return Err(Error::Internal(format!("the socket controller ended ({status}) before it connected")));
+        }
+        if std::time::Instant::now() > until {
+            return Err(Error::Internal(format!("the socket controller did not connect within {timeout:?}")));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+}
+
 /// Runs the experiment's loop for `exp.ticks()` ticks with the law in a peer process;
 /// returns the sense → actuate round trips [ns] and the trace rows.
 pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) -> Result<Histogram<u64>, Error> {
@@ -54,7 +86,14 @@ pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) ->
         .args(["--spec", &spec.to_json()])
         .spawn()
         .map_err(|e| Error::Internal(format!("cannot start the socket controller: {e}")))?;
-    let (mut stream, _) = listener.accept().map_err(|e| Error::Internal(e.to_string()))?;
+    let mut stream = match accept_from(&listener, &mut peer, ACCEPT_TIMEOUT) {
+        Ok(s) => s,
+        Err(e) => {
+            let _ = peer.kill();
+            let _ = peer.wait();
+            return Err(e);
+        }
+    };
     stream.set_nonblocking(wait == WaitMode::Spin).map_err(|e| Error::Internal(e.to_string()))?;
     let truth = exp.params();
     let law = exp.law(); // only for the Lyapunov column; the peer runs the real one
@@ -115,5 +154,35 @@ pub fn controller(path: &std::path::Path, spec: &common::live::Spec) -> Result<(
             ..Control::default()
         };
         stream.write_all(bytemuck::bytes_of(&c)).map_err(|e| Error::Internal(e.to_string()))?;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::time::Duration;
+
+    use super::*;
+
+    fn listener(tag: &str) -> (crate::summary_run::Scratch, UnixListener) {
+        let scratch = crate::summary_run::Scratch::new(tag).unwrap();
+        let l = UnixListener::bind(scratch.0.join("s.sock")).unwrap();
+        (scratch, l)
+    }
+
+    /// A peer that exits without connecting, or never connects, ends the wait with an
+    /// error naming which; the bench does not hang on it.
+    #[test]
+    fn accept_gives_up_on_a_peer_that_ended_or_never_connects() {
+        let (_d, l) = listener("cmm-accept-ended");
+        let mut ended = std::process::Command::new("true").spawn().unwrap();
+        let e = accept_from(&l, &mut ended, Duration::from_secs(30)).unwrap_err().to_string();
+        assert!(e.contains("ended") && e.contains("before it connected"), "{e}");
+
+        let (_d, l) = listener("cmm-accept-silent");
+        let mut silent = std::process::Command::new("sleep").arg("30").spawn().unwrap();
+        let e = accept_from(&l, &mut silent, Duration::from_millis(200)).unwrap_err().to_string();
+        let _ = silent.kill();
+        let _ = silent.wait();
+        assert!(e.contains("did not connect within 200ms"), "{e}");
     }
 }

@@ -21,7 +21,7 @@ pub mod entity;
 mod layout;
 
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::{channel, sync_channel, Receiver, Sender, SyncSender, TrySendError};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
@@ -145,20 +145,8 @@ pub enum Msg {
     Histograms(Arc<Vec<Bars>>),
 }
 
-/// What happened to the recording.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct Report {
-    /// The file (`None`: live view only).
-    pub path: Option<String>,
-    /// Rows logged to the file.
-    pub rows: u64,
-    /// Every row made it and the footer was written after them.
-    pub complete: bool,
-    /// What went wrong, if anything.
-    pub error: Option<String>,
-    /// The live view, if asked for.
-    pub viewer: Option<crate::viewer_link::Report>,
-}
+/// What happened to the recording (the summary's).
+pub type Report = common::summary::RecordingReport;
 
 /// Where the recording goes.
 #[derive(Debug, Clone, Default)]
@@ -173,9 +161,44 @@ pub struct Targets {
 /// next one is dropped.
 const VIEWER_QUEUE: usize = 4;
 
+/// Batches (seconds of the run) the file's thread may be behind before the loop waits
+/// for it: a disk slower than the run holds the supervisor back (counted; the bus holds
+/// the states meanwhile, and a supervisor held back further loses ticks, counted
+/// too), never unbounded memory.
+const FILE_QUEUE: usize = 8;
+
+/// A bounded queue whose sender waits when it is full, counting how often and how long.
+struct WaitingQueue<T> {
+    tx: SyncSender<T>,
+    waits: u64,
+    waited_ns: u64,
+}
+
+impl<T> WaitingQueue<T> {
+    fn new(capacity: usize) -> (WaitingQueue<T>, Receiver<T>) {
+        let (tx, rx) = sync_channel(capacity);
+        (WaitingQueue { tx, waits: 0, waited_ns: 0 }, rx)
+    }
+
+    /// Queues `msg`, waiting while the queue is full; false if the receiver is gone.
+    fn send(&mut self, msg: T) -> bool {
+        match self.tx.try_send(msg) {
+            Ok(()) => true,
+            Err(TrySendError::Disconnected(_)) => false,
+            Err(TrySendError::Full(msg)) => {
+                let start = std::time::Instant::now();
+                self.waits += 1;
+                let sent = self.tx.send(msg).is_ok();
+                self.waited_ns += u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
+                sent
+            }
+        }
+    }
+}
+
 /// The file's thread.
 struct FileOutput {
-    tx: Sender<Msg>,
+    tx: WaitingQueue<Msg>,
     handle: JoinHandle<(u64, Option<String>)>,
     path: PathBuf,
 }
@@ -248,7 +271,7 @@ impl Recorder {
                     rerun::sink::FileSink::with_options(path, rerun::sink::FileSinkOptions { write_footer: false })
                         .map_err(|e| fail(&e))?;
                 let stream = stream(exp, source, &id, started, Box::new(sink)).map_err(|e| fail(&e))?;
-                let (tx, rx) = channel();
+                let (tx, rx) = WaitingQueue::new(FILE_QUEUE);
                 let (exp, p) = (exp.clone(), path.clone());
                 let handle = spawn("recorder", move || record_file(Logger::start(stream, &exp), rx, &p))?;
                 Some(FileOutput { tx, handle, path: path.clone() })
@@ -312,7 +335,7 @@ impl Recorder {
                 !matches!(v.tx.try_send(msg.clone()), Err(TrySendError::Full(_) | TrySendError::Disconnected(_)));
             v.link.count_offered(taken);
         }
-        if let Some(f) = &self.file {
+        if let Some(f) = self.file.as_mut() {
             // A dead recorder thread already knows its error; the loop goes on.
             let _ = f.tx.send(msg);
         }
@@ -328,9 +351,12 @@ impl Recorder {
             let _ = v.handle.join();
             v.link.report()
         });
-        let mut report = Report { path: None, rows: 0, complete: true, error: None, viewer };
+        let mut report =
+            Report { path: None, rows: 0, complete: true, error: None, viewer, queue_full_waits: 0, waited_ms: 0.0 };
         if let Some(f) = self.file.take() {
             report.path = Some(f.path.display().to_string());
+            report.queue_full_waits = f.tx.waits;
+            report.waited_ms = f.tx.waited_ns as f64 / 1e6;
             drop(f.tx);
             match f.handle.join() {
                 Ok((rows, error)) => {
@@ -382,9 +408,14 @@ fn stream_to_viewer(mut logger: Logger, rx: Receiver<Msg>, link: &Link) {
 pub fn describe(r: &Report) -> String {
     let mut lines = Vec::new();
     if let Some(path) = &r.path {
+        let held = if r.queue_full_waits > 0 {
+            format!("; the disk held the supervisor back {} times, {:.0} ms in all", r.queue_full_waits, r.waited_ms)
+        } else {
+            String::new()
+        };
         lines.push(match &r.error {
-            None => format!("recording            {path} ({} ticks, complete)", r.rows),
-            Some(e) => format!("recording            {path} INCOMPLETE ({} ticks logged): {e}", r.rows),
+            None => format!("recording            {path} ({} ticks, complete{held})", r.rows),
+            Some(e) => format!("recording            {path} INCOMPLETE ({} ticks logged{held}): {e}", r.rows),
         });
     }
     if let Some(v) = &r.viewer {
@@ -399,4 +430,39 @@ pub fn describe(r: &Report) -> String {
         lines.push(format!("live view            {}: {}{counts}", v.url, v.state));
     }
     lines.join("\n")
+}
+
+#[cfg(test)]
+mod queue_tests {
+    use super::WaitingQueue;
+
+    /// A consumer slower than the producer: the producer waits (counted) instead of the
+    /// queue growing, and every message arrives, in order.
+    #[test]
+    fn a_slow_consumer_holds_the_sender_back_and_loses_nothing() {
+        let (mut q, rx) = WaitingQueue::new(1);
+        let consumer = std::thread::spawn(move || {
+            let mut got = Vec::new();
+            while let Ok(v) = rx.recv() {
+                std::thread::sleep(std::time::Duration::from_millis(20));
+                got.push(v);
+            }
+            got
+        });
+        for i in 0..6u32 {
+            assert!(q.send(i));
+        }
+        let (waits, waited_ns) = (q.waits, q.waited_ns);
+        drop(q);
+        assert_eq!(consumer.join().unwrap(), (0..6).collect::<Vec<_>>());
+        // Six messages into one slot and one in the consumer's hands: the rest waited.
+        assert!(waits >= 1 && waited_ns > 0, "the sender waited {waits} times, {waited_ns} ns");
+    }
+
+    #[test]
+    fn a_gone_consumer_is_reported_not_waited_for() {
+        let (mut q, rx) = WaitingQueue::new(1);
+        drop(rx);
+        assert!(!q.send(1u8));
+    }
 }

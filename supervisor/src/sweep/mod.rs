@@ -95,6 +95,8 @@ pub struct Row {
     pub estimate_error: f64,
     /// Largest one-tick rise of V.
     pub v_max_rise: f64,
+    /// What the plant's policy did (misses, rejections, safe-state entries).
+    pub policy: common::summary::Policy,
     /// A live run's timing figures (`--live`).
     pub live: Option<LiveFigures>,
 }
@@ -102,10 +104,8 @@ pub struct Row {
 /// What a live row adds.
 #[derive(Debug, Clone, Serialize)]
 pub struct LiveFigures {
-    /// Control deadline misses.
-    pub misses: u64,
-    /// Disturbance deadline misses.
-    pub disturbance_misses: u64,
+    /// Ticks the supervisor never saw (a row of its own exit code, 10).
+    pub lost_ticks: u64,
     /// Sense → actuate p50 and p99 [µs].
     pub sense_to_actuate_us: [f64; 2],
     /// State → disturbance held p50 and p99 [µs] (0 without a disturbance).
@@ -151,6 +151,7 @@ fn run_one(values: Combination, exp: &Experiment, record: Option<&Path>) -> Resu
         max_tau: s.max_abs_tau,
         estimate_error: relative_error(s.estimates.iter().map(|e| (e.last, e.truth))),
         v_max_rise: s.lyapunov_max_rise,
+        policy: outcome.policy,
         live: None,
     })
 }
@@ -173,55 +174,50 @@ fn run_live(
     let config = scratch.0.join("experiment.toml");
     let text = toml::to_string(&exp.to_args()).map_err(|e| Error::Internal(format!("experiment as TOML: {e}")))?;
     std::fs::write(&config, text).map_err(|e| Error::io(config.display().to_string(), e))?;
-    let mut args = vec![
-        "--config".to_owned(),
-        config.display().to_string(),
-        "--run-id".into(),
-        format!("sweep{}-{i}", std::process::id()),
-    ];
+    // The run's live options as data: the sweep's, with this run's own id.
+    let options = scratch.0.join("live.json");
+    crate::cli::LiveArgs { run_id: Some(format!("sweep{}-{i}", std::process::id())), ..live.clone() }
+        .write(&options)?;
+    let mut args = vec!["--config".to_owned(), config.display().to_string()];
+    args.extend(["--live-options".to_owned(), options.display().to_string()]);
     if let Some(p) = record {
         args.extend(["--record".into(), p.display().to_string()]);
     }
-    args.extend(live.to_argv());
     let run = summary_run::run(&args)?;
     let Some(s) = run.summary else {
         return Err(Error::Internal(format!("live run {}: no summary ({})", label(&values), run.stderr)));
     };
-    let t = &s["tracking"];
-    let axes = |v: &serde_json::Value| -> [f64; 3] { std::array::from_fn(|k| v[k].as_f64().unwrap_or(f64::NAN)) };
-    let estimates = t["estimates"]
-        .as_array()
-        .map(Vec::as_slice)
-        .unwrap_or_default()
-        .iter()
-        .map(|e| (e["last"].as_f64().unwrap_or(f64::NAN), e["truth"].as_f64().unwrap_or(0.0)));
-    let ticks = t["ticks"].as_u64().unwrap_or(0);
-    let fault = s["fault"]["message"].as_str().map(str::to_owned);
-    let diverged = (s["fault"]["code"].as_u64() == Some(u64::from(Exit::Diverged as u8)))
-        .then(|| (ticks, fault.clone().unwrap_or_default()));
-    let hist = |name: &str| -> [f64; 2] {
-        let h = summary_run::histogram(&s, name);
-        let us = |k: &str| h[k].as_f64().unwrap_or(0.0) / 1e3;
-        [us("p50_ns"), us("p99_ns")]
+    let t = &s.tracking;
+    let fault = s.fault.as_ref().map(|f| f.message.clone());
+    let diverged = s.diverged.as_ref().map(|d| (d.tick, fault.clone().unwrap_or_else(|| d.what.clone())));
+    let diverged = diverged.or_else(|| {
+        // A live run whose plant diverged has the fault's code and no tick of its own.
+        s.fault.as_ref().filter(|f| f.code == Exit::Diverged.code()).map(|f| (t.ticks, f.message.clone()))
+    });
+    let run_label = label(&values);
+    let hist = |name: &str| -> Result<[f64; 2], Error> {
+        let h = s
+            .histogram(name)
+            .ok_or_else(|| Error::Internal(format!("live run {run_label}: its summary has no histogram {name}")))?;
+        Ok([h.p50_ns as f64 / 1e3, h.p99_ns as f64 / 1e3])
     };
     // The same window as a sim row's: the summary's own start of the error window.
-    let window_start = t["window_start"].as_f64().unwrap_or(common::metrics::SETTLE_TIME);
-    let windowed = |v: [f64; 3]| if ticks as f64 * exp.period() > window_start { v } else { [f64::NAN; 3] };
+    let windowed = |v: [f64; 3]| if t.ticks as f64 * exp.period() > t.window_start { v } else { [f64::NAN; 3] };
     Ok(Row {
         values,
-        ticks,
-        rms_error: windowed(axes(&t["rms_error"])),
-        max_error: windowed(axes(&t["max_abs_error"])),
-        max_tau: axes(&t["max_abs_tau"]),
-        estimate_error: relative_error(estimates),
-        v_max_rise: t["lyapunov_max_rise"].as_f64().unwrap_or(f64::NAN),
+        ticks: t.ticks,
+        rms_error: windowed(t.rms_error),
+        max_error: windowed(t.max_abs_error),
+        max_tau: t.max_abs_tau,
+        estimate_error: relative_error(t.estimates.iter().map(|e| (e.last, e.truth))),
+        v_max_rise: t.lyapunov_max_rise,
         live: Some(LiveFigures {
-            misses: s["misses"]["control"].as_u64().unwrap_or(0),
-            disturbance_misses: s["misses"]["disturbance"].as_u64().unwrap_or(0),
-            sense_to_actuate_us: hist("sense_to_actuate"),
-            disturbance_latency_us: hist("disturbance_latency"),
+            lost_ticks: s.lost.ticks,
+            sense_to_actuate_us: hist("sense_to_actuate")?,
+            disturbance_latency_us: hist("disturbance_latency")?,
             fault: if diverged.is_some() { None } else { fault },
         }),
+        policy: s.misses,
         diverged,
     })
 }
@@ -286,15 +282,17 @@ fn check_live_options(args: &SweepArgs) -> Result<(), ConfigError> {
         return Err(refuse(flag, v, "nothing: a sweep gives each run its own (per-run outputs are not swept)"));
     }
     if !args.live {
-        let default = crate::cli::LiveArgs::default().to_argv();
-        let argv = given.to_argv();
-        // The first flag whose value is not the default names what needs --live.
-        let pairs = |a: &[String]| a.chunks(2).map(|c| c.to_vec()).collect::<Vec<_>>();
-        let (d, g) = (pairs(&default), pairs(&argv));
-        if let Some(p) = g.iter().find(|p| !d.contains(p)) {
+        // The first option whose value is not the default names what needs --live.
+        let fields = |l: &crate::cli::LiveArgs| match serde_json::to_value(l) {
+            Ok(serde_json::Value::Object(m)) => m,
+            _ => unreachable!("live options serialise to an object"),
+        };
+        let (default, given) = (fields(&crate::cli::LiveArgs::default()), fields(given));
+        if let Some((key, value)) = given.iter().find(|(k, v)| default.get(*k) != Some(*v)) {
+            let value = value.as_str().map_or_else(|| value.to_string(), str::to_owned);
             return Err(refuse(
-                &p[0],
-                p.get(1).cloned().unwrap_or_default(),
+                &format!("--{}", key.replace('_', "-")),
+                value,
                 "a live option: add --live (a sim sweep has no live loop)",
             ));
         }
@@ -401,15 +399,18 @@ fn write_csv(args: &SweepArgs, rows: &[Row]) -> Result<(), Error> {
             "max_tau3",
             "estimate_error",
             "v_max_rise",
+            "misses",
+            "disturbance_misses",
+            "rejected_controls",
+            "rejected_disturbances",
+            "safe_state_entries",
+            "first_safe_state_tick",
         ]
         .map(String::from),
     );
     let live = first.live.is_some();
     if live {
-        header.extend(
-            ["misses", "disturbance_misses", "s2a_p50_us", "s2a_p99_us", "d_p50_us", "d_p99_us", "fault"]
-                .map(String::from),
-        );
+        header.extend(["lost_ticks", "s2a_p50_us", "s2a_p99_us", "d_p50_us", "d_p99_us", "fault"].map(String::from));
     }
     writeln!(f, "{}", header.join(",")).map_err(io)?;
     for r in rows {
@@ -419,8 +420,14 @@ fn write_csv(args: &SweepArgs, rows: &[Row]) -> Result<(), Error> {
         for v in r.rms_error.iter().chain(&r.max_error).chain(&r.max_tau).chain([&r.estimate_error, &r.v_max_rise]) {
             cells.push(v.to_string());
         }
+        let p = &r.policy;
+        cells.extend(
+            [p.control, p.disturbance, p.rejected_controls, p.rejected_disturbances, p.safe_state_entries]
+                .map(|n| n.to_string()),
+        );
+        cells.push(p.first_safe_state_tick.map(|k| k.to_string()).unwrap_or_default());
         if let Some(l) = &r.live {
-            cells.extend([l.misses.to_string(), l.disturbance_misses.to_string()]);
+            cells.push(l.lost_ticks.to_string());
             for v in l.sense_to_actuate_us.iter().chain(&l.disturbance_latency_us) {
                 cells.push(v.to_string());
             }
@@ -449,9 +456,14 @@ fn print_table(rows: &[Row]) {
         let _ = write!(out, "{n:<w$}  ", w = width(i));
     }
     let live = first.live.is_some();
+    // The policy's columns whenever it did anything in any run (or the runs are live).
+    let policy = live || rows.iter().any(|r| r.policy != common::summary::Policy::default());
     let _ = write!(out, "{:>10} {:>10} {:>10} {:>10}  ", "rms x", "rms θ", "rms x3", "‖â−a‖/‖a‖");
+    if policy {
+        let _ = write!(out, "{:>7} {:>7} {:>8} {:>5}  ", "misses", "d miss", "rejected", "safe");
+    }
     if live {
-        let _ = write!(out, "{:>7} {:>7} {:>11}  ", "misses", "d miss", "s→a p99 µs");
+        let _ = write!(out, "{:>6} {:>11}  ", "lost", "s→a p99 µs");
     }
     let _ = writeln!(out, "diverged");
     for r in rows {
@@ -464,8 +476,13 @@ fn print_table(rows: &[Row]) {
             "{:>10.3e} {:>10.3e} {:>10.3e} {:>10.3e}  ",
             r.rms_error[0], r.rms_error[1], r.rms_error[2], r.estimate_error
         );
+        if policy {
+            let p = &r.policy;
+            let rejected = p.rejected_controls + p.rejected_disturbances;
+            let _ = write!(out, "{:>7} {:>7} {:>8} {:>5}  ", p.control, p.disturbance, rejected, p.safe_state_entries);
+        }
         if let Some(l) = &r.live {
-            let _ = write!(out, "{:>7} {:>7} {:>11.1}  ", l.misses, l.disturbance_misses, l.sense_to_actuate_us[1]);
+            let _ = write!(out, "{:>6} {:>11.1}  ", l.lost_ticks, l.sense_to_actuate_us[1]);
         }
         let div = match (&r.diverged, r.live.as_ref().and_then(|l| l.fault.as_deref())) {
             (None, Some(fault)) => format!("fault: {fault}"),

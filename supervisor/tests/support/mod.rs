@@ -143,7 +143,21 @@ pub fn longer_than(path: impl AsRef<Path>, bytes: u64) -> bool {
 
 /// A JSON file (a summary, a sweep's rows) the run must have written.
 pub fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).expect("summary written")).expect("valid JSON")
+    let text = std::fs::read_to_string(path).expect("JSON written");
+    let value: serde_json::Value = serde_json::from_str(&text).expect("valid JSON");
+    // A run's summary is read as the one typed definition first: a missing, renamed or
+    // unknown field fails here, before any test looks a key up.
+    if value.get("schema").is_some() {
+        if let Err(e) = common::summary::Summary::from_json(&path.display().to_string(), &text) {
+            panic!("{e}");
+        }
+    }
+    value
+}
+
+/// A run's summary, as the one typed definition reads it.
+pub fn summary(path: &Path) -> common::summary::Summary {
+    common::summary::Summary::read(path).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// The `rerun` CLI: `$RERUN_CLI`, else `rerun` on the PATH.
