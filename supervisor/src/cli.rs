@@ -185,14 +185,17 @@ impl LiveArgs {
             return Err(bad("--no-pin", "set".into(), &format!("without {other} (it places the loop)")));
         }
         let cpus = common::rt::allowed_cpus().len();
-        if self.transport == Transport::Zenoh && self.wait == WaitMode::Spin && cpus < 3 {
-            // Measured at 1 kHz on 2 CPUs: 15 % of the controls missed, placed or not.
+        let realtime = self.clock == ClockMode::Realtime;
+        if realtime && self.transport == Transport::Zenoh && self.wait == WaitMode::Spin && cpus < 3 {
+            // Measured at 1 kHz on 2 CPUs: 15 % of the controls missed, placed or not
+            // (lockstep has no deadline to miss: it runs, slower).
             return Err(bad(
                 "--wait",
                 "spin".into(),
                 &format!(
                     "event with --transport zenoh on {cpus} CPUs: spinning plant and controller take both CPUs \
-                     from Zenoh's threads, which deliver their samples (spinning over Zenoh needs 3 CPUs)"
+                     from Zenoh's threads, which deliver their samples (a realtime loop spinning over Zenoh needs \
+                     3 CPUs; lockstep may spin)"
                 ),
             ));
         }

@@ -48,12 +48,33 @@ pub fn config(run_id: &str) -> Result<Config, BusError> {
 pub fn node(cfg: &Config, name: &str) -> Result<Node<Svc>, BusError> {
     set_log_level_from_env_or(LogLevel::Error);
     let node_name = NodeName::new(name).map_err(|e| err("node name", e))?;
-    NodeBuilder::new()
+    let node = NodeBuilder::new()
         .name(&node_name)
         .config(cfg)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
-        .map_err(|e| err("create node", e))
+        .map_err(|e| err("create node", e))?;
+    owner_only(cfg.global.prefix.as_bytes());
+    Ok(node)
+}
+
+/// iceoryx2 makes its node-counter segment (`*.global_mgmt`) writable by everyone, for
+/// processes of any user sharing a prefix; a run's prefix is one user's (it holds the
+/// uid), so the run keeps it to its owner, like every other file of the run.
+fn owner_only(prefix: &[u8]) {
+    use std::os::unix::ffi::OsStrExt;
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else { return };
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let name = name.as_bytes();
+        if name.starts_with(prefix) && name.ends_with(b".global_mgmt") {
+            let mine = e.metadata().is_ok_and(|m| m.uid() == crate::user_dir::uid() && m.mode() & 0o077 != 0);
+            if mine {
+                let _ = std::fs::set_permissions(e.path(), std::fs::Permissions::from_mode(0o600));
+            }
+        }
+    }
 }
 
 fn service_name(name: &str) -> Result<ServiceName, BusError> {
