@@ -99,7 +99,7 @@ impl Metrics {
     pub fn add(&mut self, r: &TraceRow) {
         if self.ticks == 0 {
             self.v_first = r.v;
-        } else {
+        } else if self.v_prev.is_finite() {
             self.v_max_rise = self.v_max_rise.max(r.v - self.v_prev);
         }
         self.ticks += 1;
@@ -113,7 +113,17 @@ impl Metrics {
         }
         self.max_tau = self.max_tau.sup(&r.tau.abs());
         self.max_d = self.max_d.max(crate::disturbance::ball_norm(&r.d));
-        self.last_estimates = r.estimates;
+        // A row whose control the supervisor never saw has NaN estimates: the last
+        // estimates reported are the last ones known.
+        if r.estimates.iter().all(|v| v.is_finite()) {
+            self.last_estimates = r.estimates;
+        }
+    }
+
+    /// Ticks are missing before the next row (a live run's lost ticks): the next V is
+    /// not compared with the one before the gap (no "one-tick" rise across seconds).
+    pub fn gap(&mut self) {
+        self.v_prev = f64::NAN;
     }
 
     /// The summary so far.

@@ -1,8 +1,10 @@
 //! The `--summary FILE.json` of every run, `sim` and live: one definition, written by the
 //! supervisor and read back by `bench`, `sweep`, `bench --netns` and the tests. Every
-//! struct refuses unknown fields and every field is required (an absent value is an
-//! explicit `null`), so a renamed or missing field fails to read instead of reading as a
-//! default. [`SCHEMA`] changes whenever a field does.
+//! struct here refuses unknown fields and every field is required (an absent value is an
+//! explicit `null`: `Option`s are read with `Option::deserialize`, not serde's default
+//! of `None`), so a renamed or missing field fails to read instead of reading as a
+//! default. [`SCHEMA`] changes whenever a field does. (The nested `experiment` and
+//! `live` are the spec's own types, whose few defaulted fields keep old specs readable.)
 
 use serde::{Deserialize, Serialize};
 
@@ -60,14 +62,19 @@ pub struct Policy {
     /// Entries into the safe state.
     pub safe_state_entries: u64,
     /// First tick with a control or disturbance miss.
+    #[serde(deserialize_with = "Option::deserialize")]
     pub first_miss_tick: Option<u64>,
-    /// First tick in the safe state.
+    /// First state published in the safe state (the tick after the one whose close
+    /// entered it).
+    #[serde(deserialize_with = "Option::deserialize")]
     pub first_safe_state_tick: Option<u64>,
     /// Tick of the last control applied before the first safe state.
+    #[serde(deserialize_with = "Option::deserialize")]
     pub last_control_before_safe_state: Option<u64>,
     /// Controls rejected (non-finite or beyond `--max-force`).
     pub rejected_controls: u64,
     /// First tick whose control was rejected.
+    #[serde(deserialize_with = "Option::deserialize")]
     pub first_rejected_tick: Option<u64>,
     /// Disturbances rejected (non-finite or beyond the bound D).
     pub rejected_disturbances: u64,
@@ -100,7 +107,9 @@ impl PolicyWatch {
         if safe && !self.safe {
             r.safe_state_entries += 1;
             if r.first_safe_state_tick.is_none() {
-                r.first_safe_state_tick = Some(k);
+                // The first state published in it is the next one, as the live ledger
+                // reads it off the plant's flags.
+                r.first_safe_state_tick = Some(k + 1);
                 r.last_control_before_safe_state = self.last_applied;
             }
         }
@@ -184,6 +193,7 @@ pub struct RtGranted {
     /// The controller.
     pub controller: String,
     /// The disturbance injector (`D > 0`).
+    #[serde(deserialize_with = "Option::deserialize")]
     pub injector: Option<String>,
 }
 
@@ -192,12 +202,16 @@ pub struct RtGranted {
 #[serde(deny_unknown_fields)]
 pub struct CpuSeconds {
     /// The plant process.
+    #[serde(deserialize_with = "Option::deserialize")]
     pub plant: Option<f64>,
     /// The controller process (the last one, after restarts).
+    #[serde(deserialize_with = "Option::deserialize")]
     pub controller: Option<f64>,
     /// The disturbance injector thread.
+    #[serde(deserialize_with = "Option::deserialize")]
     pub injector: Option<f64>,
     /// The supervisor's other threads (main, recorder).
+    #[serde(deserialize_with = "Option::deserialize")]
     pub supervisor: Option<f64>,
 }
 
@@ -252,14 +266,17 @@ pub struct ViewerReport {
 #[serde(deny_unknown_fields)]
 pub struct RecordingReport {
     /// The file (`None`: live view only).
+    #[serde(deserialize_with = "Option::deserialize")]
     pub path: Option<String>,
     /// Rows logged to the file.
     pub rows: u64,
     /// Every row made it and the footer was written after them.
     pub complete: bool,
     /// What went wrong, if anything.
+    #[serde(deserialize_with = "Option::deserialize")]
     pub error: Option<String>,
     /// The live view, if asked for.
+    #[serde(deserialize_with = "Option::deserialize")]
     pub viewer: Option<ViewerReport>,
     /// Times the file's queue was full and the supervisor waited for the disk.
     pub queue_full_waits: u64,
@@ -276,38 +293,48 @@ pub struct Summary {
     /// `sim` or live.
     pub mode: Mode,
     /// The live run's id (`None` in `sim`).
+    #[serde(deserialize_with = "Option::deserialize")]
     pub run_id: Option<String>,
     /// The experiment as resolved.
     pub experiment: Experiment,
     /// The plant's geometry and parameters.
     pub plant: PlantReport,
     /// The live options (`None` in `sim`).
+    #[serde(deserialize_with = "Option::deserialize")]
     pub live: Option<LiveOptions>,
     /// Ctrl-C or SIGTERM ended it.
     pub stopped_by_signal: bool,
     /// Why the run ended early (`None`: it ran its duration or was stopped on request).
+    #[serde(deserialize_with = "Option::deserialize")]
     pub fault: Option<FaultReport>,
     /// The first divergence, if any (exit code 9).
+    #[serde(deserialize_with = "Option::deserialize")]
     pub diverged: Option<Diverged>,
     /// What the plant's policy did.
     pub misses: Policy,
     /// Ticks the supervisor did not see (always none in `sim`).
     pub lost: Lost,
     /// How far the plant fell behind (live).
+    #[serde(deserialize_with = "Option::deserialize")]
     pub behind_schedule: Option<BehindSchedule>,
     /// The real-time setup granted (live).
+    #[serde(deserialize_with = "Option::deserialize")]
     pub rt_granted: Option<RtGranted>,
     /// Disturbances the injector sent (live, `D > 0`).
+    #[serde(deserialize_with = "Option::deserialize")]
     pub disturbances_sent: Option<u64>,
     /// CPU time of each part (live).
+    #[serde(deserialize_with = "Option::deserialize")]
     pub cpu_seconds: Option<CpuSeconds>,
     /// The timing histograms (live; empty in `sim`).
     pub histograms: Vec<HistogramRow>,
     /// Largest ‖d‖₂ the plant applied (live).
+    #[serde(deserialize_with = "Option::deserialize")]
     pub max_applied_disturbance_norm: Option<f64>,
     /// Tracking error, forces, V, estimates.
     pub tracking: TrackingSummary,
     /// The recording, if any.
+    #[serde(deserialize_with = "Option::deserialize")]
     pub recording: Option<RecordingReport>,
 }
 

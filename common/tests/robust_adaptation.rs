@@ -12,7 +12,8 @@ use common::trajectory::Trajectory;
 fn estimate_error(exp: &Experiment) -> f64 {
     let a = exp.params().a;
     let mut last = [0.0; 10];
-    common::sim::run(exp, |r| last.copy_from_slice(&r.estimates[..10]));
+    let outcome = common::sim::run(exp, |r| last.copy_from_slice(&r.estimates[..10]));
+    assert_eq!(outcome.diverged, None, "a run that diverged measures nothing here");
     (last.iter().zip(a).map(|(e, a)| (e / a - 1.0).powi(2)).sum::<f64>() / 10.0).sqrt()
 }
 

@@ -292,6 +292,7 @@ impl<'a> Ledger<'a> {
             return;
         }
         self.faults.lost.push(common::summary::TickRange { start, end });
+        self.metrics.gap();
         let text = format!(
             "lost ticks {start}..{end}: the supervisor fell more than the bus holds behind and never saw the states between; no rows for them"
         );
@@ -326,7 +327,12 @@ impl<'a> Ledger<'a> {
     }
 
     /// Closes tick `prev.tick` with what `st` (the next state) says was applied over it.
+    /// From the tick whose control diverged on, nothing is closed: as in `sim`, the
+    /// outputs end with the tick before.
     fn close(&mut self, prev: &State, st: &State) {
+        if self.diverged.is_some_and(|(k, _)| prev.tick >= k) {
+            return;
+        }
         let exp = self.exp;
         let used = self.controls.find(st.applied_control_tick).copied();
         let (s, estimates) = match used {

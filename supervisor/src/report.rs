@@ -177,6 +177,15 @@ pub fn live(
     ended: Ended,
 ) -> Result<Exit, Error> {
     let Ended { mut fault, stopped_by_signal, restarts, injector, cpu } = ended;
+    // The plant's closing state says what diverged; the controller's estimates, a
+    // control (one collected after the loop ended too).
+    let diverged = ledger.diverged.or_else(|| {
+        let st = ledger.last_state.filter(|_| matches!(fault, Some(Fault::Diverged { .. })))?;
+        Some((st.tick, common::divergence::check_state(&st.q.into(), &st.dq.into())?))
+    });
+    if let (None, Some((at, d))) = (&fault, &ledger.diverged) {
+        fault = Some(Fault::EstimatesDiverged { at: *at, what: d.to_string() });
+    }
     if fault.is_none() && !ledger.faults.lost.is_empty() {
         let ranges = ledger.faults.lost.iter().map(|r| format!("{}..{}", r.start, r.end)).collect::<Vec<_>>();
         fault = Some(Fault::SamplesLost { ticks: ledger.faults.lost_ticks(), ranges: ranges.join(", ") });
@@ -225,7 +234,7 @@ pub fn live(
         live: Some(*live),
         stopped_by_signal,
         fault: fault.as_ref().map(|f| summary::FaultReport { code: f.exit().code(), message: f.to_string() }),
-        diverged: ledger.diverged.map(|(k, d)| diverged_report(exp, k, &d)),
+        diverged: diverged.map(|(k, d)| diverged_report(exp, k, &d)),
         misses,
         lost: summary::Lost {
             ticks: f.lost_ticks(),

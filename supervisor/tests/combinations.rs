@@ -1,9 +1,10 @@
 //! Every valid combination of the live loop's transport, wait and placement either runs
-//! its 2 s at 1 kHz to the end or is refused in one line naming why, before anything
-//! starts. Over iceoryx2 at most 1 % of the controls may miss. Over Zenoh on this
-//! 2-vCPU VM the event-driven loop misses 1-10 % at 1 kHz whatever its placement (the
-//! build before the bus-first setup did the same); the test prints the share and
-//! requires the run to complete, not the 1 % (issue 22 stays open for it).
+//! its 2 s at 1 kHz to the end, without a fault, or is refused in one line naming why,
+//! before anything starts. Event-driven over iceoryx2 at most 1 % of the controls may
+//! miss. The others' shares are printed, not bounded: on this 2-vCPU VM spinning with
+//! `--rt` missed 0-46 of 2000 (2.3 %) and Zenoh event-driven 3-276 (0.15-14 %), in the
+//! build before this test as in this one (alternating rounds), so a bound there would
+//! test the host's noise (issue 22 stays open for them).
 
 mod support;
 
@@ -36,7 +37,7 @@ fn every_transport_wait_and_placement_runs_or_is_refused_in_one_line() {
                         let s = summary(&json);
                         assert_eq!(s.tracking.ticks, 2000, "{name}");
                         let share = s.misses.control as f64 / s.tracking.ticks as f64;
-                        if transport == "iceoryx2" {
+                        if transport == "iceoryx2" && wait == "event" {
                             assert!(share <= 0.01, "{name}: {} of 2000 controls missed", s.misses.control);
                         }
                         assert!(s.fault.is_none(), "{name}: {:?}", s.fault);
@@ -48,5 +49,11 @@ fn every_transport_wait_and_placement_runs_or_is_refused_in_one_line() {
         }
     }
     eprintln!("{}", outcomes.join("\n"));
-    assert_eq!(outcomes.len(), 12);
+    // Refused are exactly the realtime loops spinning over Zenoh where there are fewer
+    // than 3 CPUs; everything else ran.
+    let few = common::rt::allowed_cpus().len() < 3;
+    for o in &outcomes {
+        let spin_over_zenoh = o.starts_with("zenoh-spin");
+        assert_eq!(o.contains(": refused: "), spin_over_zenoh && few, "{o}");
+    }
 }

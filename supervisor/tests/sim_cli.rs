@@ -134,7 +134,7 @@ fn bad_input_is_one_line_naming_the_field() {
 }
 
 /// `sim` says what the plant's policy did without any scripted fault: with a force
-/// limit below the law's forces every control is rejected (each a miss too), the tenth
+/// limit below the law's forces controls are rejected (each a miss too), the tenth
 /// consecutive miss enters the safe state, and both the printed line and the summary
 /// say so; a run where the policy does nothing prints no policy line and counts zeros.
 #[test]
@@ -148,7 +148,9 @@ fn sim_reports_what_the_policy_did_unscripted() {
     assert!(p.control >= p.rejected_controls, "a rejected control is a miss: {p:?}");
     let first = p.first_miss_tick.expect("a first miss");
     assert_eq!(p.first_rejected_tick, Some(first), "the rejections are the misses here: {p:?}");
-    assert_eq!(p.first_safe_state_tick, Some(first + 9), "the 10th consecutive miss (--miss-limit 10): {p:?}");
+    // The 10th consecutive miss (--miss-limit 10) enters it; the next state is the first
+    // published in it (as the live plant flags it).
+    assert_eq!(p.first_safe_state_tick, Some(first + 10), "{p:?}");
     assert!(p.safe_state_entries >= 1, "{p:?}");
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text.lines().find(|l| l.starts_with("plant policy")).expect("a policy line");
