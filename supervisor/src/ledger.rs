@@ -498,7 +498,8 @@ mod tests {
         /// and out of order, with gaps): the ledger never panics, drops and counts every
         /// state that does not follow the newest one, and accounts for every tick from 0
         /// to the newest state it took exactly once: a row closed by its next state, or
-        /// a lost tick (a gap before a state).
+        /// a lost tick (a gap before a state); a diverged control's tick and the later
+        /// ones are not closed at all.
         #[test]
         fn arbitrary_samples_never_panic_and_out_of_order_states_are_dropped(
             samples in prop::collection::vec((any::<bool>(), prop::collection::vec(any::<u8>(), 1..64), 0u64..12, any::<bool>()), 1..60),
@@ -528,7 +529,12 @@ mod tests {
             }
             ledger.close_all();
             prop_assert_eq!(ledger.faults.out_of_order_states, dropped);
-            prop_assert_eq!(ledger.metrics.summary().ticks + ledger.faults.lost_ticks(), newest.unwrap_or(0));
+            let accounted = ledger.metrics.summary().ticks + ledger.faults.lost_ticks();
+            match ledger.diverged {
+                // Arbitrary bytes make non-finite estimates: nothing from that tick on.
+                Some((k, _)) => prop_assert!(accounted <= newest.unwrap_or(0).max(k), "{accounted} > newest {newest:?}"),
+                None => prop_assert_eq!(accounted, newest.unwrap_or(0)),
+            }
         }
     }
 }

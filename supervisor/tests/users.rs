@@ -13,10 +13,26 @@ use support::{bin_dir, command, json, scratch, serial};
 
 const PEER: &str = "cmm-loop-peer";
 
+/// The peer user: made for the test, removed with its run files when dropped.
+struct Peer {
+    ids: (u32, u32),
+    made: bool,
+}
+
+impl Drop for Peer {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(format!("/tmp/cmm-loop-{}", self.ids.0));
+        if self.made {
+            let _ = Command::new("userdel").arg(PEER).status();
+        }
+    }
+}
+
 /// The peer user's uid and gid, made if missing.
-fn peer_ids() -> (u32, u32) {
+fn peer() -> Peer {
     let id = |flag: &str| Command::new("id").args([flag, PEER]).output().unwrap();
-    if !id("-u").status.success() {
+    let made = !id("-u").status.success();
+    if made {
         let made = Command::new("useradd")
             .args(["--system", "--no-create-home", "--shell", "/usr/sbin/nologin", PEER])
             .status()
@@ -24,7 +40,7 @@ fn peer_ids() -> (u32, u32) {
         assert!(made.success(), "useradd {PEER}");
     }
     let num = |flag: &str| String::from_utf8(id(flag).stdout).unwrap().trim().parse().unwrap();
-    (num("-u"), num("-g"))
+    Peer { ids: (num("-u"), num("-g")), made }
 }
 
 /// The three binaries copied where the peer may run them (the build is under root's
@@ -59,7 +75,8 @@ fn two_users_run_side_by_side_and_neither_reaches_the_others_run() {
     }
     let _g = serial();
     let dir = scratch("two_users");
-    let peer = peer_ids();
+    let guard = peer();
+    let peer = guard.ids;
     let bin = binaries_for_everyone(&dir);
     let out = dir.join("peer-out");
     std::fs::create_dir_all(&out).unwrap();
