@@ -422,14 +422,14 @@ struct Stalled {
     sim: std::collections::HashMap<u64, String>,
 }
 
-/// Stops the supervisor (SIGSTOP) for `stop_ms` once its 10 kHz run, D = 0, is 1.5 s in,
-/// then lets it go on.
-fn stalled_supervisor(run_id: &str, stop_ms: u64, duration: &str, live: &[&str]) -> Stalled {
+/// Stops the supervisor (SIGSTOP) for `stop_ms`, `after_ms` after its 10 kHz run (D = 0)
+/// has written its first rows, then lets it go on.
+fn stalled_supervisor(run_id: &str, (after_ms, stop_ms): (u64, u64), duration: &str, live: &[&str]) -> Stalled {
     let dir = scratch(run_id);
     let flags = ["--rate", "10000", "--duration", duration, "--disturbance", "0"];
     let mut sup = start(run_id, &dir, &[&flags[..], live].concat());
     wait_for_children(sup.id(), 2, || longer_than(dir.join("run.csv"), 1_000));
-    std::thread::sleep(Duration::from_millis(1500));
+    std::thread::sleep(Duration::from_millis(after_ms));
     kill(sup.id(), libc::SIGSTOP);
     std::thread::sleep(Duration::from_millis(stop_ms));
     kill(sup.id(), libc::SIGCONT);
@@ -449,7 +449,7 @@ fn stalled_supervisor(run_id: &str, stop_ms: u64, duration: &str, live: &[&str])
 #[test]
 fn a_supervisor_stopped_for_a_second_loses_no_row() {
     let _g = serial();
-    let Stalled { code, summary: s, rows, lost, sim } = stalled_supervisor("t-stall-1s", 1000, "4", &[]);
+    let Stalled { code, summary: s, rows, lost, sim } = stalled_supervisor("t-stall-1s", (1500, 1000), "4", &[]);
     assert_eq!(code, 0, "{:?} {:?}", s.fault, s.lost);
     assert_eq!((s.lost.ticks, lost.len()), (0, 0), "{:?}", s.lost);
     assert_eq!(rows.iter().map(|r| r.0).collect::<Vec<_>>(), (0..40_000).collect::<Vec<_>>(), "every tick, once");
@@ -460,8 +460,9 @@ fn a_supervisor_stopped_for_a_second_loses_no_row() {
     }
 }
 
-/// Stopped for 5 s, in lockstep (the plant and the controller go on as fast as they can,
-/// far more ticks than the bus holds): the lost ticks are counted exactly (each tick is a
+/// Stopped for 5 s, in lockstep (the plant and the controller go on as fast as they can:
+/// some 3e4 ticks/s here, far more than the bus holds, and the 2e5 ticks take longer
+/// than the stop): the lost ticks are counted exactly (each tick is a
 /// row or a lost tick's marker, never both, never neither; the summary's ranges are the
 /// markers), no row pairs one tick with another's samples (lockstep is `sim`'s physics,
 /// so every row must be `sim`'s line), and the run ends with its own exit code.
@@ -469,7 +470,7 @@ fn a_supervisor_stopped_for_a_second_loses_no_row() {
 fn a_supervisor_stopped_beyond_what_the_bus_holds_counts_every_lost_tick() {
     let _g = serial();
     let Stalled { code, summary: s, rows, lost, sim } =
-        stalled_supervisor("t-stall-5s", 5000, "12", &["--clock", "lockstep"]);
+        stalled_supervisor("t-stall-5s", (200, 5000), "20", &["--clock", "lockstep"]);
     assert_eq!(code, common::exit::Exit::SamplesLost.code() as i32, "{:?}", s.fault);
     assert!(s.lost.ticks > 0, "{:?}", s.lost);
     assert_eq!(s.lost.ticks, lost.len() as u64, "the summary counts the trace's markers");
@@ -477,7 +478,7 @@ fn a_supervisor_stopped_beyond_what_the_bus_holds_counts_every_lost_tick() {
     assert_eq!(from_ranges, lost, "the summary's ranges are the marked ticks");
     let mut all: Vec<u64> = rows.iter().map(|r| r.0).chain(lost.iter().copied()).collect();
     all.sort_unstable();
-    assert_eq!(all, (0..120_000).collect::<Vec<_>>(), "each tick a row or a marker, once");
+    assert_eq!(all, (0..200_000).collect::<Vec<_>>(), "each tick a row or a marker, once");
     assert_eq!(s.tracking.ticks, rows.len() as u64, "the metrics cover the rows alone");
     assert!(s.fault.as_ref().unwrap().message.contains(&format!("lost {} ticks", s.lost.ticks)));
     assert_eq!((s.misses.control, s.lost.rows_without_their_control), (0, 0), "lockstep misses nothing");
