@@ -44,19 +44,33 @@ pub fn ensure(dir: &Path) -> std::io::Result<()> {
         Err(e) => return Err(e),
     }
     let m = std::fs::symlink_metadata(&base)?;
-    if !m.is_dir() || m.uid() != uid() || m.mode() & 0o077 != 0 {
+    if !m.is_dir() {
         return Err(std::io::Error::new(
             std::io::ErrorKind::PermissionDenied,
-            format!(
-                "{} is not this user's private directory (owner uid {}, mode {:o}; expected uid {}, mode 700): remove it",
-                base.display(),
-                m.uid(),
-                m.mode() & 0o7777,
-                uid()
-            ),
+            format!("{} is not a directory: remove it", base.display()),
         ));
     }
+    check_private(&base, &m)?;
     std::fs::DirBuilder::new().mode(0o700).recursive(true).create(dir)
+}
+
+/// Refuses a file or directory `path` (with metadata `m`) that another user owns or
+/// that others may use: someone made it first (run ids and these paths are guessable)
+/// to read, wake or stall this user's runs.
+pub fn check_private(path: &Path, m: &std::fs::Metadata) -> std::io::Result<()> {
+    if m.uid() == uid() && m.mode() & 0o077 == 0 {
+        return Ok(());
+    }
+    Err(std::io::Error::new(
+        std::io::ErrorKind::PermissionDenied,
+        format!(
+            "{} is not this user's alone (owner uid {}, mode {:o}; expected uid {} and no access for others): remove it",
+            path.display(),
+            m.uid(),
+            m.mode() & 0o7777,
+            uid()
+        ),
+    ))
 }
 
 #[cfg(test)]
@@ -70,5 +84,25 @@ mod tests {
         assert_eq!((m.uid(), m.mode() & 0o777), (uid(), 0o700));
         assert!(runs().starts_with(base()) && cpus().starts_with(base()) && iceoryx2_root().starts_with(base()));
         assert!(base().to_string_lossy().ends_with(&format!("-{}", uid())));
+    }
+
+    /// Only a file of this user that nobody else may use passes: open to others, or
+    /// made by another user (root can make one, so the test can), it is refused.
+    #[test]
+    fn a_file_others_may_use_or_another_user_made_is_refused() {
+        use std::os::unix::fs::PermissionsExt;
+        let path = std::env::temp_dir().join(format!("cmm-private-{}", std::process::id()));
+        std::fs::write(&path, b"").unwrap();
+        let check = |p: &Path| check_private(p, &std::fs::metadata(p).unwrap());
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).unwrap();
+        assert!(check(&path).is_ok());
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+        assert!(check(&path).unwrap_err().to_string().contains("mode 644"));
+        if uid() == 0 {
+            std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).unwrap();
+            std::os::unix::fs::chown(&path, Some(65534), None).unwrap();
+            assert!(check(&path).unwrap_err().to_string().contains("owner uid 65534"));
+        }
+        let _ = std::fs::remove_file(&path);
     }
 }

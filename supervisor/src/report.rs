@@ -209,21 +209,7 @@ pub fn live(
     let timing = &ledger.timing;
     let last = ledger.last_state.unwrap_or_default();
     let f = &ledger.faults;
-    let misses = summary::Policy {
-        control: last.misses,
-        disturbance: last.disturbance_misses,
-        longest_run: last.longest_miss_run,
-        overruns: last.overruns,
-        safe_state_entries: f.safe_state_entries,
-        first_miss_tick: f.first_miss_tick,
-        first_safe_state_tick: f.first_safe_state_tick,
-        last_control_before_safe_state: f.last_control_before_safe_state,
-        rejected_controls: last.rejected,
-        first_rejected_tick: f.first_rejected_tick,
-        rejected_disturbances: last.rejected_disturbances,
-        out_of_order_states: f.out_of_order_states,
-        controller_restarts: restarts,
-    };
+    let misses = policy_of(&last, f, restarts);
     let max_ms = if timing.count(Kind::WakeLateness) > 0 { timing.max(Kind::WakeLateness) as f64 / 1e6 } else { 0.0 };
     let summary = Summary {
         schema: summary::SCHEMA,
@@ -269,6 +255,26 @@ pub fn live(
         return Err(Error::io("--trace: writing failed", e));
     }
     Ok(fault.map(|f| f.exit()).unwrap_or(Exit::Success))
+}
+
+/// What the plant's policy did in a live run: its counters in the newest state, the
+/// ledger's first ticks.
+fn policy_of(last: &common::msg::State, f: &crate::ledger::Faults, restarts: u32) -> summary::Policy {
+    summary::Policy {
+        control: last.misses,
+        disturbance: last.disturbance_misses,
+        longest_run: last.longest_miss_run,
+        overruns: last.overruns,
+        safe_state_entries: f.safe_state_entries,
+        first_miss_tick: f.first_miss_tick,
+        first_safe_state_tick: f.first_safe_state_tick,
+        last_control_before_safe_state: f.last_control_before_safe_state,
+        rejected_controls: last.rejected,
+        first_rejected_tick: f.first_rejected_tick,
+        rejected_disturbances: last.rejected_disturbances,
+        out_of_order_states: f.out_of_order_states,
+        controller_restarts: restarts,
+    }
 }
 
 /// Prints a live run's summary: the experiment, the real-time setup, the timing table,

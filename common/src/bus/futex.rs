@@ -10,7 +10,7 @@
 
 use std::fs::OpenOptions;
 use std::os::fd::AsRawFd;
-use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
+use std::os::unix::fs::OpenOptionsExt;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 
@@ -36,20 +36,9 @@ impl FutexInbox {
         let path = std::path::Path::new("/dev/shm").join(file_name);
         // Mode 0600: another user can neither map nor wake this run's inboxes.
         let file = OpenOptions::new().read(true).write(true).create(true).truncate(false).mode(0o600).open(&path)?;
-        // Refuse a file another user made first (run ids are guessable) or left open to
-        // others: its words would let them wake or stall this run.
-        let m = file.metadata()?;
-        if m.uid() != crate::user_dir::uid() || m.mode() & 0o077 != 0 {
-            return Err(std::io::Error::new(
-                std::io::ErrorKind::PermissionDenied,
-                format!(
-                    "{} is not this user's alone (owner uid {}, mode {:o})",
-                    path.display(),
-                    m.uid(),
-                    m.mode() & 0o777
-                ),
-            ));
-        }
+        // Not a file another user made first: its words would let them wake or stall
+        // this run.
+        crate::user_dir::check_private(&path, &file.metadata()?)?;
         if file.metadata()?.len() < MAP_LEN as u64 {
             file.set_len(MAP_LEN as u64)?;
         }
