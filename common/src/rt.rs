@@ -160,31 +160,16 @@ pub fn loop_cpus(live: &crate::live::LiveOptions, cpus: &[usize]) -> Vec<usize> 
 /// after it (Zenoh). Zenoh starts its runtime's threads when the session opens, and a
 /// thread inherits its creator's CPU mask and SCHED_FIFO: a spinning participant would
 /// starve the threads that deliver its input. For Zenoh this moves the calling thread
-/// off the loop's CPUs first ([`before_opening_the_bus`]).
+/// off the loop's CPUs first ([`keep_calling_thread_off`]), so the transport's threads
+/// inherit an ordinary mask without them; the setup after the bus applies to the
+/// calling thread alone (affinity and policy are per thread; `mlockall` covers what is
+/// mapped).
 pub fn setup_before_the_bus(live: &crate::live::LiveOptions) -> bool {
     if live.transport == crate::bus::Transport::Iceoryx2 {
         return true;
     }
-    before_opening_the_bus(live);
+    keep_calling_thread_off(live);
     false
-}
-
-/// Before a loop process opens a bus that starts threads: moves the calling thread off
-/// the loop's CPUs, so that the transport's threads inherit an ordinary mask without
-/// them and never compete with a spinning or SCHED_FIFO participant. The real-time
-/// setup ([`setup`]) then comes after the bus is open and applies to the calling thread
-/// alone (affinity and policy are per thread; `mlockall` covers what is mapped). Nothing
-/// moves when the loop takes every CPU.
-pub fn before_opening_the_bus(live: &crate::live::LiveOptions) {
-    let cpus = allowed_cpus();
-    let taken = loop_cpus(live, &cpus);
-    if taken.is_empty() {
-        return;
-    }
-    let rest: Vec<usize> = cpus.iter().copied().filter(|c| !taken.contains(c)).collect();
-    if !rest.is_empty() {
-        bind_calling_thread_to(&rest);
-    }
 }
 
 /// Sets the calling process up for `role` as `live` says (`--rt`, `--pin`); returns
@@ -222,23 +207,26 @@ fn bind_calling_thread_to(cpus: &[usize]) -> bool {
     }
 }
 
-/// The CPUs of `cpus` but `loop_cpu`, where the supervisor's own threads go while a
-/// loop is placed on `loop_cpu`; `None` when nothing would be left.
-pub fn off_the_loop(cpus: &[usize], loop_cpu: usize) -> Option<Vec<usize>> {
-    let rest: Vec<usize> = cpus.iter().copied().filter(|&c| c != loop_cpu).collect();
-    (!rest.is_empty()).then_some(rest)
+/// The CPUs of `cpus` but the loop's `taken`, where the threads that are not loop
+/// participants go; `None` when the loop takes none of them (nothing to keep off) or
+/// all of them (nowhere else to go).
+pub fn off_the_loop(cpus: &[usize], taken: &[usize]) -> Option<Vec<usize>> {
+    let rest: Vec<usize> = cpus.iter().copied().filter(|c| !taken.contains(c)).collect();
+    (!rest.is_empty() && rest.len() < cpus.len()).then_some(rest)
 }
 
 /// Moves the calling thread (and every thread and process it starts from now on) off
-/// `loop_cpu`, onto the rest of its mask; whether it moved. The supervisor's main
-/// thread does this once a run's loop has its CPU: the trace, the recorder, the status
-/// line and the supervision then never run where the plant, the controller and the
-/// injector run. Under a non-preemptible kernel (`PREEMPT_NONE`, this VM's) a
-/// SCHED_FIFO thread woken while such a thread is in a system call (a trace write)
-/// waits until it leaves the kernel. Children and the injector thread place themselves
-/// on the loop's CPU afterwards, so they are not kept off it.
-pub fn keep_calling_thread_off(loop_cpu: usize) -> bool {
-    off_the_loop(&allowed_cpus(), loop_cpu).is_some_and(|rest| bind_calling_thread_to(&rest))
+/// the CPUs a run with `live` places its loop on ([`loop_cpus`]), onto the rest of its
+/// mask; whether it moved. The supervisor's main thread does this before it starts
+/// anything: the trace, the recorder, the status line and the supervision then never
+/// run where the plant, the controller and the injector run (under a non-preemptible
+/// kernel, `PREEMPT_NONE`, this VM's, a SCHED_FIFO thread woken while such a thread is
+/// in a system call, a trace write, waits until it leaves the kernel). A Zenoh loop
+/// process does it before it opens its bus ([`setup_before_the_bus`]). Children and
+/// the injector thread place themselves on the loop's CPUs afterwards.
+pub fn keep_calling_thread_off(live: &crate::live::LiveOptions) -> bool {
+    let cpus = allowed_cpus();
+    off_the_loop(&cpus, &loop_cpus(live, &cpus)).is_some_and(|rest| bind_calling_thread_to(&rest))
 }
 
 /// CPUs this machine is configured with (at most `CPU_SETSIZE`, what a CPU set holds).
@@ -448,10 +436,13 @@ mod tests {
 
     #[test]
     fn the_supervisors_threads_go_on_every_cpu_but_the_loops() {
-        assert_eq!(off_the_loop(&[0, 1], 1), Some(vec![0]));
-        assert_eq!(off_the_loop(&[0, 1, 2, 3], 2), Some(vec![0, 1, 3]));
-        assert_eq!(off_the_loop(&[3], 3), None, "one CPU: nowhere else to go");
-        assert_eq!(off_the_loop(&[0, 1], 5), Some(vec![0, 1]), "a loop CPU outside the mask takes nothing");
+        assert_eq!(off_the_loop(&[0, 1], &[1]), Some(vec![0]));
+        assert_eq!(off_the_loop(&[0, 1, 2, 3], &[2]), Some(vec![0, 1, 3]));
+        assert_eq!(off_the_loop(&[0, 1, 2, 3], &[1, 2, 3]), Some(vec![0]), "spinning: off every loop CPU");
+        assert_eq!(off_the_loop(&[3], &[3]), None, "one CPU: nowhere else to go");
+        assert_eq!(off_the_loop(&[0, 1], &[0, 1]), None, "the loop takes every CPU");
+        assert_eq!(off_the_loop(&[0, 1], &[5]), None, "a loop CPU outside the mask: nothing to keep off");
+        assert_eq!(off_the_loop(&[0, 1], &[]), None, "no placement: nothing to keep off");
     }
 
     /// A claimed loop CPU places every participant of an event-driven run there (with

@@ -110,12 +110,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
     live.loop_cpu = cpu_claim.as_ref().map(CpuClaim::cpu);
     // Before anything is spawned: every thread this one starts (recorder, viewer link)
     // inherits it; the children and the injector place themselves on the loop's CPU.
-    if let Some(cpu) = live.loop_cpu {
-        common::rt::keep_calling_thread_off(cpu);
-    } else {
-        // Spinning: off every CPU a participant spins on (Zenoh's runtime threads too).
-        common::rt::before_opening_the_bus(&live);
-    }
+    common::rt::keep_calling_thread_off(&live);
     let start = format!(
         "live start: {}; {} clock, wait {}, over {}, run id {run_id}",
         report::exp_line(exp),
