@@ -460,6 +460,25 @@ fn a_supervisor_stopped_for_a_second_loses_no_row() {
     }
 }
 
+/// The same over Zenoh. Zenoh cannot keep a realtime 10 kHz here (sustained 7.4 kHz on
+/// this 2-vCPU VM), so the plant and the controller run lockstep, about 1e4 ticks/s: a
+/// 1 s stop of the supervisor is some 1e4 states queued in its Zenoh inlet (which holds
+/// 3e4 at this rate), and not one row may be lost or differ from `sim`. (Lockstep
+/// publishes with congestion control Block, so a stop near the 2 s `--watchdog-ms`
+/// stalls the loop itself and the run ends with a named fault, 5 or 6, not a loss.)
+#[test]
+fn a_supervisor_stopped_for_a_second_loses_no_row_over_zenoh() {
+    let _g = serial();
+    let live = ["--transport", "zenoh", "--clock", "lockstep"];
+    let Stalled { code, summary: s, rows, lost, sim } = stalled_supervisor("t-stall-zenoh", (1500, 1000), "8", &live);
+    assert_eq!(code, 0, "{:?} {:?}", s.fault, s.lost);
+    assert_eq!((s.lost.ticks, lost.len()), (0, 0), "{:?}", s.lost);
+    assert_eq!(rows.iter().map(|r| r.0).collect::<Vec<_>>(), (0..80_000).collect::<Vec<_>>(), "every tick, once");
+    for (k, line) in &rows {
+        assert_eq!(Some(line), sim.get(k), "tick {k}");
+    }
+}
+
 /// Stopped for 5 s, in lockstep (the plant and the controller go on as fast as they can:
 /// some 3e4 ticks/s here, far more than the bus holds, and the 2e5 ticks take longer
 /// than the stop): the lost ticks are counted exactly (each tick is a
