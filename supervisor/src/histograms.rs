@@ -90,7 +90,7 @@ impl Timing {
 
     /// Each histogram as 50 linear bars from 0 to its p99.9 (the tail beyond is one more
     /// bar at the max), for the recording.
-    pub fn bars(&self) -> Vec<crate::recording::Bars> {
+    pub fn bars(&self) -> Vec<Bars> {
         NAMES
             .iter()
             .zip(&self.hists)
@@ -109,7 +109,7 @@ impl Timing {
                         counts.push(h.len() - seen);
                     }
                 }
-                crate::recording::Bars { name, upper_us, counts }
+                Bars { name, upper_us, counts }
             })
             .collect()
     }
@@ -175,6 +175,17 @@ pub fn percentile_distribution(h: &Histogram<u64>, scale: f64) -> String {
     let _ = writeln!(out, "#[Max     = {:12.3}, Total count    = {:12}]", h.max() as f64 / scale, h.len());
     let _ = writeln!(out, "#[Buckets = {:12}, SubBuckets     = {:12}]", h.buckets(), sub_buckets);
     out
+}
+
+/// One histogram as bars: upper bucket bounds [µs] and counts.
+#[derive(Debug, Clone)]
+pub struct Bars {
+    /// Entity name under `/histograms`.
+    pub name: &'static str,
+    /// Bucket upper bounds [µs].
+    pub upper_us: Vec<f64>,
+    /// Counts per bucket.
+    pub counts: Vec<u64>,
 }
 
 #[cfg(test)]

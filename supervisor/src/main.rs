@@ -3,25 +3,14 @@
 //! measures it. Exit codes are `common::exit::Exit`; errors say their own class.
 
 mod bench;
-mod blueprint;
-mod children;
+mod child_run;
 mod cli;
-mod compare;
 mod histograms;
-mod injector;
-mod ledger;
-mod live;
-mod progress;
-mod recording;
 mod relay;
-mod report;
-mod rrd_footer;
-mod run_guard;
-mod sim_cmd;
-mod summary_run;
-mod supervision;
+mod review;
+mod run;
+mod spelling;
 mod sweep;
-mod viewer_link;
 
 use cli::{BenchPeer, Command};
 use common::error::Error;
@@ -41,18 +30,18 @@ fn run(cli: &cli::Cli) -> Result<Exit, Error> {
         }
         .map(|()| Exit::Success),
         Some(Command::Sweep(args)) => sweep::run(args),
-        Some(Command::Compare(args)) => compare::run(args),
+        Some(Command::Compare(args)) => review::compare::run(args),
         Some(Command::Relay(args)) => relay::run(args).map(|()| Exit::Success),
         Some(Command::Sim(args)) => {
             let exp = args.run.resolve()?;
             let faults = args.faults()?;
-            sim_cmd::run(&args.run, &exp, &faults)
+            run::sim::run(&args.run, &exp, &faults)
         }
         None => {
             // Every input is checked before anything starts.
             let exp = cli.run.resolve()?;
             cli.live.resolve()?;
-            live::run(&cli.run, &cli.live, &exp)
+            run::live::run(&cli.run, &cli.live, &exp)
         }
     }
 }

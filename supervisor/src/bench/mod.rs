@@ -77,8 +77,8 @@ pub struct BenchArgs {
     pub netns_delays_ms: Vec<f64>,
     /// Add hard-rate runs recording and streaming to a running viewer at this address
     /// (no value: the viewer's default), beside the same runs recording only
-    #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = crate::viewer_link::DEFAULT_URL,
-          value_parser = crate::viewer_link::parse_url)]
+    #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = crate::review::viewer_link::DEFAULT_URL,
+          value_parser = crate::review::viewer_link::parse_url)]
     pub viewer: Option<rerun::external::re_uri::ProxyUri>,
 }
 
@@ -342,7 +342,7 @@ fn machine_info() -> MachineInfo {
 /// Runs `supervisor <args>` (this executable) and returns its summary JSON; a run that
 /// does not succeed is an error (the bench's runs are set up never to fault).
 fn live_run(args: &[String]) -> Result<Summary, Error> {
-    let run = crate::summary_run::run(args)?;
+    let run = crate::child_run::run(args)?;
     match run.summary {
         Some(summary) if run.status.success() => Ok(summary),
         _ => Err(Error::Internal(format!("supervisor {}: {}", args.join(" "), run.stderr))),
@@ -438,7 +438,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
         common::config::check_writable("--socket-trace", p)?;
     }
     // Experiment files and recordings of the child runs; removed on every way out.
-    let scratch = crate::summary_run::Scratch::new("cmm-bench")?;
+    let scratch = crate::child_run::Scratch::new("cmm-bench")?;
     let rate = args.experiment.rate.unwrap_or(1000.0);
     let exp = ExperimentArgs { duration: Some(args.ticks as f64 / rate), ..args.experiment.clone() }.resolve()?;
     let machine = machine_info();
@@ -448,7 +448,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
         let _ = writeln!(
             out,
             "loop: {}, {} ticks per configuration (lockstep)",
-            crate::report::exp_line(&exp),
+            crate::spelling::exp_line(&exp),
             exp.ticks()
         );
     }
@@ -456,7 +456,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     let mut round_trip = Vec::new();
     let waits: &[WaitMode] = if args.host_only { &[] } else { &args.waits };
     for &wait in waits {
-        let w = crate::report::kebab(&wait);
+        let w = crate::spelling::kebab(&wait);
         let mut base: Vec<String> = experiment_flags(&scratch.0, &args.experiment)?;
         base.extend(
             ["--clock", "lockstep", "--wait", &w, "--rate", &rate.to_string(), "--duration", &exp.duration.to_string()]
@@ -553,7 +553,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
         );
     }
     for r in &round_trip {
-        let w = crate::report::kebab(&r.wait);
+        let w = crate::spelling::kebab(&r.wait);
         let sem = r.floor_pingpong_semaphore.clone();
         for (name, s) in [
             ("loop over iceoryx2", Some(&r.loop_iceoryx2)),
@@ -772,7 +772,7 @@ fn hard_rate(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> R
     let rrd_dir = dir.join("rrd");
     for &rate in &args.rates {
         for &RunConfig { wait, rt, pin, keep_awake, record, viewer, wake_spin_us, answered_on_the_state } in &configs {
-            let w = crate::report::kebab(&wait);
+            let w = crate::spelling::kebab(&wait);
             let mut experiment = args.experiment.clone();
             if answered_on_the_state {
                 experiment.profile = Some(common::disturbance::Profile::WorstCase);
@@ -819,7 +819,7 @@ fn hard_rate(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> R
                 rt,
                 pin,
                 keep_awake,
-                profile: crate::report::kebab(&s.experiment.profile),
+                profile: crate::spelling::kebab(&s.experiment.profile),
                 record,
                 viewer,
                 viewer_report: s.recording.as_ref().and_then(|r| r.viewer.clone()),
@@ -868,7 +868,7 @@ fn hard_rate(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> R
     for r in &runs {
         let cfg = format!(
             "{}{}{}{}{}{}{}{}",
-            crate::report::kebab(&r.wait),
+            crate::spelling::kebab(&r.wait),
             if r.rt { " --rt" } else { "" },
             if no_pin(r.wait, r.rt, r.pin) { " --no-pin" } else { "" },
             if r.keep_awake { " --keep-awake" } else { "" },

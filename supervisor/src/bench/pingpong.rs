@@ -91,7 +91,7 @@ pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode, iceoryx2_event: b
     let pong = bus.inlet::<Control>(PONG)?;
     let exe = std::env::current_exe().map_err(|e| Error::io("find own executable", e))?;
     let mut args = vec!["bench-peer", "pingpong", "--run-id", run_id, "--wait"];
-    let w = crate::report::kebab(&wait);
+    let w = crate::spelling::kebab(&wait);
     args.push(&w);
     if iceoryx2_event {
         args.push("--iceoryx2-event");

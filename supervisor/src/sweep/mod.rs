@@ -20,8 +20,8 @@ use serde::Serialize;
 
 use grid::{parse_axis, product};
 
-use crate::recording::{Recorder, Source, Targets};
-use crate::summary_run::{self, Scratch};
+use crate::child_run::{self, Scratch};
+use crate::review::recording::{Recorder, Source, Targets};
 
 /// `supervisor sweep` flags.
 #[derive(Debug, Clone, Args)]
@@ -52,7 +52,7 @@ pub struct SweepArgs {
     /// `--rt`, `--wait spin`, `--budget`, ...; not the per-run `--run-id`,
     /// `--histograms`, `--progress`)
     #[command(flatten)]
-    pub live_options: crate::cli::LiveArgs,
+    pub live_options: crate::run::args::LiveArgs,
     /// All runs in one recording, overlaid: one plot per quantity and axis with a line
     /// per run, named by its varied values (as `supervisor compare`; about 0.5 KB per
     /// tick per run)
@@ -168,7 +168,7 @@ fn run_live(
     exp: &Experiment,
     i: usize,
     record: Option<&Path>,
-    live: &crate::cli::LiveArgs,
+    live: &crate::run::args::LiveArgs,
 ) -> Result<Row, Error> {
     let scratch = Scratch::new("cmm-sweep")?;
     let config = scratch.0.join("experiment.toml");
@@ -176,14 +176,14 @@ fn run_live(
     std::fs::write(&config, text).map_err(|e| Error::io(config.display().to_string(), e))?;
     // The run's live options as data: the sweep's, with this run's own id.
     let options = scratch.0.join("live.json");
-    crate::cli::LiveArgs { run_id: Some(format!("sweep{}-{i}", std::process::id())), ..live.clone() }
+    crate::run::args::LiveArgs { run_id: Some(format!("sweep{}-{i}", std::process::id())), ..live.clone() }
         .write(&options)?;
     let mut args = vec!["--config".to_owned(), config.display().to_string()];
     args.extend(["--live-options".to_owned(), options.display().to_string()]);
     if let Some(p) = record {
         args.extend(["--record".into(), p.display().to_string()]);
     }
-    let run = summary_run::run(&args)?;
+    let run = child_run::run(&args)?;
     let Some(s) = run.summary else {
         return Err(Error::Internal(format!("live run {}: no summary ({})", label(&values), run.stderr)));
     };
@@ -283,11 +283,11 @@ fn check_live_options(args: &SweepArgs) -> Result<(), ConfigError> {
     }
     if !args.live {
         // The first option whose value is not the default names what needs --live.
-        let fields = |l: &crate::cli::LiveArgs| match serde_json::to_value(l) {
+        let fields = |l: &crate::run::args::LiveArgs| match serde_json::to_value(l) {
             Ok(serde_json::Value::Object(m)) => m,
             _ => unreachable!("live options serialise to an object"),
         };
-        let (default, given) = (fields(&crate::cli::LiveArgs::default()), fields(given));
+        let (default, given) = (fields(&crate::run::args::LiveArgs::default()), fields(given));
         if let Some((key, value)) = given.iter().find(|(k, v)| default.get(*k) != Some(*v)) {
             let value = value.as_str().map_or_else(|| value.to_string(), str::to_owned);
             return Err(refuse(
@@ -357,7 +357,7 @@ pub fn run(args: &SweepArgs) -> Result<Exit, Error> {
             .enumerate()
             .filter_map(|(i, r)| rrd_of(i).filter(|p| p.exists()).map(|p| (p, label(&r.values))))
             .unzip();
-        crate::compare::merge(&files, &labels, out)?;
+        crate::review::compare::merge(&files, &labels, out)?;
     }
     print_table(&rows);
     let ticks: u64 = rows.iter().map(|r| r.ticks).sum();

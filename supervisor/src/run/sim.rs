@@ -5,13 +5,17 @@ use common::error::Error;
 use common::metrics::Metrics;
 use common::timing_faults::TimingFaults;
 
-use crate::cli::RunArgs;
-use crate::report;
+use super::args::RunArgs;
+use super::report;
 
 /// Runs the experiment in this process.
 pub fn run(args: &RunArgs, exp: &Experiment, faults: &TimingFaults) -> Result<common::exit::Exit, Error> {
-    let (mut trace, mut recorder) =
-        args.open_outputs(exp, crate::recording::Source::Sim, format!("sim start: {}", report::exp_line(exp)))?;
+    let (mut trace, mut recorder) = super::outputs::open(
+        args,
+        exp,
+        crate::review::recording::Source::Sim,
+        format!("sim start: {}", crate::spelling::exp_line(exp)),
+    )?;
     let mut metrics = Metrics::new(exp);
     let mut write_error = None;
     let started = std::time::Instant::now();

@@ -21,9 +21,9 @@ use rerun::external::re_log_encoding::DecoderApp;
 use rerun::log::{Chunk, ChunkId, LogMsg};
 use rerun::{RecordingStream, Scalars, SeriesLines, TimeColumn};
 
-use crate::blueprint::{Layout, Node, View, ViewKind};
-use crate::recording::entity::*;
-use crate::recording::{APP_ID, SIM_TIME, TICK};
+use crate::review::blueprint::{Layout, Node, View, ViewKind};
+use crate::review::recording::entity::*;
+use crate::review::recording::{APP_ID, SIM_TIME, TICK};
 
 /// `supervisor compare` flags.
 #[derive(Debug, Clone, Args)]
@@ -281,7 +281,7 @@ pub fn merge(runs: &[PathBuf], labels: &[String], out: &Path) -> Result<(), Erro
         .recording_name(format!("compare: {}", labels.join(" | ")))
         .save(out)
         .map_err(|e| fail(&e))?;
-    crate::blueprint::send(&stream, APP_ID, &layout(labels, differences)).map_err(|e| fail(&e))?;
+    crate::review::blueprint::send(&stream, APP_ID, &layout(labels, differences)).map_err(|e| fail(&e))?;
     let mut kept = Vec::new();
     for (i, (path, label)) in runs.iter().zip(labels).enumerate() {
         let prefix = run_prefix(i);

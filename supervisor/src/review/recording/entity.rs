@@ -7,7 +7,8 @@ use common::control::LawKind;
 use common::trace::TraceRow;
 use rerun::{BarChart, RecordingStream, Scalars, SeriesLines, TextLog, TimeColumn};
 
-use super::{Bars, Event, Level, Msg, TickTiming, SIM_TIME, TICK};
+use super::{Event, Level, Msg, TickTiming, SIM_TIME, TICK};
+use crate::histograms::Bars;
 
 /// `q_k`.
 pub const STATE: &str = "/plant/q";

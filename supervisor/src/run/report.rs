@@ -1,6 +1,5 @@
 //! What a run tells its user at the end, in one place: the printed summary and the
-//! machine-readable `--summary FILE.json` of `sim` and of live runs, the fault line,
-//! and the names of experiment values as the command line spells them.
+//! machine-readable `--summary FILE.json` of `sim` and of live runs, and the fault line.
 
 use std::io::Write;
 use std::path::Path;
@@ -14,29 +13,14 @@ use common::metrics::Metrics;
 use common::rt;
 use common::summary::{self, Summary};
 
-use crate::cli::{LiveArgs, RunArgs};
+use crate::spelling::{exp_line, kebab};
+
+use super::args::{LiveArgs, RunArgs};
+use super::injector::InjectorReport;
+use super::ledger::Ledger;
+use super::supervision::Fault;
 use crate::histograms::Kind;
-use crate::injector::InjectorReport;
-use crate::ledger::Ledger;
-use crate::recording::{Level, Recorder};
-use crate::supervision::Fault;
-
-/// The name a value has on the command line and in files (its serde name).
-pub fn kebab<T: serde::Serialize>(v: &T) -> String {
-    serde_json::to_value(v).ok().and_then(|j| j.as_str().map(str::to_owned)).unwrap_or_default()
-}
-
-/// One line naming the experiment.
-pub fn exp_line(exp: &Experiment) -> String {
-    format!(
-        "{} law, D = {}, {} profile, {} Hz for {} s",
-        kebab(&exp.controller),
-        exp.disturbance,
-        kebab(&exp.profile),
-        exp.rate,
-        exp.duration
-    )
-}
+use crate::review::recording::{Level, Recorder};
 
 /// The derived geometry and parameters, for the summary (Table I leaves l1, l2, I_CM out).
 pub fn plant_report(exp: &Experiment) -> summary::PlantReport {
@@ -113,7 +97,7 @@ pub fn sim(
     let _ = writeln!(out, "{}", plant_line(exp));
     let _ = tracking.print(&mut out);
     if let Some(r) = &recording {
-        let _ = writeln!(out, "{}", crate::recording::describe(r));
+        let _ = writeln!(out, "{}", crate::review::recording::describe(r));
     }
     if let Some(p) = &args.summary {
         let summary = Summary {
@@ -259,7 +243,7 @@ pub fn live(
 
 /// What the plant's policy did in a live run: its counters in the newest state, the
 /// ledger's first ticks.
-fn policy_of(last: &common::msg::State, f: &crate::ledger::Faults, restarts: u32) -> summary::Policy {
+fn policy_of(last: &common::msg::State, f: &super::ledger::Faults, restarts: u32) -> summary::Policy {
     summary::Policy {
         control: last.misses,
         disturbance: last.disturbance_misses,
@@ -343,6 +327,6 @@ fn print_live(s: &Summary, exp: &Experiment, live: &LiveOptions) {
     let _ = writeln!(out, "{}", plant_line(exp));
     let _ = s.tracking.print(&mut out);
     if let Some(r) = &s.recording {
-        let _ = writeln!(out, "{}", crate::recording::describe(r));
+        let _ = writeln!(out, "{}", crate::review::recording::describe(r));
     }
 }

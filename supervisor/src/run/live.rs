@@ -22,16 +22,16 @@ use common::live::{ClockMode, Spec, WaitMode};
 use common::msg::{Control, State};
 use common::run_claim::RunClaim;
 
-use crate::children::Proc;
-use crate::cli::{LiveArgs, Restart, RunArgs};
+use super::args::{LiveArgs, Restart, RunArgs};
+use super::children::Proc;
+use super::injector::Injector;
+use super::ledger::Ledger;
+use super::progress::{Counts, Progress, Sizes};
+use super::report::{self, CpuSeconds};
+use super::run_guard::{RunGuard, REAP_TIMEOUT};
+use super::supervision::{At, ChildEnd, Decision, Fault, Observation, Watch, WatchConfig};
 use crate::histograms::Kind;
-use crate::injector::Injector;
-use crate::ledger::Ledger;
-use crate::progress::{Counts, Progress, Sizes};
-use crate::recording::{Level, Recorder};
-use crate::report::{self, CpuSeconds};
-use crate::run_guard::{RunGuard, REAP_TIMEOUT};
-use crate::supervision::{At, ChildEnd, Decision, Fault, Observation, Watch, WatchConfig};
+use crate::review::recording::{Level, Recorder};
 
 /// Test hook: the supervisor fails with an internal error once it has seen this tick
 /// (`CMM_TEST_INTERNAL_ERROR_AT_TICK=N`), so a test can check that such an error leaves
@@ -95,7 +95,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
         ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
             .map_err(|e| Error::Internal(format!("signal handler: {e}")))?;
     }
-    crate::children::check_builds()?;
+    super::children::check_builds()?;
     // Refuses an id a live run holds; removes what dead runs left behind.
     let claim = RunClaim::acquire(&run_id)?;
     // A loop placed on one CPU claims it for the run, so runs side by side take
@@ -113,12 +113,12 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
     common::rt::keep_calling_thread_off(&live);
     let start = format!(
         "live start: {}; {} clock, wait {}, over {}, run id {run_id}",
-        report::exp_line(exp),
-        report::kebab(&live.clock),
-        report::kebab(&live.wait),
-        report::kebab(&live.transport)
+        crate::spelling::exp_line(exp),
+        crate::spelling::kebab(&live.clock),
+        crate::spelling::kebab(&live.wait),
+        crate::spelling::kebab(&live.transport)
     );
-    let (trace, recorder) = args.open_outputs(exp, crate::recording::Source::Live(live.clock), start)?;
+    let (trace, recorder) = super::outputs::open(args, exp, crate::review::recording::Source::Live(live.clock), start)?;
     let mut spec = Spec::new(&run_id, exp.clone(), live);
     spec.net = rendezvous(live_args, live.clock == ClockMode::Lockstep)?;
     spec.remote_controller = live_args.remote_controller;
@@ -133,7 +133,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
         ended.fault = Some(Fault::Diverged { at: At(ledger.last_state.map(|s| s.tick)) });
     }
     ended.cpu.supervisor =
-        crate::children::cpu_seconds_of("/proc/self/stat").map(|all| all - ended.cpu.injector.unwrap_or(0.0));
+        super::children::cpu_seconds_of("/proc/self/stat").map(|all| all - ended.cpu.injector.unwrap_or(0.0));
     report::live(args, live_args, exp, &live, &run_id, ledger, ended)
 }
 
@@ -232,7 +232,7 @@ fn supervise(
         restart_controller: live_args.restart == Some(Restart::Controller),
         lockstep: live.clock == ClockMode::Lockstep,
         safe_state_grace_ns: (u64::from(live.miss_limit) + 5).saturating_mul(exp.period_ns()) + 200_000_000,
-        first_state_grace_ns: spec.connect_timeout_ns() + crate::supervision::FIRST_STATE_GRACE_NS,
+        first_state_grace_ns: spec.connect_timeout_ns() + super::supervision::FIRST_STATE_GRACE_NS,
     });
     let started = now_ns();
     let (mut last_state, mut last_control, mut last_status) = (started, started, 0u64);
@@ -330,12 +330,12 @@ fn supervise(
         if let (Some(p), Some(st)) = (progress.as_mut(), &ledger.last_state) {
             if let Some(interval) = p.due(now, Counts::of(st)) {
                 let sizes = Sizes {
-                    supervisor_kib: crate::progress::rss_kib_of("/proc/self/status"),
+                    supervisor_kib: super::progress::rss_kib_of("/proc/self/status"),
                     plant_kib: guard.plant.as_ref().and_then(Proc::rss_kib),
                     controller_kib: guard.controller.as_ref().and_then(Proc::rss_kib),
                     recording_bytes: ledger.recorder.as_ref().and_then(Recorder::bytes_on_disk),
                 };
-                status.suspend(|| eprintln!("{}", crate::progress::line(&interval, &sizes)));
+                status.suspend(|| eprintln!("{}", super::progress::line(&interval, &sizes)));
             }
         }
         if now - last_status > 100_000_000 {

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use common::error::Error;
 
-use crate::supervision::ChildEnd;
+use super::supervision::ChildEnd;
 
 /// Refuses to start a run whose `plant` or `controller` (beside this executable) is of
 /// another build: asks each for `--version` and compares it with this build.
@@ -78,7 +78,7 @@ impl Proc {
         if self.end.is_some() {
             return None;
         }
-        crate::progress::rss_kib_of(&format!("/proc/{}/status", self.child.id()))
+        super::progress::rss_kib_of(&format!("/proc/{}/status", self.child.id()))
     }
 
     /// Waits up to `timeout` for it to exit, then kills it; how it ended.

@@ -1,10 +1,10 @@
-//! The layout a recording opens with (see `crate::blueprint` for how it is logged).
+//! The layout a recording opens with (see `crate::review::blueprint` for how it is logged).
 
 use common::control::LawKind;
 
 use super::entity::*;
 use super::{Source, SIM_TIME};
-use crate::blueprint::{Layout, Node, View, ViewKind};
+use crate::review::blueprint::{Layout, Node, View, ViewKind};
 
 /// The layout the file opens with. First tab, the run: the paper's figures first
 /// (states vs desired, errors, control inputs), the estimates over their true values

@@ -11,7 +11,7 @@
 //! Memory and size stay constant per tick, whatever the length of the run:
 //! - no RRD footer while the loop runs: its manifest keeps every chunk's metadata in
 //!   memory until the end (rerun#12623), so a long recorded run grew without bound; the
-//!   footer is added after the loop (`crate::rrd_footer`);
+//!   footer is added after the loop (`crate::review::rrd_footer`);
 //! - a batch is one second of ticks (one chunk per entity per second), so the fixed
 //!   per-chunk cost of the encoding is spread over many rows;
 //! - what is constant over the run (the true parameters, the bound D) is logged at the
@@ -32,7 +32,8 @@ use common::trace::TraceRow;
 use rerun::external::re_uri::ProxyUri;
 use rerun::RecordingStream;
 
-use crate::viewer_link::{Link, ViewerSink};
+use crate::histograms::Bars;
+use crate::review::viewer_link::{Link, ViewerSink};
 use entity::Logger;
 
 /// The application id of every recording: the viewer shows runs opened together
@@ -64,7 +65,7 @@ fn paper_name(kind: LawKind) -> &'static str {
 pub fn recording_name(exp: &Experiment, source: Source, started: rerun::time::Timestamp) -> String {
     let what = match source {
         Source::Sim => "sim".to_string(),
-        Source::Live(clock) => format!("live {}", crate::report::kebab(&clock)),
+        Source::Live(clock) => format!("live {}", crate::spelling::kebab(&clock)),
     };
     let iso = started.format_iso();
     // Whole seconds: the name is for people.
@@ -73,7 +74,7 @@ pub fn recording_name(exp: &Experiment, source: Source, started: rerun::time::Ti
         "{} D={} {} {} Hz {what} {when}",
         paper_name(exp.controller),
         exp.disturbance,
-        crate::report::kebab(&exp.profile),
+        crate::spelling::kebab(&exp.profile),
         exp.rate
     )
 }
@@ -103,17 +104,6 @@ pub enum Level {
     Warn,
     /// Faults.
     Error,
-}
-
-/// One histogram as bars: upper bucket bounds [µs] and counts.
-#[derive(Debug, Clone)]
-pub struct Bars {
-    /// Entity name under `/histograms`.
-    pub name: &'static str,
-    /// Bucket upper bounds [µs].
-    pub upper_us: Vec<f64>,
-    /// Counts per bucket.
-    pub counts: Vec<u64>,
 }
 
 /// An event of the run, logged with the batch it came in.
@@ -246,7 +236,7 @@ fn stream(
         .map_err(|e| e.to_string())?;
     // What was buffered (store info, name) goes to the sink first.
     stream.set_sink(sink);
-    crate::blueprint::send(&stream, APP_ID, &layout::layout(exp.controller, source))?;
+    crate::review::blueprint::send(&stream, APP_ID, &layout::layout(exp.controller, source))?;
     Ok(stream)
 }
 
@@ -383,7 +373,7 @@ fn record_file(mut logger: Logger, rx: Receiver<Msg>, path: &Path) -> (u64, Opti
     // Closing the last stream ends the file; then the footer.
     let (rows, mut error) = logger.close();
     if error.is_none() {
-        error = crate::rrd_footer::add(path).err();
+        error = crate::review::rrd_footer::add(path).err();
     }
     (rows, error)
 }

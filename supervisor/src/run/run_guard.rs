@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use common::run_claim::RunClaim;
 
-use crate::children::Proc;
+use super::children::Proc;
 
 /// How long a child has to leave after SIGTERM before it is killed.
 pub const REAP_TIMEOUT: Duration = Duration::from_secs(2);

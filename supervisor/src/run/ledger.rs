@@ -16,7 +16,7 @@ use common::rt::describe as describe_rt;
 use common::trace::TraceWriter;
 
 use crate::histograms::{Kind, Timing};
-use crate::recording::{Level, Recorder, TickTiming};
+use crate::review::recording::{Level, Recorder, TickTiming};
 
 /// Recent control samples by tick (the plant may apply an older one on a miss). It
 /// keeps at least what the bus holds: after a stall the supervisor drains a whole
