@@ -12,9 +12,10 @@ fi
 "$venv/bin/rerun" analytics disable > /dev/null 2>&1 || true
 export PATH="$venv/bin:$PATH"
 # The network tests (tests/zenoh.rs, bench --netns) make network namespaces and veth
-# pairs with iproute2 and drop packets with nftables, as root.
+# pairs with iproute2 and drop packets with nftables, as root; only root installs them
+# (as any other user those tests are skipped, each with one line).
 for tool in ip:iproute2 nft:nftables; do
-    if ! command -v "${tool%%:*}" > /dev/null; then
+    if [ "$(id -u)" = 0 ] && ! command -v "${tool%%:*}" > /dev/null; then
         apt-get install -y -qq "${tool#*:}" > /dev/null 2>&1 ||
             { apt-get update -qq && apt-get install -y -qq "${tool#*:}" > /dev/null; }
     fi
@@ -28,4 +29,8 @@ cargo fmt --all --check
 # tests run are the ones the tests were built with.
 cargo build --release --workspace --all-targets --locked
 cargo clippy --release --workspace --all-targets --locked -- -D warnings
-cargo test --release --workspace --locked
+# Tests that need root print `skipped: TEST needs root (WHY)` when run by another user.
+log="$(mktemp)"
+trap 'rm -f "$log"' EXIT
+cargo test --release --workspace --locked 2>&1 | tee "$log"
+echo "$(grep -c '^skipped: ' "$log" || true) tests skipped (each named above with why; as root none is)"

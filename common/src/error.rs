@@ -12,7 +12,7 @@ pub enum Error {
     Input(#[from] ConfigError),
     /// The iceoryx2 side failed.
     #[error(transparent)]
-    Bus(#[from] crate::bus::BusError),
+    Bus(#[from] crate::os::bus::BusError),
     /// A file or socket operation failed; `what` says which and where.
     #[error("{what}: {source}")]
     Io {

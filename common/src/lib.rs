@@ -1,36 +1,42 @@
-//! `common`: everything the cmm-loop processes must agree on.
+//! `common`: everything the cmm-loop processes must agree on, in three layers.
 //!
-//! The paper's model ([`model`]), trajectories, the three adaptive laws ([`control`]),
-//! bounded disturbances, the RK4 integrator, the simulated machine, the single-process
-//! reference loop ([`sim`]), the experiment configuration, and the trace and metrics
-//! every run writes.
+//! - The pure core: the paper's model ([`model`]), trajectories, the three adaptive laws
+//!   ([`control`]), bounded disturbances, the RK4 integrator, the simulated machine and
+//!   its sensor, the plant's safety policy, the single-process reference loop ([`sim`]),
+//!   divergence checks, metrics, the experiment configuration and the trace. Plain
+//!   values in, plain values out.
+//! - The OS layer ([`os`]): transports, clock, real-time setup, signals, claims.
+//! - The vocabulary both use and every process shares: the bus messages ([`msg`]), the
+//!   live options ([`options`]), the child spec ([`spec`]), the run summary
+//!   ([`summary`]), errors and exit codes, the build identity.
 
-pub mod bus;
-pub mod clock;
+// The pure core.
 pub mod config;
 pub mod control;
-pub mod cpu_claim;
 pub mod disturbance;
 pub mod divergence;
-pub mod error;
-pub mod exit;
 pub mod integrate;
-pub mod live;
 pub mod machine;
 pub mod metrics;
 pub mod model;
-pub mod msg;
+pub mod nap;
 pub mod plant_policy;
-pub mod rt;
-pub mod run_claim;
 pub mod sensor;
-pub mod signals;
 pub mod sim;
-pub mod summary;
 pub mod timing_faults;
 pub mod trace;
 pub mod trajectory;
-pub mod user_dir;
+
+// The OS layer.
+pub mod os;
+
+// The shared vocabulary.
+pub mod error;
+pub mod exit;
+pub mod msg;
+pub mod options;
+pub mod spec;
+pub mod summary;
 pub mod version;
 
 pub use nalgebra;

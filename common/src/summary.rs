@@ -10,9 +10,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Experiment;
 use crate::error::Error;
-use crate::live::LiveOptions;
 use crate::metrics::TrackingSummary;
 use crate::model::Geometry;
+use crate::options::LiveOptions;
 
 /// The summary's schema version; a reader of another version refuses the file.
 pub const SCHEMA: u32 = 2;

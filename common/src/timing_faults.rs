@@ -75,7 +75,7 @@ pub struct TimingFaults {
 impl TimingFaults {
     /// No faults: every sample on time.
     pub fn none() -> Self {
-        let live = crate::live::LiveOptions::default();
+        let live = crate::options::LiveOptions::default();
         TimingFaults {
             lost_controls: TickSet::default(),
             lost_disturbances: TickSet::default(),

@@ -14,23 +14,24 @@
 use std::process::ExitCode;
 use std::time::Duration;
 
-use common::bus::net::{self, Fetched, Peer};
-use common::bus::{self, Endpoint};
-use common::clock::{now_ns, sleep_until_ns};
 use common::control::{ControlLaw, Measurement};
 use common::error::Error;
 use common::exit::Exit;
-use common::live::{Nap, Spec};
 use common::model::V3;
 use common::msg::{self, Control, State};
-use common::rt::{self, Role};
-use common::signals;
+use common::nap::Nap;
+use common::os::bus::net::{self, Fetched, Peer};
+use common::os::bus::{self, Endpoint};
+use common::os::clock::{now_ns, sleep_until_ns};
+use common::os::rt::{self, Role};
+use common::os::signals;
+use common::spec::Spec;
 
 /// Longest block in an inbox wait: a stop request or a dead parent is seen this often.
 const WAIT_SLICE: Duration = Duration::from_millis(50);
 
 fn main() -> ExitCode {
-    common::bus::net::tune_runtime();
+    common::os::bus::net::tune_runtime();
     if common::version::asked_for() {
         println!("{}", common::version::line("controller"));
         return ExitCode::SUCCESS;

@@ -12,23 +12,24 @@
 use std::process::ExitCode;
 use std::time::Duration;
 
-use common::bus::net::Peer;
-use common::bus::{self, Endpoint, Inlet};
-use common::clock::{now_ns, sleep_until_ns};
 use common::error::Error;
 use common::exit::Exit;
-use common::live::{ClockMode, Spec};
 use common::machine::Machine;
 use common::msg::{self, Control, Disturbance, State};
+use common::options::ClockMode;
+use common::os::bus::net::Peer;
+use common::os::bus::{self, Endpoint, Inlet};
+use common::os::clock::{now_ns, sleep_until_ns};
+use common::os::rt::{self, Role};
+use common::os::signals;
 use common::plant_policy::{PlantPolicy, PolicyConfig, Schedule, Wait};
-use common::rt::{self, Role};
-use common::signals;
+use common::spec::Spec;
 
 /// Longest single block in an inbox wait: a stop request is seen at least this often.
 const WAIT_SLICE_NS: u64 = 10_000_000;
 
 fn main() -> ExitCode {
-    common::bus::net::tune_runtime();
+    common::os::bus::net::tune_runtime();
     if common::version::asked_for() {
         println!("{}", common::version::line("plant"));
         return ExitCode::SUCCESS;
@@ -76,8 +77,9 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
     // run returns.
     let real_time = || {
         let granted = rt::setup(live, Role::Plant);
-        let awake =
-            (live.keep_awake && live.clock == common::live::ClockMode::Realtime).then(rt::KeepAwake::start).flatten();
+        let awake = (live.keep_awake && live.clock == common::options::ClockMode::Realtime)
+            .then(rt::KeepAwake::start)
+            .flatten();
         (granted | if awake.is_some() { rt::RT_KEEP_AWAKE } else { 0 }, awake)
     };
     let early = rt::setup_before_the_bus(live);

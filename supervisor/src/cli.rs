@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
 use common::config::ConfigError;
-use common::live::WaitMode;
+use common::options::WaitMode;
 
 use crate::run::args::{LiveArgs, RunArgs, SimArgs};
 
@@ -130,8 +130,8 @@ fn try_parse(argv: impl IntoIterator<Item = std::ffi::OsString>) -> Result<Cli, 
 mod tests {
     use super::*;
     use crate::run::args::{LiveOnly, Restart};
-    use common::bus::Transport;
-    use common::live::{ClockMode, LiveOptions};
+    use common::options::{ClockMode, LiveOptions};
+    use common::os::bus::Transport;
 
     #[test]
     fn the_flags_defaults_are_the_live_options_defaults() {
@@ -187,7 +187,7 @@ mod tests {
     /// spinning and Zenoh runs are not unless `--pin`; `--rt` places every run.
     #[test]
     fn the_one_cpu_placement_is_the_default_of_realtime_event_waits_over_iceoryx2() {
-        use common::rt::Setup;
+        use common::options::Setup;
         let setup = |args: &[&str]| parse(&args.iter().map(|s| s.to_string()).collect::<Vec<_>>()).resolve();
         let placed = |args: &[&str]| setup(args).unwrap().0.rt_setup();
         assert_eq!(placed(&[]), Setup::Placement);

@@ -25,7 +25,7 @@ fn run(cli: &cli::Cli) -> Result<Exit, Error> {
             }
             BenchPeer::PingpongSemaphore { run_id } => bench::sem_floor::echo(run_id),
             BenchPeer::SocketController { socket, spec } => {
-                bench::socket::controller(socket, &common::live::Spec::from_json(spec)?)
+                bench::socket::controller(socket, &common::spec::Spec::from_json(spec)?)
             }
         }
         .map(|()| Exit::Success),
@@ -47,7 +47,7 @@ fn run(cli: &cli::Cli) -> Result<Exit, Error> {
 }
 
 fn main() {
-    common::bus::net::tune_runtime();
+    common::os::bus::net::tune_runtime();
     let cli = cli::parse();
     match run(&cli) {
         Ok(exit) => exit.exit(),

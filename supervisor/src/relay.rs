@@ -12,9 +12,9 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use clap::Args;
-use common::bus::net::parse_locator;
 use common::config::ConfigError;
 use common::error::Error;
+use common::os::bus::net::parse_locator;
 
 /// `supervisor relay` flags.
 #[derive(Debug, Clone, Args)]

@@ -6,7 +6,7 @@
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
-use common::clock::now_ns;
+use common::os::clock::now_ns;
 
 /// Gaps shorter than this are the spinning loop itself, not a stall [ns].
 pub const STALL_THRESHOLD_NS: u64 = 10_000;
@@ -157,9 +157,9 @@ pub fn cyclictest(
 
 /// `cpu` kept from idling as `--keep-awake` keeps the loop's: a spinner at `SCHED_IDLE`
 /// bound there (it inherits the binding; this thread gets its own mask back at once).
-pub fn keep_awake_on(cpu: usize) -> Option<common::rt::KeepAwake> {
-    let _bound = common::rt::PinnedThread::to(cpu)?;
-    common::rt::KeepAwake::start()
+pub fn keep_awake_on(cpu: usize) -> Option<common::os::rt::KeepAwake> {
+    let _bound = common::os::rt::PinnedThread::to(cpu)?;
+    common::os::rt::KeepAwake::start()
 }
 
 /// What `cyclictest -q -h<N>` printed, read.

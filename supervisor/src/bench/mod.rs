@@ -26,7 +26,7 @@ use std::path::PathBuf;
 use clap::Args;
 use common::config::ExperimentArgs;
 use common::error::Error;
-use common::live::WaitMode;
+use common::options::WaitMode;
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
@@ -384,7 +384,7 @@ fn round_trip_row(out: &mut impl Write, name: &str, s: &Stats) {
 /// The ping-pong floor of run `id` (its files removed after, whatever the outcome).
 fn floor(id: &str, exp: &common::config::Experiment, wait: WaitMode, iceoryx2_event: bool) -> Result<Stats, Error> {
     let h = pingpong::lead(id, exp.ticks(), 1000.min(exp.ticks()), wait, iceoryx2_event);
-    common::bus::remove_run_files(id);
+    common::os::bus::remove_run_files(id);
     Ok(Stats::of(&h?))
 }
 
@@ -393,10 +393,10 @@ fn floor(id: &str, exp: &common::config::Experiment, wait: WaitMode, iceoryx2_ev
 /// leaders are this thread, bound to the CPU while they run, and their peers inherit the
 /// binding when they are spawned.
 fn one_cpu_round_trip(exp: &common::config::Experiment, pinned_loop: &[String], w: &str) -> Result<OneCpu, Error> {
-    let cpu = common::rt::event_loop_cpu();
+    let cpu = common::os::rt::event_loop_cpu();
     let loop_iceoryx2 = Stats::of_summary(&live_run(pinned_loop)?, "sense_to_actuate")?;
     let (floor_pingpong, floor_pingpong_iceoryx2_event, socket_loop) = {
-        let _pin = common::rt::PinnedThread::to(cpu)
+        let _pin = common::os::rt::PinnedThread::to(cpu)
             .ok_or_else(|| Error::Internal(format!("cannot bind the bench to CPU {cpu}")))?;
         let id = format!("benchpp{}-{w}-pin", std::process::id());
         (
@@ -489,7 +489,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
         let (floor_pingpong_semaphore, floor_pingpong_semaphore_cpu) = if wait == WaitMode::Event {
             let id = format!("benchsem{}", std::process::id());
             let r = sem_floor::lead(&id, exp.ticks(), 1000.min(exp.ticks()));
-            common::bus::remove_run_files(&id);
+            common::os::bus::remove_run_files(&id);
             let (h, cpu) = r?;
             (Some(Stats::of(&h)), Some(cpu))
         } else {
@@ -668,7 +668,7 @@ fn hard_rate(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> R
     );
     // cyclictest plain, at the loop's priority, and at that priority on the loop's CPU
     // kept awake as `--keep-awake` keeps it (so that row has its own floor).
-    let loop_cpu = common::rt::event_loop_cpu();
+    let loop_cpu = common::os::rt::event_loop_cpu();
     let mut cyclic: Vec<(f64, bool, bool, Option<host::Cyclictest>)> = Vec::new();
     for &rate in &args.rates {
         for (rt, awake) in [(false, false), (true, false), (true, true)] {
@@ -730,7 +730,7 @@ fn hard_rate(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> R
     }
     // The plant's default wake margin, and once the plain sleep, so the table shows
     // what the spin buys and costs; recording, and (with --viewer) streaming too.
-    let default_spin = common::live::LiveOptions::default().wake_spin_us;
+    let default_spin = common::options::LiveOptions::default().wake_spin_us;
     // Every row runs the flags' defaults except where it says otherwise: event-driven
     // without --rt is on one CPU (`LiveOptions::pins_by_default`), and the `--no-pin`
     // rows show what that placement buys.

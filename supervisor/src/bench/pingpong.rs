@@ -7,12 +7,12 @@
 
 use std::time::Duration;
 
-use common::bus::shm::{self, Svc};
-use common::bus::{Endpoint, Inlet, Route};
-use common::clock::now_ns;
 use common::error::Error;
-use common::live::WaitMode;
 use common::msg::{Control, State};
+use common::options::WaitMode;
+use common::os::bus::shm::{self, Svc};
+use common::os::bus::{Endpoint, Inlet, Route};
+use common::os::clock::now_ns;
 use hdrhistogram::Histogram;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -64,7 +64,7 @@ impl Wake {
     }
 
     /// Waits for the next sample on `inlet`.
-    fn next<T: common::bus::Payload>(&self, bus: &Endpoint, inlet: &Inlet<T>) -> Result<T, Error> {
+    fn next<T: common::os::bus::Payload>(&self, bus: &Endpoint, inlet: &Inlet<T>) -> Result<T, Error> {
         loop {
             if let Some(v) = inlet.receive()? {
                 return Ok(v);
@@ -125,7 +125,7 @@ pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode, iceoryx2_event: b
 
 /// The echo peer (`supervisor bench-peer pingpong`): answers each ping with a `Control`.
 pub fn echo(run_id: &str, wait: WaitMode, iceoryx2_event: bool) -> Result<(), Error> {
-    common::signals::install_child_handlers();
+    common::os::signals::install_child_handlers();
     let bus = Endpoint::open(&Route::shm(run_id), "bench-echo", INBOX_ECHO, wait)?;
     let wake = Wake::open(iceoryx2_event, run_id, "bench-echo", INBOX_ECHO, INBOX_LEADER)?;
     let ping = bus.inlet::<State>(PING)?;
@@ -133,7 +133,7 @@ pub fn echo(run_id: &str, wait: WaitMode, iceoryx2_event: bool) -> Result<(), Er
     let mut reply = Control::default();
     loop {
         let s = wake.next(&bus, &ping)?;
-        if s.tick == STOP || common::signals::stop_requested() {
+        if s.tick == STOP || common::os::signals::stop_requested() {
             return Ok(());
         }
         reply.tick = s.tick;

@@ -14,9 +14,9 @@
 use core::fmt::Debug;
 use std::time::Duration;
 
-use common::clock::{now_ns, thread_cpu_ns};
 use common::error::Error;
 use common::msg::{Control, State};
+use common::os::clock::{now_ns, thread_cpu_ns};
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::*;
 use iceoryx2_bb_elementary_traits::testing::abandonable::Abandonable;
@@ -96,7 +96,7 @@ fn open<Out: Debug + ZeroCopySend + Copy + 'static, In: Debug + ZeroCopySend + C
     peer: &str,
     own: &str,
 ) -> Result<Ends<Out, In>, Error> {
-    let cfg = common::bus::config(run_id)?;
+    let cfg = common::os::bus::config(run_id)?;
     let node = NodeBuilder::new()
         .name(&NodeName::new(name).map_err(|x| e("node name", x))?)
         .config(&cfg)
@@ -177,12 +177,12 @@ pub fn lead(run_id: &str, n: u64, warmup: u64) -> Result<(Histogram<u64>, f64), 
 
 /// The echo peer (`supervisor bench-peer pingpong-semaphore`).
 pub fn echo(run_id: &str) -> Result<(), Error> {
-    common::signals::install_child_handlers();
+    common::os::signals::install_child_handlers();
     let ends = open::<Control, State>(run_id, "bench-sem-echo", PONG, PING, INBOX_LEADER, INBOX_ECHO)?;
     let mut reply = Control::default();
     loop {
         let s = ends.next()?;
-        if s.tick == STOP || common::signals::stop_requested() {
+        if s.tick == STOP || common::os::signals::stop_requested() {
             return Ok(());
         }
         reply.tick = s.tick;

@@ -6,14 +6,14 @@
 use std::io::{Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
 
-use common::clock::now_ns;
 use common::config::Experiment;
 use common::control::{ControlLaw, Measurement};
 use common::error::Error;
-use common::live::WaitMode;
 use common::machine::Machine;
 use common::model::V3;
 use common::msg::{Control, State};
+use common::options::WaitMode;
+use common::os::clock::now_ns;
 use common::trace::TraceRow;
 use hdrhistogram::Histogram;
 
@@ -74,10 +74,10 @@ pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) ->
     let path = scratch.0.join(format!("loop-{}.sock", crate::spelling::kebab(&wait)));
     let _ = std::fs::remove_file(&path);
     let listener = UnixListener::bind(&path).map_err(|e| Error::Internal(format!("bind {}: {e}", path.display())))?;
-    let spec = common::live::Spec::new(
+    let spec = common::spec::Spec::new(
         "socket",
         exp.clone(),
-        common::live::LiveOptions { clock: common::live::ClockMode::Lockstep, wait, ..Default::default() },
+        common::options::LiveOptions { clock: common::options::ClockMode::Lockstep, wait, ..Default::default() },
     );
     let exe = std::env::current_exe().map_err(|e| Error::Internal(e.to_string()))?;
     let mut peer = std::process::Command::new(exe)
@@ -125,8 +125,8 @@ pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) ->
 }
 
 /// The controller peer (`supervisor bench-peer socket-controller`).
-pub fn controller(path: &std::path::Path, spec: &common::live::Spec) -> Result<(), Error> {
-    common::signals::install_child_handlers();
+pub fn controller(path: &std::path::Path, spec: &common::spec::Spec) -> Result<(), Error> {
+    common::os::signals::install_child_handlers();
     let mut stream =
         UnixStream::connect(path).map_err(|e| Error::Internal(format!("connect {}: {e}", path.display())))?;
     stream.set_nonblocking(spec.live.wait == WaitMode::Spin).map_err(|e| Error::Internal(e.to_string()))?;

@@ -5,9 +5,9 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser};
-use common::bus::Transport;
 use common::config::{check_writable, ConfigError, Experiment, ExperimentArgs};
-use common::live::{ClockMode, LiveOptions, WaitMode};
+use common::options::{ClockMode, LiveOptions, WaitMode};
+use common::os::bus::Transport;
 
 /// Options of the live loop (not of `sim`). Serialised whole for a child run
 /// (`--live-options`): every field is required, none is read with a default.
@@ -168,7 +168,7 @@ impl LiveArgs {
             let other = if self.rt { "--rt" } else { "--pin" };
             return Err(bad("--no-pin", "set".into(), &format!("without {other} (it places the loop)")));
         }
-        let cpus = common::rt::allowed_cpus().len();
+        let cpus = common::os::rt::allowed_cpus().len();
         let realtime = self.clock == ClockMode::Realtime;
         if realtime && self.transport == Transport::Zenoh && self.wait == WaitMode::Spin && cpus < 3 {
             // Measured at 1 kHz on 2 CPUs: 15 % of the controls missed, placed or not
@@ -183,14 +183,14 @@ impl LiveArgs {
                 ),
             ));
         }
-        live.validate()?;
+        live.validate(common::os::rt::configured_cpus())?;
         if let Some(p) = self.progress {
             if !(p.is_finite() && (0.1..=86_400.0).contains(&p)) {
                 return Err(bad("--progress", p.to_string(), "seconds in 0.1..=86400"));
             }
         }
-        if common::clock::user_ms_to_ns(self.hang_timeout_ms).is_none() {
-            return Err(bad("--hang-timeout-ms", self.hang_timeout_ms.to_string(), common::live::MS_ACCEPTED));
+        if common::options::user_ms_to_ns(self.hang_timeout_ms).is_none() {
+            return Err(bad("--hang-timeout-ms", self.hang_timeout_ms.to_string(), common::options::MS_ACCEPTED));
         }
         if let Some(dir) = &self.histograms {
             if dir.exists() && !dir.is_dir() {
@@ -221,7 +221,7 @@ impl LiveArgs {
             }
         }
         if let Some(l) = &self.listen {
-            if common::bus::net::parse_locator("--listen", l)?.ip().is_unspecified() {
+            if common::os::bus::net::parse_locator("--listen", l)?.ip().is_unspecified() {
                 // The plant's address is derived from it and handed to the controller.
                 return Err(bad(
                     "--listen",
@@ -238,7 +238,7 @@ impl LiveArgs {
             ));
         }
         let run_id = self.run_id.clone().unwrap_or_else(|| format!("cmm{}", std::process::id()));
-        common::bus::validate_run_id(&run_id)?;
+        common::os::bus::validate_run_id(&run_id)?;
         Ok((live, run_id))
     }
 }

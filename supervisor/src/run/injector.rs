@@ -11,14 +11,15 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use common::bus::{self, Endpoint, Route};
-use common::clock::{now_ns, sleep_until_ns, thread_cpu_ns};
 use common::config::Experiment;
 use common::error::Error;
-use common::live::{LiveOptions, Nap, WaitMode};
 use common::model::V3;
 use common::msg::{self, Disturbance, State};
-use common::rt::{self, Role};
+use common::nap::Nap;
+use common::options::{LiveOptions, WaitMode};
+use common::os::bus::{self, Endpoint, Route};
+use common::os::clock::{now_ns, sleep_until_ns, thread_cpu_ns};
+use common::os::rt::{self, Role};
 
 /// Longest block in an inbox wait: the stop flag is seen at least this often.
 const WAIT_SLICE: Duration = Duration::from_millis(10);

@@ -8,11 +8,11 @@ use std::collections::VecDeque;
 use common::config::Experiment;
 use common::control::{ControlLaw, ControlOutput, Law, Measurement, MAX_ESTIMATES};
 use common::divergence::{self, Divergence, EstimateBound};
-use common::live::{ClockMode, LiveOptions};
 use common::metrics::Metrics;
 use common::model::{Params, V3};
 use common::msg::{self, Control, State};
-use common::rt::describe as describe_rt;
+use common::options::{ClockMode, LiveOptions};
+use common::os::rt::describe as describe_rt;
 use common::trace::TraceWriter;
 
 use crate::histograms::{Kind, Timing};
@@ -147,7 +147,7 @@ impl<'a> Ledger<'a> {
             metrics: Metrics::new(exp),
             timing: Timing::new(),
             controls: {
-                let keep = common::bus::hold_for(exp.rate) + MAX_WAITING;
+                let keep = common::os::bus::hold_for(exp.rate) + MAX_WAITING;
                 ControlLog { recent: VecDeque::with_capacity(keep), keep }
             },
             trace,
@@ -239,7 +239,7 @@ impl<'a> Ledger<'a> {
             self.lose(0, st.tick);
         }
         self.close_settled(false);
-        if !self.rt_logged && self.live.rt_setup() != common::rt::Setup::Off && st.tick >= 1 {
+        if !self.rt_logged && self.live.rt_setup() != common::options::Setup::Off && st.tick >= 1 {
             self.rt_logged = true;
             let text = format!(
                 "real-time granted: plant {}; controller {}",

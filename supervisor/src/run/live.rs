@@ -11,16 +11,18 @@ use std::time::Duration;
 
 use std::net::SocketAddr;
 
-use common::bus::net::{self, Peer, Rendezvous};
-use common::bus::{self, Endpoint, Inlet, Transport};
-use common::clock::{now_ns, user_ms_to_ns};
 use common::config::Experiment;
-use common::cpu_claim::CpuClaim;
 use common::error::Error;
 use common::exit::Exit;
-use common::live::{ClockMode, Spec, WaitMode};
 use common::msg::{Control, State};
-use common::run_claim::RunClaim;
+use common::options::user_ms_to_ns;
+use common::options::{ClockMode, WaitMode};
+use common::os::bus::net::{self, Peer, Rendezvous};
+use common::os::bus::{self, Endpoint, Inlet, Transport};
+use common::os::clock::now_ns;
+use common::os::cpu_claim::CpuClaim;
+use common::os::run_claim::RunClaim;
+use common::spec::Spec;
 
 use super::args::{LiveArgs, Restart, RunArgs};
 use super::children::Proc;
@@ -100,7 +102,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
     let claim = RunClaim::acquire(&run_id)?;
     // A loop placed on one CPU claims it for the run, so runs side by side take
     // different ones (held until this returns, after the children are reaped).
-    let cpu_claim = if live.on_one_cpu() { Some(CpuClaim::take(&common::rt::allowed_cpus())?) } else { None };
+    let cpu_claim = if live.on_one_cpu() { Some(CpuClaim::take(&common::os::rt::allowed_cpus())?) } else { None };
     if let Some(c) = cpu_claim.as_ref().filter(|c| c.shared()) {
         eprintln!(
             "note: every CPU this run may use holds another run's loop; sharing CPU {} (--no-pin, or taskset, gives each run its own)",
@@ -110,7 +112,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
     live.loop_cpu = cpu_claim.as_ref().map(CpuClaim::cpu);
     // Before anything is spawned: every thread this one starts (recorder, viewer link)
     // inherits it; the children and the injector place themselves on the loop's CPU.
-    common::rt::keep_calling_thread_off(&live);
+    common::os::rt::keep_calling_thread_off(&live);
     let start = format!(
         "live start: {}; {} clock, wait {}, over {}, run id {run_id}",
         crate::spelling::exp_line(exp),

@@ -8,9 +8,9 @@ use common::config::Experiment;
 use common::divergence::Divergence;
 use common::error::Error;
 use common::exit::Exit;
-use common::live::LiveOptions;
 use common::metrics::Metrics;
-use common::rt;
+use common::options::LiveOptions;
+use common::os::rt;
 use common::summary::{self, Summary};
 
 use crate::spelling::{exp_line, kebab};
@@ -277,7 +277,7 @@ fn print_live(s: &Summary, exp: &Experiment, live: &LiveOptions) {
         s.run_id.as_deref().unwrap_or(""),
         if s.stopped_by_signal { " (stopped early by signal)" } else { "" }
     );
-    if let (true, Some(rt)) = (live.rt_setup() != rt::Setup::Off, &s.rt_granted) {
+    if let (true, Some(rt)) = (live.rt_setup() != common::options::Setup::Off, &s.rt_granted) {
         let inj = rt.injector.as_ref().map(|r| format!("; injector {r}")).unwrap_or_default();
         let on = live.loop_cpu.map(|c| format!(" (loop on CPU {c})")).unwrap_or_default();
         let _ = writeln!(out, "real-time granted{on}: plant {}; controller {}{inj}", rt.plant, rt.controller);

@@ -6,7 +6,7 @@
 
 use std::time::Duration;
 
-use common::run_claim::RunClaim;
+use common::os::run_claim::RunClaim;
 
 use super::children::Proc;
 

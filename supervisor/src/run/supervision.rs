@@ -260,12 +260,16 @@ pub struct Watch {
     restarts: u32,
     controller_died: Option<(u64, At, ChildEnd)>,
     stopping_since: Option<u64>,
+    /// The previous check [ns].
+    last_check_ns: Option<u64>,
+    /// When the supervisor last came back from not running [ns] (0: it never left).
+    back_ns: u64,
 }
 
 impl Watch {
     /// A run that has just started.
     pub fn new(cfg: WatchConfig) -> Self {
-        Watch { cfg, restarts: 0, controller_died: None, stopping_since: None }
+        Watch { cfg, restarts: 0, controller_died: None, stopping_since: None, last_check_ns: None, back_ns: 0 }
     }
 
     /// Controller restarts so far.
@@ -278,9 +282,22 @@ impl Watch {
         self.stopping_since.is_some()
     }
 
-    /// Decides at `o.now_ns`.
+    /// Decides at `o.now_ns`. A child's silence counts only while the supervisor
+    /// watches: checks more than half the hang timeout apart mean the supervisor itself
+    /// did not run (stopped, descheduled), and what it missed meanwhile may still be on
+    /// its way (a Zenoh session delivers it on a thread of its own), so silence is
+    /// measured from its return.
     pub fn check(&mut self, o: &Observation) -> Decision {
         let now = o.now_ns;
+        if self.last_check_ns.is_some_and(|prev| now.saturating_sub(prev) > self.cfg.hang_ns / 2) {
+            self.back_ns = now;
+        }
+        self.last_check_ns = Some(now);
+        let o = &Observation {
+            last_state_ns: o.last_state_ns.max(self.back_ns),
+            last_control_ns: o.last_control_ns.max(self.back_ns),
+            ..*o
+        };
         if let Some(end) = o.plant {
             // Our SIGTERM may also reach it before it has installed its handlers.
             let left_on_request = end.exit() == Some(Exit::Success) || end == ChildEnd::Signal(libc::SIGTERM);
@@ -452,11 +469,42 @@ mod tests {
         let mut w = watch(false, false);
         let o = Observation { last_control_ns: 0, ..healthy(500 * MS) };
         assert_eq!(w.check(&o), Decision::Continue);
-        // Before the first state the plant gets its connection time.
-        let o = Observation { at: At(None), last_state_ns: 0, last_control_ns: 0, ..healthy(10_000 * MS) };
-        assert_eq!(w.check(&o), Decision::Continue);
-        let o = Observation { now_ns: FIRST_STATE_GRACE_NS + 1, ..o };
-        assert!(matches!(w.check(&o), Decision::Fault(Fault::PlantHung { at: At(None), .. })));
+        // Before the first state the plant gets its connection time (checked every 100 ms).
+        let mut w = watch(false, false);
+        let silent = |now| Observation { at: At(None), last_state_ns: 0, last_control_ns: 0, ..healthy(now) };
+        for t in 0..=FIRST_STATE_GRACE_NS / (100 * MS) {
+            assert_eq!(w.check(&silent(t * 100 * MS)), Decision::Continue);
+        }
+        assert!(matches!(
+            w.check(&silent(FIRST_STATE_GRACE_NS + 1)),
+            Decision::Fault(Fault::PlantHung { at: At(None), .. })
+        ));
+    }
+
+    /// A supervisor that did not run for a second (SIGSTOP) does not call the plant hung
+    /// for the silence it slept through: the states it missed may still be on their way.
+    /// Silence counts again from its return, and a plant still silent a hang timeout
+    /// after it is hung.
+    #[test]
+    fn the_supervisors_own_absence_is_not_a_childs_silence() {
+        let mut w = watch(false, false);
+        for t in 0..=100 {
+            assert_eq!(w.check(&healthy(t * MS)), Decision::Continue);
+        }
+        let last = 100 * MS;
+        let since_last = |now| Observation { last_state_ns: last, last_control_ns: last, ..healthy(now) };
+        let back = 1100 * MS;
+        assert_eq!(w.check(&since_last(back)), Decision::Continue, "1 s away, 1 s of silence");
+        for t in 1..=500 {
+            assert_eq!(w.check(&since_last(back + t * MS)), Decision::Continue, "{t} ms after its return");
+        }
+        assert!(matches!(w.check(&since_last(back + 500 * MS + 1)), Decision::Fault(Fault::PlantHung { .. })));
+        // Watching all along, the same silence is a hang.
+        let mut w = watch(false, false);
+        for t in (0..=600).step_by(10) {
+            let d = w.check(&since_last(last + t * MS));
+            assert_eq!(matches!(d, Decision::Fault(Fault::PlantHung { .. })), t > 500, "{t} ms of silence");
+        }
     }
 
     /// A controller that joins late (by hand, on another host): the plant waits for it,
@@ -469,8 +517,11 @@ mod tests {
         let late_join =
             Observation { at: At(Some(0)), last_control_ns: 0, first_state_ns: Some(first), ..healthy(first) };
         assert_eq!(w.check(&late_join), Decision::Continue);
-        let o = Observation { now_ns: first + 500 * MS, last_state_ns: first + 500 * MS, ..late_join };
-        assert_eq!(w.check(&o), Decision::Continue);
+        // States flow (checked every 10 ms); no control since the first state.
+        for t in (10..=500).step_by(10) {
+            let o = Observation { now_ns: first + t * MS, last_state_ns: first + t * MS, ..late_join };
+            assert_eq!(w.check(&o), Decision::Continue, "{t} ms");
+        }
         let o = Observation { now_ns: first + 500 * MS + 1, last_state_ns: first + 500 * MS, ..late_join };
         assert!(matches!(w.check(&o), Decision::Fault(Fault::ControllerHung { at: At(Some(0)), .. })));
     }

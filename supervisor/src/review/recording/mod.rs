@@ -46,7 +46,7 @@ pub enum Source {
     /// `supervisor sim`.
     Sim,
     /// A live run with this clock.
-    Live(common::live::ClockMode),
+    Live(common::options::ClockMode),
 }
 
 /// The paper's name of a law (the section it comes from), or the baseline's.

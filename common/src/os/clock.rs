@@ -1,6 +1,6 @@
 //! Time of the loop processes: a monotonic nanosecond clock comparable across
-//! processes, absolute-deadline sleep, and checked conversions of user durations to ns.
-//! (`--rt` is in `rt`.)
+//! processes and absolute-deadline sleep. (`--rt` is in `rt`; user durations are
+//! converted in `options`.)
 
 /// `CLOCK_MONOTONIC` now [ns].
 #[inline]
@@ -38,32 +38,9 @@ pub fn sleep_until_ns(deadline: u64) {
     }
 }
 
-/// The longest duration a user may give in milliseconds (`--watchdog-ms`,
-/// `--hang-timeout-ms`): a day. Anything longer is a typo, and the bound keeps every
-/// deadline computed from it far from `u64` overflow.
-pub const MAX_USER_MS: u64 = 86_400_000;
-
-/// `ms` in nanoseconds, or `None` when it is 0 or beyond [`MAX_USER_MS`] (the caller
-/// turns that into an input error naming its flag).
-pub fn user_ms_to_ns(ms: u64) -> Option<u64> {
-    if ms == 0 || ms > MAX_USER_MS {
-        return None;
-    }
-    ms.checked_mul(1_000_000)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn user_durations_convert_exactly_or_not_at_all() {
-        assert_eq!(user_ms_to_ns(1), Some(1_000_000));
-        assert_eq!(user_ms_to_ns(MAX_USER_MS), Some(MAX_USER_MS * 1_000_000));
-        assert_eq!(user_ms_to_ns(0), None);
-        assert_eq!(user_ms_to_ns(MAX_USER_MS + 1), None);
-        assert_eq!(user_ms_to_ns(u64::MAX), None, "would wrap when multiplied");
-    }
 
     #[test]
     fn absolute_sleep_never_wakes_early_and_the_clock_is_monotonic() {

@@ -20,24 +20,18 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
 use super::futex::FutexInbox;
-use super::{err, BusError, Payload};
+use super::{err, prefix, BusError, Payload};
 
 /// The transport: inter-process, ports are not `Send` (create each on its own thread).
 pub type Svc = ipc::Service;
-
-/// The file prefix of a run of this user: everything iceoryx2 creates for it in
-/// `/dev/shm` starts with this (users of one host may pick the same run id).
-pub fn prefix(run_id: &str) -> String {
-    format!("cmm_{}_{run_id}_", crate::user_dir::uid())
-}
 
 /// The iceoryx2 config of a run: its own prefix, so runs never see each other, and
 /// this user's root (`user_dir`), so users never share iceoryx2's directories.
 pub fn config(run_id: &str) -> Result<Config, BusError> {
     let mut cfg = Config::default();
     cfg.global.prefix = FileName::new(prefix(run_id).as_bytes()).map_err(|e| err("run prefix", e))?;
-    let root = crate::user_dir::iceoryx2_root();
-    crate::user_dir::ensure(&root).map_err(|e| err(&format!("create {}", root.display()), e))?;
+    let root = crate::os::user_dir::iceoryx2_root();
+    crate::os::user_dir::ensure(&root).map_err(|e| err(&format!("create {}", root.display()), e))?;
     let path = Path::new(root.to_string_lossy().as_bytes()).map_err(|e| err("iceoryx2 root", e))?;
     cfg.global.set_root_path(&path);
     Ok(cfg)
@@ -69,7 +63,7 @@ fn owner_only(prefix: &[u8]) {
         let name = e.file_name();
         let name = name.as_bytes();
         if name.starts_with(prefix) && name.ends_with(b".global_mgmt") {
-            let mine = e.metadata().is_ok_and(|m| m.uid() == crate::user_dir::uid() && m.mode() & 0o077 != 0);
+            let mine = e.metadata().is_ok_and(|m| m.uid() == crate::os::user_dir::uid() && m.mode() & 0o077 != 0);
             if mine {
                 let _ = std::fs::set_permissions(e.path(), std::fs::Permissions::from_mode(0o600));
             }
@@ -326,7 +320,7 @@ fn publishers<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, name: &str, h
 /// root (each prefix would otherwise leave a management file behind forever).
 pub fn remove_run_files(run_id: &str) {
     let p = prefix(run_id);
-    let root = crate::user_dir::iceoryx2_root();
+    let root = crate::os::user_dir::iceoryx2_root();
     for dir in [std::path::PathBuf::from("/dev/shm"), root.clone(), root.join("nodes"), root.join("services")] {
         remove_prefixed(&dir, &p);
     }

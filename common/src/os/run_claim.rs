@@ -39,7 +39,7 @@ impl RunClaim {
     /// # Errors
     /// [`Error::Input`] naming the id and the pid of the live run holding it.
     pub fn acquire(run_id: &str) -> Result<RunClaim, Error> {
-        RunClaim::acquire_in(&crate::user_dir::runs(), run_id)
+        RunClaim::acquire_in(&crate::os::user_dir::runs(), run_id)
     }
 
     /// [`RunClaim::acquire`] with the claims in `dir`.
@@ -63,7 +63,7 @@ impl RunClaim {
             }
             Ok(mut file) => {
                 // A dead run with this very id may have left files behind: ours to remove now.
-                crate::bus::remove_run_files(run_id);
+                crate::os::bus::remove_run_files(run_id);
                 file.set_len(0)
                     .and_then(|_| file.rewind())
                     .and_then(|_| write!(file, "{}", std::process::id()))
@@ -81,7 +81,7 @@ impl RunClaim {
 
 impl Drop for RunClaim {
     fn drop(&mut self) {
-        crate::bus::remove_run_files(&self.run_id);
+        crate::os::bus::remove_run_files(&self.run_id);
         // Unlink while still holding the lock, so nobody locks a file about to vanish
         // (and `acquire_in` re-checks the inode for the one who opened it just before).
         let _ = std::fs::remove_file(&self.path);
@@ -92,8 +92,8 @@ impl Drop for RunClaim {
 /// Creates a claims directory: this user's own (0700) when it is under `user_dir`, as
 /// asked otherwise (tests use a temp dir).
 pub(crate) fn create_private(dir: &Path) -> Result<(), Error> {
-    let made = if dir.starts_with(crate::user_dir::base()) {
-        crate::user_dir::ensure(dir)
+    let made = if dir.starts_with(crate::os::user_dir::base()) {
+        crate::os::user_dir::ensure(dir)
     } else {
         std::fs::create_dir_all(dir)
     };
@@ -129,12 +129,12 @@ pub fn sweep_dead_runs(dir: &Path) {
     for e in entries.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
         let Some(run_id) = name.strip_suffix(".lock") else { continue };
-        if crate::bus::validate_run_id(run_id).is_err() {
+        if crate::os::bus::validate_run_id(run_id).is_err() {
             continue;
         }
         let Ok(f) = File::open(e.path()) else { continue };
         if try_lock(&f) {
-            crate::bus::remove_run_files(run_id);
+            crate::os::bus::remove_run_files(run_id);
             let _ = std::fs::remove_file(e.path());
         }
     }
@@ -174,10 +174,10 @@ mod tests {
         std::fs::create_dir_all(&d).unwrap();
         // A dead run: its claim file exists, nobody holds the lock, its shm file is left.
         std::fs::write(claim_path(&d, "claimdead"), "999999").unwrap();
-        let shm_dead = Path::new("/dev/shm").join(format!("{}x", crate::bus::prefix("claimdead")));
+        let shm_dead = Path::new("/dev/shm").join(format!("{}x", crate::os::bus::prefix("claimdead")));
         std::fs::write(&shm_dead, b"").unwrap();
         let live = RunClaim::acquire_in(&d, "claimlive").unwrap();
-        let shm_live = Path::new("/dev/shm").join(format!("{}x", crate::bus::prefix("claimlive")));
+        let shm_live = Path::new("/dev/shm").join(format!("{}x", crate::os::bus::prefix("claimlive")));
         std::fs::write(&shm_live, b"").unwrap();
         sweep_dead_runs(&d);
         assert!(!shm_dead.exists() && !claim_path(&d, "claimdead").exists(), "dead run swept");

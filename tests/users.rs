@@ -66,11 +66,8 @@ fn can((uid, gid): (u32, u32), script: &str) -> bool {
 
 #[test]
 fn two_users_run_side_by_side_and_neither_reaches_the_others_run() {
-    // SAFETY: geteuid has no preconditions.
-    if unsafe { libc::geteuid() } != 0 {
-        eprintln!(
-            "skipped: two_users_run_side_by_side_and_neither_reaches_the_others_run needs root (to make a second user)"
-        );
+    if !support::root_or_skip("two_users_run_side_by_side_and_neither_reaches_the_others_run", "to make a second user")
+    {
         return;
     }
     let _g = serial();
@@ -97,13 +94,13 @@ fn two_users_run_side_by_side_and_neither_reaches_the_others_run() {
     // While both run: the peer can neither enter root's directory nor open (or map,
     // or wake) root's inboxes and segments, which carry root's uid in their names.
     std::thread::sleep(std::time::Duration::from_millis(1500));
-    let inbox = format!("/dev/shm/{}futex_cmm_inbox_plant", common::bus::prefix("t-two-users"));
+    let inbox = format!("/dev/shm/{}futex_cmm_inbox_plant", common::os::bus::prefix("t-two-users"));
     assert!(Path::new(&inbox).exists(), "root's run has its inbox {inbox}");
     assert!(!can(peer, &format!("exec 3<> {inbox}")), "the peer opened root's inbox {inbox}");
     assert!(!can(peer, &format!("exec 3< {inbox}")), "the peer read root's inbox {inbox}");
-    let root_dir = common::user_dir::base();
+    let root_dir = common::os::user_dir::base();
     assert!(!can(peer, &format!("ls {}", root_dir.display())), "the peer listed {}", root_dir.display());
-    let segments: Vec<String> = common::bus::leftover_shm("t-two-users");
+    let segments: Vec<String> = common::os::bus::leftover_shm("t-two-users");
     assert!(!segments.is_empty());
     for f in &segments {
         assert!(!can(peer, &format!("exec 3< /dev/shm/{f}")), "the peer read root's /dev/shm/{f}");

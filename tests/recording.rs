@@ -259,6 +259,9 @@ impl Drop for Mount {
 /// incomplete.
 #[test]
 fn a_full_disk_marks_the_recording_incomplete_but_the_run_goes_on() {
+    if !support::root_or_skip("a_full_disk_marks_the_recording_incomplete_but_the_run_goes_on", "to mount a tmpfs") {
+        return;
+    }
     let _g = serial();
     let dir = scratch("a_full_disk_marks_the_recording_incomplete_but_the_run_goes_on");
     let small = dir.join("small");

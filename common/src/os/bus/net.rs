@@ -544,7 +544,7 @@ mod tests {
 
     #[test]
     fn a_mask_wakes_exactly_the_first_n_inboxes() {
-        use crate::bus::{INBOX_CONTROLLER, INBOX_INJECTOR, INBOX_SUPERVISOR};
+        use crate::os::bus::{INBOX_CONTROLLER, INBOX_INJECTOR, INBOX_SUPERVISOR};
         let order = [INBOX_CONTROLLER, INBOX_INJECTOR, INBOX_SUPERVISOR];
         let masks = inbox_masks(&order);
         assert_eq!(masks.len(), 4);
@@ -579,10 +579,10 @@ mod tests {
     #[test]
     fn the_loops_inboxes_have_bits_of_their_own() {
         let bits: Vec<u64> = [
-            crate::bus::INBOX_PLANT,
-            crate::bus::INBOX_CONTROLLER,
-            crate::bus::INBOX_SUPERVISOR,
-            crate::bus::INBOX_INJECTOR,
+            crate::os::bus::INBOX_PLANT,
+            crate::os::bus::INBOX_CONTROLLER,
+            crate::os::bus::INBOX_SUPERVISOR,
+            crate::os::bus::INBOX_INJECTOR,
         ]
         .iter()
         .map(|n| inbox_bit(n))

@@ -230,7 +230,7 @@ fn a_live_sweep_runs_the_real_loop_once_per_combination() {
         .unwrap()
         .flatten()
         .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with(&format!("cmm_{}_sweep", common::user_dir::uid())))
+        .filter(|n| n.starts_with(&format!("cmm_{}_sweep", common::os::user_dir::uid())))
         .collect();
     assert!(shm.is_empty(), "{shm:?}");
 }

@@ -14,12 +14,11 @@ use std::fmt::Debug;
 use std::time::Duration;
 
 use iceoryx2::prelude::ZeroCopySend;
-use serde::{Deserialize, Serialize};
 
 use crate::config::ConfigError;
-use crate::live::WaitMode;
+use crate::options::WaitMode;
 
-pub use shm::{config, leftover_shm, prefix, remove_run_files, sweep_dead_nodes};
+pub use shm::{config, leftover_shm, remove_run_files, sweep_dead_nodes};
 
 /// `State_k`, plant → controller, supervisor.
 pub const STATE: &str = "cmm/state";
@@ -63,15 +62,13 @@ pub fn hold_for(rate: f64) -> usize {
 pub trait Payload: Debug + Copy + Send + ZeroCopySend + bytemuck::Pod + 'static {}
 impl<T: Debug + Copy + Send + ZeroCopySend + bytemuck::Pod + 'static> Payload for T {}
 
-/// Which transport a run's samples travel on.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum Transport {
-    /// iceoryx2 zero-copy shared memory: plant, controller and supervisor on one host.
-    #[default]
-    Iceoryx2,
-    /// Zenoh peer to peer over TCP: the processes may be on different hosts.
-    Zenoh,
+pub use crate::options::Transport;
+
+/// The file prefix of a run of this user: everything iceoryx2 and the futex inboxes
+/// create for it in `/dev/shm` starts with this (users of one host may pick the same
+/// run id).
+pub fn prefix(run_id: &str) -> String {
+    format!("cmm_{}_{run_id}_", crate::os::user_dir::uid())
 }
 
 /// An error from the bus: which port or operation, and the transport's own word for it.

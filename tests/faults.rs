@@ -291,7 +291,7 @@ fn an_internal_error_mid_run_leaves_nothing_behind() {
         assert!(!alive(*k), "child {k} outlived the supervisor's error");
     }
     assert!(shm_files("t-internal").is_empty(), "{:?}", shm_files("t-internal"));
-    assert!(!common::user_dir::runs().join("t-internal.lock").exists(), "the claim is released");
+    assert!(!common::os::user_dir::runs().join("t-internal.lock").exists(), "the claim is released");
 }
 
 /// While a run holds its id, a second run with the same id is refused (one line naming
@@ -345,8 +345,8 @@ fn the_next_run_removes_what_a_killed_default_id_run_left() {
 #[test]
 fn a_hand_written_spec_is_validated() {
     let exp = common::config::ExperimentArgs::default().resolve().unwrap();
-    let live = common::live::LiveOptions { clock: common::live::ClockMode::Lockstep, ..Default::default() };
-    let spec = common::live::Spec::new("t-spec", exp, live);
+    let live = common::options::LiveOptions { clock: common::options::ClockMode::Lockstep, ..Default::default() };
+    let spec = common::spec::Spec::new("t-spec", exp, live);
     let mut json: serde_json::Value = serde_json::from_str(&spec.to_json()).unwrap();
     json["experiment"]["gamma"] = serde_json::json!([1.0, 2.0, 3.0]);
     let bad_gamma = json.to_string();

@@ -305,6 +305,9 @@ fn bench_rejects_bad_input() {
 /// least (it is added each way), or, past the budget, as every tick missed.
 #[test]
 fn bench_netns_rows_run_across_namespaces_with_and_without_delay() {
+    if !support::root_or_skip("bench_netns_rows_run_across_namespaces_with_and_without_delay", "network namespaces") {
+        return;
+    }
     let _g = serial();
     let dir = scratch("bench_netns_rows_run_across_namespaces_with_and_without_delay");
     let json = dir.join("bench.json");

@@ -31,8 +31,8 @@ fn the_three_binaries_of_one_build_say_the_same_build() {
 #[test]
 fn a_child_refuses_a_spec_of_another_build() {
     let exp = common::config::ExperimentArgs::default().resolve().unwrap();
-    let live = common::live::LiveOptions { clock: common::live::ClockMode::Lockstep, ..Default::default() };
-    let spec = common::live::Spec { build: OTHER.into(), ..common::live::Spec::new("t-build", exp, live) };
+    let live = common::options::LiveOptions { clock: common::options::ClockMode::Lockstep, ..Default::default() };
+    let spec = common::spec::Spec { build: OTHER.into(), ..common::spec::Spec::new("t-build", exp, live) };
     let mut no_build: serde_json::Value = serde_json::from_str(&spec.to_json()).unwrap();
     no_build.as_object_mut().unwrap().remove("build");
     for child in ["plant", "controller"] {
@@ -80,7 +80,7 @@ fn the_supervisor_refuses_a_plant_of_another_build() {
     assert!(!trace.exists(), "an output was written");
     assert!(children_of(pid).is_empty());
     assert!(shm_files("t-build-sup").is_empty());
-    assert!(!common::user_dir::runs().join("t-build-sup.lock").exists(), "the run id was claimed");
+    assert!(!common::os::user_dir::runs().join("t-build-sup.lock").exists(), "the run id was claimed");
     // The copies are large.
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -194,8 +194,12 @@ fn a_remote_controller_joins_late_leaves_and_another_build_is_refused() {
 
     // A peer of another build asks to join (this test speaks the handshake itself).
     let (sup, locator) = remote_supervisor("tz-refuse", &[]);
-    let answer = common::bus::net::fetch_spec(&locator, "tz-refuse", "0.0.0+another", Duration::from_secs(20)).unwrap();
-    assert_eq!(answer, common::bus::net::Fetched::Refused { supervisor_build: common::version::build().to_owned() });
+    let answer =
+        common::os::bus::net::fetch_spec(&locator, "tz-refuse", "0.0.0+another", Duration::from_secs(20)).unwrap();
+    assert_eq!(
+        answer,
+        common::os::bus::net::Fetched::Refused { supervisor_build: common::version::build().to_owned() }
+    );
     let out = sup.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains("a controller of build 0.0.0+another asked to join"), "{}", stderr(&out));
@@ -292,6 +296,9 @@ fn sh(cmd: &str) {
 /// names the fault.
 #[test]
 fn across_two_network_namespaces() {
+    if !support::root_or_skip("across_two_network_namespaces", "network namespaces, veth pairs, nftables") {
+        return;
+    }
     let _g = serial();
     let dir = scratch("across_two_network_namespaces");
     let hosts = Hosts::new("t");

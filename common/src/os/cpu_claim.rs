@@ -33,7 +33,7 @@ impl CpuClaim {
     /// Claims a loop CPU from `cpus` in this user's claims (`user_dir::cpus`: another
     /// user's runs cannot be seen, and do not hold a CPU against this user's).
     pub fn take(cpus: &[usize]) -> Result<CpuClaim, Error> {
-        CpuClaim::take_in(&crate::user_dir::cpus(), cpus)
+        CpuClaim::take_in(&crate::os::user_dir::cpus(), cpus)
     }
 
     /// [`CpuClaim::take`] with the claims in `dir`.
@@ -42,10 +42,10 @@ impl CpuClaim {
         let Some(&first) = order.first() else {
             return Err(Error::Internal("no CPU in this process's affinity mask".into()));
         };
-        crate::run_claim::create_private(dir)?;
+        crate::os::run_claim::create_private(dir)?;
         for cpu in order {
             let path = dir.join(format!("{cpu}.lock"));
-            match crate::run_claim::lock_exclusive(&path) {
+            match crate::os::run_claim::lock_exclusive(&path) {
                 Ok(Ok(file)) => return Ok(CpuClaim { cpu, held: Some((file, path)) }),
                 Ok(Err(_held_by_another_run)) => continue,
                 Err(e) => return Err(Error::io(format!("open {}", path.display()), e)),
@@ -92,8 +92,8 @@ mod tests {
     /// is where the bench puts the floors it compares with a loop (`rt::event_loop_cpu`).
     #[test]
     fn a_run_alone_takes_the_cpu_of_the_unclaimed_placement() {
-        use crate::live::WaitMode;
-        use crate::rt::{Role, RtRequest};
+        use crate::options::WaitMode;
+        use crate::os::rt::{Role, RtRequest};
         for cpus in [&[0][..], &[0, 1], &[0, 1, 2, 3], &[0, 5, 6, 7], &[2, 3]] {
             assert_eq!(
                 Some(candidates(cpus)[0]),

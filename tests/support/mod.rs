@@ -12,7 +12,9 @@ use std::time::SystemTime;
 /// The directory holding the workspace's binaries: where cargo put `supervisor`
 /// (`plant` and `controller` are built beside it).
 pub fn bin_dir() -> PathBuf {
-    Path::new(env!("CARGO_BIN_EXE_supervisor")).parent().expect("target/<profile>").to_path_buf()
+    // This test runs as target/<profile>/deps/<test>-<hash>; the binaries are two up.
+    let exe = std::env::current_exe().expect("the test's own path");
+    exe.parent().and_then(Path::parent).expect("target/<profile>").to_path_buf()
 }
 
 /// The newest modification time of the Rust sources binary `name` is built from
@@ -119,7 +121,7 @@ pub fn alive(pid: u32) -> bool {
 
 /// Files of run `run_id` left in `/dev/shm`.
 pub fn shm_files(run_id: &str) -> Vec<String> {
-    common::bus::leftover_shm(run_id)
+    common::os::bus::leftover_shm(run_id)
 }
 
 /// Waits (up to 5 s) until `parent` has `n` live children and `ready()` holds; returns
@@ -170,4 +172,17 @@ pub fn rerun_cli() -> std::path::PathBuf {
         .map(|d| d.join("rerun"))
         .find(|p| p.exists())
         .expect("the rerun CLI is needed: pip install rerun-sdk==0.36.3 (see README), or set RERUN_CLI")
+}
+
+/// Whether this test runs as root. When it does not, prints one line, `skipped: TEST
+/// needs root (WHY)`, straight to stderr (past the test harness's capture, so a
+/// passing run shows it; scripts/test.sh counts these lines), and the test returns.
+pub fn root_or_skip(test: &str, why: &str) -> bool {
+    use std::io::Write;
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } == 0 {
+        return true;
+    }
+    let _ = writeln!(std::io::stderr(), "skipped: {test} needs root ({why})");
+    false
 }

@@ -51,7 +51,7 @@ fn every_transport_wait_and_placement_runs_or_is_refused_in_one_line() {
     eprintln!("{}", outcomes.join("\n"));
     // Refused are exactly the realtime loops spinning over Zenoh where there are fewer
     // than 3 CPUs; everything else ran.
-    let few = common::rt::allowed_cpus().len() < 3;
+    let few = common::os::rt::allowed_cpus().len() < 3;
     for o in &outcomes {
         let spin_over_zenoh = o.starts_with("zenoh-spin");
         assert_eq!(o.contains(": refused: "), spin_over_zenoh && few, "{o}");

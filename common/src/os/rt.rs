@@ -2,7 +2,7 @@
 //! strategy, `SCHED_FIFO` at [`FIFO_PRIORITY`], `mlockall`, 1 ns timer slack), applying
 //! it, and the bits that report what was granted.
 
-use crate::live::WaitMode;
+use crate::options::{Setup, WaitMode};
 
 /// Real-time settings actually granted to a process (bit set, carried in the samples).
 pub const RT_AFFINITY: u32 = 1;
@@ -90,19 +90,6 @@ impl RtRequest {
     }
 }
 
-/// How much of its request a loop participant applies.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Setup {
-    /// Nothing: the normal scheduler places and runs it.
-    Off,
-    /// The CPU placement alone (`--pin`): affinity needs no privileges, and it is the
-    /// part that matters for event-driven wake-ups on a VM (the three participants take
-    /// turns, so one CPU serves them and every wake-up stays on that core).
-    Placement,
-    /// Everything (`--rt`).
-    Full,
-}
-
 impl RtRequest {
     /// This request's CPU placement alone.
     pub fn placement_only(self) -> RtRequest {
@@ -130,7 +117,7 @@ pub fn injector_wait(wait: WaitMode, n_cpus: usize) -> WaitMode {
 /// (`None` when `live` sets nothing up): its request for the run's wait strategy, as
 /// much of it as `live.rt_setup()` says, on the run's claimed CPU when it has one
 /// (event waits: `live.loop_cpu`).
-pub fn request(live: &crate::live::LiveOptions, role: Role, cpus: &[usize]) -> Option<RtRequest> {
+pub fn request(live: &crate::options::LiveOptions, role: Role, cpus: &[usize]) -> Option<RtRequest> {
     let setup = live.rt_setup();
     if setup == Setup::Off {
         return None;
@@ -144,7 +131,7 @@ pub fn request(live: &crate::live::LiveOptions, role: Role, cpus: &[usize]) -> O
 
 /// The CPUs the loop participants of a run with `live` are placed on, on a host where
 /// they may use `cpus` (empty when `live` places nothing).
-pub fn loop_cpus(live: &crate::live::LiveOptions, cpus: &[usize]) -> Vec<usize> {
+pub fn loop_cpus(live: &crate::options::LiveOptions, cpus: &[usize]) -> Vec<usize> {
     let mut taken: Vec<usize> = [Role::Plant, Role::Controller, Role::Injector]
         .into_iter()
         .filter_map(|role| request(live, role, cpus).and_then(|r| r.cpu))
@@ -164,8 +151,8 @@ pub fn loop_cpus(live: &crate::live::LiveOptions, cpus: &[usize]) -> Vec<usize> 
 /// inherit an ordinary mask without them; the setup after the bus applies to the
 /// calling thread alone (affinity and policy are per thread; `mlockall` covers what is
 /// mapped).
-pub fn setup_before_the_bus(live: &crate::live::LiveOptions) -> bool {
-    if live.transport == crate::bus::Transport::Iceoryx2 {
+pub fn setup_before_the_bus(live: &crate::options::LiveOptions) -> bool {
+    if live.transport == crate::os::bus::Transport::Iceoryx2 {
         return true;
     }
     keep_calling_thread_off(live);
@@ -174,7 +161,7 @@ pub fn setup_before_the_bus(live: &crate::live::LiveOptions) -> bool {
 
 /// Sets the calling process up for `role` as `live` says (`--rt`, `--pin`); returns
 /// the `RT_*` bits actually granted (0 when off).
-pub fn setup(live: &crate::live::LiveOptions, role: Role) -> u32 {
+pub fn setup(live: &crate::options::LiveOptions, role: Role) -> u32 {
     if live.rt_setup() == Setup::Off {
         return 0;
     }
@@ -182,7 +169,7 @@ pub fn setup(live: &crate::live::LiveOptions, role: Role) -> u32 {
 }
 
 /// The CPU an event-driven loop is placed on (`--rt`, `--pin`) when no other run holds
-/// it (the first of [`crate::cpu_claim::candidates`], which a test keeps equal to this):
+/// it (the first of [`crate::os::cpu_claim::candidates`], which a test keeps equal to this):
 /// where the bench puts the floors it compares with such a loop.
 pub fn event_loop_cpu() -> usize {
     let cpus = allowed_cpus();
@@ -224,7 +211,7 @@ pub fn off_the_loop(cpus: &[usize], taken: &[usize]) -> Option<Vec<usize>> {
 /// in a system call, a trace write, waits until it leaves the kernel). A Zenoh loop
 /// process does it before it opens its bus ([`setup_before_the_bus`]). Children and
 /// the injector thread place themselves on the loop's CPUs afterwards.
-pub fn keep_calling_thread_off(live: &crate::live::LiveOptions) -> bool {
+pub fn keep_calling_thread_off(live: &crate::options::LiveOptions) -> bool {
     let cpus = allowed_cpus();
     off_the_loop(&cpus, &loop_cpus(live, &cpus)).is_some_and(|rest| bind_calling_thread_to(&rest))
 }
@@ -426,7 +413,7 @@ mod tests {
                 );
             }
         }
-        let live = |rt, pin| crate::live::LiveOptions { rt, pin, ..Default::default() };
+        let live = |rt, pin| crate::options::LiveOptions { rt, pin, ..Default::default() };
         assert_eq!(live(false, false).rt_setup(), Setup::Off);
         assert_eq!(live(false, true).rt_setup(), Setup::Placement);
         assert_eq!(live(true, false).rt_setup(), Setup::Full);
@@ -451,7 +438,8 @@ mod tests {
     #[test]
     fn a_claimed_cpu_places_event_driven_participants_only() {
         let cpus = [0, 1, 2, 3];
-        let live = |rt, pin, wait| crate::live::LiveOptions { rt, pin, wait, loop_cpu: Some(2), ..Default::default() };
+        let live =
+            |rt, pin, wait| crate::options::LiveOptions { rt, pin, wait, loop_cpu: Some(2), ..Default::default() };
         for role in [Role::Plant, Role::Controller, Role::Injector] {
             let pinned = request(&live(false, true, WaitMode::Event), role, &cpus).unwrap();
             assert_eq!(pinned, RtRequest::for_role(role, WaitMode::Event, &cpus).placement_only().with_cpu(2));

@@ -32,13 +32,13 @@ impl FutexInbox {
     /// Opens (or creates, zeroed) the inbox `name` of run `run_id`. Both ends open the
     /// same file; whoever comes first creates it.
     pub fn open(run_id: &str, name: &str) -> std::io::Result<FutexInbox> {
-        let file_name = format!("{}futex_{}", super::shm::prefix(run_id), name.replace('/', "_"));
+        let file_name = format!("{}futex_{}", super::prefix(run_id), name.replace('/', "_"));
         let path = std::path::Path::new("/dev/shm").join(file_name);
         // Mode 0600: another user can neither map nor wake this run's inboxes.
         let file = OpenOptions::new().read(true).write(true).create(true).truncate(false).mode(0o600).open(&path)?;
         // Not a file another user made first: its words would let them wake or stall
         // this run.
-        crate::user_dir::check_private(&path, &file.metadata()?)?;
+        crate::os::user_dir::check_private(&path, &file.metadata()?)?;
         if file.metadata()?.len() < MAP_LEN as u64 {
             file.set_len(MAP_LEN as u64)?;
         }

@@ -194,7 +194,7 @@ fn concurrent_runs_with_different_ids_do_not_interfere() {
 fn realtime_runs_side_by_side_take_different_cpus() {
     let _g = serial();
     let dir = scratch("realtime_runs_side_by_side_take_different_cpus");
-    let cpus = common::rt::allowed_cpus();
+    let cpus = common::os::rt::allowed_cpus();
     let spawn = |id: &str| {
         let sum = dir.join(format!("{id}.json"));
         let child = command("supervisor")
@@ -243,7 +243,7 @@ fn realtime_runs_side_by_side_take_different_cpus() {
     }
     assert_eq!(
         claimed[0],
-        *common::cpu_claim::candidates(&cpus).first().unwrap() as u64,
+        *common::os::cpu_claim::candidates(&cpus).first().unwrap() as u64,
         "the first takes the highest"
     );
 }
