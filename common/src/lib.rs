@@ -31,6 +31,7 @@ pub mod trajectory;
 pub mod os;
 
 // The shared vocabulary.
+pub mod command_line;
 pub mod error;
 pub mod exit;
 pub mod msg;

@@ -90,28 +90,37 @@ pub struct LiveOptions {
 /// What `--wake-spin-us` accepts.
 pub const WAKE_SPIN_MAX_US: u64 = 1_000_000;
 
+/// The live options a run gets without flags: the supervisor's flag defaults, defined
+/// here once (`LiveArgs` and `SimArgs` take theirs from it).
+pub const DEFAULTS: LiveOptions = LiveOptions {
+    clock: ClockMode::Realtime,
+    budget: 0.8,
+    miss_limit: 10,
+    watchdog_ms: 2000,
+    wait: WaitMode::Event,
+    rt: false,
+    // The flags resolve it from clock, wait and transport (`pins_by_default`); a spec
+    // built from this default is placed only if asked.
+    pin: false,
+    keep_awake: false,
+    loop_cpu: None,
+    max_force: 1e7,
+    wake_spin_us: 150,
+    max_lag_ms: 200,
+    transport: Transport::Iceoryx2,
+};
+
 impl Default for LiveOptions {
-    /// The supervisor's flag defaults.
     fn default() -> Self {
-        LiveOptions {
-            clock: ClockMode::Realtime,
-            budget: 0.8,
-            miss_limit: 10,
-            watchdog_ms: 2000,
-            wait: WaitMode::Event,
-            rt: false,
-            // The flags resolve it from clock, wait and transport (`pins_by_default`);
-            // a spec built from this default is placed only if asked.
-            pin: false,
-            keep_awake: false,
-            loop_cpu: None,
-            max_force: 1e7,
-            wake_spin_us: 150,
-            max_lag_ms: 200,
-            transport: Transport::Iceoryx2,
-        }
+        DEFAULTS
     }
 }
+
+/// How long a process may take to reach its peers, and the plant may wait for its
+/// readers before tick 0 [ms].
+pub const CONNECT_TIMEOUT_MS: u64 = 20_000;
+/// The same wait of the plant for a controller started by hand on another host [ms].
+pub const REMOTE_CONNECT_TIMEOUT_MS: u64 = 120_000;
 
 impl LiveOptions {
     /// The budget in nanoseconds for period `period` [s].

@@ -33,11 +33,8 @@ impl Spec {
     /// How long the plant waits for its readers before tick 0 [ns]: a controller
     /// started by hand on another host gets two minutes.
     pub fn connect_timeout_ns(&self) -> u64 {
-        if self.remote_controller {
-            120_000_000_000
-        } else {
-            20_000_000_000
-        }
+        use crate::options::{CONNECT_TIMEOUT_MS, REMOTE_CONNECT_TIMEOUT_MS};
+        1_000_000 * if self.remote_controller { REMOTE_CONNECT_TIMEOUT_MS } else { CONNECT_TIMEOUT_MS }
     }
 }
 
@@ -73,20 +70,6 @@ impl Spec {
     /// One JSON argument; floats round-trip exactly.
     pub fn to_json(&self) -> String {
         serde_json::to_string(self).expect("a spec always serialises")
-    }
-
-    /// The spec a child was started with (`<role> --spec JSON`), validated like every
-    /// other input: a hand-written spec gets the same one-line errors as the flags.
-    pub fn from_args() -> Result<Spec, ConfigError> {
-        let args: Vec<String> = std::env::args().collect();
-        match args.iter().position(|a| a == "--spec").and_then(|i| args.get(i + 1)) {
-            Some(json) => Spec::from_json(json),
-            None => Err(ConfigError {
-                field: "--spec".into(),
-                value: "(missing)".into(),
-                accepted: "the JSON the supervisor passes (this process is started by `supervisor`)".into(),
-            }),
-        }
     }
 
     /// Parses [`Spec::to_json`] and validates every field.

@@ -15,19 +15,10 @@ static BUILD: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
 /// What a spec without a build says (a supervisor older than this check).
 pub const NO_BUILD: &str = "(no build: older than the build check)";
 
-/// This build: `<version>+<commit> (cmm::State/v3, ...)`.
+/// This build: `<version>+<commit> (cmm::State/v3, ...)`; every binary's `--version`
+/// prints `<program> <build>` (clap's `version`).
 pub fn build() -> &'static str {
     &BUILD
-}
-
-/// `<program> <build>`: what `--version` prints.
-pub fn line(program: &str) -> String {
-    format!("{program} {}", build())
-}
-
-/// Whether the command line is `--version` (the children take no other flag but `--spec`).
-pub fn asked_for() -> bool {
-    std::env::args().nth(1).is_some_and(|a| a == "--version" || a == "-V")
 }
 
 /// Refuses `theirs` unless it is this build.

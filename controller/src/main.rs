@@ -20,6 +20,7 @@ use common::exit::Exit;
 use common::model::V3;
 use common::msg::{self, Control, State};
 use common::nap::Nap;
+use common::options::Transport;
 use common::os::bus::net::{self, Fetched, Peer};
 use common::os::bus::{self, Endpoint};
 use common::os::clock::{now_ns, sleep_until_ns};
@@ -30,14 +31,34 @@ use common::spec::Spec;
 /// Longest block in an inbox wait: a stop request or a dead parent is seen this often.
 const WAIT_SLICE: Duration = Duration::from_millis(50);
 
+/// The controller of a run: started by `supervisor` with the run's spec, or by hand on
+/// another host, joining a run over Zenoh.
+#[derive(clap::Parser)]
+#[command(name = "controller", version = common::version::build())]
+struct Args {
+    /// The run's spec as JSON (what the supervisor that started this process passes)
+    #[arg(long, value_name = "JSON", required_unless_present = "connect", conflicts_with = "connect")]
+    spec: Option<String>,
+    /// Joining a run on another host: the transport between the hosts (zenoh)
+    #[arg(long, value_enum, requires = "connect")]
+    transport: Option<Transport>,
+    /// Joining a run on another host: the supervisor's address (tcp/HOST:PORT, as it prints it)
+    #[arg(long, value_name = "LOCATOR", requires = "run_id")]
+    connect: Option<String>,
+    /// Joining a run on another host: the run's id (as the supervisor prints it)
+    #[arg(long, value_name = "ID", requires = "connect")]
+    run_id: Option<String>,
+    /// Joining a run on another host: the plant's address as this host reaches it, when
+    /// not the one the plant listens on (a relay, a NAT)
+    #[arg(long, value_name = "LOCATOR", requires = "connect")]
+    plant: Option<String>,
+}
+
 fn main() -> ExitCode {
     common::os::bus::net::tune_runtime();
-    if common::version::asked_for() {
-        println!("{}", common::version::line("controller"));
-        return ExitCode::SUCCESS;
-    }
+    let args: Args = common::command_line::parse("controller");
     signals::install_child_handlers();
-    match spec_from_args().and_then(|(spec, remote)| {
+    match spec_of(args).and_then(|(spec, remote)| {
         spec.check_build("controller")?;
         run(&spec, remote)
     }) {
@@ -55,27 +76,23 @@ const REMOTE_SILENCE_NS: u64 = 30_000_000_000;
 /// The spec: given by the supervisor that started us (`--spec JSON`), or asked of a
 /// supervisor on another host (`--transport zenoh --connect LOCATOR --run-id ID`);
 /// whether it was the latter.
-fn spec_from_args() -> Result<(Spec, bool), Error> {
-    let args: Vec<String> = std::env::args().collect();
-    let value = |flag: &str| args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1)).cloned();
-    let Some(connect) = value("--connect") else {
-        return Ok((Spec::from_args()?, false));
+fn spec_of(args: Args) -> Result<(Spec, bool), Error> {
+    let (Some(connect), Some(run_id)) = (args.connect, args.run_id) else {
+        let json = args.spec.expect("clap requires --spec without --connect");
+        return Ok((Spec::from_json(&json)?, false));
     };
     let bad = |field: &str, value: String, accepted: &str| {
         Error::from(common::config::ConfigError { field: field.into(), value, accepted: accepted.into() })
     };
-    match value("--transport").as_deref() {
-        Some("zenoh") | None => {}
-        Some(other) => return Err(bad("--transport", other.into(), "zenoh (the only transport between hosts)")),
+    if args.transport == Some(Transport::Iceoryx2) {
+        return Err(bad("--transport", "iceoryx2".into(), "zenoh (the only transport between hosts)"));
     }
     net::parse_locator("--connect", &connect)?;
-    let run_id =
-        value("--run-id").ok_or_else(|| bad("--run-id", "(missing)".into(), "the id the supervisor printed"))?;
     bus::validate_run_id(&run_id)?;
     eprintln!("controller: asking the supervisor at {connect} for run {run_id}");
     // The addresses as this host reaches them (a relay, a NAT, a tunnel): the supervisor's
     // is the one we asked; the plant's is the spec's unless `--plant` says otherwise.
-    let plant = value("--plant");
+    let plant = args.plant;
     if let Some(p) = &plant {
         net::parse_locator("--plant", p)?;
     }

@@ -28,14 +28,20 @@ use common::spec::Spec;
 /// Longest single block in an inbox wait: a stop request is seen at least this often.
 const WAIT_SLICE_NS: u64 = 10_000_000;
 
+/// The plant of a run: started by `supervisor`, which hands it the run's spec.
+#[derive(clap::Parser)]
+#[command(name = "plant", version = common::version::build())]
+struct Args {
+    /// The run's spec as JSON (what the supervisor passes), validated like its flags
+    #[arg(long, value_name = "JSON")]
+    spec: String,
+}
+
 fn main() -> ExitCode {
     common::os::bus::net::tune_runtime();
-    if common::version::asked_for() {
-        println!("{}", common::version::line("plant"));
-        return ExitCode::SUCCESS;
-    }
+    let args: Args = common::command_line::parse("plant");
     signals::install_child_handlers();
-    let result = Spec::from_args().map_err(Error::from).and_then(|spec| {
+    let result = Spec::from_json(&args.spec).map_err(Error::from).and_then(|spec| {
         spec.check_build("plant")?;
         run(&spec)
     });

@@ -85,18 +85,7 @@ pub fn parse() -> Cli {
             eprintln!("error: {}", common::error::Error::from(e));
             std::process::exit(2);
         }
-        Err(Parsed::Clap(e)) if !e.use_stderr() => e.exit(),
-        Err(Parsed::Clap(e)) => {
-            let text = e.to_string();
-            let line = text
-                .lines()
-                .map(str::trim)
-                .filter(|l| !l.is_empty() && !l.starts_with("Usage:") && !l.starts_with("For more information"))
-                .collect::<Vec<_>>()
-                .join(" ");
-            eprintln!("{line}");
-            std::process::exit(2);
-        }
+        Err(Parsed::Clap(e)) => common::command_line::exit_on(e, None),
     }
 }
 

@@ -285,9 +285,9 @@ fn no_pin(wait: WaitMode, rt: bool, pin: bool) -> bool {
     wait == WaitMode::Event && !rt && !pin
 }
 
-/// The budget of the hard-rate runs at `rate` (the default `--budget`, 0.8 T) [ns].
+/// The budget of the hard-rate runs at `rate` (the default `--budget`) [ns].
 fn budget_ns(rate: f64) -> u64 {
-    (0.8 * 1e9 / rate) as u64
+    (common::options::DEFAULTS.budget * 1e9 / rate) as u64
 }
 
 /// The hard-rate part.

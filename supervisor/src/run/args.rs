@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser};
 use common::config::{check_writable, ConfigError, Experiment, ExperimentArgs};
-use common::options::{ClockMode, LiveOptions, WaitMode};
+use common::options::{ClockMode, LiveOptions, WaitMode, DEFAULTS};
 use common::os::bus::Transport;
 
 /// Options of the live loop (not of `sim`). Serialised whole for a child run
@@ -15,19 +15,19 @@ use common::os::bus::Transport;
 #[serde(deny_unknown_fields)]
 pub struct LiveArgs {
     /// Plant clock: absolute deadlines, or lockstep (deterministic, the throughput test)
-    #[arg(long, value_enum, default_value = "realtime")]
+    #[arg(long, value_enum, default_value_t = DEFAULTS.clock)]
     pub clock: ClockMode,
     /// Share of the period the plant waits for Control_k after publishing State_k
-    #[arg(long, default_value_t = 0.8, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = DEFAULTS.budget, allow_negative_numbers = true)]
     pub budget: f64,
     /// Consecutive deadline misses that put the plant in its safe state (force zero)
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = DEFAULTS.miss_limit)]
     pub miss_limit: u32,
     /// Lockstep: how long the plant waits for an input before the run fails [ms]
-    #[arg(long, default_value_t = 2000)]
+    #[arg(long, default_value_t = DEFAULTS.watchdog_ms)]
     pub watchdog_ms: u64,
     /// How controller and plant wait for samples (spin needs a core each)
-    #[arg(long, value_enum, default_value = "event")]
+    #[arg(long, value_enum, default_value_t = DEFAULTS.wait)]
     pub wait: WaitMode,
     /// Real-time setup: CPU affinity, SCHED_FIFO, mlockall, 1 ns timer slack
     #[arg(long)]
@@ -53,16 +53,16 @@ pub struct LiveArgs {
     #[arg(long, default_value_t = 500)]
     pub hang_timeout_ms: u64,
     /// Control forces beyond this (or non-finite) are rejected and count as misses [N]
-    #[arg(long, default_value_t = 1e7, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = DEFAULTS.max_force, allow_negative_numbers = true)]
     pub max_force: f64,
     /// Realtime with --rt: the plant sleeps to this long (at most a third of the period)
     /// before each deadline, then spins to it, so it wakes on time (0: plain sleep;
     /// costs up to this much CPU per period) [µs]
-    #[arg(long, default_value_t = 150)]
+    #[arg(long, default_value_t = DEFAULTS.wake_spin_us)]
     pub wake_spin_us: u64,
     /// Realtime: a plant more than this far behind its schedule stops the run: the
     /// rate cannot be kept on this machine [ms]
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = DEFAULTS.max_lag_ms)]
     pub max_lag_ms: u64,
     /// Write each timing histogram as DIR/<name>.hgrm (HdrHistogram percentile
     /// distribution, µs)
@@ -78,7 +78,7 @@ pub struct LiveArgs {
     pub restart: Option<Restart>,
     /// What the samples travel on: iceoryx2 shared memory (one host) or Zenoh over TCP
     /// (plant and controller may be on different hosts)
-    #[arg(long, value_enum, default_value = "iceoryx2")]
+    #[arg(long, value_enum, default_value_t = DEFAULTS.transport)]
     pub transport: Transport,
     /// With --transport zenoh: the address the run listens on, tcp/IP:PORT; the plant
     /// listens on PORT+1 of that IP (PORT 0: two free ports) [default: tcp/127.0.0.1:0]
@@ -300,11 +300,11 @@ pub struct SimArgs {
     #[arg(long, value_name = "TICKS")]
     pub lose_disturbances: Option<String>,
     /// Consecutive control misses that put the plant in its safe state
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = DEFAULTS.miss_limit)]
     pub miss_limit: u32,
     /// Control forces beyond this (or non-finite) are rejected and count as misses, as
     /// in the live plant [N]
-    #[arg(long, default_value_t = 1e7, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = DEFAULTS.max_force, allow_negative_numbers = true)]
     pub max_force: f64,
 }
 

@@ -179,8 +179,9 @@ impl Fault {
 
 /// How long the plant may take to finish after a stop request.
 pub const STOP_GRACE_NS: u64 = 3_000_000_000;
-/// Before the first state the plant is still connecting: this long counts as no hang.
-pub const FIRST_STATE_GRACE_NS: u64 = 20_000_000_000;
+/// Before the first state the plant is still starting and connecting to the bus: this
+/// long (on top of its wait for its readers) counts as no hang.
+pub const FIRST_STATE_GRACE_NS: u64 = common::options::CONNECT_TIMEOUT_MS * 1_000_000;
 /// A controller that keeps dying is not restarted for ever.
 pub const MAX_RESTARTS: u32 = 5;
 

@@ -380,8 +380,8 @@ pub fn run(args: &SweepArgs) -> Result<Exit, Error> {
 
 fn write_csv(args: &SweepArgs, rows: &[Row]) -> Result<(), Error> {
     let path = args.out.join("sweep.csv");
-    let io = |e: std::io::Error| Error::io(path.display().to_string(), e);
-    let mut f = std::io::BufWriter::new(std::fs::File::create(&path).map_err(io)?);
+    let io = |e: csv::Error| Error::io(path.display().to_string(), e.into());
+    let mut f = csv::Writer::from_path(&path).map_err(io)?;
     let Some(first) = rows.first() else { return Ok(()) };
     let mut header: Vec<String> = first.values.iter().map(|(k, _)| k.clone()).collect();
     header.extend(
@@ -412,9 +412,9 @@ fn write_csv(args: &SweepArgs, rows: &[Row]) -> Result<(), Error> {
     if live {
         header.extend(["lost_ticks", "s2a_p50_us", "s2a_p99_us", "d_p50_us", "d_p99_us", "fault"].map(String::from));
     }
-    writeln!(f, "{}", header.join(",")).map_err(io)?;
+    f.write_record(&header).map_err(io)?;
     for r in rows {
-        let mut cells: Vec<String> = r.values.iter().map(|(_, v)| csv_cell(v)).collect();
+        let mut cells: Vec<String> = r.values.iter().map(|(_, v)| v.clone()).collect();
         cells.push(r.ticks.to_string());
         cells.push(r.diverged.as_ref().map(|(k, _)| k.to_string()).unwrap_or_default());
         for v in r.rms_error.iter().chain(&r.max_error).chain(&r.max_tau).chain([&r.estimate_error, &r.v_max_rise]) {
@@ -431,20 +431,11 @@ fn write_csv(args: &SweepArgs, rows: &[Row]) -> Result<(), Error> {
             for v in l.sense_to_actuate_us.iter().chain(&l.disturbance_latency_us) {
                 cells.push(v.to_string());
             }
-            cells.push(csv_cell(l.fault.as_deref().unwrap_or("")));
+            cells.push(l.fault.clone().unwrap_or_default());
         }
-        writeln!(f, "{}", cells.join(",")).map_err(io)?;
+        f.write_record(&cells).map_err(io)?;
     }
-    f.flush().map_err(io)
-}
-
-/// A value with a comma (a list) is quoted.
-fn csv_cell(v: &str) -> String {
-    if v.contains(',') {
-        format!("\"{v}\"")
-    } else {
-        v.to_owned()
-    }
+    f.flush().map_err(|e| Error::io(path.display().to_string(), e))
 }
 
 fn print_table(rows: &[Row]) {

@@ -31,8 +31,7 @@ use zenoh::{Session, Wait};
 use super::{BusError, Payload};
 use crate::config::ConfigError;
 
-/// How long a process waits to reach every peer it connects to before it gives up.
-pub const CONNECT_TIMEOUT_MS: u64 = 20_000;
+use crate::options::CONNECT_TIMEOUT_MS;
 
 fn zerr(what: &str, e: impl std::fmt::Display) -> BusError {
     BusError { transport: "zenoh", what: what.to_owned(), detail: e.to_string() }
