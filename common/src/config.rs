@@ -358,76 +358,18 @@ impl ExperimentArgs {
         let controller = self.controller.unwrap_or(LawKind::Robust);
         let single = controller == LawKind::SingleInput;
         let disturbance = non_negative("--disturbance", self.disturbance.unwrap_or(0.0))?;
-        let duration = positive("--duration", self.duration.unwrap_or(10.0))?;
-        let rate = self.rate.unwrap_or(1000.0);
-        finite("--rate", rate, rate > 0.0 && rate <= 1e6, "a finite number in (0, 1e6] Hz")?;
-        if (duration * rate).round() < 1.0 {
-            return Err(bad("--duration", duration, "at least one control period (duration × rate ≥ 1)"));
-        }
-        if duration * rate > MAX_TICKS {
-            return Err(bad(
-                "--duration",
-                duration,
-                &format!("at most {MAX_TICKS:e} ticks at --rate {rate} (duration × rate): more would run for days"),
-            ));
-        }
-        let substeps = self.substeps.unwrap_or(1);
-        if !(1..=10_000).contains(&substeps) {
-            return Err(bad("--substeps", substeps, "an integer in 1..=10000"));
-        }
+        let (duration, rate, substeps) = self.timing()?;
         let lambda = positive("--lambda", self.lambda.unwrap_or(if single { 20.0 } else { 50.0 }))?;
         let gains = self.gains.unwrap_or(GainPreset::Paper);
         let trajectory = self.trajectory.unwrap_or(if single { Trajectory::SinSquared } else { Trajectory::Paper });
         let plant = self.plant.unwrap_or_default();
         validate_plant(&plant)?;
-        let preset = match gains {
-            GainPreset::Paper => Gains::PAPER,
-            GainPreset::Excitation if single => {
-                return Err(bad("--gains", "excitation", "paper with --controller single-input (its γ is one scalar)"));
-            }
-            GainPreset::Excitation => Gains::excitation(trajectory, &plant.params()),
-        };
-        let kd = match self.kd.as_deref() {
-            None => preset.kd.into(),
-            Some([v]) => [*v; 3],
-            Some([a, b, c]) => [*a, *b, *c],
-            Some(other) => return Err(bad("--kd", list(other), "one value (k_d I) or three")),
-        };
-        for v in kd {
-            finite("--kd", v, v > 0.0, "finite entries > 0 (K_d positive definite)")?;
-        }
-        let gamma = match self.gamma {
-            None if single => vec![SingleGains::DEFAULT.gamma],
-            None => preset.gamma.to_vec(),
-            Some(g) => {
-                let n = if single { 1 } else { N_PARAMS };
-                if g.len() != n {
-                    let what =
-                        if single { "one value γ > 0 for single-input" } else { "10 values (the diagonal of Γ)" };
-                    return Err(bad("--gamma", list(&g), what));
-                }
-                g
-            }
-        };
-        for &g in &gamma {
-            if !(g.is_finite() && g > 0.0) {
-                return Err(bad("--gamma", list(&gamma), "finite entries > 0 (Γ positive definite)"));
-            }
-        }
+        let (kd, gamma) = self.kd_and_gamma(controller, gains, trajectory, &plant)?;
         let kd_min = kd.iter().cloned().fold(f64::INFINITY, f64::min);
         let phi = non_negative("--phi", self.phi.unwrap_or(disturbance / kd_min))?;
         let k = positive("--k", self.k.unwrap_or(SingleGains::DEFAULT.k))?;
         let belt_hardening = non_negative("--belt-hardening", self.belt_hardening.unwrap_or(100.0))?;
-        let projection = self.projection.unwrap_or(false);
-        let adapts_a = matches!(controller, LawKind::MultiInput | LawKind::Robust);
-        if projection && !adapts_a {
-            return Err(bad("--projection", "true", "the multi-input or robust law (the others do not adapt â)"));
-        }
-        let leakage = self.leakage.unwrap_or(Leakage::None);
-        if leakage != Leakage::None && !adapts_a {
-            return Err(bad("--leakage", report_kebab(&leakage), "none except with the multi-input or robust law"));
-        }
-        let sigma = non_negative("--sigma", self.sigma.unwrap_or(DEFAULT_SIGMA))?;
+        let (projection, leakage, sigma) = self.adaptation(controller)?;
         let seed = self.seed.unwrap_or(1);
         let sensor = Sensor {
             resolution: non_negative("--encoder-resolution", self.encoder_resolution.unwrap_or(0.0))?,
@@ -441,34 +383,7 @@ impl ExperimentArgs {
         }
         let miss_rate = self.miss_rate.unwrap_or(0.0);
         finite("--miss-rate", miss_rate, (0.0..=1.0).contains(&miss_rate), "a probability in [0, 1]")?;
-        let truth = controller.truth(&plant.params());
-        let n_est = controller.n_estimates();
-        // PD has no model: its â is zero, and nothing else is accepted.
-        let pd = controller == LawKind::Pd;
-        let initial_estimate = match self.initial_estimate.unwrap_or(EstimateSpec::Fraction(if pd { 0.0 } else { 0.5 }))
-        {
-            EstimateSpec::Fraction(f) if pd && f != 0.0 => {
-                return Err(bad("--initial-estimate", f, "none with --controller pd (it has no model: â = 0)"));
-            }
-            EstimateSpec::Explicit(v) if pd && v.iter().any(|x| *x != 0.0) => {
-                return Err(bad("--initial-estimate", list(&v), "none with --controller pd (it has no model: â = 0)"));
-            }
-            EstimateSpec::Fraction(f) => {
-                finite("--initial-estimate", f, true, "a finite fraction of the truth or explicit values")?;
-                truth[..n_est].iter().map(|v| f * v).collect()
-            }
-            EstimateSpec::Explicit(v) => {
-                if v.len() != n_est || v.iter().any(|x| !x.is_finite()) {
-                    let what = if single {
-                        "6 finite values h,α1..α5 (or one fraction of the truth)"
-                    } else {
-                        "10 finite values a1..a10 (or one fraction of the truth)"
-                    };
-                    return Err(bad("--initial-estimate", list(&v), what));
-                }
-                v
-            }
-        };
+        let initial_estimate = self.initial_estimate_of(controller, &plant)?;
         Ok(Experiment {
             controller,
             disturbance,
@@ -495,6 +410,119 @@ impl ExperimentArgs {
             sigma,
             plant,
         })
+    }
+
+    /// Duration [s], rate [Hz] and RK4 substeps, validated together (the run's ticks).
+    fn timing(&self) -> Result<(f64, f64, u32), ConfigError> {
+        let duration = positive("--duration", self.duration.unwrap_or(10.0))?;
+        let rate = self.rate.unwrap_or(1000.0);
+        finite("--rate", rate, rate > 0.0 && rate <= 1e6, "a finite number in (0, 1e6] Hz")?;
+        if (duration * rate).round() < 1.0 {
+            return Err(bad("--duration", duration, "at least one control period (duration × rate ≥ 1)"));
+        }
+        if duration * rate > MAX_TICKS {
+            return Err(bad(
+                "--duration",
+                duration,
+                &format!("at most {MAX_TICKS:e} ticks at --rate {rate} (duration × rate): more would run for days"),
+            ));
+        }
+        let substeps = self.substeps.unwrap_or(1);
+        if !(1..=10_000).contains(&substeps) {
+            return Err(bad("--substeps", substeps, "an integer in 1..=10000"));
+        }
+        Ok((duration, rate, substeps))
+    }
+
+    /// K_d (three entries) and Γ (ten, or one γ for single-input): the preset's, with
+    /// `--kd` / `--gamma` over them, positive definite.
+    fn kd_and_gamma(
+        &self,
+        controller: LawKind,
+        gains: GainPreset,
+        trajectory: Trajectory,
+        plant: &Physical,
+    ) -> Result<([f64; 3], Vec<f64>), ConfigError> {
+        let single = controller == LawKind::SingleInput;
+        let preset = match gains {
+            GainPreset::Paper => Gains::PAPER,
+            GainPreset::Excitation if single => {
+                return Err(bad("--gains", "excitation", "paper with --controller single-input (its γ is one scalar)"));
+            }
+            GainPreset::Excitation => Gains::excitation(trajectory, &plant.params()),
+        };
+        let kd = match self.kd.as_deref() {
+            None => preset.kd.into(),
+            Some([v]) => [*v; 3],
+            Some([a, b, c]) => [*a, *b, *c],
+            Some(other) => return Err(bad("--kd", list(other), "one value (k_d I) or three")),
+        };
+        for v in kd {
+            finite("--kd", v, v > 0.0, "finite entries > 0 (K_d positive definite)")?;
+        }
+        let gamma = match self.gamma.clone() {
+            None if single => vec![SingleGains::DEFAULT.gamma],
+            None => preset.gamma.to_vec(),
+            Some(g) => {
+                let n = if single { 1 } else { N_PARAMS };
+                if g.len() != n {
+                    let what =
+                        if single { "one value γ > 0 for single-input" } else { "10 values (the diagonal of Γ)" };
+                    return Err(bad("--gamma", list(&g), what));
+                }
+                g
+            }
+        };
+        if gamma.iter().any(|g| !(g.is_finite() && *g > 0.0)) {
+            return Err(bad("--gamma", list(&gamma), "finite entries > 0 (Γ positive definite)"));
+        }
+        Ok((kd, gamma))
+    }
+
+    /// Projection and leakage (only for the laws that adapt â) and σ.
+    fn adaptation(&self, controller: LawKind) -> Result<(bool, Leakage, f64), ConfigError> {
+        let projection = self.projection.unwrap_or(false);
+        let adapts_a = matches!(controller, LawKind::MultiInput | LawKind::Robust);
+        if projection && !adapts_a {
+            return Err(bad("--projection", "true", "the multi-input or robust law (the others do not adapt â)"));
+        }
+        let leakage = self.leakage.unwrap_or(Leakage::None);
+        if leakage != Leakage::None && !adapts_a {
+            return Err(bad("--leakage", report_kebab(&leakage), "none except with the multi-input or robust law"));
+        }
+        let sigma = non_negative("--sigma", self.sigma.unwrap_or(DEFAULT_SIGMA))?;
+        Ok((projection, leakage, sigma))
+    }
+
+    /// The initial estimate: a fraction of the truth (the experiment's choice of how far
+    /// off the controller starts) or explicit values; PD has no model, so none.
+    fn initial_estimate_of(&self, controller: LawKind, plant: &Physical) -> Result<Vec<f64>, ConfigError> {
+        let truth = controller.truth(&plant.params());
+        let n_est = controller.n_estimates();
+        let pd = controller == LawKind::Pd;
+        match self.initial_estimate.clone().unwrap_or(EstimateSpec::Fraction(if pd { 0.0 } else { 0.5 })) {
+            EstimateSpec::Fraction(f) if pd && f != 0.0 => {
+                Err(bad("--initial-estimate", f, "none with --controller pd (it has no model: â = 0)"))
+            }
+            EstimateSpec::Explicit(v) if pd && v.iter().any(|x| *x != 0.0) => {
+                Err(bad("--initial-estimate", list(&v), "none with --controller pd (it has no model: â = 0)"))
+            }
+            EstimateSpec::Fraction(f) => {
+                finite("--initial-estimate", f, true, "a finite fraction of the truth or explicit values")?;
+                Ok(truth[..n_est].iter().map(|v| f * v).collect())
+            }
+            EstimateSpec::Explicit(v) => {
+                if v.len() != n_est || v.iter().any(|x| !x.is_finite()) {
+                    let what = if controller == LawKind::SingleInput {
+                        "6 finite values h,α1..α5 (or one fraction of the truth)"
+                    } else {
+                        "10 finite values a1..a10 (or one fraction of the truth)"
+                    };
+                    return Err(bad("--initial-estimate", list(&v), what));
+                }
+                Ok(v)
+            }
+        }
     }
 }
 

@@ -146,7 +146,7 @@ mod tests {
     /// to be given with a live flag (one would silently lose to the other).
     #[test]
     fn the_live_options_file_replaces_every_live_flag() {
-        let dir = crate::child_run::Scratch::new("cmm-live-options").unwrap();
+        let dir = crate::run::child::Scratch::new("cmm-live-options").unwrap();
         let path = dir.0.join("live.json");
         let given = LiveArgs { rt: true, budget: 0.5, run_id: Some("x".into()), ..LiveArgs::default() };
         given.write(&path).unwrap();

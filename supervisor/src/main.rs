@@ -3,7 +3,6 @@
 //! measures it. Exit codes are `common::exit::Exit`; errors say their own class.
 
 mod bench;
-mod child_run;
 mod cli;
 mod histograms;
 mod relay;

@@ -55,22 +55,15 @@ impl RtRequest {
     ///
     /// CPU placement follows the wait strategy. Event-driven, plant and controller take
     /// turns (one always waits for the other), so both go on the last CPU: a wake-up on
-    /// the same core is a few µs, across cores of an idle VM it is an IPI to a halted
-    /// vCPU (~70 µs measured here). The disturbance injector answers the same states, so
-    /// event-driven it joins them. Spinning, each needs a core of its own: the plant on
-    /// the last CPU, the controller on the one before, the injector (spinning too) on the
-    /// one before that when there are three or more; on two CPUs it shares the plant's
-    /// CPU and waits event-driven ([`injector_wait`]) one priority above it: the plant
-    /// wakes it on its own CPU (no cross-CPU wake-up), it preempts the plant's spin for
-    /// the microsecond its answer takes, and the controller's CPU is the controller's
-    /// alone. Beside the controller instead (until this was measured), every answer was
-    /// a wake-up across vCPUs into a CPU that the controller's nap may have halted, and
-    /// it preempted the controller: at 10 kHz 190-309 disturbance misses in 10 s
-    /// against 0-1, the controller's s->a p50 12 against 6 us, the injector's CPU 26 %
-    /// against 4 %. (Below its neighbour, a thread spinning for its first state starved
-    /// the injector before it had even connected.) CPU 0 is left to the supervisor's
-    /// other threads and the rest of the machine where there are more than two (or
-    /// three, spinning).
+    /// the same core is a few µs, across the cores of an idle VM an IPI to a halted vCPU.
+    /// The disturbance injector answers the same states, so event-driven it joins them.
+    /// Spinning, each needs a core of its own: the plant on the last CPU, the controller
+    /// on the one before, the injector (spinning too) on the one before that when there
+    /// are three or more; on two CPUs it shares the plant's CPU and waits event-driven
+    /// ([`injector_wait`]) one priority above it, so the plant wakes it without crossing
+    /// CPUs and the controller's CPU stays the controller's (beside the controller it
+    /// missed answers: docs/REALTIME.md). CPU 0 is left to the supervisor's other threads
+    /// and the rest of the machine where there are more than two (or three, spinning).
     ///
     /// `cpus` are the CPUs the process may use (its affinity mask, ascending): "last"
     /// is the highest of them, so `taskset -c 0,5-7 supervisor --rt` puts the loop on
@@ -142,8 +135,7 @@ pub fn loop_cpus(live: &crate::options::LiveOptions, cpus: &[usize]) -> Vec<usiz
 }
 
 /// Whether a loop process sets up real time before it opens its bus (iceoryx2, which
-/// starts no thread: the order the hard-rate figures were measured with; set up after
-/// the bus, spinning iceoryx2 runs missed 4 % of their controls at 1 kHz here), or
+/// starts no thread: set up after the bus, spinning runs missed more: docs/REALTIME.md), or
 /// after it (Zenoh). Zenoh starts its runtime's threads when the session opens, and a
 /// thread inherits its creator's CPU mask and SCHED_FIFO: a spinning participant would
 /// starve the threads that deliver its input. For Zenoh this moves the calling thread

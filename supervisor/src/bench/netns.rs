@@ -10,7 +10,7 @@ use common::error::Error;
 use serde::Serialize;
 
 use super::Stats;
-use crate::child_run::{read_summary, Scratch};
+use crate::run::child::{read_summary, Scratch};
 
 /// One realtime run across the namespaces.
 #[derive(Debug, Clone, Serialize)]

@@ -70,7 +70,7 @@ fn accept_from(
 /// returns the sense → actuate round trips [ns] and the trace rows.
 pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) -> Result<Histogram<u64>, Error> {
     // The socket's directory, removed on every way out.
-    let scratch = crate::child_run::Scratch::new("cmm-bench-socket")?;
+    let scratch = crate::run::child::Scratch::new("cmm-bench-socket")?;
     let path = scratch.0.join(format!("loop-{}.sock", crate::spelling::kebab(&wait)));
     let _ = std::fs::remove_file(&path);
     let listener = UnixListener::bind(&path).map_err(|e| Error::Internal(format!("bind {}: {e}", path.display())))?;
@@ -163,8 +163,8 @@ mod tests {
 
     use super::*;
 
-    fn listener(tag: &str) -> (crate::child_run::Scratch, UnixListener) {
-        let scratch = crate::child_run::Scratch::new(tag).unwrap();
+    fn listener(tag: &str) -> (crate::run::child::Scratch, UnixListener) {
+        let scratch = crate::run::child::Scratch::new(tag).unwrap();
         let l = UnixListener::bind(scratch.0.join("s.sock")).unwrap();
         (scratch, l)
     }

@@ -28,11 +28,11 @@ use super::args::{LiveArgs, Restart, RunArgs};
 use super::children::Proc;
 use super::injector::Injector;
 use super::ledger::Ledger;
-use super::progress::{Counts, Progress, Sizes};
+use super::progress::Sizes;
 use super::report::{self, CpuSeconds};
 use super::run_guard::{RunGuard, REAP_TIMEOUT};
+use super::status::StatusLine;
 use super::supervision::{At, ChildEnd, Decision, Fault, Observation, Watch, WatchConfig};
-use crate::histograms::Kind;
 use crate::review::recording::{Level, Recorder};
 
 /// Test hook: the supervisor fails with an internal error once it has seen this tick
@@ -213,6 +213,125 @@ fn spawn(claim: RunClaim, spec: &Spec) -> Result<RunGuard<SupervisorBus>, Error>
     Ok(guard)
 }
 
+/// The test hooks of a run (`INJECT_ERROR_ENV`, `STALL_ENV`), read once at its start.
+struct Hooks {
+    inject_error_at: Option<u64>,
+    stall: Option<(u64, u64)>,
+}
+
+impl Hooks {
+    fn from_env() -> Hooks {
+        let stall = std::env::var(STALL_ENV).ok().and_then(|v| {
+            let (k, ms) = v.split_once(':')?;
+            Some((k.parse().ok()?, ms.parse().ok()?))
+        });
+        Hooks { inject_error_at: std::env::var(INJECT_ERROR_ENV).ok().and_then(|v| v.parse().ok()), stall }
+    }
+
+    /// After the state of `tick`: stalls once, or fails, when the test asked.
+    fn after(&mut self, tick: u64, status: &StatusLine) -> Result<(), Error> {
+        if let Some((k, ms)) = self.stall.filter(|&(k, _)| tick >= k) {
+            status.println(format!("{STALL_ENV}: stalling the main thread for {ms} ms after tick {k}"));
+            std::thread::sleep(Duration::from_millis(ms));
+            self.stall = None;
+        }
+        if self.inject_error_at.is_some_and(|k| tick >= k) {
+            return Err(Error::Internal(format!("injected internal error at tick {tick} ({INJECT_ERROR_ENV})")));
+        }
+        Ok(())
+    }
+}
+
+/// When the supervisor last heard from the plant and the controller [ns].
+struct Heard {
+    state_ns: u64,
+    control_ns: u64,
+    first_state_ns: Option<u64>,
+}
+
+/// The supervision policy's configuration for this run.
+fn watch_config(live_args: &LiveArgs, spec: &Spec) -> WatchConfig {
+    let (exp, live) = (&spec.experiment, &spec.live);
+    WatchConfig {
+        hang_ns: user_ms_to_ns(live_args.hang_timeout_ms).unwrap_or(u64::MAX),
+        hang_ms: live_args.hang_timeout_ms,
+        restart_controller: live_args.restart == Some(Restart::Controller),
+        lockstep: live.clock == ClockMode::Lockstep,
+        safe_state_grace_ns: (u64::from(live.miss_limit) + 5).saturating_mul(exp.period_ns()) + 200_000_000,
+        first_state_grace_ns: spec.connect_timeout_ns() + super::supervision::FIRST_STATE_GRACE_NS,
+    }
+}
+
+/// Drains every state waiting, each with the controls published before it, and closes
+/// its tick in the ledger. (The disturbance was answered by the injector thread long
+/// ago.) Whether the final state was among them.
+fn drain(
+    guard: &mut RunGuard<SupervisorBus>,
+    ledger: &mut Ledger,
+    heard: &mut Heard,
+    hooks: &mut Hooks,
+    status: &StatusLine,
+) -> Result<bool, Error> {
+    if let Some(e) = guard.bus.as_mut().and_then(|b| b.injector.as_mut()).and_then(Injector::failed) {
+        return Err(e);
+    }
+    let bus = guard.bus();
+    let mut finished = false;
+    while let Some(st) = bus.states.receive()? {
+        heard.state_ns = now_ns();
+        heard.first_state_ns.get_or_insert(heard.state_ns);
+        if bus.drain_controls(ledger)? {
+            heard.control_ns = now_ns();
+        }
+        let (line, last) = ledger.take_state(st);
+        if let Some(line) = line {
+            status.println(line);
+        }
+        finished |= last;
+        hooks.after(st.tick, status)?;
+    }
+    if bus.drain_controls(ledger)? {
+        heard.control_ns = now_ns();
+    }
+    Ok(finished)
+}
+
+/// What the supervision policy sees now.
+fn observe(
+    guard: &mut RunGuard<SupervisorBus>,
+    ledger: &Ledger,
+    heard: &Heard,
+    stop: &AtomicBool,
+    rate: f64,
+) -> Observation {
+    Observation {
+        now_ns: now_ns(),
+        plant: guard.plant.as_mut().and_then(Proc::poll),
+        controller: match guard.bus().remote_controller.as_ref() {
+            Some(w) => (w.left() > 0).then_some(ChildEnd::Left),
+            None => guard.controller.as_mut().and_then(Proc::poll),
+        },
+        at: At(ledger.last_state.map(|s| s.tick)),
+        last_state_ns: heard.state_ns,
+        last_control_ns: heard.control_ns,
+        first_state_ns: heard.first_state_ns,
+        plant_safe: ledger.safe,
+        first_safe_tick: ledger.faults.first_safe_state_tick,
+        stop_requested: stop.load(Ordering::SeqCst),
+        rate_hz: (rate.round() as u64, ledger.sustained_rate().round() as u64),
+    }
+}
+
+/// The sizes a `--progress` line reports.
+fn sizes(guard: &RunGuard<SupervisorBus>, ledger: &Ledger) -> Sizes {
+    Sizes {
+        supervisor_kib: super::progress::rss_kib_of("/proc/self/status"),
+        plant_kib: guard.plant.as_ref().and_then(Proc::rss_kib),
+        controller_kib: guard.controller.as_ref().and_then(Proc::rss_kib),
+        recording_bytes: ledger.recorder.as_ref().and_then(Recorder::bytes_on_disk),
+    }
+}
+
 /// The supervisor's loop: until the final state, a fault, or an internal error. The
 /// injector's report and the CPU times are filled in by [`shut_down`].
 fn supervise(
@@ -222,63 +341,15 @@ fn supervise(
     mut spec: Spec,
     stop: &AtomicBool,
 ) -> Result<report::Ended, Error> {
-    let (exp, live) = (&spec.experiment.clone(), spec.live);
-    let inject_at: Option<u64> = std::env::var(INJECT_ERROR_ENV).ok().and_then(|v| v.parse().ok());
-    let mut stall: Option<(u64, u64)> = std::env::var(STALL_ENV).ok().and_then(|v| {
-        let (k, ms) = v.split_once(':')?;
-        Some((k.parse().ok()?, ms.parse().ok()?))
-    });
-    let mut watch = Watch::new(WatchConfig {
-        hang_ns: user_ms_to_ns(live_args.hang_timeout_ms).unwrap_or(u64::MAX),
-        hang_ms: live_args.hang_timeout_ms,
-        restart_controller: live_args.restart == Some(Restart::Controller),
-        lockstep: live.clock == ClockMode::Lockstep,
-        safe_state_grace_ns: (u64::from(live.miss_limit) + 5).saturating_mul(exp.period_ns()) + 200_000_000,
-        first_state_grace_ns: spec.connect_timeout_ns() + super::supervision::FIRST_STATE_GRACE_NS,
-    });
+    let rate = spec.experiment.rate;
+    let mut hooks = Hooks::from_env();
+    let mut watch = Watch::new(watch_config(live_args, &spec));
     let started = now_ns();
-    let (mut last_state, mut last_control, mut last_status) = (started, started, 0u64);
-    let mut first_state: Option<u64> = None;
-    let mut progress = live_args.progress.map(|secs| Progress::new((secs * 1e9) as u64, started));
-    let status = indicatif::ProgressBar::new(exp.ticks());
-    status.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} tick {pos}/{len} [{elapsed}] {msg}")
-            .expect("valid template"),
-    );
+    let mut heard = Heard { state_ns: started, control_ns: started, first_state_ns: None };
+    let mut status = StatusLine::new(spec.experiment.ticks(), live_args.progress, started);
     let fault = loop {
-        // 1. Drain states: every control published before the state, then close its
-        //    tick. (The disturbance was answered by the injector thread long ago.)
-        if let Some(e) = guard.bus.as_mut().and_then(|b| b.injector.as_mut()).and_then(Injector::failed) {
-            return Err(e);
-        }
-        let bus = guard.bus();
-        let mut finished = false;
-        while let Some(st) = bus.states.receive()? {
-            last_state = now_ns();
-            first_state.get_or_insert(last_state);
-            if bus.drain_controls(ledger)? {
-                last_control = now_ns();
-            }
-            let (line, last) = ledger.take_state(st);
-            if let Some(line) = line {
-                status.println(line);
-            }
-            finished |= last;
-            if let Some((k, ms)) = stall.filter(|&(k, _)| st.tick >= k) {
-                status.println(format!("{STALL_ENV}: stalling the main thread for {ms} ms after tick {k}"));
-                std::thread::sleep(Duration::from_millis(ms));
-                stall = None;
-            }
-            if inject_at.is_some_and(|k| st.tick >= k) {
-                return Err(Error::Internal(format!(
-                    "injected internal error at tick {} ({INJECT_ERROR_ENV})",
-                    st.tick
-                )));
-            }
-        }
-        if bus.drain_controls(ledger)? {
-            last_control = now_ns();
-        }
+        // 1. Every state and control that came.
+        let finished = drain(guard, ledger, &mut heard, &mut hooks, &status)?;
         if let Some((at, d)) = ledger.diverged {
             ledger.event(Level::Error, format!("the controller's estimates diverged at tick {at}: {d}"));
             break Some(Fault::EstimatesDiverged { at, what: d.to_string() });
@@ -286,28 +357,11 @@ fn supervise(
         if finished {
             break None;
         }
-
         // 2. Supervision: children alive, samples flowing, stop requests.
         if let Some(theirs) = guard.bus().spec_server.as_ref().and_then(net::SpecServer::refused) {
             break Some(Fault::ControllerRefused { theirs, ours: spec.build.clone() });
         }
-        let now = now_ns();
-        let observation = Observation {
-            now_ns: now,
-            plant: guard.plant.as_mut().and_then(Proc::poll),
-            controller: match guard.bus().remote_controller.as_ref() {
-                Some(w) => (w.left() > 0).then_some(ChildEnd::Left),
-                None => guard.controller.as_mut().and_then(Proc::poll),
-            },
-            at: At(ledger.last_state.map(|s| s.tick)),
-            last_state_ns: last_state,
-            last_control_ns: last_control,
-            first_state_ns: first_state,
-            plant_safe: ledger.safe,
-            first_safe_tick: ledger.faults.first_safe_state_tick,
-            stop_requested: stop.load(Ordering::SeqCst),
-            rate_hz: (exp.rate.round() as u64, ledger.sustained_rate().round() as u64),
-        };
+        let observation = observe(guard, ledger, &heard, stop, rate);
         match watch.check(&observation) {
             Decision::Continue => {}
             Decision::Fault(f) => break Some(f),
@@ -326,44 +380,15 @@ fn supervise(
                 ledger.event(Level::Error, text);
                 spec.resume_estimates = ledger.last_published_estimates();
                 guard.controller = Some(Proc::spawn("controller", &spec.to_json())?);
-                last_control = now;
+                heard.control_ns = observation.now_ns;
             }
         }
-        if let (Some(p), Some(st)) = (progress.as_mut(), &ledger.last_state) {
-            if let Some(interval) = p.due(now, Counts::of(st)) {
-                let sizes = Sizes {
-                    supervisor_kib: super::progress::rss_kib_of("/proc/self/status"),
-                    plant_kib: guard.plant.as_ref().and_then(Proc::rss_kib),
-                    controller_kib: guard.controller.as_ref().and_then(Proc::rss_kib),
-                    recording_bytes: ledger.recorder.as_ref().and_then(Recorder::bytes_on_disk),
-                };
-                status.suspend(|| eprintln!("{}", super::progress::line(&interval, &sizes)));
-            }
-        }
-        if now - last_status > 100_000_000 {
-            last_status = now;
-            if let Some(st) = &ledger.last_state {
-                status.set_position(st.tick);
-                let elapsed = (now - started) as f64 * 1e-9;
-                let t = &ledger.timing;
-                let p99 = if t.count(Kind::SenseToActuate) > 0 {
-                    t.percentile(Kind::SenseToActuate, 99.0) as f64 / 1e3
-                } else {
-                    0.0
-                };
-                status.set_message(format!(
-                    "{:.0} ticks/s  misses {}  p99 sense→actuate {:.1} µs",
-                    st.tick as f64 / elapsed,
-                    st.misses,
-                    p99
-                ));
-            }
-        }
+        status.show(observation.now_ns, ledger, || sizes(guard, ledger));
         // The main thread is not notified per tick (only by the closing sample): this is
-        // the pace at which it drains (1 ms: at 10 kHz ten samples, far from BUFFER).
+        // the pace at which it drains (1 ms: at 10 kHz ten samples, far from the hold).
         guard.bus().endpoint.wait(Duration::from_millis(1))?;
     };
-    status.finish_and_clear();
+    status.finish();
     Ok(report::Ended {
         fault,
         stopped_by_signal: watch.stopping(),

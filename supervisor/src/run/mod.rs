@@ -2,6 +2,7 @@
 //! supervised) or in one process (`sim`), its flags, outputs and report.
 
 pub mod args;
+pub mod child;
 pub mod children;
 pub mod injector;
 pub mod ledger;
@@ -11,4 +12,5 @@ pub mod progress;
 pub mod report;
 pub mod run_guard;
 pub mod sim;
+pub mod status;
 pub mod supervision;

@@ -20,8 +20,8 @@ use serde::Serialize;
 
 use grid::{parse_axis, product};
 
-use crate::child_run::{self, Scratch};
 use crate::review::recording::{Recorder, Source, Targets};
+use crate::run::child::{ChildRun, Scratch};
 
 /// `supervisor sweep` flags.
 #[derive(Debug, Clone, Args)]
@@ -161,8 +161,7 @@ fn label(values: &Combination) -> String {
     values.iter().map(|(f, v)| format!("{f}={v}")).collect::<Vec<_>>().join(" ")
 }
 
-/// Runs `exp` live: `supervisor --config <exp as TOML> --summary ...` (this executable),
-/// and reads the row from its summary. A run that diverges or faults is a row too.
+/// Runs `exp` live (this executable as a child) and reads the row from its summary. A run that diverges or faults is a row too.
 fn run_live(
     values: Combination,
     exp: &Experiment,
@@ -170,20 +169,14 @@ fn run_live(
     record: Option<&Path>,
     live: &crate::run::args::LiveArgs,
 ) -> Result<Row, Error> {
-    let scratch = Scratch::new("cmm-sweep")?;
-    let config = scratch.0.join("experiment.toml");
-    let text = toml::to_string(&exp.to_args()).map_err(|e| Error::Internal(format!("experiment as TOML: {e}")))?;
-    std::fs::write(&config, text).map_err(|e| Error::io(config.display().to_string(), e))?;
     // The run's live options as data: the sweep's, with this run's own id.
-    let options = scratch.0.join("live.json");
-    crate::run::args::LiveArgs { run_id: Some(format!("sweep{}-{i}", std::process::id())), ..live.clone() }
-        .write(&options)?;
-    let mut args = vec!["--config".to_owned(), config.display().to_string()];
-    args.extend(["--live-options".to_owned(), options.display().to_string()]);
-    if let Some(p) = record {
-        args.extend(["--record".into(), p.display().to_string()]);
+    let run = ChildRun {
+        experiment: exp.to_args(),
+        live: crate::run::args::LiveArgs { run_id: Some(format!("sweep{}-{i}", std::process::id())), ..live.clone() },
+        record: record.map(Path::to_path_buf),
+        viewer: None,
     }
-    let run = child_run::run(&args)?;
+    .run()?;
     let Some(s) = run.summary else {
         return Err(Error::Internal(format!("live run {}: no summary ({})", label(&values), run.stderr)));
     };

@@ -39,10 +39,8 @@ fn zerr(what: &str, e: impl std::fmt::Display) -> BusError {
 
 /// Zenoh's runtime for one loop: what the links receive is handed over to the app
 /// runtime's single worker instead of running on a pool of its own, one blocking thread
-/// for sending. On the 2-vCPU machine of BENCHMARKS.md a lockstep loop's sense → actuate
-/// p50 was 99–115 µs with this against 137–172 µs with Zenoh's default runtime and
-/// 160–205 µs with one worker per pool (three runs each, same hour; lowlatency transport
-/// on, which beat the batched one: 138 against 190 µs).
+/// for sending: fewer thread hand-offs per sample, the lowest round trip of the layouts
+/// tried (BENCHMARKS.md, section 7).
 pub const RUNTIME: &str =
     "(rx: (handover: app), acc: (handover: app), app: (worker_threads: 1), tx: (max_blocking_threads: 1))";
 

@@ -1,11 +1,51 @@
-//! A live run of this executable as a child (`supervisor <flags> --summary F`), read back
-//! through its summary JSON: the hard-rate runs of `bench` and the rows of `sweep --live`.
-//! Each run gets its own scratch directory, removed on every path.
+//! A live run of this executable as a child, read back through its summary: the runs
+//! of `bench` and the rows of `sweep --live`. What it runs is data ([`ChildRun`]: the
+//! experiment as a TOML file, the live options as the `--live-options` JSON), never
+//! argv rebuilt by hand. Each run gets its own scratch directory, removed on every path.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+use common::config::ExperimentArgs;
 use common::error::Error;
+use rerun::external::re_uri::ProxyUri;
+
+use super::args::LiveArgs;
+
+/// What a child run is: its experiment, its live options and its outputs.
+#[derive(Debug, Clone)]
+pub struct ChildRun {
+    /// The experiment (written as its `--config` TOML file).
+    pub experiment: ExperimentArgs,
+    /// Every live option (written as its `--live-options` file).
+    pub live: LiveArgs,
+    /// `--record`.
+    pub record: Option<PathBuf>,
+    /// `--viewer`.
+    pub viewer: Option<ProxyUri>,
+}
+
+impl ChildRun {
+    /// Runs it to its end.
+    pub fn run(&self) -> Result<Finished, Error> {
+        let scratch = Scratch::new("cmm-child")?;
+        let config = scratch.0.join("experiment.toml");
+        let text =
+            toml::to_string(&self.experiment).map_err(|e| Error::Internal(format!("experiment as TOML: {e}")))?;
+        std::fs::write(&config, text).map_err(|e| Error::io(config.display().to_string(), e))?;
+        let options = scratch.0.join("live.json");
+        self.live.write(&options)?;
+        let mut args = vec!["--config".to_owned(), config.display().to_string()];
+        args.extend(["--live-options".to_owned(), options.display().to_string()]);
+        if let Some(p) = &self.record {
+            args.extend(["--record".to_owned(), p.display().to_string()]);
+        }
+        if let Some(u) = &self.viewer {
+            args.extend(["--viewer".to_owned(), u.to_string()]);
+        }
+        run(&args)
+    }
+}
 
 /// How a child run ended.
 pub struct Finished {
@@ -38,7 +78,7 @@ impl Drop for Scratch {
 }
 
 /// Runs `supervisor <args> --summary <scratch>/run.json` to its end.
-pub fn run(args: &[String]) -> Result<Finished, Error> {
+fn run(args: &[String]) -> Result<Finished, Error> {
     let scratch = Scratch::new("cmm-run")?;
     let summary = scratch.0.join("run.json");
     let exe = std::env::current_exe().map_err(|e| Error::io("find own executable", e))?;
