@@ -174,3 +174,29 @@ fn a_run_of_days_is_refused_in_one_line() {
         assert!(err.starts_with("error: invalid --duration"), "{err}");
     }
 }
+
+/// `supervisor figure convergence` draws the docs' convergence figure from its three
+/// `sim` runs, as SVG and PNG, with a legend naming each run and the test's bound; an
+/// output in a missing directory is refused in one line and nothing is written.
+#[test]
+fn the_convergence_figure_is_drawn_from_its_runs() {
+    let dir = scratch("the_convergence_figure_is_drawn_from_its_runs");
+    let svg = dir.join("convergence.svg");
+    let out = supervisor(&["figure", "convergence", "--out", svg.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = std::fs::read_to_string(&svg).unwrap();
+    for legend in ["gains paper (1 kHz)", "gains excitation (1 kHz)", "gains excitation --rate 4000", "2 %"] {
+        assert!(text.contains(legend), "the legend names {legend}");
+    }
+    for colour in ["#C0392B", "#2471A3", "#27AE60"] {
+        let lines = text.lines().filter(|l| l.contains("<polyline") && l.contains(&format!("stroke=\"{colour}\"")));
+        assert!(lines.count() >= 2, "the series drawn in {colour} and its legend mark");
+    }
+    let png = std::fs::read(dir.join("convergence.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let bad = dir.join("missing").join("c.svg");
+    let out = supervisor(&["figure", "convergence", "--out", bad.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(String::from_utf8_lossy(&out.stderr).trim().lines().count(), 1);
+    assert!(!bad.exists());
+}

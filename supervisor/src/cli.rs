@@ -35,6 +35,8 @@ pub enum Command {
     Sweep(crate::sweep::SweepArgs),
     /// Runs side by side: recordings overlaid in one, one plot per quantity and axis
     Compare(crate::review::compare::CompareArgs),
+    /// The docs' figures, drawn from runs in this process (parameter convergence)
+    Figure(crate::review::figures::FigureArgs),
     /// A TCP relay adding a one-way delay both ways: a slower network for the loop over
     /// Zenoh where the kernel has no netem
     Relay(crate::relay::RelayArgs),

@@ -5,6 +5,7 @@
 mod bench;
 mod cli;
 mod histograms;
+mod plotting;
 mod relay;
 mod review;
 mod run;
@@ -30,6 +31,7 @@ fn run(cli: &cli::Cli) -> Result<Exit, Error> {
         .map(|()| Exit::Success),
         Some(Command::Sweep(args)) => sweep::run(args),
         Some(Command::Compare(args)) => review::compare::run(args),
+        Some(Command::Figure(args)) => review::figures::run(args).map(|()| Exit::Success),
         Some(Command::Relay(args)) => relay::run(args).map(|()| Exit::Success),
         Some(Command::Sim(args)) => {
             let exp = args.run.resolve()?;

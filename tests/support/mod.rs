@@ -67,9 +67,12 @@ pub fn sim_trace(dir: &Path, name: &str, args: &[&str]) -> Vec<u8> {
     std::fs::read(csv).unwrap()
 }
 
-/// A fresh, empty scratch directory for one test.
+/// A fresh, empty scratch directory for one test, under this user's own directory (a
+/// second user of the machine cannot remove or write another's).
 pub fn scratch(test: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join("cmm-loop-tests").join(test);
+    // SAFETY: geteuid has no preconditions.
+    let uid = unsafe { libc::geteuid() };
+    let dir = std::env::temp_dir().join(format!("cmm-loop-tests-{uid}")).join(test);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("scratch dir");
     dir
@@ -85,9 +88,23 @@ pub struct Serial {
 /// Takes the end-to-end lock (blocks until it is free).
 pub fn serial() -> Serial {
     use std::os::fd::AsRawFd;
+    use std::os::unix::fs::PermissionsExt;
+    // One lock for every user of the machine: whoever makes the directory and the file
+    // opens them to all (a shared /tmp), and flock needs no write access to the file.
     let dir = std::env::temp_dir().join("cmm-loop-tests");
     std::fs::create_dir_all(&dir).expect("lock dir");
-    let f = std::fs::File::create(dir.join(".e2e.lock")).expect("lock file");
+    let open_to_all = |p: &Path, mode: u32| {
+        let _ = std::fs::set_permissions(p, std::fs::Permissions::from_mode(mode));
+    };
+    open_to_all(&dir, 0o1777);
+    let path = dir.join(".e2e.lock");
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .or_else(|_| std::fs::File::open(&path))
+        .expect("lock file");
+    open_to_all(&path, 0o666);
     // SAFETY: flock on a file descriptor we own.
     let rc = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX) };
     assert_eq!(rc, 0, "flock failed");

@@ -1,8 +1,10 @@
 //! Reviewing runs: the Rerun recording and its layout (`recording`, `blueprint`), the
-//! link to a live viewer, the `.rrd` footer, and `compare` (runs overlaid in one).
+//! link to a live viewer, the `.rrd` footer, `compare` (runs overlaid in one), and the
+//! docs' figures drawn from runs (`figures`).
 
 pub mod blueprint;
 pub mod compare;
+pub mod figures;
 pub mod recording;
 pub mod rrd_footer;
 pub mod viewer_link;

@@ -2,19 +2,17 @@
 //! flag, one line per combination of the other varied flags; an axis whose values are
 //! positive and span two decades or more is drawn logarithmic. Runs that diverged leave
 //! a gap (their figures are of a run cut short; the table and CSV say where it diverged).
-//! The PNG is the same drawing on a bitmap. Text is laid out (both) and rasterised (PNG)
-//! with an embedded DejaVu Sans: no system font library in the build, no font lookup
-//! at run time, the same pictures on every machine.
+//! The PNG is the same drawing on a bitmap (`crate::plotting`: font, labels, PNG).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 use common::error::Error;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use super::Row;
+use crate::plotting::{register_font, tick_label, write_png};
 
 /// The metrics drawn: file-name stem and what it is.
 const METRICS: [(&str, &str); 4] = [
@@ -45,18 +43,6 @@ fn log_scale(v: &[f64]) -> bool {
 
 /// Plot size [px].
 const SIZE: (u32, u32) = (900, 560);
-
-/// Registers the font of every plot's text once (plotters is built without system font
-/// lookup, so the font is bytes: DejaVu Sans, embedded).
-fn register_font() -> Result<(), Error> {
-    static DONE: OnceLock<Result<(), String>> = OnceLock::new();
-    DONE.get_or_init(|| {
-        plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
-            .map_err(|_| "the embedded DejaVu Sans is not a font".to_string())
-    })
-    .clone()
-    .map_err(Error::Internal)
-}
 
 /// Writes `<metric>-vs-<flag>.svg` and `.png` into `dir` for every numeric varied flag.
 pub fn write(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>, Error> {
@@ -93,15 +79,9 @@ struct Plot<'a> {
 impl Plot<'_> {
     /// Draws on a bitmap and encodes it as an 8-bit RGB PNG.
     fn png(&self, path: &Path) -> Result<(), Box<dyn std::error::Error>> {
-        let (w, h) = SIZE;
-        let mut rgb = vec![0u8; (w * h * 3) as usize];
+        let mut rgb = vec![0u8; (SIZE.0 * SIZE.1 * 3) as usize];
         self.draw(BitMapBackend::with_buffer(&mut rgb, SIZE).into_drawing_area())?;
-        let file = std::io::BufWriter::new(std::fs::File::create(path)?);
-        let mut encoder = png::Encoder::new(file, w, h);
-        encoder.set_color(png::ColorType::Rgb);
-        encoder.set_depth(png::BitDepth::Eight);
-        encoder.write_header()?.write_image_data(&rgb)?;
-        Ok(())
+        write_png(path, SIZE, &rgb)
     }
 
     /// Draws the plot on `root` (an SVG file or a bitmap).
@@ -195,26 +175,6 @@ impl Plot<'_> {
     }
 }
 
-/// A tick label: plain decimals for ordinary magnitudes, scientific otherwise; at least
-/// three significant digits, and enough decimals to tell ticks `step` apart (0: any).
-fn tick_label(v: f64, step: f64) -> String {
-    if v == 0.0 {
-        "0".into()
-    } else if (1e-3..1e5).contains(&v.abs()) {
-        let significant = (2 - v.abs().log10().floor() as i32).max(0);
-        let resolving = if step > 0.0 { (-step.log10()).ceil() as i32 } else { 0 };
-        let decimals = significant.max(resolving).clamp(0, 12) as usize;
-        let s = format!("{v:.decimals$}");
-        if s.contains('.') {
-            s.trim_end_matches('0').trim_end_matches('.').to_owned()
-        } else {
-            s
-        }
-    } else {
-        format!("{v:.2e}")
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -226,24 +186,5 @@ mod tests {
         assert!(!log_scale(&[0.0, 10.0, 1000.0]), "zero cannot be drawn on a log axis");
         assert!(log_scale(&[f64::NAN, 1e-4, 1e-1]), "gaps are ignored");
         assert!(!log_scale(&[f64::NAN]));
-    }
-
-    #[test]
-    fn tick_labels_read_like_numbers() {
-        assert_eq!(tick_label(0.0, 0.0), "0");
-        assert_eq!(tick_label(2.5, 0.0), "2.5");
-        assert_eq!(tick_label(10.0, 0.0), "10");
-        assert_eq!(tick_label(1.5e-6, 0.0), "1.50e-6");
-        assert_eq!(tick_label(-0.004, 0.0), "-0.004");
-        assert_eq!(tick_label(63.0957, 0.0), "63.1");
-        assert_eq!(tick_label(3981.07, 0.0), "3981");
-    }
-
-    #[test]
-    fn tick_labels_of_a_narrow_range_differ() {
-        // RMS errors 0.1709 .. 0.1721: ticks 0.0001 apart must not all read 0.171.
-        let labels: Vec<String> = (0..6).map(|i| tick_label(0.1710 + 0.0002 * i as f64, 0.00012)).collect();
-        assert_eq!(labels, ["0.171", "0.1712", "0.1714", "0.1716", "0.1718", "0.172"]);
-        assert_eq!(tick_label(5.0, 1.0), "5", "a wide range keeps short labels");
     }
 }
