@@ -8,8 +8,8 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 use std::process::Stdio;
 
-use rerun::external::re_log_encoding::DecoderApp;
-use rerun::log::{Chunk, LogMsg};
+use re_log_encoding::DecoderApp;
+use re_sdk::log::{Chunk, LogMsg};
 use support::{alive, command, longer_than, rerun_cli, scratch, serial, shm_files, supervisor, wait_for_children};
 
 /// What a recording holds: per entity, the rows on the `tick` timeline with their
@@ -26,13 +26,13 @@ struct Rrd {
 fn decode(path: &Path) -> Rrd {
     let file = std::io::BufReader::new(std::fs::File::open(path).expect("recording exists"));
     let mut rrd = Rrd::default();
-    let scalars = rerun::Scalars::descriptor_scalars().component;
-    let text = rerun::TextLog::descriptor_text().component;
-    let bars = rerun::BarChart::descriptor_values().component;
+    let scalars = re_sdk_types::archetypes::Scalars::descriptor_scalars().component;
+    let text = re_sdk_types::archetypes::TextLog::descriptor_text().component;
+    let bars = re_sdk_types::archetypes::BarChart::descriptor_values().component;
     for msg in DecoderApp::decode_lazy(file) {
         let msg = msg.expect("decodes");
         let LogMsg::ArrowMsg(store, arrow) = msg else { continue };
-        if store.kind() != rerun::StoreKind::Recording {
+        if store.kind() != re_sdk::StoreKind::Recording {
             continue;
         }
         let chunk = Chunk::from_arrow_msg(&arrow).expect("a chunk");

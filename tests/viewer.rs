@@ -10,12 +10,12 @@ use std::collections::BTreeMap;
 use std::os::unix::process::CommandExt;
 use std::path::Path;
 
-use rerun::blueprint::components::{TimeRange, TimelineName, ViewClass};
-use rerun::components::Name;
-use rerun::datatypes::{TimeInt, TimeRangeBoundary};
-use rerun::external::re_log_encoding::DecoderApp;
-use rerun::external::re_sdk_types::blueprint::archetypes::{TimeAxis, TimePanelBlueprint, ViewBlueprint};
-use rerun::log::{Chunk, LogMsg};
+use re_log_encoding::DecoderApp;
+use re_sdk::blueprint::components::{TimeRange, TimelineName, ViewClass};
+use re_sdk::log::{Chunk, LogMsg};
+use re_sdk_types::blueprint::archetypes::{TimeAxis, TimePanelBlueprint, ViewBlueprint};
+use re_sdk_types::components::Name;
+use re_sdk_types::datatypes::{TimeInt, TimeRangeBoundary};
 use support::{command, json, rerun_cli, scratch, serial, supervisor};
 
 /// One store of a file: its application id, and its chunks by entity path.
@@ -40,14 +40,14 @@ fn read(path: &Path) -> File {
         match msg.expect("decodes") {
             LogMsg::SetStoreInfo(info) => {
                 let store = match info.info.store_id.kind() {
-                    rerun::StoreKind::Recording => &mut f.recording,
-                    rerun::StoreKind::Blueprint => &mut f.blueprint,
+                    re_sdk::StoreKind::Recording => &mut f.recording,
+                    re_sdk::StoreKind::Blueprint => &mut f.blueprint,
                 };
                 store.app = info.info.store_id.application_id().to_string();
             }
             LogMsg::ArrowMsg(id, arrow) => {
                 let chunk = Chunk::from_arrow_msg(&arrow).expect("a chunk");
-                let store = if id.kind() == rerun::StoreKind::Blueprint { &mut f.blueprint } else { &mut f.recording };
+                let store = if id.kind() == re_sdk::StoreKind::Blueprint { &mut f.blueprint } else { &mut f.recording };
                 store.chunks.entry(chunk.entity_path().to_string()).or_default().push(chunk);
             }
             LogMsg::BlueprintActivationCommand(cmd) => f.activated = cmd.make_active && cmd.make_default,
@@ -57,7 +57,7 @@ fn read(path: &Path) -> File {
 }
 
 /// The single value of component `C` at `entity`, if logged.
-fn mono<C: rerun::Component>(store: &Store, entity: &str, component: rerun::ComponentIdentifier) -> Option<C> {
+fn mono<C: re_sdk::Component>(store: &Store, entity: &str, component: re_sdk::ComponentIdentifier) -> Option<C> {
     store.chunks.get(entity)?.iter().find_map(|c| c.component_mono::<C>(component, 0)).map(|r| r.expect("deserializes"))
 }
 
@@ -98,7 +98,7 @@ fn a_recording_opens_on_the_whole_run_in_seconds() {
     let views = views(&f.blueprint);
     let series: Vec<_> = views.iter().filter(|(_, (class, _))| class == "TimeSeries").collect();
     assert!(series.len() >= 7 + 10, "the paper's figures and one plot per estimate: {views:?}");
-    let whole = TimeRange(rerun::datatypes::TimeRange {
+    let whole = TimeRange(re_sdk_types::datatypes::TimeRange {
         start: TimeRangeBoundary::Absolute(TimeInt(0)),
         end: TimeRangeBoundary::Infinite,
     });
@@ -138,8 +138,8 @@ fn each_estimate_has_a_plot_of_its_own_and_a_ratio_to_its_truth() {
                     .filter(|(p, _)| p.starts_with(&prefix))
                     .flat_map(|(_, cs)| cs.iter())
                     .filter_map(|c| {
-                        c.component_batch::<rerun::components::Visible>(
-                            rerun::SeriesLines::descriptor_visible_series().component,
+                        c.component_batch::<re_sdk_types::components::Visible>(
+                            re_sdk_types::archetypes::SeriesLines::descriptor_visible_series().component,
                             0,
                         )
                     })
@@ -173,7 +173,7 @@ fn recordings_are_named_after_what_ran_and_share_one_application() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let live = read(&live_path);
     let name = |f: &File| {
-        mono::<Name>(&f.recording, "/__properties", rerun::RecordingInfo::descriptor_name().component)
+        mono::<Name>(&f.recording, "/__properties", re_sdk::RecordingInfo::descriptor_name().component)
             .map(|n| n.to_string())
             .expect("the recording has a name")
     };
@@ -183,7 +183,7 @@ fn recordings_are_named_after_what_ran_and_share_one_application() {
             assert!(n.contains(part), "{n:?} names {part:?}");
         }
         let when = n.rsplit(' ').next().unwrap();
-        assert!(when.parse::<rerun::time::Timestamp>().is_ok(), "{n:?} ends with its start time");
+        assert!(when.parse::<re_sdk::time::Timestamp>().is_ok(), "{n:?} ends with its start time");
     }
     assert!(a.contains(" sim ") && b.contains(" live lockstep "), "{a:?} / {b:?}: sim or live, and the clock");
     assert_ne!(a, b);
@@ -271,7 +271,7 @@ impl Drop for Receiver {
 
 /// Per-tick scalars of a store, by entity and tick.
 fn scalars(store: &Store) -> BTreeMap<String, BTreeMap<i64, Vec<f64>>> {
-    let component = rerun::Scalars::descriptor_scalars().component;
+    let component = re_sdk_types::archetypes::Scalars::descriptor_scalars().component;
     let mut out: BTreeMap<String, BTreeMap<i64, Vec<f64>>> = BTreeMap::new();
     for (entity, chunks) in &store.chunks {
         for c in chunks.iter().filter(|c| !c.is_static() && c.components().contains_component(component)) {
@@ -382,15 +382,15 @@ fn a_viewer_that_goes_away_is_reported_once_and_the_run_goes_on() {
 /// The overlay plots of a merged recording: title -> the line name of each entity it
 /// shows (the static `SeriesLines` names of the recording).
 fn overlay_lines(f: &File) -> Vec<(String, Vec<String>)> {
-    let query = rerun::external::re_sdk_types::blueprint::archetypes::ViewContents::descriptor_query().component;
-    let names = rerun::SeriesLines::descriptor_names().component;
+    let query = re_sdk_types::blueprint::archetypes::ViewContents::descriptor_query().component;
+    let names = re_sdk_types::archetypes::SeriesLines::descriptor_names().component;
     views(&f.blueprint)
         .into_iter()
         .filter(|(_, (c, n))| c == "TimeSeries" && !n.starts_with("run 2"))
         .map(|(path, (_, title))| {
             let contents = &f.blueprint.chunks[&format!("{path}/ViewContents")][0];
             let entities: Vec<String> = contents
-                .component_batch::<rerun::blueprint::components::QueryExpression>(query, 0)
+                .component_batch::<re_sdk::blueprint::components::QueryExpression>(query, 0)
                 .expect("contents")
                 .expect("deserializes")
                 .into_iter()

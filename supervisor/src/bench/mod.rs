@@ -73,7 +73,7 @@ pub struct BenchArgs {
     /// (no value: the viewer's default), beside the same runs recording only
     #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = crate::review::viewer_link::DEFAULT_URL,
           value_parser = crate::review::viewer_link::parse_url)]
-    pub viewer: Option<rerun::external::re_uri::ProxyUri>,
+    pub viewer: Option<re_sdk::external::re_uri::ProxyUri>,
 }
 
 /// Percentiles of one configuration [µs].

@@ -12,19 +12,19 @@
 //! override. The names of these paths are the viewer's
 //! (`re_viewport_blueprint::entity_path_for_view_property`).
 
-use rerun::blueprint::components::{
+use re_sdk::blueprint::components::{
     AutoLayout, AutoViews, ContainerKind, GridColumns, IncludedContent, PanelState, PlayState, QueryExpression,
     RootContainer, TimelineName, ViewClass,
 };
-use rerun::blueprint::Visualizer;
-use rerun::components::Name;
-use rerun::datatypes::{TimeInt, TimeRange, TimeRangeBoundary};
-use rerun::external::re_log_types::BlueprintActivationCommand;
-use rerun::external::re_sdk_types::blueprint::archetypes::{
+use re_sdk::blueprint::Visualizer;
+use re_sdk::external::re_log_types::BlueprintActivationCommand;
+use re_sdk::{AsComponents, EntityPath, RecordingStream, RecordingStreamBuilder};
+use re_sdk_types::blueprint::archetypes::{
     ActiveVisualizers, ContainerBlueprint, PanelBlueprint, PlotLegend, TimeAxis, TimePanelBlueprint, ViewBlueprint,
     ViewContents, ViewportBlueprint, VisualizerInstruction,
 };
-use rerun::{AsComponents, EntityPath, RecordingStream, RecordingStreamBuilder};
+use re_sdk_types::components::Name;
+use re_sdk_types::datatypes::{TimeInt, TimeRange, TimeRangeBoundary};
 
 /// A view's kind (rerun's view class).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -152,7 +152,7 @@ pub fn whole_run() -> TimeRange {
 }
 
 /// Logs a node (children first) and returns its id and blueprint path.
-fn log_node(bp: &RecordingStream, node: &Node) -> rerun::RecordingStreamResult<(uuid::Uuid, String)> {
+fn log_node(bp: &RecordingStream, node: &Node) -> re_sdk::RecordingStreamResult<(uuid::Uuid, String)> {
     let (kind, name, columns, children) = match node {
         Node::View(v) => {
             log_view(bp, v)?;
@@ -179,7 +179,7 @@ fn log_node(bp: &RecordingStream, node: &Node) -> rerun::RecordingStreamResult<(
     Ok((id, path))
 }
 
-fn log_view(bp: &RecordingStream, v: &View) -> rerun::RecordingStreamResult<()> {
+fn log_view(bp: &RecordingStream, v: &View) -> re_sdk::RecordingStreamResult<()> {
     let path = v.path();
     let contents = ViewContents::new(v.contents.iter().map(|q| QueryExpression(q.as_str().into())));
     bp.log(format!("{path}/ViewContents"), &contents)?;
@@ -194,7 +194,7 @@ fn log_view(bp: &RecordingStream, v: &View) -> rerun::RecordingStreamResult<()> 
         }
     }
     for (entity, visible) in &v.visible_series {
-        let lines = rerun::SeriesLines::update_fields().with_visible_series(visible.iter().copied());
+        let lines = re_sdk_types::archetypes::SeriesLines::update_fields().with_visible_series(visible.iter().copied());
         let visualizer: Visualizer = (&lines).into();
         let base = ViewContents::blueprint_base_visualizer_path_for_entity(v.id, &EntityPath::from(entity.as_str()));
         let instance = base.join(&EntityPath::from_single_string(visualizer.id.0.to_string()));

@@ -17,9 +17,11 @@ use clap::Args;
 use common::config::ConfigError;
 use common::error::Error;
 use common::exit::Exit;
-use rerun::external::re_log_encoding::DecoderApp;
-use rerun::log::{Chunk, ChunkId, LogMsg};
-use rerun::{RecordingStream, Scalars, SeriesLines, TimeColumn};
+use re_log_encoding::DecoderApp;
+use re_sdk::log::TimeColumn;
+use re_sdk::log::{Chunk, ChunkId, LogMsg};
+use re_sdk::RecordingStream;
+use re_sdk_types::archetypes::{Scalars, SeriesLines};
 
 use crate::review::blueprint::{Layout, Node, View, ViewKind};
 use crate::review::recording::entity::*;
@@ -81,7 +83,7 @@ fn for_each_chunk(
     let file = std::fs::File::open(path).map_err(|_| bad())?;
     for msg in DecoderApp::decode_lazy(std::io::BufReader::new(file)) {
         let LogMsg::ArrowMsg(store, arrow) = msg.map_err(|_| bad())? else { continue };
-        if store.kind() == rerun::StoreKind::Recording {
+        if store.kind() == re_sdk::StoreKind::Recording {
             f(Chunk::from_arrow_msg(&arrow).map_err(|_| bad())?)?;
         }
     }
@@ -93,14 +95,14 @@ fn read_name(path: &Path) -> Result<String, Error> {
     if !path.is_file() {
         return Err(bad("RUN.rrd", path, "an existing, readable .rrd file"));
     }
-    let name_component = rerun::RecordingInfo::descriptor_name().component;
+    let name_component = re_sdk::RecordingInfo::descriptor_name().component;
     let mut name = None;
     let mut has_data = false;
     let not_rrd = || bad("RUN.rrd", path, "a recording written by --record (rerun 0.36)");
     for_each_chunk(path, not_rrd, |chunk| {
         let entity = chunk.entity_path().to_string();
         if entity == "/__properties" {
-            name = chunk.component_mono::<rerun::components::Name>(name_component, 0).and_then(Result::ok);
+            name = chunk.component_mono::<re_sdk_types::components::Name>(name_component, 0).and_then(Result::ok);
         } else if entity == ERROR {
             has_data = true;
         }
@@ -117,7 +119,7 @@ fn read_name(path: &Path) -> Result<String, Error> {
 pub fn labels(names: &[String]) -> Vec<String> {
     let words: Vec<Vec<&str>> = names.iter().map(|n| n.split(' ').collect()).collect();
     let in_all = |w: &str| words.iter().all(|ws| ws.contains(&w));
-    let is_time = |w: &str| w.parse::<rerun::time::Timestamp>().is_ok();
+    let is_time = |w: &str| w.parse::<re_sdk::time::Timestamp>().is_ok();
     let pick = |keep_time: bool| -> Vec<String> {
         words
             .iter()
@@ -277,7 +279,7 @@ pub fn run(args: &CompareArgs) -> Result<Exit, Error> {
 pub fn merge(runs: &[PathBuf], labels: &[String], out: &Path) -> Result<(), Error> {
     let differences = runs.len() == 2;
     let fail = |e: &dyn std::fmt::Display| Error::Internal(format!("{}: {e}", out.display()));
-    let stream = rerun::RecordingStreamBuilder::new(APP_ID)
+    let stream = re_sdk::RecordingStreamBuilder::new(APP_ID)
         .recording_name(format!("compare: {}", labels.join(" | ")))
         .save(out)
         .map_err(|e| fail(&e))?;

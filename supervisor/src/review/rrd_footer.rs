@@ -12,8 +12,8 @@
 use std::io::{BufReader, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use rerun::external::re_build_info::CrateVersion;
-use rerun::external::re_log_encoding::{DecoderApp, Encoder, EncodingOptions};
+use re_build_info::CrateVersion;
+use re_log_encoding::{DecoderApp, Encoder, EncodingOptions};
 
 /// The temporary copy; removed on every path unless renamed over the original.
 struct Part(PathBuf);

@@ -15,9 +15,9 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use rerun::external::re_uri::ProxyUri;
-use rerun::log::LogMsg;
-use rerun::sink::{GrpcSink, GrpcSinkConnectionState, LogSink, SinkFlushError};
+use re_sdk::external::re_uri::ProxyUri;
+use re_sdk::log::LogMsg;
+use re_sdk::sink::{GrpcSink, GrpcSinkConnectionState, LogSink, SinkFlushError};
 
 /// The viewer's default address (`rerun` listens there).
 pub const DEFAULT_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
@@ -195,7 +195,7 @@ impl ViewerSink {
 fn is_head(msg: &LogMsg) -> bool {
     match msg {
         LogMsg::SetStoreInfo(_) | LogMsg::BlueprintActivationCommand(_) => true,
-        LogMsg::ArrowMsg(store, _) => store.kind() == rerun::StoreKind::Blueprint,
+        LogMsg::ArrowMsg(store, _) => store.kind() == re_sdk::StoreKind::Blueprint,
     }
 }
 

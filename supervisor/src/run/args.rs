@@ -265,7 +265,7 @@ pub struct RunArgs {
     /// goes away, is reported once; the run goes on
     #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = crate::review::viewer_link::DEFAULT_URL,
           value_parser = crate::review::viewer_link::parse_url)]
-    pub viewer: Option<rerun::external::re_uri::ProxyUri>,
+    pub viewer: Option<re_sdk::external::re_uri::ProxyUri>,
 }
 
 impl RunArgs {

@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use common::config::ExperimentArgs;
 use common::error::Error;
-use rerun::external::re_uri::ProxyUri;
+use re_sdk::external::re_uri::ProxyUri;
 
 use super::args::LiveArgs;
 

@@ -5,7 +5,9 @@
 use common::config::Experiment;
 use common::control::LawKind;
 use common::trace::TraceRow;
-use rerun::{BarChart, RecordingStream, Scalars, SeriesLines, TextLog, TimeColumn};
+use re_sdk::log::TimeColumn;
+use re_sdk::RecordingStream;
+use re_sdk_types::archetypes::{BarChart, Scalars, SeriesLines, TextLog};
 
 use super::{Event, Level, Msg, TickTiming, SIM_TIME, TICK};
 use crate::histograms::Bars;
@@ -77,9 +79,9 @@ fn log_events(stream: &RecordingStream, events: &[Event]) -> Result<(), String> 
         TimeColumn::new_duration_secs(SIM_TIME, events.iter().map(|e| e.t)),
     ];
     let level = |l: Level| match l {
-        Level::Info => rerun::TextLogLevel::INFO,
-        Level::Warn => rerun::TextLogLevel::WARN,
-        Level::Error => rerun::TextLogLevel::ERROR,
+        Level::Info => re_sdk_types::components::TextLogLevel::INFO,
+        Level::Warn => re_sdk_types::components::TextLogLevel::WARN,
+        Level::Error => re_sdk_types::components::TextLogLevel::ERROR,
     };
     let columns = TextLog::update_fields()
         .with_many_text(events.iter().map(|e| e.text.clone()))

@@ -29,8 +29,8 @@ use common::config::Experiment;
 use common::control::LawKind;
 use common::error::Error;
 use common::trace::TraceRow;
-use rerun::external::re_uri::ProxyUri;
-use rerun::RecordingStream;
+use re_sdk::external::re_uri::ProxyUri;
+use re_sdk::RecordingStream;
 
 use crate::histograms::Bars;
 use crate::review::viewer_link::{Link, ViewerSink};
@@ -62,7 +62,7 @@ fn paper_name(kind: LawKind) -> &'static str {
 
 /// The recording's name in the viewer: what ran, on which clock, when. Two runs opened
 /// together are told apart by it.
-pub fn recording_name(exp: &Experiment, source: Source, started: rerun::time::Timestamp) -> String {
+pub fn recording_name(exp: &Experiment, source: Source, started: re_sdk::time::Timestamp) -> String {
     let what = match source {
         Source::Sim => "sim".to_string(),
         Source::Live(clock) => format!("live {}", crate::spelling::kebab(&clock)),
@@ -221,17 +221,17 @@ fn batch_rows(rate_hz: f64) -> usize {
 fn stream(
     exp: &Experiment,
     source: Source,
-    id: &rerun::external::re_log_types::RecordingId,
-    started: rerun::time::Timestamp,
-    sink: Box<dyn rerun::sink::LogSink>,
+    id: &re_sdk::external::re_log_types::RecordingId,
+    started: re_sdk::time::Timestamp,
+    sink: Box<dyn re_sdk::sink::LogSink>,
 ) -> Result<RecordingStream, String> {
-    let stream = rerun::RecordingStreamBuilder::new(APP_ID)
+    let stream = re_sdk::RecordingStreamBuilder::new(APP_ID)
         .enabled(true)
         // One recording id for the file and the live view: the same run.
         .recording_id(id.clone())
         .send_properties(true)
         .recording_name(recording_name(exp, source, started))
-        .recording_started(rerun::components::Timestamp(started.nanos_since_epoch().into()))
+        .recording_started(re_sdk_types::components::Timestamp(started.nanos_since_epoch().into()))
         .buffered()
         .map_err(|e| e.to_string())?;
     // What was buffered (store info, name) goes to the sink first.
@@ -252,13 +252,13 @@ impl Recorder {
         if targets.file.is_none() && targets.viewer.is_none() {
             return Ok(None);
         }
-        let id = rerun::external::re_log_types::RecordingId::random();
-        let started = rerun::time::Timestamp::now();
+        let id = re_sdk::external::re_log_types::RecordingId::random();
+        let started = re_sdk::time::Timestamp::now();
         let file = match &targets.file {
             Some(path) => {
                 let fail = |e: &dyn std::fmt::Display| Error::Internal(format!("--record {}: {e}", path.display()));
                 let sink =
-                    rerun::sink::FileSink::with_options(path, rerun::sink::FileSinkOptions { write_footer: false })
+                    re_sdk::sink::FileSink::with_options(path, re_sdk::sink::FileSinkOptions { write_footer: false })
                         .map_err(|e| fail(&e))?;
                 let stream = stream(exp, source, &id, started, Box::new(sink)).map_err(|e| fail(&e))?;
                 let (tx, rx) = WaitingQueue::new(FILE_QUEUE);
