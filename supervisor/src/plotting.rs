@@ -7,7 +7,8 @@ use std::path::Path;
 use std::sync::OnceLock;
 
 use common::error::Error;
-use plotters::prelude::FontStyle;
+use plotters::coord::Shift;
+use plotters::prelude::{BitMapBackend, DrawingArea, FontStyle, IntoDrawingArea};
 
 /// Registers the font of every plot's text once (plotters is built without system font
 /// lookup, so the font is bytes: DejaVu Sans, embedded).
@@ -21,8 +22,20 @@ pub fn register_font() -> Result<(), Error> {
     .map_err(Error::Internal)
 }
 
+/// Draws a `size` picture with `draw` on a bitmap and writes it to `path` as an 8-bit
+/// RGB PNG (the same drawing an SVG backend gets).
+pub fn draw_png(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(DrawingArea<BitMapBackend, Shift>) -> Result<(), Box<dyn std::error::Error>>,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let mut rgb = vec![0u8; (size.0 * size.1 * 3) as usize];
+    draw(BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area())?;
+    write_png(path, size, &rgb)
+}
+
 /// Writes `rgb` (8-bit RGB, `w × h`) as a PNG.
-pub fn write_png(path: &Path, (w, h): (u32, u32), rgb: &[u8]) -> Result<(), Box<dyn std::error::Error>> {
+fn write_png(path: &Path, (w, h): (u32, u32), rgb: &[u8]) -> Result<(), Box<dyn std::error::Error>> {
     let file = std::io::BufWriter::new(std::fs::File::create(path)?);
     let mut encoder = png::Encoder::new(file, w, h);
     encoder.set_color(png::ColorType::Rgb);

@@ -166,16 +166,6 @@ fn live_run(run: &ChildRun) -> Result<Summary, Error> {
     }
 }
 
-/// The user's experiment flags for a child run: written as an experiment TOML file
-/// (same keys as the flags), so every flag the bench was given reaches the live runs
-/// exactly as it reaches the in-process floor and baseline.
-fn experiment_flags(dir: &std::path::Path, args: &ExperimentArgs) -> Result<Vec<String>, Error> {
-    let path = dir.join("experiment.toml");
-    let text = toml::to_string(args).map_err(|e| Error::Internal(format!("experiment as TOML: {e}")))?;
-    std::fs::write(&path, text).map_err(|e| Error::io(path.display().to_string(), e))?;
-    Ok(vec!["--config".into(), path.display().to_string()])
-}
-
 pub(crate) fn ratio(a: f64, b: f64) -> f64 {
     if b > 0.0 {
         a / b
@@ -243,7 +233,9 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
 
 /// `--netns`: the Zenoh loop across two network namespaces at each rate and delay.
 fn netns_rows(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> Result<Vec<netns::NetnsRun>, Error> {
-    let mut flags = experiment_flags(dir, &args.experiment)?;
+    // The user's experiment as its TOML file, as every child run gets it.
+    let config = crate::run::child::write_experiment(dir, &args.experiment)?;
+    let mut flags = vec!["--config".to_owned(), config.display().to_string()];
     if args.experiment.disturbance.is_none() {
         flags.extend(["--disturbance".into(), args.hard_rate_disturbance.to_string()]);
     }

@@ -15,7 +15,7 @@ use common::trajectory::Trajectory;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::plotting::{register_font, tick_label, write_png};
+use crate::plotting::{draw_png, register_font, tick_label};
 
 /// `supervisor figure` flags.
 #[derive(Debug, Clone, Args)]
@@ -136,9 +136,7 @@ fn convergence(out: &Path) -> Result<Vec<PathBuf>, Error> {
     let fail = |p: &Path, e: Box<dyn std::error::Error>| Error::Internal(format!("figure {}: {e}", p.display()));
     draw(SVGBackend::new(out, SIZE).into_drawing_area(), &series).map_err(|e| fail(out, e))?;
     let png = out.with_extension("png");
-    let mut rgb = vec![0u8; (SIZE.0 * SIZE.1 * 3) as usize];
-    draw(BitMapBackend::with_buffer(&mut rgb, SIZE).into_drawing_area(), &series).map_err(|e| fail(&png, e))?;
-    write_png(&png, SIZE, &rgb).map_err(|e| fail(&png, e))?;
+    draw_png(&png, SIZE, |area| draw(area, &series)).map_err(|e| fail(&png, e))?;
     Ok(vec![out.to_path_buf(), png])
 }
 

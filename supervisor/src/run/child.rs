@@ -29,10 +29,7 @@ impl ChildRun {
     /// Runs it to its end.
     pub fn run(&self) -> Result<Finished, Error> {
         let scratch = Scratch::new("cmm-child")?;
-        let config = scratch.0.join("experiment.toml");
-        let text =
-            toml::to_string(&self.experiment).map_err(|e| Error::Internal(format!("experiment as TOML: {e}")))?;
-        std::fs::write(&config, text).map_err(|e| Error::io(config.display().to_string(), e))?;
+        let config = write_experiment(&scratch.0, &self.experiment)?;
         let options = scratch.0.join("live.json");
         self.live.write(&options)?;
         let mut args = vec!["--config".to_owned(), config.display().to_string()];
@@ -55,6 +52,15 @@ pub struct Finished {
     pub stderr: String,
     /// Its summary, if it wrote one (a refused run does not).
     pub summary: Option<common::summary::Summary>,
+}
+
+/// Writes `experiment` as `dir/experiment.toml`, the form a child's `--config` reads
+/// (same keys as the flags); returns its path.
+pub fn write_experiment(dir: &std::path::Path, experiment: &ExperimentArgs) -> Result<PathBuf, Error> {
+    let path = dir.join("experiment.toml");
+    let text = toml::to_string(experiment).map_err(|e| Error::Internal(format!("experiment as TOML: {e}")))?;
+    std::fs::write(&path, text).map_err(|e| Error::io(path.display().to_string(), e))?;
+    Ok(path)
 }
 
 /// A scratch directory, removed when dropped.

@@ -12,7 +12,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use super::Row;
-use crate::plotting::{register_font, tick_label, write_png};
+use crate::plotting::{draw_png, register_font, tick_label};
 
 /// The metrics drawn: file-name stem and what it is.
 const METRICS: [(&str, &str); 4] = [
@@ -79,9 +79,7 @@ struct Plot<'a> {
 impl Plot<'_> {
     /// Draws on a bitmap and encodes it as an 8-bit RGB PNG.
     fn png(&self, path: &Path) -> Result<(), Box<dyn std::error::Error>> {
-        let mut rgb = vec![0u8; (SIZE.0 * SIZE.1 * 3) as usize];
-        self.draw(BitMapBackend::with_buffer(&mut rgb, SIZE).into_drawing_area())?;
-        write_png(path, SIZE, &rgb)
+        draw_png(path, SIZE, |area| self.draw(area))
     }
 
     /// Draws the plot on `root` (an SVG file or a bitmap).
