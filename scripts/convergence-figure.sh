@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Regenerates docs/convergence.svg: IV.A on the exciting trajectory for 30 s in `sim`,
+# Regenerates docs/convergence.svg: IV.A on the exciting trajectory for 60 s in `sim`,
 # with the paper's gains and with `--gains excitation` (at 1 and 4 kHz); the worst
-# estimate error max_i |â_i/a_i − 1| against time, on a log axis, with the 2 % line the
-# test asserts. Drawn by the supervisor itself (`supervisor figure convergence`).
+# estimate error max_i |â_i/a_i − 1| against time, on a log axis, with the 3 % line the
+# test asserts over 30–60 s. Drawn by the supervisor itself (`supervisor figure convergence`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-docs/convergence.svg}"

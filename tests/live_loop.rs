@@ -42,7 +42,7 @@ fn lockstep_is_byte_identical_to_sim() {
         }
     }
     // Every profile's d(q, q', t) reaches the plant through the injector unchanged.
-    for profile in ["smooth", "belt", "random", "axis", "friction"] {
+    for profile in ["smooth", "belt", "random", "axis", "friction", "aligned"] {
         let exp = ["--disturbance", "10", "--profile", profile, "--duration", "1"];
         let (out, live_trace, _) =
             live(&dir, profile, &format!("t-lockstep-{profile}"), &[&exp[..], &["--clock", "lockstep"]].concat());

@@ -185,7 +185,7 @@ fn the_convergence_figure_is_drawn_from_its_runs() {
     let out = supervisor(&["figure", "convergence", "--out", svg.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = std::fs::read_to_string(&svg).unwrap();
-    for legend in ["gains paper (1 kHz)", "gains excitation (1 kHz)", "gains excitation --rate 4000", "2 %"] {
+    for legend in ["gains paper (1 kHz)", "gains excitation (1 kHz)", "gains excitation --rate 4000", "3 %"] {
         assert!(text.contains(legend), "the legend names {legend}");
     }
     for colour in ["#C0392B", "#2471A3", "#27AE60"] {

@@ -364,7 +364,8 @@ impl ExperimentArgs {
         let trajectory = self.trajectory.unwrap_or(if single { Trajectory::SinSquared } else { Trajectory::Paper });
         let plant = self.plant.unwrap_or_default();
         validate_plant(&plant)?;
-        let (kd, gamma) = self.kd_and_gamma(controller, gains, trajectory, &plant)?;
+        let initial_estimate = self.initial_estimate_of(controller, &plant)?;
+        let (kd, gamma) = self.kd_and_gamma(controller, gains, trajectory, &initial_estimate)?;
         let kd_min = kd.iter().cloned().fold(f64::INFINITY, f64::min);
         let phi = non_negative("--phi", self.phi.unwrap_or(disturbance / kd_min))?;
         let k = positive("--k", self.k.unwrap_or(SingleGains::DEFAULT.k))?;
@@ -383,7 +384,6 @@ impl ExperimentArgs {
         }
         let miss_rate = self.miss_rate.unwrap_or(0.0);
         finite("--miss-rate", miss_rate, (0.0..=1.0).contains(&miss_rate), "a probability in [0, 1]")?;
-        let initial_estimate = self.initial_estimate_of(controller, &plant)?;
         Ok(Experiment {
             controller,
             disturbance,
@@ -435,13 +435,14 @@ impl ExperimentArgs {
     }
 
     /// K_d (three entries) and Γ (ten, or one γ for single-input): the preset's, with
-    /// `--kd` / `--gamma` over them, positive definite.
+    /// `--kd` / `--gamma` over them, positive definite. The preset sees the initial
+    /// estimate, never the plant.
     fn kd_and_gamma(
         &self,
         controller: LawKind,
         gains: GainPreset,
         trajectory: Trajectory,
-        plant: &Physical,
+        initial_estimate: &[f64],
     ) -> Result<([f64; 3], Vec<f64>), ConfigError> {
         let single = controller == LawKind::SingleInput;
         let preset = match gains {
@@ -449,7 +450,16 @@ impl ExperimentArgs {
             GainPreset::Excitation if single => {
                 return Err(bad("--gains", "excitation", "paper with --controller single-input (its γ is one scalar)"));
             }
-            GainPreset::Excitation => Gains::excitation(trajectory, &plant.params()),
+            GainPreset::Excitation => {
+                let prior: [f64; N_PARAMS] = std::array::from_fn(|i| initial_estimate.get(i).copied().unwrap_or(0.0));
+                Gains::excitation(trajectory, &prior).ok_or_else(|| {
+                    bad(
+                        "--gains",
+                        "excitation",
+                        "an initial estimate with a9, a1, a10 > 0 (its K_d is 20 × their masses), or --gains paper",
+                    )
+                })?
+            }
         };
         let kd = match self.kd.as_deref() {
             None => preset.kd.into(),
@@ -645,6 +655,7 @@ impl Experiment {
                 &self.plant,
                 self.belt_hardening,
             )
+            .against_layer(if self.controller == LawKind::Robust { self.phi } else { 0.0 })
         })
     }
 

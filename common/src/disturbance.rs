@@ -4,6 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::control::robust::boundary_layer;
 use crate::model::{Geometry, Physical, V3};
 use crate::trajectory::Trajectory;
 
@@ -15,8 +16,10 @@ pub enum Profile {
     /// energy the bound allows), independent of the state, so it maximises nothing in
     /// particular about the loop.
     Smooth,
-    /// `(D/√3) sgn(s)` component-wise: always pushes the sliding variable away from zero
-    /// (maximises `s_Δᵀ d` in eq (17) among sign patterns), switching as `s` does.
+    /// `(D/√3) sgn(s)` component-wise: pushes every axis of the sliding variable away
+    /// from zero at once, switching as `s` does. Not the worst case of eq (17): among
+    /// `‖d‖ ≤ D` it maximises `s_Δᵀ d` only when `|s_Δ1| = |s_Δ2| = |s_Δ3|`; `aligned` is
+    /// the maximiser (the name is kept for the runs that use it).
     WorstCase,
     /// The unmodelled nonlinear (cubic, hardening) belt stiffness the paper lumps into
     /// `d`, clipped to the bound: a function of `q` alone, physical rather than worst.
@@ -33,6 +36,11 @@ pub enum Profile {
     /// `d_i = −(D/√3) (½ tanh(q'_i / FRICTION_V_COULOMB) + ½ sat(q'_i / FRICTION_V_SAT))`.
     /// Each component is within `D/√3`, so `‖d‖₂ ≤ D`; a function of `q'` alone.
     Friction,
+    /// `D s_Δ / ‖s_Δ‖`: the maximiser of `s_Δᵀ d` over `‖d‖ ≤ D` (Cauchy–Schwarz), the
+    /// disturbance that opposes IV.B's bound (eq 17) the most at every instant; for IV.A
+    /// (`φ = 0`) it is `D s / ‖s‖`. Inside the layer (`s_Δ = 0`) it pushes along `s`,
+    /// the fastest way out.
+    Aligned,
 }
 
 /// Velocity below which the Coulomb part of `friction` is smoothed [m/s, rad/s].
@@ -108,6 +116,8 @@ pub struct Disturbance {
     pub geometry: Geometry,
     /// Cubic belt stiffness `κ_j = η k_j` [N/m³] for belts 1, 2 (belt profile).
     pub kappa: [f64; 2],
+    /// The boundary layer `φ` of the law it opposes (aligned profile; 0 for IV.A).
+    pub phi: f64,
 }
 
 impl Disturbance {
@@ -131,7 +141,13 @@ impl Disturbance {
             trajectory,
             geometry: physical.geometry(),
             kappa: [eta * physical.k1, eta * physical.k2],
+            phi: 0.0,
         }
+    }
+
+    /// The same disturbance against a law with boundary layer `phi` (IV.B's `φ`).
+    pub fn against_layer(self, phi: f64) -> Self {
+        Disturbance { phi, ..self }
     }
 
     /// Whether `d` depends on the state: `smooth` and `random` are functions of `t`
@@ -179,6 +195,17 @@ impl Disturbance {
                     d[i] = self.bound * s[i].signum();
                 }
                 d
+            }
+            Profile::Aligned => {
+                let s = self.sliding(q, dq, t);
+                let s_delta = boundary_layer(&s, self.phi);
+                let push = if s_delta == V3::zeros() { s } else { s_delta };
+                let n = push.norm();
+                if n > 0.0 && n.is_finite() {
+                    push * (self.bound / n)
+                } else {
+                    V3::zeros()
+                }
             }
             Profile::Friction => {
                 let side = self.bound / 3f64.sqrt();
@@ -230,8 +257,16 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    fn all_profiles() -> [Profile; 6] {
-        [Profile::Smooth, Profile::WorstCase, Profile::Belt, Profile::Random, Profile::Axis, Profile::Friction]
+    fn all_profiles() -> [Profile; 7] {
+        [
+            Profile::Smooth,
+            Profile::WorstCase,
+            Profile::Belt,
+            Profile::Random,
+            Profile::Axis,
+            Profile::Friction,
+            Profile::Aligned,
+        ]
     }
 
     /// Any f64 bits, and the values at the edges.
@@ -383,6 +418,48 @@ mod tests {
             assert_eq!(v[axis], 10.0 * s[axis].signum(), "{offset:?}");
         }
         assert_eq!(d.eval(&des.q, &des.dq, t), V3::zeros(), "on the trajectory there is no side to push");
+    }
+
+    proptest! {
+        /// `aligned` maximises `s_Δᵀ d` over the ball: no `‖d‖ ≤ D` (any random one,
+        /// `worst-case`, `axis`) pushes the boundary layer harder.
+        #[test]
+        fn aligned_is_the_maximiser_of_the_push_on_the_layer(
+            offset in prop::array::uniform3(-0.05f64..0.05),
+            other in prop::array::uniform3(-1.0f64..1.0),
+            phi in prop_oneof![Just(0.0), 0.0f64..1.0],
+            t in 0.0f64..10.0,
+        ) {
+            let bound = 10.0;
+            let des = Trajectory::Paper.at(t);
+            let q = des.q + V3::from(offset);
+            let s = 50.0 * V3::from(offset);
+            let s_delta = boundary_layer(&s, phi);
+            let aligned = make(Profile::Aligned, bound, 0).against_layer(phi).eval(&q, &des.dq, t);
+            prop_assert!(aligned.norm() <= bound);
+            let best = aligned.dot(&s_delta);
+            prop_assert!((best - bound * s_delta.norm()).abs() <= 1e-9 * (1.0 + best.abs()));
+            let rivals = [
+                clamp_to_ball(V3::from(other) * bound, bound),
+                make(Profile::WorstCase, bound, 0).eval(&q, &des.dq, t),
+                make(Profile::Axis, bound, 0).eval(&q, &des.dq, t),
+            ];
+            for d in rivals {
+                prop_assert!(d.dot(&s_delta) <= best + 1e-9 * (1.0 + best.abs()), "{d:?} beats {aligned:?}");
+            }
+        }
+    }
+
+    /// Inside the layer `aligned` pushes along `s`; on the trajectory it has no side.
+    #[test]
+    fn aligned_inside_the_layer_pushes_along_s() {
+        let d = make(Profile::Aligned, 10.0, 0).against_layer(1.0);
+        let t = 0.3;
+        let des = Trajectory::Paper.at(t);
+        let offset = V3::new(0.001, -0.002, 0.0005);
+        let v = d.eval(&(des.q + offset), &des.dq, t);
+        assert!((v - offset.normalize() * 10.0).norm() < 1e-12, "{v}");
+        assert_eq!(d.eval(&des.q, &des.dq, t), V3::zeros());
     }
 
     #[test]

@@ -15,6 +15,7 @@ pub mod config;
 pub mod control;
 pub mod disturbance;
 pub mod divergence;
+pub mod identifiability;
 pub mod integrate;
 pub mod machine;
 pub mod metrics;

@@ -6,7 +6,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Experiment;
 use crate::control::{LawKind, MAX_ESTIMATES};
-use crate::model::V3;
+use crate::identifiability::{Adaptation, Analysis, IdentifiabilityReport, Monitor};
+use crate::model::{N_PARAMS, V3};
 use crate::trace::TraceRow;
 
 /// Errors are measured from this time on, past the initial transient [s] (or over the
@@ -30,6 +31,7 @@ pub struct Metrics {
     v_prev: f64,
     v_max_rise: f64,
     last_estimates: [f64; MAX_ESTIMATES],
+    monitor: Option<Monitor>,
 }
 
 /// Per-axis figures `[x, θ, x3]`.
@@ -71,6 +73,9 @@ pub struct TrackingSummary {
     pub lyapunov_max_rise: f64,
     /// Final estimates against the truth.
     pub estimates: Vec<EstimateReport>,
+    /// What the adaptation can learn (IV.A and IV.B; `None` for the other laws).
+    #[serde(deserialize_with = "Option::deserialize")]
+    pub identifiability: Option<IdentifiabilityReport>,
 }
 
 impl Metrics {
@@ -92,7 +97,13 @@ impl Metrics {
             v_prev: f64::NAN,
             v_max_rise: f64::NEG_INFINITY,
             last_estimates: [0.0; MAX_ESTIMATES],
+            monitor: monitor_of(exp),
         }
+    }
+
+    /// The identifiability analysis expected before the run (IV.A and IV.B).
+    pub fn expected_identifiability(&self) -> Option<&Analysis> {
+        self.monitor.as_ref().map(Monitor::expected)
     }
 
     /// Adds one tick.
@@ -110,6 +121,9 @@ impl Metrics {
             self.n_window += 1;
             self.sum_sq += e.component_mul(&e);
             self.max_err = self.max_err.sup(&e.abs());
+        }
+        if let Some(m) = self.monitor.as_mut() {
+            m.add(r.t, &r.q, &r.dq);
         }
         self.max_tau = self.max_tau.sup(&r.tau.abs());
         self.max_d = self.max_d.max(crate::disturbance::ball_norm(&r.d));
@@ -149,8 +163,19 @@ impl Metrics {
                     truth: self.truth[i],
                 })
                 .collect(),
+            identifiability: self.monitor.as_ref().map(Monitor::report),
         }
     }
+}
+
+/// The monitor for the laws that adapt `â` (IV.A, IV.B).
+fn monitor_of(exp: &Experiment) -> Option<Monitor> {
+    if !matches!(exp.controller, LawKind::MultiInput | LawKind::Robust) {
+        return None;
+    }
+    let gamma: [f64; N_PARAMS] = std::array::from_fn(|i| exp.gamma[i]);
+    let law = Adaptation { trajectory: exp.trajectory, lambda: exp.lambda, kd: V3::from(exp.kd), gamma };
+    Some(Monitor::new(law, exp.duration, exp.rate))
 }
 
 impl TrackingSummary {
@@ -182,6 +207,12 @@ impl TrackingSummary {
         writeln!(out, "estimates            {:>10} {:>14} {:>14}", "", "last", "truth")?;
         for e in &self.estimates {
             writeln!(out, "                     {:>10} {:>14.6} {:>14.6}", e.name, e.last, e.truth)?;
+        }
+        if let Some(id) = &self.identifiability {
+            writeln!(out, "expected on q_d      {}", id.expected.line)?;
+            if let Some(m) = &id.measured {
+                writeln!(out, "measured             {}", m.line)?;
+            }
         }
         Ok(())
     }

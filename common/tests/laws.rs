@@ -93,32 +93,43 @@ fn iv_a_per_tick_lyapunov_residual_scales_with_t_squared() {
     }
 }
 
-/// IV.B on the trajectory with â(0) = a under the `axis` profile, which puts all of D on
-/// the axis of the largest |s_i|: that axis is pushed until `k_d |s_i| = D`, i.e. to the
-/// edge of the layer `φ = D / k_d`, and the ultimate bound `|s_i| ≤ φ + O(T)` of eq (17)
-/// holds with no margin (the `worst-case` profile leaves a √3 margin): the excess over φ
-/// is the discretisation's and shrinks with T.
+/// IV.B on the trajectory with â(0) = a under the profiles that push hardest: `axis`
+/// puts all of D on the axis of the largest |s_i|, `aligned` is `D s_Δ/‖s_Δ‖`, the
+/// maximiser of `s_Δᵀ d` in eq (17). Each pushes some axis until `k_d |s_i| ≈ D`, the
+/// edge of the layer `φ = D / k_d`, and the ultimate bound `|s_i| ≤ φ + O(T)` holds
+/// with no margin: the excess over φ is the discretisation's and shrinks with T. The
+/// `worst-case` profile (D/√3 on every axis) stays well inside.
 #[test]
-fn iv_b_ultimate_bound_holds_at_its_limit_under_the_axis_profile() {
-    let excess = |rate: f64| {
+fn iv_b_ultimate_bound_holds_at_its_limit_under_the_hardest_profiles() {
+    let worst = |profile: Profile, rate: f64| {
         let exp = from_the_truth(ExperimentArgs {
             controller: Some(LawKind::Robust),
             disturbance: Some(10.0),
-            profile: Some(Profile::Axis),
+            profile: Some(profile),
             rate: Some(rate),
             duration: Some(10.0),
             ..Default::default()
         });
         let rows = rows(&exp);
-        let worst = rows.iter().map(|r| r.s.amax()).fold(0.0, f64::max);
-        assert!(worst > 0.9 * exp.phi, "not at the limit: max |s| = {worst}, φ = {}", exp.phi);
-        (worst - exp.phi) / exp.phi
+        rows.iter().map(|r| r.s.amax()).fold(0.0, f64::max) / exp.phi
     };
-    // Measured: about 15 % over φ at 1 kHz (the sampled loop lags the switching d), 1 %
-    // at 4 kHz: at least O(T).
-    let (e1, e2, e4) = (excess(1_000.0), excess(2_000.0), excess(4_000.0));
-    assert!(e4 < 0.05, "max |s_i| exceeds φ by {:.2} % at 4 kHz", 100.0 * e4);
-    assert!(e1 > e2 && e2 > e4 && e1 > 4.0 * e4.max(0.0), "the excess over φ must shrink with T: {e1}, {e2}, {e4}");
+    for profile in [Profile::Axis, Profile::Aligned] {
+        let excess = |rate: f64| {
+            let w = worst(profile, rate);
+            assert!(w > 0.9, "{profile:?} is not at the limit: max |s| = {w} φ");
+            w - 1.0
+        };
+        // Measured: about 15 % over φ at 1 kHz (the sampled loop lags the switching d), 1 %
+        // at 4 kHz: at least O(T).
+        let (e1, e2, e4) = (excess(1_000.0), excess(2_000.0), excess(4_000.0));
+        assert!(e4 < 0.05, "{profile:?}: max |s_i| exceeds φ by {:.2} % at 4 kHz", 100.0 * e4);
+        assert!(
+            e1 > e2 && e2 > e4 && e1 > 4.0 * e4.max(0.0),
+            "{profile:?}: the excess must shrink with T: {e1}, {e2}, {e4}"
+        );
+    }
+    let spread = worst(Profile::WorstCase, 1_000.0);
+    assert!(spread < 0.9, "worst-case reaches {spread} φ: it was never the worst");
 }
 
 /// IV.A with the true parameters and the machine started on the trajectory: only the

@@ -54,34 +54,60 @@ fn leakage_and_the_dead_zone_hold_the_drift_of_iv_a() {
     assert!(drift(LawKind::MultiInput, Leakage::Sigma, 0.01) > sigma);
 }
 
-/// σ-modification with the excitation preset's large Γ is unstable as the law
-/// integrates it (explicit Euler: the leak multiplies `â_i − a0_i` by `1 − Γ_i σ T` each
-/// tick, and Γ_8 σ T ≈ 400 at σ = 0.1, far beyond 2). Such a run is an outcome of its
-/// own: it diverges, within a few ticks (each multiplies the error by about 400, and
-/// the bound is 1e3 times the largest initial estimate), on an estimate, instead of
-/// running on with estimates of 1e9 and a plant in its safe state.
+/// σ-modification with the excitation preset's large Γ (Γ_8 σ T ≈ 180 at σ = 0.1), which
+/// explicit Euler would blow up within a few ticks, stays bounded with the exact leak
+/// step, and its bias is what the averaged law predicts: with `M = mean(Yᵀ K_d⁻¹ Y)`
+/// along q_d (computed here apart), `M ã + σ (â − a₀) = 0` gives, per parameter,
+/// `ã_i ≈ −σ (a_i − a0_i) / (M_ii + σ)`, whatever Γ is. Compared in units of each
+/// parameter, the measured mean bias over 30–60 s is within 20 % of the prediction
+/// (measured: 11 %; per parameter within 3 % except a9 9 % and a10, 56 %, the x3
+/// axis whose bandwidth κ Ĥ₀ / H = 10/s is near the trajectory's 6.1 rad/s).
 #[test]
-fn an_unstable_leak_is_caught_as_a_divergence_of_the_estimates() {
+fn sigma_modification_with_the_preset_is_bounded_and_biased_as_predicted() {
     let exp = ExperimentArgs {
         controller: Some(LawKind::MultiInput),
         trajectory: Some(Trajectory::Exciting),
         gains: Some(GainPreset::Excitation),
         leakage: Some(Leakage::Sigma),
         sigma: Some(0.1),
-        duration: Some(30.0),
+        duration: Some(60.0),
         ..Default::default()
     }
     .resolve()
     .unwrap();
-    let mut rows = 0u64;
-    let outcome = common::sim::run(&exp, |_| rows += 1);
-    let (k, d) = outcome.diverged.expect("σ = 0.1 with the preset's Γ diverges");
-    assert!(d.what.starts_with("ahat"), "an estimate diverges first: {d}");
-    assert!(k < 10, "within a few ticks: tick {k}, {d}");
-    assert_eq!(rows, k, "the rows end before the divergence");
-    // Without the leak the same run stays bounded for its 30 s.
-    let plain = ExperimentArgs { leakage: Some(Leakage::None), ..exp.to_args() }.resolve().unwrap();
-    assert_eq!(common::sim::run(&plain, |_| {}).diverged, None);
+    let sigma = exp.sigma;
+    let (a, a0) = (exp.params().a, exp.initial_estimate.clone());
+    let gamma_sigma_t = exp.gamma.iter().fold(0.0f64, |m, g| m.max(g * sigma * exp.period()));
+    assert!(gamma_sigma_t > 2.0, "explicit Euler would be stable here ({gamma_sigma_t}): the test could not fail");
+    let mut m = [0.0f64; 10];
+    let n = 30_000;
+    for j in 0..n {
+        let d = Trajectory::Exciting.at(30.0 * j as f64 / n as f64);
+        let y = common::model::regressor(&d.q, &d.dq, &d.ddq);
+        for (i, mi) in m.iter_mut().enumerate() {
+            *mi += (0..3).map(|r| y[(r, i)] * y[(r, i)] / exp.kd[r]).sum::<f64>() / n as f64;
+        }
+    }
+    let (mut bias, mut rows, mut largest) = ([0.0f64; 10], 0.0, 0.0f64);
+    let outcome = common::sim::run(&exp, |r| {
+        largest = largest.max(r.estimates[..10].iter().zip(a).map(|(e, a)| (e / a).abs()).fold(0.0, f64::max));
+        if r.t >= 30.0 {
+            for i in 0..10 {
+                bias[i] += (r.estimates[i] - a[i]) / a[i];
+            }
+            rows += 1.0;
+        }
+    });
+    assert_eq!(outcome.diverged, None, "σ = 0.1 with the preset stays bounded");
+    assert!(largest < 5.0, "every estimate within 5× the truth (largest |â/a| = {largest})");
+    let predicted: Vec<f64> = (0..10).map(|i| -sigma * (a[i] - a0[i]) / (m[i] + sigma) / a[i]).collect();
+    let (mut off, mut size) = (0.0, 0.0);
+    for i in 0..10 {
+        off += (bias[i] / rows - predicted[i]).powi(2);
+        size += predicted[i].powi(2);
+    }
+    let relative = (off / size).sqrt();
+    assert!(relative < 0.2, "bias {:?} against {predicted:?}: {relative}", bias.map(|b| b / rows));
 }
 
 #[test]

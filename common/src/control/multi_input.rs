@@ -6,6 +6,7 @@
 use nalgebra::SVector;
 
 use super::{ControlLaw, ControlOutput, Measurement, MAX_ESTIMATES};
+use crate::identifiability::desired_gram;
 use crate::model::{param_vector, regressor, Params, N_PARAMS, V3};
 use crate::trajectory::Trajectory;
 
@@ -35,46 +36,42 @@ impl Gains {
 pub enum GainPreset {
     /// The paper's: `Γ = diag(10,2,4,5,5,2,9,7,10,11)`, `λ = 50`, `K_d = 20 I`.
     Paper,
-    /// Not in the paper: `K_d = 10 H` and `Γ_i = 1000 / G_ii`, `G` the mean of `YᵀY`
-    /// along the desired trajectory over 30 s, so every parameter adapts at the same
-    /// rate (with `--trajectory exciting`, â → a within 2 % in 30 s)
+    /// Not in the paper, from what the controller knows: `K_d = κ Ĥ₀` (`Ĥ₀` the masses and
+    /// inertia of the initial estimate) and `Γ_i = γ₀ / M_ii`, `M = mean(Yᵀ K_d⁻¹ Y)`
+    /// along the desired trajectory, so that every parameter's own averaged adaptation
+    /// rate is γ₀ (docs/MODEL-NOTES.md, "Gains that do not know the answer")
     Excitation,
 }
 
-/// `K_d = EXCITATION_KD_PER_MASS · H` in the excitation preset [1/s].
-pub const EXCITATION_KD_PER_MASS: f64 = 10.0;
-/// `Γ_i = EXCITATION_GAMMA0 / G_ii` in the excitation preset.
-pub const EXCITATION_GAMMA0: f64 = 1000.0;
-/// The window over which `G` is averaged [s], and its samples.
+/// `K_d = EXCITATION_BANDWIDTH · Ĥ₀` in the excitation preset [1/s].
+pub const EXCITATION_BANDWIDTH: f64 = 20.0;
+/// `Γ_i M_ii = EXCITATION_RATE` in the excitation preset [1/s].
+pub const EXCITATION_RATE: f64 = 1.0;
+/// The window over which `M` is averaged [s], and its samples.
 pub const EXCITATION_WINDOW: (f64, usize) = (30.0, 30_000);
 
 impl Gains {
-    /// The excitation preset for `trajectory` on a plant with parameters `a`.
+    /// The excitation preset for `trajectory`, from the initial estimate `prior` alone:
+    /// `None` if the prior's masses and inertia (`a9`, `a1`, `a10`) are not all positive.
     ///
-    /// On the desired trajectory (`q = q_d`, so `q''_r = q''_d`) the adaptation is
-    /// `ã̇ = −Γ Yᵀ s` with `s` driven by `Y ã`, so parameter `i` converges at a rate about
-    /// `Γ_i G_ii` (`G = mean YᵀY`, the excitation of regressor column `i`). The paper's
-    /// Γ leaves rates that differ by orders of magnitude (columns of accelerations
-    /// against columns of velocities), so some estimates crawl; `Γ_i = γ₀ / G_ii` gives
-    /// every column the same rate γ₀, and `K_d = κ H` the same bandwidth `κ` on every
-    /// axis. A column the trajectory never excites (`G_ii = 0`) keeps the paper's `Γ_i`.
-    pub fn excitation(trajectory: Trajectory, a: &Params) -> Gains {
+    /// `K_d = κ Ĥ₀` gives every axis the same bandwidth κ as far as the controller
+    /// knows the masses. By the averaging argument ([`crate::identifiability`]) the
+    /// estimate error decays as `ã' ≈ −Γ M ã` with `M = mean(Yᵀ K_d⁻¹ Y)`; on the desired
+    /// trajectory (`q = q_d`, so `q''_r = q''_d`) `Γ_i = γ₀ / M_ii` gives each parameter
+    /// alone the rate γ₀. Directions that mix parameters still spread around γ₀ (the
+    /// eigenvalues of `Γ^½ M Γ^½`, which `supervisor sim` reports). A column the
+    /// trajectory never excites (`M_ii = 0`) keeps the paper's `Γ_i`.
+    pub fn excitation(trajectory: Trajectory, prior: &[f64; N_PARAMS]) -> Option<Gains> {
+        let h0 = MASS_INERTIA.map(|i| prior[i]);
+        if h0.iter().any(|m| !(m.is_finite() && *m > 0.0)) {
+            return None;
+        }
+        let kd = EXCITATION_BANDWIDTH * V3::from(h0);
         let (window, n) = EXCITATION_WINDOW;
-        let mut g = [0.0; N_PARAMS];
-        for j in 0..n {
-            let d = trajectory.at(window * j as f64 / n as f64);
-            let y = regressor(&d.q, &d.dq, &d.ddq);
-            for (i, gi) in g.iter_mut().enumerate() {
-                *gi += y.column(i).norm_squared() / n as f64;
-            }
-        }
-        let gamma = std::array::from_fn(|i| if g[i] > 0.0 { EXCITATION_GAMMA0 / g[i] } else { Gains::PAPER.gamma[i] });
-        let h = a.mass();
-        Gains {
-            lambda: Gains::PAPER.lambda,
-            kd: EXCITATION_KD_PER_MASS * V3::new(h[(0, 0)], h[(1, 1)], h[(2, 2)]),
-            gamma,
-        }
+        let m = desired_gram(trajectory, &kd, window, n);
+        let gamma =
+            std::array::from_fn(|i| if m[(i, i)] > 0.0 { EXCITATION_RATE / m[(i, i)] } else { Gains::PAPER.gamma[i] });
+        Some(Gains { lambda: Gains::PAPER.lambda, kd, gamma })
     }
 }
 
@@ -142,7 +139,8 @@ pub fn project(a_hat: &mut SVector<f64, N_PARAMS>, floor: &[f64; N_PARAMS]) {
 /// - e-modification (Narendra–Annaswamy): `â̇ = −Γ (Yᵀ e + σ ‖e‖ (â − a₀))`, which
 ///   vanishes with the error, so it does not bias the estimates once tracking is exact;
 ///
-/// `e` is the adaptation signal: `s` in IV.A, the boundary layer `s_Δ` in IV.B.
+/// `e` is the adaptation signal: `s` in IV.A, the boundary layer `s_Δ` in IV.B. The
+/// leak is integrated exactly over each tick ([`leak_step`]), stable for every gain.
 /// Either costs exact convergence to `a` (the equilibrium is biased toward `a₀`); V of
 /// eq (7) then decreases only outside a ball whose size grows with `σ ‖a − a₀‖`.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
@@ -154,6 +152,24 @@ pub enum Leakage {
     Sigma,
     /// `σ ‖e‖ (â − a₀)`.
     E,
+}
+
+/// One tick of the leaky adaptation `z' = −Γ_i (g + σ z)` for `z = â_i − a0_i`, with
+/// `g = (Yᵀe)_i` held over the tick, integrated exactly:
+/// `z⁺ = z − (1 − e^{−Γ_i σ T}) (z + g/σ)`. Explicit Euler multiplies `z` by
+/// `1 − Γ_i σ T`, unstable beyond `Γ_i σ T = 2` (reached by the excitation preset at
+/// σ ≈ 1e-3); the exact factor `e^{−Γ_i σ T}` lies in (0, 1) for every gain. As
+/// `σ → 0` it tends to the Euler step `z − Γ_i T g` of the paper's law.
+/// Below `Γ_i σ T = 1e-8` the Euler step is used: it differs from the exact one by
+/// `(Γ_i σ T)²/2` relative, under round-off, and avoids `g/σ` for a vanishing σ.
+#[inline]
+pub fn leak_step(z: f64, g: f64, gamma: f64, sigma: f64, dt: f64) -> f64 {
+    let x = gamma * sigma * dt;
+    if x < 1e-8 {
+        return z - dt * gamma * (g + sigma * z);
+    }
+    let decay = -(-x).exp_m1();
+    z - decay * (z + g / sigma)
 }
 
 /// The IV.A law.
@@ -211,8 +227,12 @@ impl MultiInput {
             (Leakage::E, sigma) => sigma * e.norm(),
         };
         for i in 0..N_PARAMS {
-            let leak = if sigma == 0.0 { 0.0 } else { sigma * (self.a_hat[i] - self.prior[i]) };
-            self.a_hat[i] += dt * (-self.gains.gamma[i] * (yts[i] + leak));
+            if sigma == 0.0 {
+                self.a_hat[i] += dt * (-self.gains.gamma[i] * yts[i]);
+            } else {
+                self.a_hat[i] =
+                    self.prior[i] + leak_step(self.a_hat[i] - self.prior[i], yts[i], self.gains.gamma[i], sigma, dt);
+            }
         }
         if self.projection {
             project(&mut self.a_hat, &self.floor);
@@ -250,7 +270,7 @@ mod tests {
 
     /// Exactly on the trajectory (`s = 0`) with estimates away from the prior: the paper's
     /// law and e-modification leave them alone (`Yᵀs = 0`, `σ‖s‖ = 0`); σ-modification
-    /// pulls them toward the prior by `T Γ σ (â − a₀)`, exactly.
+    /// pulls them toward the prior by the factor `e^{−Γ σ T}`.
     #[test]
     fn e_modification_vanishes_with_the_error_and_sigma_does_not() {
         let a = Physical::default().params().a;
@@ -268,7 +288,8 @@ mod tests {
             assert_eq!(out.s, V3::zeros());
             let after = law.estimates();
             for i in 0..N_PARAMS {
-                let want = if moves { a[i] - dt * Gains::PAPER.gamma[i] * 0.5 * (a[i] - prior[i]) } else { a[i] };
+                let decay = (-dt * Gains::PAPER.gamma[i] * 0.5).exp();
+                let want = if moves { prior[i] + decay * (a[i] - prior[i]) } else { a[i] };
                 assert!(
                     (after[i] - want).abs() <= 1e-12 * a[i].abs(),
                     "{leakage:?} a{}: {} vs {want}",
@@ -277,6 +298,28 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The leak step is the exact flow of `z' = −Γσ z − Γ g`: two half ticks compose to one
+    /// tick (explicit Euler does not), its fixed point is `z = −g/σ`, it never grows `|z|`
+    /// when `g = 0` whatever `Γ σ T` is, and it tends to the Euler step as `σ → 0`.
+    #[test]
+    fn the_leak_step_is_the_exact_flow() {
+        for (gamma, sigma, g, z) in [(3.0, 0.1, 2.0, -1.5), (4000.0, 0.1, -3.0, 7.0), (5e3, 2.0, 0.5, 1e3)] {
+            let dt = 1e-3;
+            let half = leak_step(leak_step(z, g, gamma, sigma, dt / 2.0), g, gamma, sigma, dt / 2.0);
+            let whole = leak_step(z, g, gamma, sigma, dt);
+            assert!((half - whole).abs() <= 1e-12 * (1.0 + whole.abs()), "{half} vs {whole}");
+            let fixed = -g / sigma;
+            assert!((leak_step(fixed, g, gamma, sigma, dt) - fixed).abs() <= 1e-12 * fixed.abs());
+            assert!(leak_step(z, 0.0, gamma, sigma, dt).abs() < z.abs());
+            assert!(leak_step(z, 0.0, gamma, sigma, dt) * z > 0.0, "the exact flow never overshoots zero");
+        }
+        let (gamma, g, z, dt) = (5.0, 2.0, 1.0, 1e-3);
+        let sigma = 1e-4;
+        let euler = z - dt * gamma * (g + sigma * z);
+        let exact = leak_step(z, g, gamma, sigma, dt);
+        assert!(exact != euler && (exact - euler).abs() < 1e-8, "{exact} vs {euler}");
     }
 
     /// With the true parameters and the plant exactly on the trajectory (s = 0), the

@@ -1,8 +1,8 @@
 //! `supervisor figure`: the figures of the docs, drawn from runs in this process with
 //! the project's plotting code (SVG and PNG). `convergence`: IV.A on the exciting
-//! trajectory for 30 s in `sim`, the worst estimate error max_i |â_i/a_i − 1| against
+//! trajectory for 60 s in `sim`, the worst estimate error max_i |â_i/a_i − 1| against
 //! time on a log axis, with the paper's gains and with `--gains excitation` at 1 and
-//! 4 kHz, and the 2 % line common/tests/convergence.rs asserts at 30 s.
+//! 4 kHz, and the 3 % line common/tests/convergence.rs asserts over 30–60 s.
 
 use std::path::{Path, PathBuf};
 
@@ -36,11 +36,11 @@ pub enum Figure {
 }
 
 /// Length of the runs [s].
-const SECONDS: f64 = 30.0;
+const SECONDS: f64 = 60.0;
 /// Picture size [px].
 const SIZE: (u32, u32) = (900, 480);
-/// The convergence test's bound at 30 s.
-const TEST_BOUND: f64 = 0.02;
+/// The convergence test's bound over the second half of the run.
+const TEST_BOUND: f64 = 0.03;
 
 /// One run of the figure: its gains, rate and legend.
 struct Run {
@@ -108,7 +108,7 @@ where
             4,
             BLACK.into(),
         ))?
-        .label("2 % (the convergence test, at 30 s)")
+        .label("3 % (the convergence test, over 30–60 s)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
     let colors = [RGBColor(0xc0, 0x39, 0x2b), RGBColor(0x24, 0x71, 0xa3), RGBColor(0x27, 0xae, 0x60)];
     for ((run, points), color) in RUNS.iter().zip(series).zip(colors) {
@@ -119,8 +119,9 @@ where
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
     }
     chart
+        // Between the paper gains (above 100 %) and the converged runs (below 3 %) after 20 s.
         .configure_series_labels()
-        .position(SeriesLabelPosition::LowerLeft)
+        .position(SeriesLabelPosition::MiddleRight)
         .background_style(WHITE.mix(0.9))
         .border_style(BLACK)
         .draw()?;

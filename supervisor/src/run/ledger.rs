@@ -127,12 +127,14 @@ pub struct Ledger<'a> {
 }
 
 impl<'a> Ledger<'a> {
-    /// An empty ledger for `exp`.
+    /// An empty ledger for `exp`, its metrics made before the children start (the
+    /// identifiability analysis takes milliseconds).
     pub fn new(
         exp: &'a Experiment,
         live: LiveOptions,
         trace: Option<TraceWriter<std::fs::File>>,
         recorder: Option<Recorder>,
+        metrics: Metrics,
     ) -> Self {
         let law = exp.law();
         let estimate_bound = EstimateBound::around(&law.estimates()[..exp.controller.n_estimates()]);
@@ -144,7 +146,7 @@ impl<'a> Ledger<'a> {
             last_estimates: law.estimates(),
             law,
             truth: exp.params(),
-            metrics: Metrics::new(exp),
+            metrics,
             timing: Timing::new(),
             controls: {
                 let keep = common::os::bus::hold_for(exp.rate) + MAX_WAITING;
@@ -452,7 +454,7 @@ mod tests {
         let exp = common::config::ExperimentArgs { duration: Some(0.1), ..Default::default() }.resolve().unwrap();
         let path = std::env::temp_dir().join(format!("cmm-ledger-late{late}-{}.csv", std::process::id()));
         let trace = TraceWriter::create(&path, exp.controller).unwrap();
-        let mut ledger = Ledger::new(&exp, LiveOptions::default(), Some(trace), None);
+        let mut ledger = Ledger::new(&exp, LiveOptions::default(), Some(trace), None, Metrics::new(&exp));
         let control =
             |k: u64| Control { tick: k, s: [k as f64, -(k as f64), 0.5], tau: [1.0, 2.0, 3.0], ..Default::default() };
         for k in 0..=n {
@@ -505,7 +507,7 @@ mod tests {
             samples in prop::collection::vec((any::<bool>(), prop::collection::vec(any::<u8>(), 1..64), 0u64..12, any::<bool>()), 1..60),
         ) {
             let exp = common::config::ExperimentArgs { duration: Some(0.1), ..Default::default() }.resolve().unwrap();
-            let mut ledger = Ledger::new(&exp, LiveOptions::default(), None, None);
+            let mut ledger = Ledger::new(&exp, LiveOptions::default(), None, None, Metrics::new(&exp));
             let (mut newest, mut dropped, mut finished) = (None::<u64>, 0u64, false);
             for (is_state, bytes, step, backwards) in samples {
                 let base = newest.unwrap_or(0);

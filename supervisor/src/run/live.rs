@@ -14,6 +14,7 @@ use std::net::SocketAddr;
 use common::config::Experiment;
 use common::error::Error;
 use common::exit::Exit;
+use common::metrics::Metrics;
 use common::msg::{Control, State};
 use common::options::user_ms_to_ns;
 use common::options::{ClockMode, WaitMode};
@@ -121,11 +122,13 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
         crate::spelling::kebab(&live.transport)
     );
     let (trace, recorder) = super::outputs::open(args, exp, crate::review::recording::Source::Live(live.clock), start)?;
+    let metrics = Metrics::new(exp);
+    super::report::before(&metrics);
     let mut spec = Spec::new(&run_id, exp.clone(), live);
     spec.net = rendezvous(live_args, live.clock == ClockMode::Lockstep)?;
     spec.remote_controller = live_args.remote_controller;
     let mut guard = spawn(claim, &spec)?;
-    let mut ledger = Ledger::new(exp, live, trace, recorder);
+    let mut ledger = Ledger::new(exp, live, trace, recorder, metrics);
     let mut ended = supervise(&mut guard, &mut ledger, live_args, spec, &stop)?;
     let plant_end = shut_down(&mut guard, &mut ledger, &mut ended)?;
     ledger.close_all();

@@ -69,6 +69,13 @@ pub fn write_summary(path: &Path, summary: &Summary) -> Result<(), Error> {
     std::fs::write(path, summary.to_json() + "\n").map_err(|e| Error::io(format!("--summary {}", path.display()), e))
 }
 
+/// Before a run: what its adaptation can be expected to learn (IV.A and IV.B), one line.
+pub fn before(metrics: &Metrics) {
+    if let Some(a) = metrics.expected_identifiability() {
+        println!("{}", a.line);
+    }
+}
+
 /// The end of `supervisor sim`: closes the recording, prints, writes the summary.
 pub fn sim(
     args: &RunArgs,

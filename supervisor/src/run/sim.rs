@@ -17,6 +17,7 @@ pub fn run(args: &RunArgs, exp: &Experiment, faults: &TimingFaults) -> Result<co
         format!("sim start: {}", crate::spelling::exp_line(exp)),
     )?;
     let mut metrics = Metrics::new(exp);
+    report::before(&metrics);
     let mut write_error = None;
     let started = std::time::Instant::now();
     let outcome = common::sim::run_with_faults(exp, faults, |row| {
