@@ -120,7 +120,7 @@ fn value() -> impl Strategy<Value = String> {
 const VALID: &[(&str, &[&str])] = &[
     ("--controller", &["multi-input", "robust", "single-input", "pd", "computed-torque"]),
     ("--disturbance", &["0", "3", "10"]),
-    ("--profile", &["smooth", "worst-case", "belt", "random"]),
+    ("--profile", &["smooth", "worst-case", "belt", "random", "axis", "friction", "aligned"]),
     ("--seed", &["0", "7", "18446744073709551615"]),
     ("--initial-estimate", &["0.5", "1", "0"]),
     ("--start", &["rest", "on-trajectory"]),
@@ -137,6 +137,8 @@ const VALID: &[(&str, &[&str])] = &[
     ("--encoder-resolution", &["0", "1e-5"]),
     ("--noise-q", &["0", "1e-4"]),
     ("--noise-ddq", &["0.1"]),
+    ("--measurement", &["full", "position"]),
+    ("--observer-bandwidth", &["300", "1000"]),
     ("--delay-ticks", &["0", "3"]),
     ("--miss-rate", &["0", "0.1"]),
     ("--lose-controls", &["0..10", "5"]),

@@ -66,6 +66,16 @@ fn lockstep_is_byte_identical_to_sim() {
         live(&dir, "sensor", "t-lockstep-sensor", &[&exp[..], &["--clock", "lockstep"]].concat());
     assert!(out.status.success(), "sensor: {}", String::from_utf8_lossy(&out.stderr));
     assert!(live_trace == sim_trace(&dir, "sensor", &exp), "sensor: the lockstep trace differs from sim");
+    // Position-only measurement: the controller's observer (second order for IV.B,
+    // third for IV.C) reconstructs what `sim`'s does, bit for bit.
+    for law in ["robust", "single-input"] {
+        let exp = ["--controller", law, "--measurement", "position", "--encoder-resolution", "1e-6", "--duration", "1"];
+        let name = format!("position-{law}");
+        let (out, live_trace, _) =
+            live(&dir, &name, &format!("t-lockstep-{name}"), &[&exp[..], &["--clock", "lockstep"]].concat());
+        assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(live_trace == sim_trace(&dir, &name, &exp), "{name}: the lockstep trace differs from sim");
+    }
     // The wait strategy changes how samples are waited for, never what is computed.
     let exp = ["--disturbance", "10", "--duration", "1"];
     let (out, live_trace, _) =

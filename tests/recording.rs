@@ -195,6 +195,38 @@ fn lockstep_and_sim_recordings_hold_the_same_data() {
     verify(&sim);
 }
 
+/// The identifiability monitor's slowest rate is in the recording beside the estimates,
+/// one row at the end of each 5 s window, equal (as log₁₀) to what the summary reports.
+#[test]
+fn the_identifiability_monitor_is_recorded_per_window() {
+    let _g = serial();
+    let dir = scratch("the_identifiability_monitor_is_recorded_per_window");
+    let rec = dir.join("sim.rrd");
+    let summary = dir.join("summary.json");
+    let out = supervisor(&[
+        "sim",
+        "--controller",
+        "multi-input",
+        "--trajectory",
+        "exciting",
+        "--duration",
+        "12",
+        "--record",
+        rec.to_str().unwrap(),
+        "--summary",
+        summary.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = common::summary::Summary::read(&summary).unwrap();
+    let windows = s.tracking.identifiability.expect("IV.A is monitored").window_slowest_rates;
+    assert_eq!(windows.len(), 2, "{windows:?}");
+    let rows = &decode(&rec).scalars["/adaptation/slowest_rate"];
+    let logged: Vec<(i64, f64)> = rows.iter().map(|(k, v)| (*k, v[0])).collect();
+    let want: Vec<(i64, f64)> = windows.iter().zip([5000, 10000]).map(|(r, k)| (k, r.log10())).collect();
+    assert_eq!(logged, want);
+    verify(&rec);
+}
+
 /// Ctrl-C in the middle of a recorded realtime run: the file is complete (the official
 /// verifier accepts it) and holds every tick the summary counts.
 #[test]

@@ -8,13 +8,17 @@ use serde::{Deserialize, Serialize};
 
 use crate::control::baseline::Baseline;
 use crate::control::multi_input::{GainPreset, Gains, Leakage, MultiInput};
-use crate::sensor::Sensor;
+use crate::observer::{MeasurementMode, Observer};
+use crate::sensor::{Reader, Sensor};
 
 /// Longest `--delay-ticks`.
 pub const MAX_DELAY_TICKS: u64 = 100_000;
 
 /// σ of `--leakage` when not given.
 pub const DEFAULT_SIGMA: f64 = 0.01;
+
+/// The position-only observer's bandwidth is at most this many radians per tick.
+pub const OBSERVER_MAX_BANDWIDTH_TICKS: f64 = 10.0;
 
 /// A value-enum's kebab-case name, for messages.
 fn report_kebab<T: serde::Serialize>(v: &T) -> String {
@@ -150,6 +154,14 @@ pub struct ExperimentArgs {
     /// acceleration q'' (IV.C feeds it back) [m/s², rad/s²] [default: 0]
     #[arg(long, allow_negative_numbers = true)]
     pub noise_ddq: Option<f64>,
+    /// Not in the paper: what the controller measures; `position` gives it q alone and
+    /// a high-gain observer estimates q' (and q'' for single-input) [default: full]
+    #[arg(long, value_enum)]
+    pub measurement: Option<MeasurementMode>,
+    /// Bandwidth ω of the position-only observer: every pole at −ω [rad/s]
+    /// [default: 1000, or one radian per tick below 1 kHz]
+    #[arg(long, value_name = "RAD_PER_S", allow_negative_numbers = true)]
+    pub observer_bandwidth: Option<f64>,
     /// Timing fault of `sim` and `sweep` (not live): the control computed from x_k is
     /// applied from tick k + N (zero force before) [default: 0]
     #[arg(long, value_name = "N")]
@@ -237,6 +249,10 @@ pub struct Experiment {
     pub projection: bool,
     /// What the controller reads of the state (`sensor.rs`); the seed is `seed`.
     pub sensor: Sensor,
+    /// Full state or position only (`observer.rs`).
+    pub measurement: MeasurementMode,
+    /// The position-only observer's bandwidth ω [rad/s].
+    pub observer_bandwidth: f64,
     /// `sim` only: ticks between computing a control and applying it.
     pub delay_ticks: u64,
     /// `sim` only: probability that a control is lost.
@@ -335,6 +351,8 @@ impl ExperimentArgs {
             encoder_resolution: self.encoder_resolution.or(lower.encoder_resolution),
             noise_q: self.noise_q.or(lower.noise_q),
             noise_ddq: self.noise_ddq.or(lower.noise_ddq),
+            measurement: self.measurement.or(lower.measurement),
+            observer_bandwidth: self.observer_bandwidth.or(lower.observer_bandwidth),
             delay_ticks: self.delay_ticks.or(lower.delay_ticks),
             miss_rate: self.miss_rate.or(lower.miss_rate),
             leakage: self.leakage.or(lower.leakage),
@@ -378,6 +396,7 @@ impl ExperimentArgs {
             noise_ddq: non_negative("--noise-ddq", self.noise_ddq.unwrap_or(0.0))?,
             seed,
         };
+        let (measurement, observer_bandwidth) = self.measurement_of(rate, &sensor)?;
         let delay_ticks = self.delay_ticks.unwrap_or(0);
         if delay_ticks > MAX_DELAY_TICKS {
             return Err(bad("--delay-ticks", delay_ticks, &format!("an integer in 0..={MAX_DELAY_TICKS}")));
@@ -404,6 +423,8 @@ impl ExperimentArgs {
             belt_hardening,
             projection,
             sensor,
+            measurement,
+            observer_bandwidth,
             delay_ticks,
             miss_rate,
             leakage,
@@ -487,6 +508,28 @@ impl ExperimentArgs {
             return Err(bad("--gamma", list(&gamma), "finite entries > 0 (Γ positive definite)"));
         }
         Ok((kd, gamma))
+    }
+
+    /// The measurement mode and the observer's bandwidth, which only position-only runs
+    /// use: positive, and at most `OBSERVER_MAX_BANDWIDTH_TICKS / T` (beyond it the
+    /// sampled observer is already deadbeat).
+    fn measurement_of(&self, rate: f64, sensor: &Sensor) -> Result<(MeasurementMode, f64), ConfigError> {
+        let mode = self.measurement.unwrap_or_default();
+        let bandwidth = self.observer_bandwidth.unwrap_or(crate::observer::DEFAULT_BANDWIDTH.min(rate));
+        if mode == MeasurementMode::Full && self.observer_bandwidth.is_some() {
+            return Err(bad("--observer-bandwidth", bandwidth, "only with --measurement position"));
+        }
+        if mode == MeasurementMode::Position && sensor.noise_ddq != 0.0 {
+            return Err(bad("--noise-ddq", sensor.noise_ddq, "0 with --measurement position (q'' is not measured)"));
+        }
+        let most = OBSERVER_MAX_BANDWIDTH_TICKS * rate;
+        finite(
+            "--observer-bandwidth",
+            bandwidth,
+            bandwidth > 0.0 && bandwidth <= most,
+            &format!("a bandwidth in (0, {most}] rad/s ({OBSERVER_MAX_BANDWIDTH_TICKS} × the rate)"),
+        )?;
+        Ok((mode, bandwidth))
     }
 
     /// Projection and leakage (only for the laws that adapt â) and σ.
@@ -583,6 +626,9 @@ impl Experiment {
             encoder_resolution: Some(self.sensor.resolution),
             noise_q: Some(self.sensor.noise_q),
             noise_ddq: Some(self.sensor.noise_ddq),
+            measurement: Some(self.measurement),
+            // Only position-only runs take the flag; the others resolve to the same default.
+            observer_bandwidth: (self.measurement == MeasurementMode::Position).then_some(self.observer_bandwidth),
             delay_ticks: Some(self.delay_ticks),
             miss_rate: Some(self.miss_rate),
             leakage: Some(self.leakage),
@@ -605,6 +651,19 @@ impl Experiment {
     /// The true parameters of the plant.
     pub fn params(&self) -> Params {
         self.plant.params()
+    }
+
+    /// What the controller reads each tick: the sensor, and the observer when only `q`
+    /// is measured (a validated bandwidth always gives one).
+    pub fn reader(&self) -> Reader {
+        let observer = match self.measurement {
+            MeasurementMode::Full => None,
+            MeasurementMode::Position => {
+                let needs_acceleration = self.controller == LawKind::SingleInput;
+                Observer::new(needs_acceleration, self.observer_bandwidth, self.period())
+            }
+        };
+        Reader::new(self.sensor, observer)
     }
 
     /// The law with its initial estimates.

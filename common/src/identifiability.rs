@@ -286,13 +286,16 @@ impl Monitor {
     }
 
     /// Adds the measured state at `t`: `Y(q, q', q''_r)` with `q''_r = q''_d − λ (q' − q'_d)`.
-    pub fn add(&mut self, t: f64, q: &V3, dq: &V3) {
+    /// Returns the slowest rate [1/s] of the window this sample closes, if it closes one.
+    pub fn add(&mut self, t: f64, q: &V3, dq: &V3) -> Option<f64> {
         if !(q.iter().chain(dq.iter()).all(|v| v.is_finite())) {
-            return;
+            return None;
         }
+        let mut closed = None;
         if t >= self.window_end {
-            let dirs = directions(&self.window.mean(), &self.law.gamma);
-            self.window_slowest.push(dirs[0].rate);
+            let slowest = directions(&self.window.mean(), &self.law.gamma)[0].rate;
+            self.window_slowest.push(slowest);
+            closed = Some(slowest);
             self.window = GramMean::default();
             self.window_end += MONITOR_WINDOW;
         }
@@ -301,6 +304,7 @@ impl Monitor {
         let y = regressor(q, dq, &ddq_r);
         self.whole.add(&y, &self.law.kd);
         self.window.add(&y, &self.law.kd);
+        closed
     }
 
     /// The report so far.

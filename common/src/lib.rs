@@ -21,6 +21,7 @@ pub mod machine;
 pub mod metrics;
 pub mod model;
 pub mod nap;
+pub mod observer;
 pub mod plant_policy;
 pub mod sensor;
 pub mod sim;

@@ -123,7 +123,7 @@ impl Metrics {
             self.max_err = self.max_err.sup(&e.abs());
         }
         if let Some(m) = self.monitor.as_mut() {
-            m.add(r.t, &r.q, &r.dq);
+            let _ = m.add(r.t, &r.q, &r.dq);
         }
         self.max_tau = self.max_tau.sup(&r.tau.abs());
         self.max_d = self.max_d.max(crate::disturbance::ball_norm(&r.d));
@@ -168,8 +168,8 @@ impl Metrics {
     }
 }
 
-/// The monitor for the laws that adapt `â` (IV.A, IV.B).
-fn monitor_of(exp: &Experiment) -> Option<Monitor> {
+/// The identifiability monitor for the laws that adapt `â` (IV.A, IV.B).
+pub fn monitor_of(exp: &Experiment) -> Option<Monitor> {
     if !matches!(exp.controller, LawKind::MultiInput | LawKind::Robust) {
         return None;
     }

@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 use crate::control::Measurement;
 use crate::disturbance::splitmix64;
 use crate::model::V3;
+use crate::observer::Observer;
 
 /// The sensor model of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -50,6 +51,31 @@ impl Sensor {
             ddq += self.noise_ddq * noise(3);
         }
         Measurement { q, dq: x.dq, ddq }
+    }
+}
+
+/// What a controller process reads each tick: the sensor's reading of the state, and,
+/// in position-only mode, the observer's estimate of `q'` and `q''` from its `q`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reader {
+    sensor: Sensor,
+    observer: Option<Observer>,
+}
+
+impl Reader {
+    /// A reader for `sensor`, with `observer` when only `q` is measured.
+    pub fn new(sensor: Sensor, observer: Option<Observer>) -> Reader {
+        Reader { sensor, observer }
+    }
+
+    /// What the law is given at tick `k` of the true state `x`.
+    #[inline]
+    pub fn read(&mut self, k: u64, x: &Measurement) -> Measurement {
+        let reading = self.sensor.read(k, x);
+        match self.observer.as_mut() {
+            None => reading,
+            Some(o) => o.update(k, &reading.q),
+        }
     }
 }
 

@@ -72,6 +72,7 @@ pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl F
     let period_ns = exp.period_ns();
     let mut machine = Machine::new(truth, exp.initial_state(), dt, exp.substeps);
     let mut law = exp.law();
+    let mut reader = exp.reader();
     let disturbance = exp.disturbance();
     let mut policy = PlantPolicy::new(PolicyConfig {
         miss_limit: faults.miss_limit,
@@ -95,7 +96,7 @@ pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl F
             return Outcome { counters: policy.counters(), policy: watch.report(), diverged: Some((k, d)) };
         }
         let frozen = policy.safe().then(|| law.estimates());
-        let computed = law.step(t, &exp.sensor.read(k, &x), dt);
+        let computed = law.step(t, &reader.read(k, &x), dt);
         if let Some(before) = frozen {
             law.set_estimates(&before);
         }

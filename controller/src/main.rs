@@ -132,6 +132,7 @@ fn run(spec: &Spec, remote: bool) -> Result<(), Error> {
     // Spinning under --rt on a realtime clock, rest between ticks (see `Nap`).
     let mut nap = spec.live.naps().then(|| Nap::new(exp.period_ns()));
     let mut law = exp.law();
+    let mut reader = exp.reader();
     if let Some(est) = &spec.resume_estimates {
         law.set_estimates(est);
     }
@@ -153,8 +154,9 @@ fn run(spec: &Spec, remote: bool) -> Result<(), Error> {
                 return Ok(());
             }
             let truth = Measurement { q: V3::from(state.q), dq: V3::from(state.dq), ddq: V3::from(state.ddq) };
-            // What the sensor reads of it (the identity unless the experiment models one).
-            let x = exp.sensor.read(state.tick, &truth);
+            // What the sensor reads of it (the identity unless the experiment models one),
+            // through the observer when only q is measured.
+            let x = reader.read(state.tick, &truth);
             // In its safe state the plant does not apply our force: adapting on data our
             // input did not shape would drive the estimates away (a free-running plant
             // gives large s), so the law's output is computed but its update undone.

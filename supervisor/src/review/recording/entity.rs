@@ -32,6 +32,11 @@ pub const ESTIMATE_RATIO: &str = "/estimate/ratio";
 pub const TRUTH_RATIO: &str = "/truth/ratio";
 /// Lyapunov function.
 pub const LYAPUNOV: &str = "/lyapunov/V";
+/// The identifiability monitor: log₁₀ of the slowest adaptation rate [1/s] of each 5 s
+/// window of the measured regressor (IV.A and IV.B), at the window's end.
+pub const ADAPTATION_RATE: &str = "/adaptation/slowest_rate";
+/// A rate that is not excited at all is drawn at this log₁₀ floor.
+pub const ADAPTATION_RATE_FLOOR: f64 = -12.0;
 /// `d_k`.
 pub const DISTURBANCE: &str = "/disturbance/d";
 /// `‖d_k‖₂`.
@@ -97,8 +102,9 @@ fn log_static(stream: &RecordingStream, exp: &Experiment) -> Result<(), String> 
     for (path, n) in paths.iter().zip(names.iter()) {
         stream.log_static(*path, &SeriesLines::new().with_names(n.clone())).map_err(|e| e.to_string())?;
     }
-    let statics: [(&str, Vec<&str>); 5] = [
+    let statics: [(&str, Vec<&str>); 6] = [
         (LYAPUNOV, vec!["V"]),
+        (ADAPTATION_RATE, vec!["log₁₀ slowest rate [1/s] per 5 s (−12: not excited)"]),
         (DISTURBANCE, vec!["d1 [N]", "d2 [N·m]", "d3 [N]"]),
         (DISTURBANCE_NORM, vec!["‖d‖₂ [N]"]),
         (DISTURBANCE_BOUND, vec!["bound D [N]"]),
@@ -185,13 +191,28 @@ fn log_histograms(stream: &RecordingStream, bars: &[Bars]) -> Result<(), String>
     Ok(())
 }
 
-/// One stream's logging state: what each batch needs (truth, sizes, D). The first
-/// error is kept; logging goes on after it.
+/// The identifiability monitor's window ends in `rows`: `(tick, t, log₁₀ rate)`.
+fn log_adaptation_rates(stream: &RecordingStream, closed: &[(u64, f64, f64)]) -> Result<(), String> {
+    if closed.is_empty() {
+        return Ok(());
+    }
+    let times = [
+        TimeColumn::new_sequence(TICK, closed.iter().map(|c| c.0 as i64)),
+        TimeColumn::new_duration_secs(SIM_TIME, closed.iter().map(|c| c.1)),
+    ];
+    let values = closed.iter().map(|c| c.2.max(10f64.powf(ADAPTATION_RATE_FLOOR)).log10()).collect::<Vec<f64>>();
+    let cols = Scalars::new(values).columns(std::iter::repeat_n(1, closed.len())).map_err(|e| e.to_string())?;
+    stream.send_columns(ADAPTATION_RATE, times, cols).map_err(|e| e.to_string())
+}
+
+/// One stream's logging state: what each batch needs (truth, sizes, D, the
+/// identifiability monitor). The first error is kept; logging goes on after it.
 pub struct Logger {
     stream: RecordingStream,
     truth: Vec<f64>,
     n_s: usize,
     bound: f64,
+    monitor: Option<common::identifiability::Monitor>,
     /// Rows logged.
     pub rows: u64,
     /// The first error.
@@ -208,6 +229,7 @@ impl Logger {
             truth,
             n_s: exp.controller.sliding_names().len(),
             bound: exp.disturbance,
+            monitor: common::metrics::monitor_of(exp),
             rows: 0,
         }
     }
@@ -222,7 +244,15 @@ impl Logger {
                 } else {
                     log_rows(&self.stream, rows, &self.truth, self.n_s, self.bound)
                 };
-                logged.and_then(|()| log_events(&self.stream, events))
+                let closed: Vec<(u64, f64, f64)> = match self.monitor.as_mut() {
+                    None => vec![],
+                    Some(m) => {
+                        rows.iter().filter_map(|(r, _)| m.add(r.t, &r.q, &r.dq).map(|v| (r.tick, r.t, v))).collect()
+                    }
+                };
+                logged
+                    .and_then(|()| log_adaptation_rates(&self.stream, &closed))
+                    .and_then(|()| log_events(&self.stream, events))
             }
             Msg::Histograms(bars) => log_histograms(&self.stream, bars),
         };

@@ -8,7 +8,8 @@ use crate::review::blueprint::{Layout, Node, View, ViewKind};
 
 /// The layout the file opens with. First tab, the run: the paper's figures first
 /// (states vs desired, errors, control inputs), the estimates over their true values
-/// (all converge to the line 1.0 when the estimates do), then V, s, the disturbance,
+/// (all converge to the line 1.0 when the estimates do), beside them for IV.A/IV.B the
+/// identifiability monitor's slowest adaptation rate, then V, s, the disturbance,
 /// timing, events. Second tab: each raw estimate against its true value, one small plot
 /// each (their magnitudes span four decades, so one shared axis shows none of them).
 pub fn layout(kind: LawKind, source: Source) -> Layout {
@@ -23,10 +24,15 @@ pub fn layout(kind: LawKind, source: Source) -> Layout {
         ts("Tracking error (Fig. 4, 7)", &[ERROR]),
         ts("Control inputs (Fig. 5, 8)", &[TAU]),
         ts(ratio, &[ESTIMATE_RATIO, TRUTH_RATIO]),
+    ];
+    if matches!(kind, LawKind::MultiInput | LawKind::Robust) {
+        views.push(ts("Identifiability: slowest adaptation rate, log₁₀ [1/s]", &[ADAPTATION_RATE]));
+    }
+    views.extend([
         ts("Lyapunov function V", &[LYAPUNOV]),
         ts("Sliding variable s", &[SLIDING]),
         ts("Disturbance d and ‖d‖₂ vs D", &[DISTURBANCE, DISTURBANCE_NORM, DISTURBANCE_BOUND]),
-    ];
+    ]);
     if matches!(source, Source::Live(_)) {
         views.push(ts("Timing [µs]", &[TIMING]));
         let bars = crate::histograms::NAMES
