@@ -196,7 +196,8 @@ fn lockstep_and_sim_recordings_hold_the_same_data() {
 }
 
 /// The identifiability monitor's slowest rate is in the recording beside the estimates,
-/// one row at the end of each 5 s window, equal (as log₁₀) to what the summary reports.
+/// one row on the last tick of each whole 5 s window, equal (as log₁₀) to what the summary
+/// reports.
 #[test]
 fn the_identifiability_monitor_is_recorded_per_window() {
     let _g = serial();
@@ -222,7 +223,7 @@ fn the_identifiability_monitor_is_recorded_per_window() {
     assert_eq!(windows.len(), 2, "{windows:?}");
     let rows = &decode(&rec).scalars["/adaptation/slowest_rate"];
     let logged: Vec<(i64, f64)> = rows.iter().map(|(k, v)| (*k, v[0])).collect();
-    let want: Vec<(i64, f64)> = windows.iter().zip([5000, 10000]).map(|(r, k)| (k, r.log10())).collect();
+    let want: Vec<(i64, f64)> = windows.iter().zip([4999, 9999]).map(|(r, k)| (k, r.log10())).collect();
     assert_eq!(logged, want);
     verify(&rec);
 }

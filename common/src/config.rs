@@ -106,9 +106,10 @@ pub struct ExperimentArgs {
     /// λ of the sliding surface [default: 50; 20 for single-input]
     #[arg(long, allow_negative_numbers = true)]
     pub lambda: Option<f64>,
-    /// Gain set: `paper` (the paper's λ, K_d, Γ) or `excitation` (K_d = 10 H,
-    /// Γ_i = 1000 / G_ii from the trajectory's excitation; docs/MODEL-NOTES.md); `--kd`
-    /// and `--gamma` override its entries [default: paper]
+    /// Gain set: `paper` (the paper's λ, K_d, Γ) or `excitation` (from the initial
+    /// estimate and the trajectory only: K_d = 20 Ĥ₀, Γ_i = 1 / M_ii with
+    /// M = mean(Yᵀ K_d⁻¹ Y) along q_d; not for pd, which has no estimate;
+    /// docs/MODEL-NOTES.md); `--kd` and `--gamma` override its entries [default: paper]
     #[arg(long, value_enum)]
     pub gains: Option<GainPreset>,
     /// Diagonal of K_d: one value (k_d I) or three [default: 20, or the preset's]

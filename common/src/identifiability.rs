@@ -234,7 +234,8 @@ pub struct IdentifiabilityReport {
     /// the first tick).
     #[serde(deserialize_with = "Option::deserialize")]
     pub measured: Option<Analysis>,
-    /// The slowest rate [1/s] in each complete [`MONITOR_WINDOW`] of the run.
+    /// The slowest rate [1/s] in each complete [`MONITOR_WINDOW`] of the run (from the
+    /// plant's state, not the law's reading of it).
     pub window_slowest_rates: Vec<f64>,
 }
 
@@ -262,6 +263,7 @@ pub struct Monitor {
     window: GramMean,
     window_end: f64,
     window_slowest: Vec<f64>,
+    period: f64,
 }
 
 impl Monitor {
@@ -277,6 +279,7 @@ impl Monitor {
             window: GramMean::default(),
             window_end: MONITOR_WINDOW,
             window_slowest: Vec::new(),
+            period: 1.0 / rate,
         }
     }
 
@@ -285,26 +288,37 @@ impl Monitor {
         &self.expected
     }
 
-    /// Adds the measured state at `t`: `Y(q, q', q''_r)` with `q''_r = q''_d − λ (q' − q'_d)`.
-    /// Returns the slowest rate [1/s] of the window this sample closes, if it closes one.
+    /// Adds the state at `t` (the plant's, as the trace has it): `Y(q, q', q''_r)` with
+    /// `q''_r = q''_d − λ (q' − q'_d)`. A window closes on its last tick (`t + T` reaches
+    /// its end), so a run of whole windows reports all of them; rows missing across a
+    /// window's end close it with what it had (a window with no sample reports nothing).
+    /// Returns the slowest rate [1/s] of the last window this sample closed.
     pub fn add(&mut self, t: f64, q: &V3, dq: &V3) -> Option<f64> {
         if !(q.iter().chain(dq.iter()).all(|v| v.is_finite())) {
             return None;
         }
         let mut closed = None;
-        if t >= self.window_end {
-            let slowest = directions(&self.window.mean(), &self.law.gamma)[0].rate;
-            self.window_slowest.push(slowest);
-            closed = Some(slowest);
-            self.window = GramMean::default();
-            self.window_end += MONITOR_WINDOW;
+        while t >= self.window_end - 0.5 * self.period {
+            closed = self.close_window().or(closed);
         }
         let d = self.law.trajectory.at(t);
         let ddq_r = d.ddq - self.law.lambda * (dq - d.dq);
         let y = regressor(q, dq, &ddq_r);
         self.whole.add(&y, &self.law.kd);
         self.window.add(&y, &self.law.kd);
+        if t + 1.5 * self.period > self.window_end {
+            closed = self.close_window().or(closed);
+        }
         closed
+    }
+
+    /// Ends the current window: its slowest rate, if it had samples.
+    fn close_window(&mut self) -> Option<f64> {
+        let slowest = (self.window.samples() > 0).then(|| directions(&self.window.mean(), &self.law.gamma)[0].rate);
+        self.window_slowest.extend(slowest);
+        self.window = GramMean::default();
+        self.window_end += MONITOR_WINDOW;
+        slowest
     }
 
     /// The report so far.

@@ -40,8 +40,9 @@ pub enum MeasurementMode {
 pub const DEFAULT_BANDWIDTH: f64 = 1000.0;
 
 /// Most ticks the observer predicts across a gap (lost states) before it restarts from
-/// the next measurement.
-pub const MAX_GAP: u64 = 1000;
+/// the next measurement at rest (0.1 s at 1 kHz: longer, the third-order observer's
+/// `½ q̂'' t²` extrapolation is no estimate).
+pub const MAX_GAP: u64 = 100;
 
 /// The observer gain `K` of the current estimator for a chain of `N` integrators sampled
 /// at `dt`, with every eigenvalue of `(I − K C) A` at `mu` (Ackermann's formula for the
@@ -77,7 +78,7 @@ pub fn chain<const N: usize>(dt: f64) -> SMatrix<f64, N, N> {
             0.0
         } else {
             let p = (j - i) as i32;
-            dt.powi(p) / (1..=p).product::<i32>().max(1) as f64
+            dt.powi(p) / (1..=p).product::<i32>() as f64
         }
     })
 }
@@ -87,22 +88,27 @@ pub fn chain<const N: usize>(dt: f64) -> SMatrix<f64, N, N> {
 pub struct Chain<const N: usize> {
     a: SMatrix<f64, N, N>,
     k: SVector<f64, N>,
-    z: [SVector<f64, N>; 3],
+    /// The state estimate of each of the three axes.
+    axes: [SVector<f64, N>; 3],
     last_tick: Option<u64>,
 }
 
 impl<const N: usize> Chain<N> {
     fn new(bandwidth: f64, dt: f64) -> Option<Self> {
         let k = gains::<N>((-bandwidth * dt).exp(), dt)?;
-        Some(Chain { a: chain::<N>(dt), k, z: [SVector::zeros(); 3], last_tick: None })
+        Some(Chain { a: chain::<N>(dt), k, axes: [SVector::zeros(); 3], last_tick: None })
     }
 
     /// The estimate after the measurement `y` of tick `tick`: `[q̂, q̂', q̂'']` per axis
     /// (`q̂''` zero for `N = 2`). The first measurement, or one after a gap of more than
-    /// [`MAX_GAP`] ticks, starts the observer at `y` at rest.
+    /// [`MAX_GAP`] ticks, starts the observer at `y` at rest; a tick at or before the
+    /// last one (a stale sample) changes nothing.
     fn update(&mut self, tick: u64, y: &V3) -> [V3; 3] {
-        let steps = self.last_tick.map(|l| tick.saturating_sub(l)).filter(|s| (1..=MAX_GAP).contains(s));
-        for (axis, z) in self.z.iter_mut().enumerate() {
+        if self.last_tick.is_some_and(|l| tick <= l) {
+            return self.estimate();
+        }
+        let steps = self.last_tick.map(|l| tick - l).filter(|s| *s <= MAX_GAP);
+        for (axis, z) in self.axes.iter_mut().enumerate() {
             match steps {
                 None => {
                     *z = SVector::zeros();
@@ -118,8 +124,13 @@ impl<const N: usize> Chain<N> {
             }
         }
         self.last_tick = Some(tick);
+        self.estimate()
+    }
+
+    /// `[q̂, q̂', q̂'']` per axis.
+    fn estimate(&self) -> [V3; 3] {
         let mut out = [V3::zeros(); 3];
-        for (axis, z) in self.z.iter().enumerate() {
+        for (axis, z) in self.axes.iter().enumerate() {
             for (j, o) in out.iter_mut().enumerate().take(N) {
                 o[axis] = z[j];
             }

@@ -44,7 +44,7 @@ fn on_the_papers_trajectory_it_names_a1_a4_and_a8() {
     let measured = r.measured.expect("the run had ticks");
     let null = measured.unlearned.iter().find(|u| u.not_excited).expect("one direction is not excited");
     assert_eq!(null.combination, format!("a4 + {:.2} a1", 1.0 / exp.lambda), "{}", measured.line);
-    assert!(!r.window_slowest_rates.is_empty() && r.window_slowest_rates.len() == 3, "{:?}", r.window_slowest_rates);
+    assert_eq!(r.window_slowest_rates.len(), 4, "four whole 5 s windows in 20 s: {:?}", r.window_slowest_rates);
 }
 
 #[test]
@@ -54,7 +54,7 @@ fn on_exciting_with_the_preset_every_direction_is_learnable() {
     assert!(r.expected.rates[0] > 0.1, "slowest rate {} s⁻¹", r.expected.rates[0]);
     let measured = r.measured.unwrap();
     assert!(measured.unlearned.is_empty(), "{}", measured.line);
-    assert_eq!(r.window_slowest_rates.len(), 5);
+    assert_eq!(r.window_slowest_rates.len(), 6);
 }
 
 /// The paper's gains on `exciting`: the trajectory excites every direction, but the

@@ -83,24 +83,23 @@ fn on_a_smooth_motion_the_velocity_error_has_the_order_of_the_observer() {
     assert!((measured / predicted - 1.0).abs() < 0.1, "{measured} against {predicted}");
 }
 
-/// Lost ticks are predicted across: an observer that skips tick 5 of a ramp is as exact
-/// afterwards as one that saw it (the chain model holds across the gap).
+/// Lost ticks are predicted across: converged on a ramp, an observer that misses ticks
+/// 1001–1003 is exact again at tick 1004, the first it sees (the chain model holds
+/// across the gap; restarting or stepping once would be off by the ramp's slope). A
+/// stale tick changes nothing.
 #[test]
-fn a_gap_is_predicted_across() {
+fn a_gap_is_predicted_across_and_a_stale_tick_ignored() {
     let dt = 1e-3;
-    let mut all = Observer::new(false, 200.0, dt).unwrap();
-    let mut gappy = all;
+    let mut o = Observer::new(true, 1000.0, dt).unwrap();
     let ramp = |k: u64| V3::from_element(0.1 + 0.5 * k as f64 * dt);
-    for k in 0..2000 {
-        let a = all.update(k, &ramp(k));
-        if k == 5 {
-            continue;
-        }
-        let b = gappy.update(k, &ramp(k));
-        if k > 1500 {
-            assert!((a.dq - b.dq).norm() < 1e-9 && (b.dq[0] - 0.5).abs() < 1e-9, "tick {k}: {a:?} {b:?}");
-        }
+    for k in 0..=1000 {
+        o.update(k, &ramp(k));
     }
+    let after = o.update(1004, &ramp(1004));
+    assert!((after.q - ramp(1004)).norm() < 1e-9 && (after.dq[0] - 0.5).abs() < 1e-6, "{after:?}");
+    assert_eq!(o.update(1002, &V3::from_element(9.0)), after, "a stale tick");
+    let restarted = o.update(1004 + common::observer::MAX_GAP + 1, &ramp(2000));
+    assert_eq!(restarted.dq, V3::zeros(), "beyond the longest gap it restarts at rest");
 }
 
 /// RMS error per axis `[x, θ, x3]` of a `sim` run with `flags` (and whether it diverged).

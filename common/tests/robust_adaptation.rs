@@ -38,8 +38,8 @@ fn drift(controller: LawKind, leakage: Leakage, sigma: f64) -> f64 {
     )
 }
 
-/// Measured: IV.A drifts to about 1.1 % RMS, σ = 0.1 holds it near 0.2 %, IV.B's dead
-/// zone near 0.1 %.
+/// Measured: IV.A drifts to 0.70 % RMS, σ = 0.1 holds it at 0.13 %, e-modification
+/// (σ = 1) at 0.52 %, IV.B's dead zone at 0.13 %.
 #[test]
 fn leakage_and_the_dead_zone_hold_the_drift_of_iv_a() {
     let iv_a = drift(LawKind::MultiInput, Leakage::None, 0.0);
@@ -108,6 +108,18 @@ fn sigma_modification_with_the_preset_is_bounded_and_biased_as_predicted() {
     }
     let relative = (off / size).sqrt();
     assert!(relative < 0.2, "bias {:?} against {predicted:?}: {relative}", bias.map(|b| b / rows));
+    // At σ = 0.1 most of the predicted bias is "stays at a₀", which frozen estimates
+    // would match too. What the adaptation adds is the move from a₀ toward a, by the
+    // fraction M_ii / (M_ii + σ) of a − a₀: every parameter predicted to move by more
+    // than 1 % of it has moved toward a by at least a tenth of the prediction
+    // (measured: 0.24 of it for a10, 0.67–0.88 for a2, a3, a5, a9).
+    for i in 0..10 {
+        let predicted_move = m[i] / (m[i] + sigma);
+        if predicted_move > 0.01 {
+            let moved = (bias[i] / rows * a[i] + a[i] - a0[i]) / (a[i] - a0[i]);
+            assert!(moved > 0.1 * predicted_move, "a{}: moved {moved} of a − a₀, predicted {predicted_move}", i + 1);
+        }
+    }
 }
 
 #[test]

@@ -160,8 +160,9 @@ pub enum Leakage {
 /// `1 − Γ_i σ T`, unstable beyond `Γ_i σ T = 2` (reached by the excitation preset at
 /// σ ≈ 1e-3); the exact factor `e^{−Γ_i σ T}` lies in (0, 1) for every gain. As
 /// `σ → 0` it tends to the Euler step `z − Γ_i T g` of the paper's law.
-/// Below `Γ_i σ T = 1e-8` the Euler step is used: it differs from the exact one by
-/// `(Γ_i σ T)²/2` relative, under round-off, and avoids `g/σ` for a vanishing σ.
+/// Below `x = Γ_i σ T = 1e-8` the Euler step is used: its increment differs from the
+/// exact one by about `x/2` relative (5e-9 at most), and it avoids `g/σ` for a
+/// vanishing σ.
 #[inline]
 pub fn leak_step(z: f64, g: f64, gamma: f64, sigma: f64, dt: f64) -> f64 {
     let x = gamma * sigma * dt;
