@@ -20,7 +20,7 @@ struct Rrd {
     timelines: BTreeSet<String>,
     entities: BTreeSet<String>,
     events: usize,
-    bar_charts: usize,
+    images: usize,
 }
 
 fn decode(path: &Path) -> Rrd {
@@ -28,7 +28,7 @@ fn decode(path: &Path) -> Rrd {
     let mut rrd = Rrd::default();
     let scalars = re_sdk_types::archetypes::Scalars::descriptor_scalars().component;
     let text = re_sdk_types::archetypes::TextLog::descriptor_text().component;
-    let bars = re_sdk_types::archetypes::BarChart::descriptor_values().component;
+    let image = re_sdk_types::archetypes::EncodedImage::descriptor_blob().component;
     for msg in DecoderApp::decode_lazy(file) {
         let msg = msg.expect("decodes");
         let LogMsg::ArrowMsg(store, arrow) = msg else { continue };
@@ -44,8 +44,8 @@ fn decode(path: &Path) -> Rrd {
         if chunk.components().contains_component(text) {
             rrd.events += chunk.num_rows();
         }
-        if chunk.components().contains_component(bars) {
-            rrd.bar_charts += 1;
+        if chunk.components().contains_component(image) {
+            rrd.images += 1;
         }
         if chunk.components().contains_component(scalars) && !chunk.is_static() {
             let ticks: Vec<i64> = chunk.iter_indices(&"tick".into()).map(|(t, _)| t.as_i64()).collect();
@@ -76,14 +76,15 @@ fn verify(path: &Path) {
     );
 }
 
-const PER_TICK: [&str; 10] = [
+const PER_TICK: [&str; 11] = [
     "/plant/q",
     "/reference/q",
     "/error/q",
     "/control/tau",
     "/controller/s",
     "/estimate/a",
-    "/estimate/ratio",
+    "/estimate/ratio/1",
+    "/estimate/ratio/2",
     "/lyapunov/V",
     "/disturbance/d",
     "/disturbance/norm",
@@ -134,7 +135,7 @@ fn recording_of_a_live_run_matches_its_trace() {
         assert_eq!(rrd.scalars.get(*e).map(|m| m.len()), Some(1500), "{e}: rows");
     }
     assert!(rrd.entities.contains("/events") && rrd.events >= 2, "start and end events");
-    assert_eq!(rrd.bar_charts, 6, "one bar chart per histogram");
+    assert_eq!(rrd.images, 1, "one percentile plot of the histograms");
     let (header, rows) = common::trace::read(&csv).unwrap();
     let col = |name: &str| header.iter().position(|h| h == name).unwrap();
     let truth = common::config::ExperimentArgs::default().resolve().unwrap().params().a.to_vec();
@@ -156,9 +157,10 @@ fn recording_of_a_live_run_matches_its_trace() {
         }
         let est: Vec<f64> = (1..=10).map(|i| r[col(&format!("ahat{i}"))]).collect();
         assert_eq!(bits(&rrd.scalars["/estimate/a"][&k]), bits(&est), "estimates at tick {k}");
-        // Each estimate over its truth: the ratio plot's line 1.0 is the truth.
+        // Each estimate over its truth (in two plots of five): the line 1.0 is the truth.
         let ratio: Vec<f64> = est.iter().zip(&truth).map(|(e, a)| e / a).collect();
-        assert_eq!(bits(&rrd.scalars["/estimate/ratio"][&k]), bits(&ratio), "â/a at tick {k}");
+        assert_eq!(bits(&rrd.scalars["/estimate/ratio/1"][&k]), bits(&ratio[..5]), "â/a 1–5 at tick {k}");
+        assert_eq!(bits(&rrd.scalars["/estimate/ratio/2"][&k]), bits(&ratio[5..]), "â/a 6–10 at tick {k}");
         let norm = rrd.scalars["/disturbance/norm"][&k].clone();
         assert!(norm.len() == 1 && norm[0] <= 10.0, "‖d‖ within D at tick {k}: {norm:?}");
     }
@@ -184,7 +186,8 @@ fn lockstep_and_sim_recordings_hold_the_same_data() {
     let out = supervisor(&[&["sim", "--record", sim.to_str().unwrap()], &exp[..]].concat());
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let (a, b) = (decode(&live), decode(&sim));
-    for e in PER_TICK {
+    // IV.C's six estimates are one plot of ratios.
+    for e in PER_TICK.into_iter().filter(|e| *e != "/estimate/ratio/2") {
         assert_eq!(a.scalars.get(e).map(|m| m.len()), Some(1000), "{e}");
         assert!(a.scalars[e] == b.scalars[e], "{e} differs between lockstep and sim");
     }

@@ -15,7 +15,7 @@ use re_sdk::blueprint::components::{TimeRange, TimelineName, ViewClass};
 use re_sdk::log::{Chunk, LogMsg};
 use re_sdk_types::blueprint::archetypes::{TimeAxis, TimePanelBlueprint, ViewBlueprint};
 use re_sdk_types::components::Name;
-use re_sdk_types::datatypes::{TimeInt, TimeRangeBoundary};
+use re_sdk_types::datatypes::TimeRangeBoundary;
 use support::{command, json, rerun_cli, scratch, serial, supervisor};
 
 /// One store of a file: its application id, and its chunks by entity path.
@@ -83,9 +83,9 @@ fn sim_recording(dir: &Path, name: &str, flags: &[&str]) -> std::path::PathBuf {
     path
 }
 
-/// Every time-series view spans t = 0 .. the end of the run on the `sim_time` timeline,
-/// so the file opens on the whole run in seconds, however long it is (the viewer's own
-/// fallback on a 2 000+ tick `tick` timeline is the cursor ± 1 000 ticks).
+/// Every time-series view spans t = 0 .. at least the end of the run on the `sim_time`
+/// timeline, so the file opens on the whole run in seconds, however long it is (the
+/// viewer's own fallback on a 2 000+ tick `tick` timeline is the cursor ± 1 000 ticks).
 #[test]
 fn a_recording_opens_on_the_whole_run_in_seconds() {
     let dir = scratch("a_recording_opens_on_the_whole_run_in_seconds");
@@ -98,14 +98,15 @@ fn a_recording_opens_on_the_whole_run_in_seconds() {
     let views = views(&f.blueprint);
     let series: Vec<_> = views.iter().filter(|(_, (class, _))| class == "TimeSeries").collect();
     assert!(series.len() >= 7 + 10, "the paper's figures and one plot per estimate: {views:?}");
-    let whole = TimeRange(re_sdk_types::datatypes::TimeRange {
-        start: TimeRangeBoundary::Absolute(TimeInt(0)),
-        end: TimeRangeBoundary::Infinite,
-    });
     for (path, (_, name)) in &series {
         let range =
             mono::<TimeRange>(&f.blueprint, &format!("{path}/TimeAxis"), TimeAxis::descriptor_view_range().component);
-        assert_eq!(range, Some(whole), "view {name:?}: x range 0 .. end");
+        let (start, end) = match range.map(|r| (r.0.start, r.0.end)) {
+            Some((TimeRangeBoundary::Absolute(a), TimeRangeBoundary::Absolute(b))) => (a.0, b.0),
+            other => panic!("view {name:?}: an absolute x range, not {other:?}"),
+        };
+        assert_eq!(start, 0, "view {name:?} starts at t = 0");
+        assert!(end >= 3_000_000_000, "view {name:?} ends after the run: {end} ns");
     }
     // The data starts at t = 0 on sim_time, so the range's 0 is the run's start.
     let first = &f.recording.chunks["/error/q"][0];
@@ -113,16 +114,16 @@ fn a_recording_opens_on_the_whole_run_in_seconds() {
     assert_eq!(t0, Some(0), "first tick at t = 0");
 }
 
-/// The estimates can be read: a plot of each estimate over its truth (with the line
+/// The estimates can be read: plots of each estimate over its truth (with the line
 /// 1.0), and one small plot per estimate showing that estimate and its truth only.
 #[test]
 fn each_estimate_has_a_plot_of_its_own_and_a_ratio_to_its_truth() {
     let dir = scratch("each_estimate_has_a_plot_of_its_own_and_a_ratio_to_its_truth");
-    for (law, names) in [("robust", 10), ("single-input", 6)] {
+    for (law, names) in [("robust", 10usize), ("single-input", 6)] {
         let f = read(&sim_recording(&dir, &format!("{law}.rrd"), &["--controller", law, "--duration", "0.5"]));
         let views = views(&f.blueprint);
         let ratio: Vec<_> = views.values().filter(|(_, n)| n.contains("(1 = truth)")).collect();
-        assert_eq!(ratio.len(), 1, "{law}: one ratio plot: {views:?}");
+        assert_eq!(ratio.len(), names.div_ceil(6), "{law}: ratio plots of at most six: {views:?}");
         // Each per-estimate view shows the estimate and its truth, one series of each,
         // a different one per view.
         let mut shown = Vec::new();
@@ -460,7 +461,7 @@ fn a_recorded_sweep_overlays_every_run() {
             &["--controller", law, "--disturbance", "10", "--duration", "0.5"],
         );
         let single = scalars(&read(&one).recording);
-        for e in ["/error/q", "/control/tau", "/estimate/a", "/estimate/ratio"] {
+        for e in ["/error/q", "/control/tau", "/estimate/a", "/estimate/ratio/1", "/estimate/ratio/2"] {
             assert!(merged_equals(&merged, i + 1, &single, e), "run {} ({law}): {e}", i + 1);
         }
     }
@@ -548,4 +549,325 @@ fn compare_refuses_bad_inputs_and_writes_nothing() {
         assert!(stderr.contains(names), "{args:?}: names {names}: {stderr}");
         assert!(!out_path.exists(), "{args:?}: nothing written");
     }
+}
+
+// Readable at the README's window size (`rerun run.rrd`, 1600×1000): what the viewer
+// draws is computed from the blueprint and the recording with the viewer's own rules,
+// measured in its screenshots (rerun 0.36.3):
+// - chrome: top bar, tab bar and collapsed time panel take 80 of the 1000 points; a
+//   view's title and time labels 44, its frame and value labels 70 of its width;
+// - time labels: steps of 1, 10, 100 … ns up to 10 s, then 1 min, 10 min, 1 h …; a
+//   step's labels are drawn from 60 points apart, at full strength from 80 (egui_plot's
+//   `label_spacing`), readable here from 70;
+// - legend: a column in the plot's corner, 31 points plus 5.8 per character of its
+//   longest name wide (77 points for 8 characters, 135 for 18), 16 + 20 per entry tall,
+//   cut (scrolled) beyond 80 % of the plot's height.
+
+const WINDOW: (f64, f64) = (1600.0, 1000.0);
+const CHROME_HEIGHT: f64 = 80.0;
+const VIEW_TITLE_AND_AXIS: f64 = 44.0;
+const VIEW_CHROME_WIDTH: f64 = 70.0;
+const READABLE: f64 = 70.0;
+const HALF_LABEL: f64 = 16.0;
+/// Two lines of one view are told apart at a CIE 1976 ΔE*ab of at least this (ten
+/// just-noticeable differences: thin lines need far more than the JND of large patches;
+/// the closest pair of the Okabe–Ito palette is 26 apart).
+const MIN_DELTA_E: f64 = 20.0;
+
+/// CIE L*a*b* (D65) of an sRGB colour.
+fn lab([r, g, b]: [u8; 3]) -> [f64; 3] {
+    let lin = |u: u8| {
+        let v = u as f64 / 255.0;
+        if v <= 0.04045 {
+            v / 12.92
+        } else {
+            ((v + 0.055) / 1.055).powf(2.4)
+        }
+    };
+    let (r, g, b) = (lin(r), lin(g), lin(b));
+    let xyz = [
+        (0.4124 * r + 0.3576 * g + 0.1805 * b) / 0.95047,
+        0.2126 * r + 0.7152 * g + 0.0722 * b,
+        (0.0193 * r + 0.1192 * g + 0.9505 * b) / 1.08883,
+    ];
+    let f = xyz.map(|t: f64| if t > 216.0 / 24389.0 { t.cbrt() } else { (24389.0 / 27.0 * t + 16.0) / 116.0 });
+    [116.0 * f[1] - 16.0, 500.0 * (f[0] - f[1]), 200.0 * (f[1] - f[2])]
+}
+
+fn delta_e(a: [u8; 3], b: [u8; 3]) -> f64 {
+    let (p, q) = (lab(a), lab(b));
+    p.iter().zip(q).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt()
+}
+
+/// The viewer's time steps [s].
+const STEPS: [f64; 13] = [1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 60.0, 600.0, 3600.0, 43_200.0, 86_400.0];
+
+/// Readable time labels on a `range`-second axis `width` points wide.
+fn readable_labels(range: f64, width: f64) -> usize {
+    let Some(step) = STEPS.iter().find(|s| *s * width / range >= READABLE) else { return 0 };
+    ((range * (1.0 - HALF_LABEL / width)) / step * (1.0 + 1e-9)).floor() as usize + 1
+}
+
+/// A view placed in the window: its blueprint path, width and height [points].
+struct Placed {
+    path: String,
+    width: f64,
+    height: f64,
+}
+
+fn batch<C: re_sdk::Component>(store: &Store, entity: &str, component: re_sdk::ComponentIdentifier) -> Vec<C> {
+    store
+        .chunks
+        .get(entity)
+        .and_then(|cs| cs.iter().rev().find_map(|c| c.component_batch::<C>(component, 0)))
+        .map(|r| r.expect("deserializes"))
+        .unwrap_or_default()
+}
+
+/// Places the container or view at `path` in `width × height`, noting empty regions.
+fn place(bp: &Store, path: &str, (width, height): (f64, f64), out: &mut Vec<Placed>, empty: &mut Vec<String>) {
+    use re_sdk::blueprint::components::{ContainerKind, GridColumns, IncludedContent};
+    use re_sdk_types::blueprint::archetypes::ContainerBlueprint;
+    if path.starts_with("/view/") {
+        out.push(Placed { path: path.to_string(), width, height });
+        return;
+    }
+    let kind = mono::<ContainerKind>(bp, path, ContainerBlueprint::descriptor_container_kind().component)
+        .unwrap_or_else(|| panic!("{path}: a container"));
+    let children: Vec<String> = batch::<IncludedContent>(bp, path, ContainerBlueprint::descriptor_contents().component)
+        .into_iter()
+        .map(|c| format!("/{}", c.0.to_string().trim_start_matches('/')))
+        .collect();
+    let n = children.len();
+    if n == 0 {
+        empty.push(format!("{path}: an empty container"));
+        return;
+    }
+    let size = match kind {
+        ContainerKind::Tabs => (width, height),
+        ContainerKind::Horizontal => (width / n as f64, height),
+        ContainerKind::Vertical => (width, height / n as f64),
+        ContainerKind::Grid => {
+            let columns = mono::<GridColumns>(bp, path, ContainerBlueprint::descriptor_grid_columns().component)
+                .map_or(1, |c| c.0 .0 as usize);
+            if !n.is_multiple_of(columns) {
+                empty.push(format!("{path}: {n} views in a grid of {columns} columns leave empty cells"));
+            }
+            (width / columns as f64, height / n.div_ceil(columns) as f64)
+        }
+    };
+    for child in children {
+        place(bp, &child, size, out, empty);
+    }
+}
+
+/// Every view of `f`, placed in the README's window.
+fn placed_views(f: &File) -> Vec<Placed> {
+    use re_sdk::blueprint::components::RootContainer;
+    let root = mono::<RootContainer>(
+        &f.blueprint,
+        "/viewport",
+        re_sdk_types::blueprint::archetypes::ViewportBlueprint::descriptor_root_container().component,
+    )
+    .expect("a root container");
+    let b = root.0.bytes;
+    let hex = |r: std::ops::Range<usize>| b[r].iter().map(|x| format!("{x:02x}")).collect::<String>();
+    let id = format!("{}-{}-{}-{}-{}", hex(0..4), hex(4..6), hex(6..8), hex(8..10), hex(10..16));
+    let (mut out, mut empty) = (Vec::new(), Vec::new());
+    place(&f.blueprint, &format!("/container/{id}"), (WINDOW.0, WINDOW.1 - CHROME_HEIGHT), &mut out, &mut empty);
+    assert!(empty.is_empty(), "{empty:?}");
+    out
+}
+
+/// A series a view draws: its name, colour, and whether it is visible.
+struct Line {
+    name: String,
+    rgb: [u8; 3],
+    visible: bool,
+}
+
+/// The lines of time-series view `path` and the end of its data [s].
+fn lines_of(f: &File, path: &str) -> (Vec<Line>, f64) {
+    use re_sdk_types::archetypes::SeriesLines;
+    use re_sdk_types::components::{Color, Visible};
+    let query = re_sdk_types::blueprint::archetypes::ViewContents::descriptor_query().component;
+    let id = path.trim_start_matches("/view/");
+    let (mut lines, mut end_ns) = (Vec::new(), 0i64);
+    for q in
+        batch::<re_sdk::blueprint::components::QueryExpression>(&f.blueprint, &format!("{path}/ViewContents"), query)
+    {
+        let entity = q.0.to_string();
+        let chunks = &f.recording.chunks[&entity];
+        let statics: Vec<&Chunk> = chunks.iter().filter(|c| c.is_static()).collect();
+        let last = |component| statics.iter().rev().find_map(|c| c.component_batch::<Name>(component, 0));
+        let names = last(SeriesLines::descriptor_names().component).expect("names").expect("deserializes");
+        let colors: Vec<Color> = statics
+            .iter()
+            .rev()
+            .find_map(|c| c.component_batch::<Color>(SeriesLines::descriptor_colors().component, 0))
+            .unwrap_or_else(|| panic!("{entity}: colours of its own"))
+            .expect("deserializes");
+        assert_eq!(colors.len(), names.len(), "{entity}: a colour per series");
+        let prefix = format!("/view/{id}/ViewContents/overrides/{}/visualizers/", entity.trim_start_matches('/'));
+        let visible: Vec<bool> = f
+            .blueprint
+            .chunks
+            .iter()
+            .filter(|(p, _)| p.starts_with(&prefix))
+            .flat_map(|(_, cs)| cs.iter())
+            .filter_map(|c| c.component_batch::<Visible>(SeriesLines::descriptor_visible_series().component, 0))
+            .flat_map(|r| r.expect("deserializes").into_iter().map(|v| v.0 .0))
+            .collect();
+        for (i, (n, c)) in names.iter().zip(&colors).enumerate() {
+            let [r, g, b, _] = c.0.to_array();
+            lines.push(Line { name: n.to_string(), rgb: [r, g, b], visible: visible.get(i).copied().unwrap_or(true) });
+        }
+        for c in chunks.iter().filter(|c| !c.is_static()) {
+            end_ns = c.iter_indices(&"sim_time".into()).map(|(t, _)| t.as_i64()).fold(end_ns, i64::max);
+        }
+    }
+    (lines, end_ns as f64 / 1e9)
+}
+
+/// The readability of every time-series view of `f` (see the constants above);
+/// returns how many it checked.
+fn assert_readable(f: &File, what: &str) -> usize {
+    use re_sdk::blueprint::components::Corner2D;
+    use re_sdk_types::blueprint::archetypes::PlotLegend;
+    use re_sdk_types::components::Visible;
+    let class = ViewBlueprint::descriptor_class_identifier().component;
+    let mut checked = 0;
+    for v in placed_views(f) {
+        let title = mono::<Name>(&f.blueprint, &v.path, ViewBlueprint::descriptor_display_name().component)
+            .map(|n| n.to_string())
+            .unwrap_or_default();
+        if mono::<ViewClass>(&f.blueprint, &v.path, class).map(|c| c.0.to_string()).as_deref() != Some("TimeSeries") {
+            continue;
+        }
+        let at = format!("{what}, {title:?} ({:.0}×{:.0} points)", v.width, v.height);
+        let (lines, data_end) = lines_of(f, &v.path);
+        let shown: Vec<&Line> = lines.iter().filter(|l| l.visible).collect();
+        assert!(!shown.is_empty(), "{at}: draws nothing");
+        for (i, a) in shown.iter().enumerate() {
+            for b in &shown[i + 1..] {
+                let d = delta_e(a.rgb, b.rgb);
+                assert!(d >= MIN_DELTA_E, "{at}: {:?} {:?} and {:?} {:?}: ΔE {d:.1}", a.name, a.rgb, b.name, b.rgb);
+            }
+        }
+        let range = mono::<TimeRange>(
+            &f.blueprint,
+            &format!("{}/TimeAxis", v.path),
+            TimeAxis::descriptor_view_range().component,
+        );
+        let end = match range.map(|r| r.0.end) {
+            Some(TimeRangeBoundary::Absolute(t)) => t.0 as f64 / 1e9,
+            other => panic!("{at}: an absolute end, not {other:?}"),
+        };
+        let plot = (v.width - VIEW_CHROME_WIDTH, v.height - VIEW_TITLE_AND_AXIS);
+        let labels = readable_labels(end, plot.0);
+        assert!(labels >= 3, "{at}: {labels} readable time labels on 0..{end} s");
+        let legend_path = format!("{}/PlotLegend", v.path);
+        let legend = mono::<Visible>(&f.blueprint, &legend_path, PlotLegend::descriptor_visible().component);
+        // The title names what a view without a legend draws: its one line, or each
+        // of its lines by name (`ahat1 and a1 (flat line)`).
+        let stem = |name: &str| name.split([' ', '/']).next().unwrap_or_default().to_string();
+        match legend.map(|v| v.0 .0) {
+            Some(false) => {
+                let named = shown.len() == 1 || shown.iter().all(|l| title.contains(&stem(&l.name)));
+                assert!(named, "{at}: no legend, and the title does not name every line");
+                continue;
+            }
+            Some(true) => assert!(shown.len() > 1, "{at}: a legend for one line, which the title names"),
+            None => panic!("{at}: the legend is left to the viewer's default"),
+        }
+        let corner = mono::<Corner2D>(&f.blueprint, &legend_path, PlotLegend::descriptor_corner().component);
+        assert_eq!(corner, Some(Corner2D::RightTop), "{at}: the legend in the right margin");
+        let longest = lines.iter().map(|l| l.name.chars().count()).max().unwrap_or(0);
+        let legend_width = 31.0 + 5.8 * longest as f64;
+        let data_right = data_end / end * plot.0;
+        assert!(
+            data_right <= plot.0 - legend_width,
+            "{at}: data to {data_right:.0} of {:.0} points, under the legend",
+            plot.0
+        );
+        let legend_height = 16.0 + 20.0 * lines.len() as f64;
+        assert!(legend_height <= 0.8 * plot.1, "{at}: a legend of {} entries is cut", lines.len());
+        checked += 1;
+    }
+    checked
+}
+
+/// Every time-series view of every kind of recording (sim of each law family, a live
+/// run, compare, sweep) is readable at the README's window size: at least three
+/// readable time labels, every pair of lines distinguishable, a legend where there is
+/// more than one line and only there, beside the data and not cut; no empty region in
+/// any tab. A live run's timing histograms come as one percentile plot, a picture.
+#[test]
+fn every_view_is_readable_at_the_readmes_window_size() {
+    let _g = serial();
+    let dir = scratch("every_view_is_readable_at_the_readmes_window_size");
+    let robust =
+        sim_recording(&dir, "robust.rrd", &["--controller", "robust", "--disturbance", "10", "--duration", "10"]);
+    let single = sim_recording(&dir, "single.rrd", &["--controller", "single-input", "--duration", "2"]);
+    let live = dir.join("live.rrd");
+    let out = supervisor(&[
+        "--run-id",
+        "t-viewer-readable",
+        "--clock",
+        "lockstep",
+        "--controller",
+        "robust",
+        "--disturbance",
+        "10",
+        "--duration",
+        "2",
+        "--record",
+        live.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let both = dir.join("both.rrd");
+    let out = compare(&[robust.to_str().unwrap(), live.to_str().unwrap(), "--out", both.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let swept = dir.join("sweep.rrd");
+    let out = supervisor(&[
+        "sweep",
+        "--out",
+        dir.join("grid").to_str().unwrap(),
+        "--duration",
+        "1",
+        "--vary",
+        "disturbance=0,5,10",
+        "--record",
+        swept.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for (path, what, at_least) in [
+        (&robust, "sim IV.B", 7),
+        (&single, "sim IV.C", 5),
+        (&live, "live IV.B", 8),
+        (&both, "compare", 9),
+        (&swept, "sweep", 7),
+    ] {
+        let checked = assert_readable(&read(path), what);
+        assert!(checked >= at_least, "{what}: {checked} time-series views with a legend checked");
+    }
+    // The percentile plot: a PNG the size it was drawn, with curves on its background.
+    let f = read(&live);
+    let blob = f.recording.chunks["/histograms/percentiles"]
+        .iter()
+        .find_map(|c| {
+            c.component_batch::<re_sdk_types::components::Blob>(
+                re_sdk_types::archetypes::EncodedImage::descriptor_blob().component,
+                0,
+            )
+        })
+        .expect("the percentile plot is logged")
+        .expect("deserializes");
+    let decoder = png::Decoder::new(std::io::Cursor::new(blob[0].0.to_vec()));
+    let mut reader = decoder.read_info().expect("a PNG");
+    let mut pixels = vec![0; reader.output_buffer_size().expect("a size")];
+    let info = reader.next_frame(&mut pixels).expect("decodes");
+    assert_eq!((info.width, info.height), (1600, 900));
+    let bright = pixels.chunks(3).filter(|p| p.iter().any(|c| *c > 150) && p.iter().any(|c| *c < 60)).count();
+    assert!(bright > 2000, "coloured curves on the dark background: {bright} pixels");
 }

@@ -88,30 +88,9 @@ impl Timing {
         NAMES.iter().zip(&self.hists).map(|(&name, h)| row_of(name, h)).collect()
     }
 
-    /// Each histogram as 50 linear bars from 0 to its p99.9 (the tail beyond is one more
-    /// bar at the max), for the recording.
-    pub fn bars(&self) -> Vec<Bars> {
-        NAMES
-            .iter()
-            .zip(&self.hists)
-            .map(|(&name, h)| {
-                let (mut upper_us, mut counts) = (Vec::new(), Vec::new());
-                if !h.is_empty() {
-                    let step = (h.value_at_quantile(0.999) / 50).max(1);
-                    let mut seen = 0;
-                    for v in h.iter_linear(step).take(50) {
-                        upper_us.push(v.value_iterated_to() as f64 / 1e3);
-                        counts.push(v.count_since_last_iteration());
-                        seen += v.count_since_last_iteration();
-                    }
-                    if seen < h.len() {
-                        upper_us.push(h.max() as f64 / 1e3);
-                        counts.push(h.len() - seen);
-                    }
-                }
-                Bars { name, upper_us, counts }
-            })
-            .collect()
+    /// Each non-empty histogram's percentile curve, for the recording's plot.
+    pub fn percentiles(&self) -> Vec<Percentiles> {
+        NAMES.iter().zip(&self.hists).filter(|(_, h)| !h.is_empty()).map(|(&name, h)| percentiles(name, h)).collect()
     }
 
     /// Writes each histogram to `dir/<name>.hgrm` in HdrHistogram's percentile-distribution
@@ -177,15 +156,34 @@ pub fn percentile_distribution(h: &Histogram<u64>, scale: f64) -> String {
     out
 }
 
-/// One histogram as bars: upper bucket bounds [µs] and counts.
-#[derive(Debug, Clone)]
-pub struct Bars {
-    /// Entity name under `/histograms`.
+/// One histogram's percentile curve, as an HdrHistogram percentile plot draws it:
+/// latency against 1/(1 − p), from p = 0 (the min) to the max, which is drawn at
+/// 1/(1 − p) = the count (the finest percentile the samples resolve).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Percentiles {
+    /// Its name ([`NAMES`]).
     pub name: &'static str,
-    /// Bucket upper bounds [µs].
-    pub upper_us: Vec<f64>,
-    /// Counts per bucket.
-    pub counts: Vec<u64>,
+    /// `(1/(1 − p), value [µs])`, both increasing.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// The curve of a non-empty `h`: HdrHistogram's quantile iteration (5 steps per halving
+/// of 1 − p, as its text format), the max last.
+pub fn percentiles(name: &'static str, h: &Histogram<u64>) -> Percentiles {
+    let us = |ns: u64| ns as f64 / 1e3;
+    let n = h.len().max(1) as f64;
+    let mut points: Vec<(f64, f64)> = h
+        .iter_quantiles(5)
+        .map(|v| (v.quantile_iterated_to(), us(v.value_iterated_to())))
+        .filter(|&(q, _)| q < 1.0 && 1.0 / (1.0 - q) < n)
+        .map(|(q, v)| (1.0 / (1.0 - q), v))
+        .collect();
+    points.push((n, us(h.max())));
+    // A value never falls as p grows (the iteration can repeat one at a bucket edge).
+    for i in 1..points.len() {
+        points[i].1 = points[i].1.max(points[i - 1].1);
+    }
+    Percentiles { name, points }
 }
 
 #[cfg(test)]
@@ -216,5 +214,29 @@ mod tests {
         assert_eq!(last[2], 10_000.0);
         assert!((last[0] - h.max() as f64 / 1000.0).abs() < 1e-3 * last[0]);
         assert!(text.contains("Total count    =        10000"));
+    }
+
+    /// The percentile curve of a uniform 1..10 000 µs sample: at 1/(1 − p) = 2, 10,
+    /// 100, 1000 it reads p50, p90, p99, p99.9 (within the histogram's 3 digits and the
+    /// iteration's step), it never falls, and it ends at the max drawn at the count.
+    #[test]
+    fn the_percentile_curve_reads_the_percentiles() {
+        let mut h = Histogram::<u64>::new_with_bounds(1, 100_000_000_000, 3).unwrap();
+        for i in 1..=10_000u64 {
+            h.record(i * 1000).unwrap();
+        }
+        let c = percentiles("t", &h);
+        for w in c.points.windows(2) {
+            assert!(w[1].0 > w[0].0 && w[1].1 >= w[0].1, "{w:?}");
+        }
+        assert_eq!(*c.points.last().unwrap(), (10_000.0, h.max() as f64 / 1e3));
+        assert_eq!(c.points[0].0, 1.0, "starts at p = 0");
+        for (x, p) in [(2.0, 50.0), (10.0, 90.0), (100.0, 99.0), (1000.0, 99.9)] {
+            // The first point at or past x.
+            let &(at, v) = c.points.iter().find(|(px, _)| *px >= x * (1.0 - 1e-9)).unwrap();
+            let want = h.value_at_percentile(p) as f64 / 1e3;
+            assert!((at / x - 1.0).abs() < 0.15, "a point near 1/(1 − p) = {x}: {at}");
+            assert!((v / want - 1.0).abs() < 0.02, "at {x}: {v} µs, p{p} = {want} µs");
+        }
     }
 }

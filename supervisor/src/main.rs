@@ -5,6 +5,7 @@
 mod bench;
 mod cli;
 mod histograms;
+mod percentile_plot;
 mod plotting;
 mod relay;
 mod review;

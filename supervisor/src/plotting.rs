@@ -29,19 +29,23 @@ pub fn draw_png(
     size: (u32, u32),
     draw: impl FnOnce(DrawingArea<BitMapBackend, Shift>) -> Result<(), Box<dyn std::error::Error>>,
 ) -> Result<(), Box<dyn std::error::Error>> {
-    let mut rgb = vec![0u8; (size.0 * size.1 * 3) as usize];
-    draw(BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area())?;
-    write_png(path, size, &rgb)
+    std::fs::write(path, png_bytes(size, draw)?)?;
+    Ok(())
 }
 
-/// Writes `rgb` (8-bit RGB, `w × h`) as a PNG.
-fn write_png(path: &Path, (w, h): (u32, u32), rgb: &[u8]) -> Result<(), Box<dyn std::error::Error>> {
-    let file = std::io::BufWriter::new(std::fs::File::create(path)?);
-    let mut encoder = png::Encoder::new(file, w, h);
+/// Draws a `size` picture with `draw` on a bitmap and encodes it as an 8-bit RGB PNG.
+pub fn png_bytes(
+    size: (u32, u32),
+    draw: impl FnOnce(DrawingArea<BitMapBackend, Shift>) -> Result<(), Box<dyn std::error::Error>>,
+) -> Result<Vec<u8>, Box<dyn std::error::Error>> {
+    let mut rgb = vec![0u8; (size.0 * size.1 * 3) as usize];
+    draw(BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area())?;
+    let mut out = Vec::new();
+    let mut encoder = png::Encoder::new(&mut out, size.0, size.1);
     encoder.set_color(png::ColorType::Rgb);
     encoder.set_depth(png::BitDepth::Eight);
-    encoder.write_header()?.write_image_data(rgb)?;
-    Ok(())
+    encoder.write_header()?.write_image_data(&rgb)?;
+    Ok(out)
 }
 
 /// A tick label: plain decimals for ordinary magnitudes, scientific otherwise; at least

@@ -11,10 +11,14 @@
 //! timeline, and single-series plots of a multi-series entity get a `visible_series`
 //! override. The names of these paths are the viewer's
 //! (`re_viewport_blueprint::entity_path_for_view_property`).
+//!
+//! Each time-series view's range and legend come from its width at the README's window
+//! size (`crate::review::geometry`): readable time labels, the legend in a margin at the
+//! right of the data, none where the title names the one series.
 
 use re_sdk::blueprint::components::{
-    AutoLayout, AutoViews, ContainerKind, GridColumns, IncludedContent, PanelState, PlayState, QueryExpression,
-    RootContainer, TimelineName, ViewClass,
+    AutoLayout, AutoViews, ContainerKind, Corner2D, GridColumns, IncludedContent, PanelState, PlayState,
+    QueryExpression, RootContainer, TimelineName, ViewClass,
 };
 use re_sdk::blueprint::Visualizer;
 use re_sdk::external::re_log_types::BlueprintActivationCommand;
@@ -26,23 +30,25 @@ use re_sdk_types::blueprint::archetypes::{
 use re_sdk_types::components::Name;
 use re_sdk_types::datatypes::{TimeInt, TimeRange, TimeRangeBoundary};
 
+use crate::review::geometry;
+
 /// A view's kind (rerun's view class).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ViewKind {
     /// Scalars over time.
     TimeSeries,
-    /// One bar chart.
-    BarChart,
     /// Text log.
     TextLog,
+    /// Images (a picture drawn by the supervisor).
+    Spatial2D,
 }
 
 impl ViewKind {
     fn class(self) -> &'static str {
         match self {
             ViewKind::TimeSeries => "TimeSeries",
-            ViewKind::BarChart => "BarChart",
             ViewKind::TextLog => "TextLog",
+            ViewKind::Spatial2D => "2D",
         }
     }
 }
@@ -56,8 +62,8 @@ pub struct View {
     contents: Vec<String>,
     /// `(entity, visible series)` overrides of `SeriesLines:visible_series`.
     visible_series: Vec<(String, Vec<bool>)>,
-    /// Whether the plot draws its legend (the viewer's default: yes).
-    legend: bool,
+    /// The legend's longest name [characters], if the plot draws one.
+    legend: Option<usize>,
 }
 
 impl View {
@@ -69,13 +75,14 @@ impl View {
             name: name.into(),
             contents: contents.iter().map(|c| c.to_string()).collect(),
             visible_series: Vec::new(),
-            legend: true,
+            legend: None,
         }
     }
 
-    /// Draws no legend (a plot whose title says what it shows).
-    pub fn without_legend(mut self) -> View {
-        self.legend = false;
+    /// A legend of `names` (the series it shows), in a margin right of the data; none
+    /// for one series (the title names it).
+    pub fn legend<S: AsRef<str>>(mut self, names: &[S]) -> View {
+        self.legend = (names.len() > 1).then(|| names.iter().map(|n| n.as_ref().chars().count()).max().unwrap_or(0));
         self
     }
 
@@ -98,17 +105,23 @@ pub enum Node {
     Grid(Option<String>, u32, Vec<Node>),
     /// Children as tabs.
     Tabs(Option<String>, Vec<Node>),
+    /// Children side by side, equally wide.
+    Row(Option<String>, Vec<Node>),
+    /// Children one above the other, full width.
+    Column(Option<String>, Vec<Node>),
     /// A view.
     View(View),
 }
 
-/// The whole layout: the root container, the timeline it opens on.
+/// The whole layout: the root container, the timeline it opens on, the run's length.
 #[derive(Debug)]
 pub struct Layout {
     /// The root (a grid or tabs).
     pub root: Node,
     /// Timeline selected on opening.
     pub timeline: &'static str,
+    /// The run's length [s] (the time axes span it and the legends' margin).
+    pub duration: f64,
 }
 
 /// Logs `layout` as a blueprint of `app_id` and sends it on `stream`, active at once.
@@ -117,7 +130,7 @@ pub fn send(stream: &RecordingStream, app_id: &'static str, layout: &Layout) -> 
     let (bp, storage) = RecordingStreamBuilder::new(app_id).blueprint().memory().map_err(|e| err(&e))?;
     // The viewer reads blueprint data on this timeline.
     bp.set_time_sequence("blueprint", 0);
-    let (root, _) = log_node(&bp, &layout.root).map_err(|e| err(&e))?;
+    let (root, _) = log_node(&bp, &layout.root, 1.0, layout.duration).map_err(|e| err(&e))?;
     let viewport = ViewportBlueprint::new()
         .with_root_container(RootContainer(root.into()))
         .with_auto_layout(AutoLayout(false.into()))
@@ -145,25 +158,39 @@ pub fn send(stream: &RecordingStream, app_id: &'static str, layout: &Layout) -> 
     Ok(())
 }
 
-/// The view range of every time-series view: 0 .. the end of the timeline, whatever
-/// its length (the data's start is t = 0, tick 0).
-pub fn whole_run() -> TimeRange {
-    TimeRange { start: TimeRangeBoundary::Absolute(TimeInt(0)), end: TimeRangeBoundary::Infinite }
+/// The view range of a time-series view: 0 .. `end` seconds (the data's start is t = 0,
+/// tick 0).
+pub fn time_range(end: f64) -> TimeRange {
+    let ns = (end * 1e9).round() as i64;
+    TimeRange { start: TimeRangeBoundary::Absolute(TimeInt(0)), end: TimeRangeBoundary::Absolute(TimeInt(ns)) }
 }
 
-/// Logs a node (children first) and returns its id and blueprint path.
-fn log_node(bp: &RecordingStream, node: &Node) -> re_sdk::RecordingStreamResult<(uuid::Uuid, String)> {
+/// Logs a node (children first) that has `width` of the window's width, and returns
+/// its id and blueprint path.
+fn log_node(
+    bp: &RecordingStream,
+    node: &Node,
+    width: f64,
+    duration: f64,
+) -> re_sdk::RecordingStreamResult<(uuid::Uuid, String)> {
     let (kind, name, columns, children) = match node {
         Node::View(v) => {
-            log_view(bp, v)?;
+            log_view(bp, v, width, duration)?;
             return Ok((v.id, v.path()));
         }
         Node::Grid(name, columns, children) => (ContainerKind::Grid, name, Some(*columns), children),
         Node::Tabs(name, children) => (ContainerKind::Tabs, name, None, children),
+        Node::Row(name, children) => (ContainerKind::Horizontal, name, None, children),
+        Node::Column(name, children) => (ContainerKind::Vertical, name, None, children),
+    };
+    let child_width = match node {
+        Node::Grid(_, columns, _) => width / (*columns).max(1) as f64,
+        Node::Row(..) => width / children.len().max(1) as f64,
+        _ => width,
     };
     let mut paths = Vec::with_capacity(children.len());
     for child in children {
-        paths.push(log_node(bp, child)?.1);
+        paths.push(log_node(bp, child, child_width, duration)?.1);
     }
     let mut arch =
         ContainerBlueprint::new(kind).with_contents(paths.iter().map(|p| IncludedContent(p.as_str().into())));
@@ -179,7 +206,8 @@ fn log_node(bp: &RecordingStream, node: &Node) -> re_sdk::RecordingStreamResult<
     Ok((id, path))
 }
 
-fn log_view(bp: &RecordingStream, v: &View) -> re_sdk::RecordingStreamResult<()> {
+/// Logs a view that has `width` of the window's width.
+fn log_view(bp: &RecordingStream, v: &View, width: f64, duration: f64) -> re_sdk::RecordingStreamResult<()> {
     let path = v.path();
     let contents = ViewContents::new(v.contents.iter().map(|q| QueryExpression(q.as_str().into())));
     bp.log(format!("{path}/ViewContents"), &contents)?;
@@ -188,10 +216,15 @@ fn log_view(bp: &RecordingStream, v: &View) -> re_sdk::RecordingStreamResult<()>
         .with_space_origin("/");
     bp.log(path.as_str(), &arch)?;
     if v.kind == ViewKind::TimeSeries {
-        bp.log(format!("{path}/TimeAxis"), &TimeAxis::new().with_view_range(whole_run()))?;
-        if !v.legend {
-            bp.log(format!("{path}/PlotLegend"), &PlotLegend::new().with_visible(false))?;
-        }
+        let plot = geometry::plot_width(width);
+        let legend = v.legend.map_or(geometry::END_MARGIN, geometry::legend_width);
+        let end = geometry::time_range(duration, plot, legend);
+        bp.log(format!("{path}/TimeAxis"), &TimeAxis::new().with_view_range(time_range(end)))?;
+        let legend = match v.legend {
+            Some(_) => PlotLegend::new().with_visible(true).with_corner(Corner2D::RightTop),
+            None => PlotLegend::new().with_visible(false),
+        };
+        bp.log(format!("{path}/PlotLegend"), &legend)?;
     }
     for (entity, visible) in &v.visible_series {
         let lines = re_sdk_types::archetypes::SeriesLines::update_fields().with_visible_series(visible.iter().copied());

@@ -22,8 +22,10 @@ use re_sdk::log::TimeColumn;
 use re_sdk::log::{Chunk, ChunkId, LogMsg};
 use re_sdk::RecordingStream;
 use re_sdk_types::archetypes::{Scalars, SeriesLines};
+use re_sdk_types::components::Color;
 
 use crate::review::blueprint::{Layout, Node, View, ViewKind};
+use crate::review::palette;
 use crate::review::recording::entity::*;
 use crate::review::recording::{APP_ID, SIM_TIME, TICK};
 
@@ -90,14 +92,15 @@ fn for_each_chunk(
     Ok(())
 }
 
-/// One input, read once to check it is a recording of a run, and its name.
-fn read_name(path: &Path) -> Result<String, Error> {
+/// One input, read once to check it is a recording of a run: its name and length [s].
+fn read_name(path: &Path) -> Result<(String, f64), Error> {
     if !path.is_file() {
         return Err(bad("RUN.rrd", path, "an existing, readable .rrd file"));
     }
     let name_component = re_sdk::RecordingInfo::descriptor_name().component;
     let mut name = None;
     let mut has_data = false;
+    let mut last_ns = 0i64;
     let not_rrd = || bad("RUN.rrd", path, "a recording written by --record (rerun 0.36)");
     for_each_chunk(path, not_rrd, |chunk| {
         let entity = chunk.entity_path().to_string();
@@ -105,13 +108,15 @@ fn read_name(path: &Path) -> Result<String, Error> {
             name = chunk.component_mono::<re_sdk_types::components::Name>(name_component, 0).and_then(Result::ok);
         } else if entity == ERROR {
             has_data = true;
+            last_ns = chunk.iter_indices(&SIM_TIME.into()).map(|(t, _)| t.as_i64()).fold(last_ns, i64::max);
         }
         Ok(())
     })?;
     if !has_data {
         return Err(not_rrd());
     }
-    Ok(name.map(|n| n.to_string()).unwrap_or_else(|| path.display().to_string()))
+    let name = name.map(|n| n.to_string()).unwrap_or_else(|| path.display().to_string());
+    Ok((name, last_ns as f64 / 1e9))
 }
 
 /// What tells each name apart: its words that not every name has (the start time only
@@ -231,42 +236,53 @@ fn run_prefix(i: usize) -> String {
     format!("/run{}", i + 1)
 }
 
-/// The overlay layout: one plot per quantity and axis with a line per run, the
-/// differences, every run's events.
-fn layout(labels: &[String], differences: bool) -> Layout {
+/// The overlay layout: for two runs their difference first, then a tab per quantity
+/// with one full-width plot per axis and a line per run (in the run's colour), every
+/// run's events.
+fn layout(labels: &[String], differences: bool, duration: f64) -> Layout {
     let prefix = run_prefix;
-    let mut views = Vec::new();
-    for (entity, parts, titles) in OVERLAID {
-        for (part, title) in parts.iter().zip(titles.iter()) {
-            let paths: Vec<String> = (0..labels.len()).map(|i| overlay_path(&prefix(i), entity, part)).collect();
-            let contents: Vec<&str> = paths.iter().map(String::as_str).collect();
-            views.push(Node::View(View::new(ViewKind::TimeSeries, *title, &contents)));
-        }
-    }
-    if differences {
-        for (_, to, title, _) in DIFFERENCED {
-            views.push(Node::View(View::new(ViewKind::TimeSeries, title, &[to])));
-        }
-    }
+    let overlay = |(entity, parts, titles): (&str, &[&str], &[&str])| -> Vec<Node> {
+        parts
+            .iter()
+            .zip(titles.iter())
+            .map(|(part, title)| {
+                let paths: Vec<String> = (0..labels.len()).map(|i| overlay_path(&prefix(i), entity, part)).collect();
+                let contents: Vec<&str> = paths.iter().map(String::as_str).collect();
+                Node::View(View::new(ViewKind::TimeSeries, *title, &contents).legend(labels))
+            })
+            .collect()
+    };
+    let [error, tau, lyapunov] = OVERLAID.map(overlay);
     let events: Vec<String> = (0..labels.len()).map(|i| format!("{}{EVENTS}", prefix(i))).collect();
-    views.push(Node::View(View::new(
-        ViewKind::TextLog,
-        "Events",
-        &events.iter().map(String::as_str).collect::<Vec<_>>(),
-    )));
-    Layout { root: Node::Grid(Some("Compare".into()), 3, views), timeline: SIM_TIME }
+    let events =
+        Node::View(View::new(ViewKind::TextLog, "Events", &events.iter().map(String::as_str).collect::<Vec<_>>()));
+    let mut tabs = vec![
+        Node::Column(Some("Tracking error".into()), error),
+        Node::Column(Some("Control".into()), tau),
+        Node::Column(Some("Lyapunov V, events".into()), lyapunov.into_iter().chain([events]).collect()),
+    ];
+    if differences {
+        let views = DIFFERENCED
+            .iter()
+            .map(|(_, to, title, names)| Node::View(View::new(ViewKind::TimeSeries, *title, &[to]).legend(names)))
+            .collect();
+        // First: where two runs depart is what their comparison is for.
+        tabs.insert(0, Node::Column(Some("run 2 − run 1".into()), views));
+    }
+    Layout { root: Node::Tabs(None, tabs), timeline: SIM_TIME, duration }
 }
 
 /// `supervisor compare`.
 pub fn run(args: &CompareArgs) -> Result<Exit, Error> {
     // Every input is read (and checked) before the output exists.
-    let names = args.runs.iter().map(|p| read_name(p)).collect::<Result<Vec<_>, _>>()?;
+    let (names, durations): (Vec<String>, Vec<f64>) =
+        args.runs.iter().map(|p| read_name(p)).collect::<Result<Vec<_>, _>>()?.into_iter().unzip();
     if args.runs.iter().any(|p| p == &args.out) {
         return Err(bad("--out", &args.out, "a file other than the inputs"));
     }
     common::config::check_writable("--out", &args.out)?;
     let labels = labels(&names);
-    merge(&args.runs, &labels, &args.out)?;
+    merge(&args.runs, &labels, durations.iter().copied().fold(0.0, f64::max), &args.out)?;
     for (path, label) in args.runs.iter().zip(&labels) {
         println!("run {label:<24} {}", path.display());
     }
@@ -274,25 +290,39 @@ pub fn run(args: &CompareArgs) -> Result<Exit, Error> {
     Ok(Exit::Success)
 }
 
-/// Writes the recordings `runs` (checked), their lines named `labels`, overlaid into
-/// `out`; with two runs, their difference too.
-pub fn merge(runs: &[PathBuf], labels: &[String], out: &Path) -> Result<(), Error> {
+/// Writes the recordings `runs` (checked, the longest `duration` seconds), their lines
+/// named `labels`, overlaid into `out`; with two runs, their difference too.
+pub fn merge(runs: &[PathBuf], labels: &[String], duration: f64, out: &Path) -> Result<(), Error> {
     let differences = runs.len() == 2;
     let fail = |e: &dyn std::fmt::Display| Error::Internal(format!("{}: {e}", out.display()));
     let stream = re_sdk::RecordingStreamBuilder::new(APP_ID)
         .recording_name(format!("compare: {}", labels.join(" | ")))
         .save(out)
         .map_err(|e| fail(&e))?;
-    crate::review::blueprint::send(&stream, APP_ID, &layout(labels, differences)).map_err(|e| fail(&e))?;
+    crate::review::blueprint::send(&stream, APP_ID, &layout(labels, differences, duration)).map_err(|e| fail(&e))?;
+    if runs.len() > palette::CATEGORICAL.len() {
+        eprintln!(
+            "compare: {} runs and {} colours: runs {} apart share a colour (the legend names each line)",
+            runs.len(),
+            palette::CATEGORICAL.len(),
+            palette::CATEGORICAL.len()
+        );
+    }
     let mut kept = Vec::new();
     for (i, (path, label)) in runs.iter().zip(labels).enumerate() {
         let prefix = run_prefix(i);
         kept.push(copy(&stream, path, &prefix, differences)?);
-        // The line of each overlaid series is named after its run (after the copy: the
-        // run's own static names are replaced).
+        // The line of each overlaid series is named after its run and drawn in its
+        // colour (after the copy: the run's own static style is replaced).
+        let [r, g, b] = palette::categorical(i);
+        // Earlier runs wider: where runs agree, each line shows inside the one before.
+        let width = palette::MEASURED_WIDTH * (1 + (runs.len() - 1 - i).min(3)) as f32;
         for (entity, parts, _) in OVERLAID {
             for part in parts.iter() {
-                let lines = SeriesLines::new().with_names([label.clone()]);
+                let lines = SeriesLines::new()
+                    .with_names([label.clone()])
+                    .with_colors([Color::from_rgb(r, g, b)])
+                    .with_widths([width]);
                 stream.log_static(overlay_path(&prefix, entity, part), &lines).map_err(|e| fail(&e))?;
             }
         }
@@ -300,7 +330,10 @@ pub fn merge(runs: &[PathBuf], labels: &[String], out: &Path) -> Result<(), Erro
     if differences {
         let both: Option<Vec<[Series; 2]>> = kept.into_iter().collect();
         for (i, (_, to, _, names)) in DIFFERENCED.iter().enumerate() {
-            stream.log_static(*to, &SeriesLines::new().with_names(*names)).map_err(|e| fail(&e))?;
+            let colors = palette::AXIS.map(|[r, g, b]| Color::from_rgb(r, g, b));
+            let lines =
+                SeriesLines::new().with_names(*names).with_colors(colors).with_widths([palette::MEASURED_WIDTH; 3]);
+            stream.log_static(*to, &lines).map_err(|e| fail(&e))?;
             if let Some([a, b]) = both.as_deref() {
                 log_difference(&stream, to, &a[i], &b[i]).map_err(|e| fail(&e))?;
             }

@@ -189,7 +189,7 @@ pub fn live(
             Some(f) => r.event(k, exp.time_of(k), Level::Error, format!("fault: {f}")),
             None => r.event(k, exp.time_of(k), Level::Info, format!("end after {} ticks", tracking.ticks)),
         }
-        r.histograms(ledger.timing.bars());
+        r.histograms(ledger.timing.percentiles());
         r.finish()
     });
     let rt_granted = summary::RtGranted {

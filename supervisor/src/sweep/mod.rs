@@ -298,6 +298,7 @@ fn check_live_options(args: &SweepArgs) -> Result<(), ConfigError> {
 pub fn run(args: &SweepArgs) -> Result<Exit, Error> {
     check_live_options(args)?;
     let runs = experiments(args)?;
+    let longest = runs.iter().map(|(_, exp)| exp.duration).fold(0.0, f64::max);
     if args.out.exists() && !args.out.is_dir() {
         return Err(ConfigError {
             field: "--out".into(),
@@ -350,7 +351,7 @@ pub fn run(args: &SweepArgs) -> Result<Exit, Error> {
             .enumerate()
             .filter_map(|(i, r)| rrd_of(i).filter(|p| p.exists()).map(|p| (p, label(&r.values))))
             .unzip();
-        crate::review::compare::merge(&files, &labels, out)?;
+        crate::review::compare::merge(&files, &labels, longest, out)?;
     }
     print_table(&rows);
     let ticks: u64 = rows.iter().map(|r| r.ticks).sum();

@@ -7,10 +7,14 @@ use common::control::LawKind;
 use common::trace::TraceRow;
 use re_sdk::log::TimeColumn;
 use re_sdk::RecordingStream;
-use re_sdk_types::archetypes::{BarChart, Scalars, SeriesLines, TextLog};
+use re_sdk_types::archetypes::{EncodedImage, Scalars, SeriesLines, TextLog};
+use re_sdk_types::components::{Color, MediaType};
+use std::ops::Range;
 
 use super::{Event, Level, Msg, TickTiming, SIM_TIME, TICK};
-use crate::histograms::Bars;
+use crate::histograms::Percentiles;
+use crate::percentile_plot::Curve;
+use crate::review::palette::{self, Rgb};
 
 /// `q_k`.
 pub const STATE: &str = "/plant/q";
@@ -26,7 +30,8 @@ pub const SLIDING: &str = "/controller/s";
 pub const ESTIMATE: &str = "/estimate/a";
 /// Their true values (constants: logged at batch edges only).
 pub const TRUTH: &str = "/truth/a";
-/// Each estimate over its true value (1 = converged).
+/// Each estimate over its true value (1 = converged): `/estimate/ratio/1`, `/2`, one
+/// entity per plot of them ([`ratio_groups`]).
 pub const ESTIMATE_RATIO: &str = "/estimate/ratio";
 /// The line 1.0 (a constant: logged at batch edges only).
 pub const TRUTH_RATIO: &str = "/truth/ratio";
@@ -47,25 +52,116 @@ pub const DISTURBANCE_BOUND: &str = "/disturbance/bound";
 pub const TIMING: &str = "/timing/latency";
 /// Events.
 pub const EVENTS: &str = "/events";
-/// Histograms live under this path, one entity each.
-pub const HISTOGRAMS: &str = "/histograms";
+/// The timing histograms' percentile plot (a picture, logged at the end of a live run).
+pub const PERCENTILES: &str = "/histograms/percentiles";
 
-fn series_names(kind: LawKind) -> [Vec<String>; 9] {
-    let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
-    let est: Vec<String> = kind.estimate_names().iter().map(|n| n.to_string()).collect();
-    let truth: Vec<String> = kind.estimate_names().iter().map(|n| format!("{} (true)", n.replace("hat", ""))).collect();
-    let ratio: Vec<String> = kind.estimate_names().iter().map(|n| format!("{n}/{}", n.replace("hat", ""))).collect();
-    [
-        s(&["x [m]", "θ [rad]", "x3 [m]"]),
-        s(&["x_d [m]", "θ_d [rad]", "x3_d [m]"]),
-        s(&["x − x_d [m]", "θ − θ_d [rad]", "x3 − x3_d [m]"]),
-        s(&["τ1 [N]", "τ2 [N·m]", "τ3 [N]"]),
-        if kind == LawKind::SingleInput { s(&["s [m/s²]"]) } else { s(&["s1 [m/s]", "s2 [rad/s]", "s3 [m/s]"]) },
-        est,
-        truth,
-        ratio,
-        s(&["truth (1)"]),
+/// The percentile plot's size [pixels]: twice a half-width view at the README's window
+/// size, so it is sharp on a 2× display.
+const PERCENTILE_PLOT: (u32, u32) = (1600, 900);
+
+/// How an entity's series are drawn: a name, a colour and a width each.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Style {
+    /// Legend names.
+    pub names: Vec<String>,
+    /// Colours.
+    pub colors: Vec<Rgb>,
+    /// Line widths [points].
+    pub widths: Vec<f32>,
+}
+
+impl Style {
+    fn new<S: ToString>(names: &[S], colors: impl IntoIterator<Item = Rgb>, width: f32) -> Style {
+        let colors: Vec<Rgb> = colors.into_iter().take(names.len()).collect();
+        Style { names: names.iter().map(S::to_string).collect(), widths: vec![width; colors.len()], colors }
+    }
+
+    /// The measured series of the three axes, in the axes' colours.
+    fn axes(names: &[&str]) -> Style {
+        Style::new(names, palette::AXIS, palette::MEASURED_WIDTH)
+    }
+}
+
+/// The estimates in the plots of their ratios: at most six to a plot (so its legend
+/// fits), ten in two plots of five.
+pub fn ratio_groups(kind: LawKind) -> Vec<Range<usize>> {
+    let n = kind.n_estimates();
+    if n <= 6 {
+        std::iter::once(0..n).collect()
+    } else {
+        vec![0..n / 2, n / 2..n]
+    }
+}
+
+/// The entity of the ratios of group `g` of [`ratio_groups`].
+pub fn ratio_entity(g: usize) -> String {
+    format!("{ESTIMATE_RATIO}/{}", g + 1)
+}
+
+/// The colour of estimate `i`: its place in its ratio plot, the same in every view.
+fn estimate_colour(kind: LawKind, i: usize) -> Rgb {
+    let start = ratio_groups(kind).iter().find(|g| g.contains(&i)).map_or(0, |g| g.start);
+    palette::categorical(i - start)
+}
+
+/// Every entity drawn as lines, with its style.
+pub fn styles(kind: LawKind) -> Vec<(String, Style)> {
+    let names = kind.estimate_names();
+    let plain = |n: &str| n.replace("hat", "");
+    let estimate_colours = (0..names.len()).map(|i| estimate_colour(kind, i));
+    let sliding =
+        if kind == LawKind::SingleInput { vec!["s [m/s²]"] } else { vec!["s1 [m/s]", "s2 [rad/s]", "s3 [m/s]"] };
+    let mut styles = vec![
+        (STATE, Style::axes(&["x [m]", "θ [rad]", "x3 [m]"])),
+        (REFERENCE, Style::new(&["x_d [m]", "θ_d [rad]", "x3_d [m]"], palette::DESIRED, palette::GUIDE_WIDTH)),
+        (ERROR, Style::axes(&["x − x_d [m]", "θ − θ_d [rad]", "x3 − x3_d [m]"])),
+        (TAU, Style::axes(&["τ1 [N]", "τ2 [N·m]", "τ3 [N]"])),
+        (SLIDING, Style::axes(&sliding)),
+        (ESTIMATE, Style::new(names, estimate_colours, palette::MEASURED_WIDTH)),
+        (
+            TRUTH,
+            Style::new(
+                &names.iter().map(|n| format!("{} (true)", plain(n))).collect::<Vec<_>>(),
+                std::iter::repeat(palette::REFERENCE),
+                palette::GUIDE_WIDTH,
+            ),
+        ),
+        (TRUTH_RATIO, Style::new(&["truth (1)"], [palette::REFERENCE], palette::GUIDE_WIDTH)),
+        (LYAPUNOV, Style::new(&["V"], [palette::categorical(3)], palette::MEASURED_WIDTH)),
+        (
+            ADAPTATION_RATE,
+            Style::new(&["log₁₀ slowest rate [1/s]"], [palette::categorical(4)], palette::MEASURED_WIDTH),
+        ),
+        (DISTURBANCE, Style::axes(&["d1 [N]", "d2 [N·m]", "d3 [N]"])),
+        (DISTURBANCE_NORM, Style::new(&["‖d‖₂ [N]"], [palette::REFERENCE], palette::MEASURED_WIDTH)),
+        (DISTURBANCE_BOUND, Style::new(&["bound D [N]"], [palette::BOUND], palette::GUIDE_WIDTH)),
+        (
+            TIMING,
+            Style::new(
+                &["wake lateness", "sense → actuate", "controller compute"],
+                [palette::categorical(3), palette::categorical(0), palette::categorical(4)],
+                palette::MEASURED_WIDTH,
+            ),
+        ),
     ]
+    .into_iter()
+    .map(|(e, s)| (e.to_string(), s))
+    .collect::<Vec<_>>();
+    for (g, range) in ratio_groups(kind).into_iter().enumerate() {
+        let group: Vec<String> = range.clone().map(|i| format!("{}/{}", names[i], plain(names[i]))).collect();
+        let colours = range.map(|i| estimate_colour(kind, i));
+        styles.push((ratio_entity(g), Style::new(&group, colours, palette::MEASURED_WIDTH)));
+    }
+    styles
+}
+
+/// The style of `entity` (an entity of [`styles`]).
+pub fn style(kind: LawKind, entity: &str) -> Style {
+    styles(kind)
+        .into_iter()
+        .find(|(e, _)| e == entity)
+        .map(|(_, s)| s)
+        .unwrap_or_else(|| Style::new::<&str>(&[], [], 0.0))
 }
 
 /// `â_i / a_i`, each estimate over its true value; NaN (a gap in the plot) where the
@@ -97,21 +193,10 @@ fn log_events(stream: &RecordingStream, events: &[Event]) -> Result<(), String> 
 }
 
 fn log_static(stream: &RecordingStream, exp: &Experiment) -> Result<(), String> {
-    let names = series_names(exp.controller);
-    let paths = [STATE, REFERENCE, ERROR, TAU, SLIDING, ESTIMATE, TRUTH, ESTIMATE_RATIO, TRUTH_RATIO];
-    for (path, n) in paths.iter().zip(names.iter()) {
-        stream.log_static(*path, &SeriesLines::new().with_names(n.clone())).map_err(|e| e.to_string())?;
-    }
-    let statics: [(&str, Vec<&str>); 6] = [
-        (LYAPUNOV, vec!["V"]),
-        (ADAPTATION_RATE, vec!["log₁₀ slowest rate [1/s] per 5 s (−12: not excited)"]),
-        (DISTURBANCE, vec!["d1 [N]", "d2 [N·m]", "d3 [N]"]),
-        (DISTURBANCE_NORM, vec!["‖d‖₂ [N]"]),
-        (DISTURBANCE_BOUND, vec!["bound D [N]"]),
-        (TIMING, vec!["wake lateness", "sense → actuate", "controller compute"]),
-    ];
-    for (path, n) in statics {
-        stream.log_static(path, &SeriesLines::new().with_names(n)).map_err(|e| e.to_string())?;
+    for (path, style) in styles(exp.controller) {
+        let colors = style.colors.iter().map(|c| Color::from_rgb(c[0], c[1], c[2]));
+        let lines = SeriesLines::new().with_names(style.names).with_colors(colors).with_widths(style.widths);
+        stream.log_static(path, &lines).map_err(|e| e.to_string())?;
     }
     Ok(())
 }
@@ -122,6 +207,7 @@ fn log_rows(
     truth: &[f64],
     n_s: usize,
     bound: f64,
+    groups: &[Range<usize>],
 ) -> Result<(), String> {
     let n = rows.len();
     let times = || {
@@ -160,7 +246,10 @@ fn log_rows(
     let k = truth.len();
     send(ESTIMATE, k, rows.iter().flat_map(|(r, _)| r.estimates[..k].to_vec()).collect())?;
     send_constant(TRUTH, truth)?;
-    send(ESTIMATE_RATIO, k, rows.iter().flat_map(|(r, _)| estimate_ratio(&r.estimates[..k], truth)).collect())?;
+    for (g, range) in groups.iter().enumerate() {
+        let ratios = rows.iter().flat_map(|(r, _)| estimate_ratio(&r.estimates[range.clone()], &truth[range.clone()]));
+        send(&ratio_entity(g), range.len(), ratios.collect())?;
+    }
     send_constant(TRUTH_RATIO, &[1.0])?;
     send(LYAPUNOV, 1, rows.iter().map(|(r, _)| r.v).collect())?;
     send(DISTURBANCE_NORM, 1, rows.iter().map(|(r, _)| common::disturbance::ball_norm(&r.d)).collect())?;
@@ -179,16 +268,24 @@ fn log_rows(
     Ok(())
 }
 
-fn log_histograms(stream: &RecordingStream, bars: &[Bars]) -> Result<(), String> {
-    for b in bars {
-        // Bars centred on their bucket, as wide as it (the default width is 1 x-unit).
-        let lower = std::iter::once(0.0).chain(b.upper_us.iter().copied());
-        let (centres, widths): (Vec<f64>, Vec<f32>) =
-            b.upper_us.iter().zip(lower).map(|(&hi, lo)| (0.5 * (lo + hi), (hi - lo) as f32)).unzip();
-        let chart = BarChart::new(b.counts.clone()).with_abscissa(centres).with_widths(widths);
-        stream.log_static(format!("{}/{}", HISTOGRAMS, b.name), &chart).map_err(|e| e.to_string())?;
+/// Draws the timing histograms' percentile plot and logs it as a picture.
+fn log_percentiles(stream: &RecordingStream, curves: &[Percentiles]) -> Result<(), String> {
+    if curves.is_empty() {
+        return Ok(());
     }
-    Ok(())
+    crate::plotting::register_font().map_err(|e| e.to_string())?;
+    let curves: Vec<Curve> = curves
+        .iter()
+        .enumerate()
+        .map(|(i, p)| Curve { label: p.name.replace('_', " "), color: palette::categorical(i), percentiles: p })
+        .collect();
+    let title = "Timing: latency percentiles (every tick of the run)";
+    let png = crate::plotting::png_bytes(PERCENTILE_PLOT, |area| {
+        crate::percentile_plot::draw(area, title, &curves, crate::percentile_plot::DARK, 2)
+    })
+    .map_err(|e| format!("percentile plot: {e}"))?;
+    let image = EncodedImage::from_file_contents(png).with_media_type(MediaType::PNG);
+    stream.log_static(PERCENTILES, &image).map_err(|e| e.to_string())
 }
 
 /// The identifiability monitor's window ends in `rows`: `(tick, t, log₁₀ rate)`.
@@ -212,6 +309,7 @@ pub struct Logger {
     truth: Vec<f64>,
     n_s: usize,
     bound: f64,
+    groups: Vec<Range<usize>>,
     monitor: Option<common::identifiability::Monitor>,
     /// Rows logged.
     pub rows: u64,
@@ -229,6 +327,7 @@ impl Logger {
             truth,
             n_s: exp.controller.sliding_names().len(),
             bound: exp.disturbance,
+            groups: ratio_groups(exp.controller),
             monitor: common::metrics::monitor_of(exp),
             rows: 0,
         }
@@ -242,7 +341,7 @@ impl Logger {
                 let logged = if rows.is_empty() {
                     Ok(())
                 } else {
-                    log_rows(&self.stream, rows, &self.truth, self.n_s, self.bound)
+                    log_rows(&self.stream, rows, &self.truth, self.n_s, self.bound, &self.groups)
                 };
                 let closed: Vec<(u64, f64, f64)> = match self.monitor.as_mut() {
                     None => vec![],
@@ -254,7 +353,7 @@ impl Logger {
                     .and_then(|()| log_adaptation_rates(&self.stream, &closed))
                     .and_then(|()| log_events(&self.stream, events))
             }
-            Msg::Histograms(bars) => log_histograms(&self.stream, bars),
+            Msg::Histograms(curves) => log_percentiles(&self.stream, curves),
         };
         if let Err(e) = result {
             self.error.get_or_insert(e);

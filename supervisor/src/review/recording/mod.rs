@@ -32,7 +32,7 @@ use common::trace::TraceRow;
 use re_sdk::external::re_uri::ProxyUri;
 use re_sdk::RecordingStream;
 
-use crate::histograms::Bars;
+use crate::histograms::Percentiles;
 use crate::review::viewer_link::{Link, ViewerSink};
 use entity::Logger;
 
@@ -131,8 +131,8 @@ pub enum Msg {
         /// The events.
         events: Arc<Vec<Event>>,
     },
-    /// The final histograms.
-    Histograms(Arc<Vec<Bars>>),
+    /// The final histograms' percentile curves.
+    Histograms(Arc<Vec<Percentiles>>),
 }
 
 /// What happened to the recording (the summary's).
@@ -236,7 +236,7 @@ fn stream(
         .map_err(|e| e.to_string())?;
     // What was buffered (store info, name) goes to the sink first.
     stream.set_sink(sink);
-    crate::review::blueprint::send(&stream, APP_ID, &layout::layout(exp.controller, source))?;
+    crate::review::blueprint::send(&stream, APP_ID, &layout::layout(exp, source))?;
     Ok(stream)
 }
 
@@ -313,9 +313,9 @@ impl Recorder {
         self.file.as_ref().and_then(|f| std::fs::metadata(&f.path).ok()).map(|m| m.len())
     }
 
-    /// Logs the final histograms.
-    pub fn histograms(&mut self, bars: Vec<Bars>) {
-        self.send(Msg::Histograms(Arc::new(bars)));
+    /// Logs the final histograms' percentile plot.
+    pub fn histograms(&mut self, curves: Vec<Percentiles>) {
+        self.send(Msg::Histograms(Arc::new(curves)));
     }
 
     fn send(&mut self, msg: Msg) {
