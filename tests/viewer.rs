@@ -613,6 +613,8 @@ struct Placed {
     path: String,
     width: f64,
     height: f64,
+    /// The column (vertical container) it is stacked in.
+    column: Option<String>,
 }
 
 fn batch<C: re_sdk::Component>(store: &Store, entity: &str, component: re_sdk::ComponentIdentifier) -> Vec<C> {
@@ -625,11 +627,17 @@ fn batch<C: re_sdk::Component>(store: &Store, entity: &str, component: re_sdk::C
 }
 
 /// Places the container or view at `path` in `width × height`, noting empty regions.
-fn place(bp: &Store, path: &str, (width, height): (f64, f64), out: &mut Vec<Placed>, empty: &mut Vec<String>) {
+fn place(
+    bp: &Store,
+    (path, column): (&str, Option<&str>),
+    (width, height): (f64, f64),
+    out: &mut Vec<Placed>,
+    empty: &mut Vec<String>,
+) {
     use re_sdk::blueprint::components::{ContainerKind, GridColumns, IncludedContent};
     use re_sdk_types::blueprint::archetypes::ContainerBlueprint;
     if path.starts_with("/view/") {
-        out.push(Placed { path: path.to_string(), width, height });
+        out.push(Placed { path: path.to_string(), width, height, column: column.map(str::to_string) });
         return;
     }
     let kind = mono::<ContainerKind>(bp, path, ContainerBlueprint::descriptor_container_kind().component)
@@ -656,8 +664,9 @@ fn place(bp: &Store, path: &str, (width, height): (f64, f64), out: &mut Vec<Plac
             (width / columns as f64, height / n.div_ceil(columns) as f64)
         }
     };
+    let column = (kind == ContainerKind::Vertical).then_some(path);
     for child in children {
-        place(bp, &child, size, out, empty);
+        place(bp, (&child, column), size, out, empty);
     }
 }
 
@@ -674,9 +683,23 @@ fn placed_views(f: &File) -> Vec<Placed> {
     let hex = |r: std::ops::Range<usize>| b[r].iter().map(|x| format!("{x:02x}")).collect::<String>();
     let id = format!("{}-{}-{}-{}-{}", hex(0..4), hex(4..6), hex(6..8), hex(8..10), hex(10..16));
     let (mut out, mut empty) = (Vec::new(), Vec::new());
-    place(&f.blueprint, &format!("/container/{id}"), (WINDOW.0, WINDOW.1 - CHROME_HEIGHT), &mut out, &mut empty);
+    let root = format!("/container/{id}");
+    place(&f.blueprint, (&root, None), (WINDOW.0, WINDOW.1 - CHROME_HEIGHT), &mut out, &mut empty);
     assert!(empty.is_empty(), "{empty:?}");
     out
+}
+
+/// The path of the view of the per-tick timing.
+fn timing_view(f: &File) -> String {
+    let query = re_sdk_types::blueprint::archetypes::ViewContents::descriptor_query().component;
+    views(&f.blueprint)
+        .into_keys()
+        .find(|p| {
+            batch::<re_sdk::blueprint::components::QueryExpression>(&f.blueprint, &format!("{p}/ViewContents"), query)
+                .iter()
+                .any(|q| q.0.to_string() == "/timing/latency")
+        })
+        .expect("a view of the per-tick timing")
 }
 
 /// A series a view draws: its name, colour, and whether it is visible.
@@ -729,14 +752,21 @@ fn lines_of(f: &File, path: &str) -> (Vec<Line>, f64) {
     (lines, end_ns as f64 / 1e9)
 }
 
-/// The readability of every time-series view of `f` (see the constants above);
-/// returns how many it checked.
-fn assert_readable(f: &File, what: &str) -> usize {
+/// What `assert_readable` saw: how many views with a legend it checked, and every
+/// line's name and colour.
+struct Seen {
+    with_legend: usize,
+    colours: BTreeMap<String, [u8; 3]>,
+}
+
+/// The readability of every time-series view of `f` (see the constants above).
+fn assert_readable(f: &File, what: &str) -> Seen {
     use re_sdk::blueprint::components::Corner2D;
     use re_sdk_types::blueprint::archetypes::PlotLegend;
     use re_sdk_types::components::Visible;
     let class = ViewBlueprint::descriptor_class_identifier().component;
-    let mut checked = 0;
+    let mut seen = Seen { with_legend: 0, colours: BTreeMap::new() };
+    let mut column_ends: BTreeMap<String, Vec<(String, f64)>> = BTreeMap::new();
     for v in placed_views(f) {
         let title = mono::<Name>(&f.blueprint, &v.path, ViewBlueprint::descriptor_display_name().component)
             .map(|n| n.to_string())
@@ -748,6 +778,10 @@ fn assert_readable(f: &File, what: &str) -> usize {
         let (lines, data_end) = lines_of(f, &v.path);
         let shown: Vec<&Line> = lines.iter().filter(|l| l.visible).collect();
         assert!(!shown.is_empty(), "{at}: draws nothing");
+        for l in &shown {
+            let before = seen.colours.insert(l.name.clone(), l.rgb);
+            assert!(before.is_none_or(|c| c == l.rgb), "{at}: {:?} has another colour in another view", l.name);
+        }
         for (i, a) in shown.iter().enumerate() {
             for b in &shown[i + 1..] {
                 let d = delta_e(a.rgb, b.rgb);
@@ -763,6 +797,9 @@ fn assert_readable(f: &File, what: &str) -> usize {
             Some(TimeRangeBoundary::Absolute(t)) => t.0 as f64 / 1e9,
             other => panic!("{at}: an absolute end, not {other:?}"),
         };
+        if let Some(c) = &v.column {
+            column_ends.entry(c.clone()).or_default().push((title.clone(), end));
+        }
         let plot = (v.width - VIEW_CHROME_WIDTH, v.height - VIEW_TITLE_AND_AXIS);
         let labels = readable_labels(end, plot.0);
         assert!(labels >= 3, "{at}: {labels} readable time labels on 0..{end} s");
@@ -792,9 +829,13 @@ fn assert_readable(f: &File, what: &str) -> usize {
         );
         let legend_height = 16.0 + 20.0 * lines.len() as f64;
         assert!(legend_height <= 0.8 * plot.1, "{at}: a legend of {} entries is cut", lines.len());
-        checked += 1;
+        seen.with_legend += 1;
     }
-    checked
+    // Plots stacked in a column share their time range: their labels line up.
+    for ends in column_ends.values() {
+        assert!(ends.iter().all(|(_, e)| *e == ends[0].1), "{what}: one column, several time ranges: {ends:?}");
+    }
+    seen
 }
 
 /// Every time-series view of every kind of recording (sim of each law family, a live
@@ -848,8 +889,25 @@ fn every_view_is_readable_at_the_readmes_window_size() {
         (&both, "compare", 9),
         (&swept, "sweep", 7),
     ] {
-        let checked = assert_readable(&read(path), what);
-        assert!(checked >= at_least, "{what}: {checked} time-series views with a legend checked");
+        let seen = assert_readable(&read(path), what);
+        assert!(seen.with_legend >= at_least, "{what}: {} time-series views with a legend checked", seen.with_legend);
+        if what != "sim IV.B" {
+            continue;
+        }
+        // One hue per axis in every view; the desired trajectory dimmer than the state.
+        let c = &seen.colours;
+        for axis in [
+            ["x [m]", "x − x_d [m]", "τ1 [N]", "d1 [N]", "s1 [m/s]"],
+            ["θ [rad]", "θ − θ_d [rad]", "τ2 [N·m]", "d2 [N·m]", "s2 [rad/s]"],
+            ["x3 [m]", "x3 − x3_d [m]", "τ3 [N]", "d3 [N]", "s3 [m/s]"],
+        ] {
+            let hues: Vec<_> = axis.iter().map(|n| c.get(*n).unwrap_or_else(|| panic!("a line {n:?}"))).collect();
+            assert!(hues.iter().all(|h| *h == hues[0]), "{axis:?}: {hues:?}");
+        }
+        for (state, desired) in [("x [m]", "x_d [m]"), ("θ [rad]", "θ_d [rad]"), ("x3 [m]", "x3_d [m]")] {
+            let (l, ld) = (lab(c[state])[0], lab(c[desired])[0]);
+            assert!(ld < l - 10.0, "{desired} (L* {ld:.0}) dimmer than {state} (L* {l:.0})");
+        }
     }
     // The percentile plot: a PNG the size it was drawn, with curves on its background.
     let f = read(&live);
@@ -868,6 +926,15 @@ fn every_view_is_readable_at_the_readmes_window_size() {
     let mut pixels = vec![0; reader.output_buffer_size().expect("a size")];
     let info = reader.next_frame(&mut pixels).expect("decodes");
     assert_eq!((info.width, info.height), (1600, 900));
-    let bright = pixels.chunks(3).filter(|p| p.iter().any(|c| *c > 150) && p.iter().any(|c| *c < 60)).count();
-    assert!(bright > 2000, "coloured curves on the dark background: {bright} pixels");
+    // Each quantity plotted per tick is drawn in the percentile plot in the same colour
+    // (a lockstep run has no wake lateness: all zero per tick, no curve).
+    let timing = &lines_of(&f, &timing_view(&f)).0;
+    assert_eq!(timing.len(), 3, "wake lateness, sense → actuate, compute");
+    let per_tick = scalars(&f.recording);
+    let measured = |i: usize| per_tick["/timing/latency"].values().any(|v| v[i] > 0.0);
+    assert!(measured(1) && measured(2), "sense → actuate and compute are measured in lockstep");
+    for (_, l) in timing.iter().enumerate().filter(|(i, _)| measured(*i)) {
+        let near = pixels.chunks(3).filter(|p| delta_e([p[0], p[1], p[2]], l.rgb) < 5.0).count();
+        assert!(near > 500, "{:?} {:?}: {near} pixels of its colour in the percentile plot", l.name, l.rgb);
+    }
 }

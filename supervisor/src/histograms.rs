@@ -13,6 +13,10 @@ pub const NAMES: [&str; 6] = [
     "disturbance_latency",
 ];
 
+/// What each histogram is, for people (legends), in [`NAMES`] order.
+pub const LABELS: [&str; 6] =
+    ["wake lateness", "period jitter", "sense → actuate", "state one-way", "controller compute", "disturbance latency"];
+
 /// One histogram per measured quantity.
 pub struct Timing {
     hists: Vec<Histogram<u64>>,
@@ -90,7 +94,7 @@ impl Timing {
 
     /// Each non-empty histogram's percentile curve, for the recording's plot.
     pub fn percentiles(&self) -> Vec<Percentiles> {
-        NAMES.iter().zip(&self.hists).filter(|(_, h)| !h.is_empty()).map(|(&name, h)| percentiles(name, h)).collect()
+        self.hists.iter().enumerate().filter(|(_, h)| !h.is_empty()).map(|(i, h)| percentiles(i, h)).collect()
     }
 
     /// Writes each histogram to `dir/<name>.hgrm` in HdrHistogram's percentile-distribution
@@ -161,15 +165,15 @@ pub fn percentile_distribution(h: &Histogram<u64>, scale: f64) -> String {
 /// 1/(1 − p) = the count (the finest percentile the samples resolve).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Percentiles {
-    /// Its name ([`NAMES`]).
-    pub name: &'static str,
+    /// Which histogram ([`NAMES`], [`LABELS`]).
+    pub index: usize,
     /// `(1/(1 − p), value [µs])`, both increasing.
     pub points: Vec<(f64, f64)>,
 }
 
 /// The curve of a non-empty `h`: HdrHistogram's quantile iteration (5 steps per halving
 /// of 1 − p, as its text format), the max last.
-pub fn percentiles(name: &'static str, h: &Histogram<u64>) -> Percentiles {
+pub fn percentiles(index: usize, h: &Histogram<u64>) -> Percentiles {
     let us = |ns: u64| ns as f64 / 1e3;
     let n = h.len().max(1) as f64;
     let mut points: Vec<(f64, f64)> = h
@@ -183,7 +187,7 @@ pub fn percentiles(name: &'static str, h: &Histogram<u64>) -> Percentiles {
     for i in 1..points.len() {
         points[i].1 = points[i].1.max(points[i - 1].1);
     }
-    Percentiles { name, points }
+    Percentiles { index, points }
 }
 
 #[cfg(test)]
@@ -225,7 +229,7 @@ mod tests {
         for i in 1..=10_000u64 {
             h.record(i * 1000).unwrap();
         }
-        let c = percentiles("t", &h);
+        let c = percentiles(0, &h);
         for w in c.points.windows(2) {
             assert!(w[1].0 > w[0].0 && w[1].1 >= w[0].1, "{w:?}");
         }

@@ -95,6 +95,10 @@ where
     for (i, c) in curves.iter().enumerate() {
         let color = rgb(c.color);
         chart.draw_series(LineSeries::new(c.percentiles.points.iter().copied(), color.stroke_width(2 * scale)))?;
+        if let [only] = c.percentiles.points[..] {
+            // One sample: a line of one point draws nothing.
+            chart.draw_series(std::iter::once(Circle::new(only, 4 * scale, color.filled())))?;
+        }
         let (x, y) = (4 * scale as i32, (12 + 8) * scale as i32 + i as i32 * line_height);
         let swatch = 18 * scale as i32;
         legend.draw(&PathElement::new(vec![(x, y), (x + swatch, y)], color.stroke_width(3 * scale)))?;

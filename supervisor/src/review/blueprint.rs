@@ -130,7 +130,7 @@ pub fn send(stream: &RecordingStream, app_id: &'static str, layout: &Layout) -> 
     let (bp, storage) = RecordingStreamBuilder::new(app_id).blueprint().memory().map_err(|e| err(&e))?;
     // The viewer reads blueprint data on this timeline.
     bp.set_time_sequence("blueprint", 0);
-    let (root, _) = log_node(&bp, &layout.root, 1.0, layout.duration).map_err(|e| err(&e))?;
+    let (root, _) = log_node(&bp, &layout.root, 1.0, layout.duration, None).map_err(|e| err(&e))?;
     let viewport = ViewportBlueprint::new()
         .with_root_container(RootContainer(root.into()))
         .with_auto_layout(AutoLayout(false.into()))
@@ -165,17 +165,26 @@ pub fn time_range(end: f64) -> TimeRange {
     TimeRange { start: TimeRangeBoundary::Absolute(TimeInt(0)), end: TimeRangeBoundary::Absolute(TimeInt(ns)) }
 }
 
+/// The end [s] of the time axis of time-series view `v` with `width` of the window.
+fn view_end(v: &View, width: f64, duration: f64) -> f64 {
+    let legend = v.legend.map_or(geometry::END_MARGIN, geometry::legend_width);
+    geometry::time_range(duration, geometry::plot_width(width), legend)
+}
+
 /// Logs a node (children first) that has `width` of the window's width, and returns
-/// its id and blueprint path.
+/// its id and blueprint path. The time-series views stacked in a column share one time
+/// range (the longest any of them needs), so their time axes have one scale (each
+/// plot's value labels still shift it by their width, a few tens of points at most).
 fn log_node(
     bp: &RecordingStream,
     node: &Node,
     width: f64,
     duration: f64,
+    end: Option<f64>,
 ) -> re_sdk::RecordingStreamResult<(uuid::Uuid, String)> {
     let (kind, name, columns, children) = match node {
         Node::View(v) => {
-            log_view(bp, v, width, duration)?;
+            log_view(bp, v, end.unwrap_or_else(|| view_end(v, width, duration)))?;
             return Ok((v.id, v.path()));
         }
         Node::Grid(name, columns, children) => (ContainerKind::Grid, name, Some(*columns), children),
@@ -188,9 +197,19 @@ fn log_node(
         Node::Row(..) => width / children.len().max(1) as f64,
         _ => width,
     };
+    let shared = match node {
+        Node::Column(..) => children
+            .iter()
+            .filter_map(|c| match c {
+                Node::View(v) if v.kind == ViewKind::TimeSeries => Some(view_end(v, child_width, duration)),
+                _ => None,
+            })
+            .reduce(f64::max),
+        _ => None,
+    };
     let mut paths = Vec::with_capacity(children.len());
     for child in children {
-        paths.push(log_node(bp, child, child_width, duration)?.1);
+        paths.push(log_node(bp, child, child_width, duration, shared)?.1);
     }
     let mut arch =
         ContainerBlueprint::new(kind).with_contents(paths.iter().map(|p| IncludedContent(p.as_str().into())));
@@ -206,8 +225,8 @@ fn log_node(
     Ok((id, path))
 }
 
-/// Logs a view that has `width` of the window's width.
-fn log_view(bp: &RecordingStream, v: &View, width: f64, duration: f64) -> re_sdk::RecordingStreamResult<()> {
+/// Logs a view; a time series with its time axis ending at `end` [s].
+fn log_view(bp: &RecordingStream, v: &View, end: f64) -> re_sdk::RecordingStreamResult<()> {
     let path = v.path();
     let contents = ViewContents::new(v.contents.iter().map(|q| QueryExpression(q.as_str().into())));
     bp.log(format!("{path}/ViewContents"), &contents)?;
@@ -216,9 +235,6 @@ fn log_view(bp: &RecordingStream, v: &View, width: f64, duration: f64) -> re_sdk
         .with_space_origin("/");
     bp.log(path.as_str(), &arch)?;
     if v.kind == ViewKind::TimeSeries {
-        let plot = geometry::plot_width(width);
-        let legend = v.legend.map_or(geometry::END_MARGIN, geometry::legend_width);
-        let end = geometry::time_range(duration, plot, legend);
         bp.log(format!("{path}/TimeAxis"), &TimeAxis::new().with_view_range(time_range(end)))?;
         let legend = match v.legend {
             Some(_) => PlotLegend::new().with_visible(true).with_corner(Corner2D::RightTop),

@@ -302,7 +302,7 @@ pub fn merge(runs: &[PathBuf], labels: &[String], duration: f64, out: &Path) -> 
     crate::review::blueprint::send(&stream, APP_ID, &layout(labels, differences, duration)).map_err(|e| fail(&e))?;
     if runs.len() > palette::CATEGORICAL.len() {
         eprintln!(
-            "compare: {} runs and {} colours: runs {} apart share a colour (the legend names each line)",
+            "compare: {} runs and {} colours: runs {} apart share a colour, and legends beyond nine lines scroll",
             runs.len(),
             palette::CATEGORICAL.len(),
             palette::CATEGORICAL.len()

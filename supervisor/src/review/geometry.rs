@@ -27,10 +27,10 @@ pub const READABLE: f64 = 70.0;
 /// cut.
 const HALF_LABEL: f64 = 16.0;
 
-/// A legend's width [points]: its frame, swatch and gaps, and per character of its
-/// longest name (measured in the viewer's screenshots: 77 points for 8 characters, 135
-/// for 18; these round up).
-const LEGEND_FRAME: f64 = 34.0;
+/// A legend's width [points]: its frame, swatch and gaps, a gap to the data, and per
+/// character of its longest name (measured in the viewer's screenshots: 77 points for 8
+/// characters, 135 for 18; these round up).
+const LEGEND_FRAME: f64 = 34.0 + 10.0;
 const LEGEND_CHAR: f64 = 6.2;
 
 /// The margin [points] right of the data of a view without a legend: the label of a

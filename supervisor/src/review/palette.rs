@@ -119,7 +119,8 @@ mod tests {
     fn every_set_drawn_together_is_distinguishable() {
         let states: Vec<Rgb> = AXIS.iter().chain(DESIRED.iter()).copied().collect();
         let disturbance: Vec<Rgb> = AXIS.iter().copied().chain([REFERENCE, BOUND]).collect();
-        let truth_and_estimates: Vec<Rgb> = CATEGORICAL[..5].iter().copied().chain([REFERENCE]).collect();
+        // IV.C's six estimates share a plot with the truth line.
+        let truth_and_estimates: Vec<Rgb> = CATEGORICAL.iter().copied().chain([REFERENCE]).collect();
         for (name, set) in [
             ("states", states),
             ("disturbance", disturbance),

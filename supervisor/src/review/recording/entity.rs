@@ -12,7 +12,7 @@ use re_sdk_types::components::{Color, MediaType};
 use std::ops::Range;
 
 use super::{Event, Level, Msg, TickTiming, SIM_TIME, TICK};
-use crate::histograms::Percentiles;
+use crate::histograms::{Kind, Percentiles, LABELS};
 use crate::percentile_plot::Curve;
 use crate::review::palette::{self, Rgb};
 
@@ -82,15 +82,12 @@ impl Style {
     }
 }
 
-/// The estimates in the plots of their ratios: at most six to a plot (so its legend
-/// fits), ten in two plots of five.
+/// The estimates in the plots of their ratios: as few plots as hold at most six each
+/// (so a legend fits), equally full: six in one, ten in two of five.
 pub fn ratio_groups(kind: LawKind) -> Vec<Range<usize>> {
     let n = kind.n_estimates();
-    if n <= 6 {
-        std::iter::once(0..n).collect()
-    } else {
-        vec![0..n / 2, n / 2..n]
-    }
+    let plots = n.div_ceil(6).max(1);
+    (0..plots).map(|g| g * n / plots..(g + 1) * n / plots).collect()
 }
 
 /// The entity of the ratios of group `g` of [`ratio_groups`].
@@ -98,7 +95,18 @@ pub fn ratio_entity(g: usize) -> String {
     format!("{ESTIMATE_RATIO}/{}", g + 1)
 }
 
-/// The colour of estimate `i`: its place in its ratio plot, the same in every view.
+/// The histograms whose value is also plotted per tick (`TIMING`, in this order).
+const TIMED: [usize; 3] =
+    [Kind::WakeLateness as usize, Kind::SenseToActuate as usize, Kind::ControllerCompute as usize];
+
+/// The colour of timing histogram `k` ([`NAMES`]' order), per tick and in the percentile
+/// plot alike.
+pub fn timing_colour(k: usize) -> Rgb {
+    palette::categorical(k)
+}
+
+/// The colour of estimate `i`: its place in its ratio plot (the first of each plot
+/// share one), the same in every view.
 fn estimate_colour(kind: LawKind, i: usize) -> Rgb {
     let start = ratio_groups(kind).iter().find(|g| g.contains(&i)).map_or(0, |g| g.start);
     palette::categorical(i - start)
@@ -135,14 +143,7 @@ pub fn styles(kind: LawKind) -> Vec<(String, Style)> {
         (DISTURBANCE, Style::axes(&["d1 [N]", "d2 [N·m]", "d3 [N]"])),
         (DISTURBANCE_NORM, Style::new(&["‖d‖₂ [N]"], [palette::REFERENCE], palette::MEASURED_WIDTH)),
         (DISTURBANCE_BOUND, Style::new(&["bound D [N]"], [palette::BOUND], palette::GUIDE_WIDTH)),
-        (
-            TIMING,
-            Style::new(
-                &["wake lateness", "sense → actuate", "controller compute"],
-                [palette::categorical(3), palette::categorical(0), palette::categorical(4)],
-                palette::MEASURED_WIDTH,
-            ),
-        ),
+        (TIMING, Style::new(&TIMED.map(|k| LABELS[k]), TIMED.map(timing_colour), palette::MEASURED_WIDTH)),
     ]
     .into_iter()
     .map(|(e, s)| (e.to_string(), s))
@@ -270,16 +271,16 @@ fn log_rows(
 
 /// Draws the timing histograms' percentile plot and logs it as a picture.
 fn log_percentiles(stream: &RecordingStream, curves: &[Percentiles]) -> Result<(), String> {
-    if curves.is_empty() {
-        return Ok(());
-    }
     crate::plotting::register_font().map_err(|e| e.to_string())?;
     let curves: Vec<Curve> = curves
         .iter()
-        .enumerate()
-        .map(|(i, p)| Curve { label: p.name.replace('_', " "), color: palette::categorical(i), percentiles: p })
+        .map(|p| Curve { label: LABELS[p.index].to_string(), color: timing_colour(p.index), percentiles: p })
         .collect();
-    let title = "Timing: latency percentiles (every tick of the run)";
+    let title = if curves.is_empty() {
+        "Timing: latency percentiles (no samples: the run had no tick)"
+    } else {
+        "Timing: latency percentiles (every tick of the run)"
+    };
     let png = crate::plotting::png_bytes(PERCENTILE_PLOT, |area| {
         crate::percentile_plot::draw(area, title, &curves, crate::percentile_plot::DARK, 2)
     })

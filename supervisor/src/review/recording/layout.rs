@@ -1,7 +1,6 @@
 //! The layout a recording opens with (see `crate::review::blueprint` for how it is logged).
 //!
-//! Tabs of full-width plots stacked on one time axis, as a control engineer reads a
-//! run: first the paper's figures (states vs desired, errors, control inputs), then the
+//! Tabs of plots stacked on a shared time range, as a control engineer reads a run: first the paper's figures (states vs desired, errors, control inputs), then the
 //! adaptation (the estimates over their true values, which all reach the line 1.0 when
 //! they converge; the identifiability monitor's slowest rate for IV.A/IV.B; V), then
 //! the sliding variable and the disturbance, then for a live run its timing (per tick,
