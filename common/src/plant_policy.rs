@@ -211,6 +211,11 @@ impl PlantPolicy {
         self.next_tick = k + 1;
     }
 
+    /// Whether tick `k`'s disturbance came ahead and waits for the tick to open.
+    pub fn holds_ahead(&self, k: u64) -> bool {
+        self.ahead.is_some_and(|a| a.0 == k)
+    }
+
     /// A `Control` sample for `tick` with force `tau` arrived at `at_ns`.
     pub fn control(&mut self, tick: u64, tau: [f64; 3], at_ns: u64) -> Arrival {
         let max_force = self.cfg.max_force;
@@ -615,11 +620,15 @@ mod tests {
     #[test]
     fn a_disturbance_answered_ahead_is_the_next_ticks_and_waits_for_nothing() {
         let mut p = policy(true, false);
+        assert!(!p.holds_ahead(0), "nothing came yet: the plant wakes the injector with State_0");
         // Before tick 0: d_0 is kept for it.
         assert_eq!(p.disturbance(0, D, 0), Arrival::Ahead);
+        assert!(p.holds_ahead(0) && !p.holds_ahead(1), "d_0 is here: the injector can be woken later");
         let publish = open(&mut p, 0);
+        assert!(!p.holds_ahead(0), "taken by its tick");
         // While tick 0 is open, d_1 arrives: kept for tick 1, not a sample of tick 0.
         assert_eq!(p.disturbance(1, [0.2; 3], publish + 1), Arrival::Ahead);
+        assert!(p.holds_ahead(1));
         assert_eq!(p.disturbance(1, [0.3; 3], publish + 1), Arrival::Duplicate, "the first answer stands");
         assert_eq!(p.disturbance(2, [0.4; 3], publish + 1), Arrival::Stale, "two ticks ahead is nobody's");
         p.control(0, U, publish + 3);

@@ -82,6 +82,10 @@ struct Ports {
     /// Every reader's inbox, the ones on the critical path first.
     inboxes: &'static [&'static str],
     inputs: Inputs,
+    /// The injector answers a tick ahead (its profile does not read the state) and can
+    /// be woken after the control is held: off the critical path, where on a machine
+    /// with a core per spinner it otherwise takes one from the plant or the controller.
+    defer_injector: bool,
 }
 
 impl Ports {
@@ -98,11 +102,13 @@ impl Ports {
             &[bus::INBOX_CONTROLLER, bus::INBOX_SUPERVISOR]
         };
         let state_out = bus.outlet::<State>(bus::STATE, inboxes)?;
+        let ahead = spec.experiment.disturbance().is_some_and(|d| !d.needs_state());
+        let defer_injector = ahead && state_out.defers();
         let inputs = Inputs {
             control: bus.inlet::<Control>(bus::CONTROL)?,
             disturbance: if needs_disturbance { Some(bus.inlet::<Disturbance>(bus::DISTURBANCE)?) } else { None },
         };
-        Ok(Ports { bus, state_out, inboxes, inputs })
+        Ok(Ports { bus, state_out, inboxes, inputs, defer_injector })
     }
 
     /// Waits until everyone listens (controller, supervisor and its injector subscribed,
@@ -278,7 +284,17 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
         let publish_ns = now_ns();
         let flags = policy.flags() | if last { msg::FLAG_FINAL } else { 0 };
         let state = State { rt_granted, publish_ns, flags, ..measured };
-        let woken = if last { ports.inboxes.len() } else { ports.inboxes.len() - 1 };
+        // The injector (second inbox) is woken with the state only when this tick's
+        // disturbance is not here yet (tick 0, or after it fell behind); otherwise once
+        // the control is held, to answer the next tick's off the critical path.
+        let defer = ports.defer_injector && !last && policy.holds_ahead(k);
+        let woken = if last {
+            ports.inboxes.len()
+        } else if defer {
+            1
+        } else {
+            ports.inboxes.len() - 1
+        };
         ports.state_out.send_notifying(state, woken)?;
         if let Some(d) = diverged {
             eprintln!("plant: diverged at tick {k}, t = {:.6} s: {d}", exp.time_of(k));
@@ -298,6 +314,9 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
                 return Ok(Exit::Watchdog);
             }
         };
+        if defer {
+            ports.state_out.notify(1..2);
+        }
         if applied.rejected && policy.counters().rejected == 1 {
             // Once; the count travels with every state and ends in the summary.
             eprintln!("plant: rejected a non-finite or absurd control sample for tick {k} (counted as a miss)");

@@ -225,6 +225,22 @@ impl<T: Payload> Outlet<T> {
         self.send_notifying(value, n)
     }
 
+    /// Wakes the inboxes `range` of a sample already sent without them: a receiver
+    /// whose answer is not needed before the next tick is woken off the critical path.
+    /// Over Zenoh a receiver wakes on the sample itself and its mask is fixed at the
+    /// send: nothing to do (`Outlet::defers` is false).
+    #[inline]
+    pub fn notify(&self, range: std::ops::Range<usize>) {
+        if let Outlet::Shm(o) = self {
+            o.notify(range);
+        }
+    }
+
+    /// Whether `notify` can wake an inbox after the send (shared memory).
+    pub fn defers(&self) -> bool {
+        matches!(self, Outlet::Shm(_))
+    }
+
     /// Publishes `value` and notifies only the first `n` inboxes: a receiver that
     /// drains at its own pace is not woken every tick (it would take a core away from
     /// the loop).

@@ -271,6 +271,14 @@ impl<T: Payload> ShmOutlet<T> {
         self.notifiers.len()
     }
 
+    /// Notifies the inboxes `range` (a wake-up deferred from the send).
+    #[inline]
+    pub fn notify(&self, range: std::ops::Range<usize>) {
+        for inbox in self.notifiers.get(range).unwrap_or_default() {
+            inbox.notify();
+        }
+    }
+
     /// Publishes `value` and notifies the first `n` inboxes.
     #[inline]
     pub fn send_notifying(&self, value: T, n: usize) -> Result<(), BusError> {
