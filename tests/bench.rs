@@ -27,15 +27,57 @@ fn bench_leaving_nothing(tag: &str, args: &[&str]) -> std::process::Output {
 
 const STATS: [&str; 6] = ["count", "p50_us", "p90_us", "p99_us", "p999_us", "max_us"];
 
+/// A figure measured in every round (`Measured`): each round's figures, and each
+/// percentile's median over them.
+fn assert_measured(m: &serde_json::Value, rounds: usize, ticks: u64, at: &str) {
+    let r = m["rounds"].as_array().unwrap_or_else(|| panic!("{at}: rounds in {m}"));
+    assert_eq!(r.len(), rounds, "{at}: one figure per round");
+    for s in r {
+        keys(s, &STATS, at);
+        assert_eq!(s["count"], ticks, "{at}: one sample per tick of the round");
+        let p = |k: &str| s[k].as_f64().unwrap();
+        assert!(p("min_us") <= p("p50_us") && p("p50_us") <= p("p99_us") && p("p99_us") <= p("max_us"), "{at}: {s}");
+    }
+    for k in &STATS[1..] {
+        let mut v: Vec<f64> = r.iter().map(|s| s[k].as_f64().unwrap()).collect();
+        v.sort_by(f64::total_cmp);
+        assert_eq!(m["median"][k].as_f64(), Some(v[v.len() / 2]), "{at}: {k} is the median of the rounds");
+    }
+}
+
+/// A ratio (`Spread`): per round, the quotient of the rounds' figures; its median, min
+/// and max of those.
+fn assert_ratio(v: &serde_json::Value, a: &serde_json::Value, b: &serde_json::Value, k: &str, at: &str) {
+    let rounds: Vec<f64> = v["rounds"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let (ra, rb) = (a["rounds"].as_array().unwrap(), b["rounds"].as_array().unwrap());
+    for (i, q) in rounds.iter().enumerate() {
+        let want = ra[i][k].as_f64().unwrap() / rb[i][k].as_f64().unwrap();
+        assert!((q - want).abs() <= 1e-12 * want.abs(), "{at}: round {i}: {q} is not {want}");
+    }
+    let mut sorted = rounds.clone();
+    sorted.sort_by(f64::total_cmp);
+    assert_eq!(v["median"].as_f64(), Some(sorted[sorted.len() / 2]), "{at}: median of the rounds");
+    assert_eq!((v["min"].as_f64(), v["max"].as_f64()), (sorted.first().copied(), sorted.last().copied()), "{at}");
+}
+
+/// The printed ratio `→ name: p50 M (a–b)` of the table of `wait`.
+fn printed_p50(stdout: &str, wait: &str, name: &str) -> f64 {
+    let table = stdout.split(&format!("round trip, {wait} waits")).nth(1).expect("the wait's table");
+    let line = table.lines().find(|l| l.starts_with(&format!("  → {name}: p50 "))).expect("the ratio's line");
+    line[format!("  → {name}: p50 ").len()..].split(' ').next().unwrap().parse().unwrap()
+}
+
 #[test]
 fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
     let _g = serial();
     let dir = scratch("bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace");
-    let (json, sock) = (dir.join("bench.json"), dir.join("socket.csv"));
+    let (json, sock, plots) = (dir.join("bench.json"), dir.join("socket.csv"), dir.join("plots"));
     let out = supervisor(&[
         "bench",
         "--ticks",
-        "2000",
+        "6000",
+        "--rounds",
+        "3",
         "--skip-hard-rate",
         "--disturbance",
         "0",
@@ -43,88 +85,80 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
         json.to_str().unwrap(),
         "--socket-trace",
         sock.to_str().unwrap(),
+        "--plots",
+        plots.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        stdout.contains("loop/floor") && stdout.contains("socket/loop") && stdout.contains("zenoh/socket"),
-        "{stdout}"
-    );
+    assert!(stdout.contains("glossary"), "{stdout}");
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     keys(&v, &["machine", "experiment", "round_trip", "hard_rate"], "report");
     keys(&v["machine"], &["cpus", "kernel", "load_average"], "machine");
     let rts = v["round_trip"].as_array().unwrap();
     assert_eq!(rts.len(), 2, "event and spin");
     for r in rts {
-        keys(
-            r,
-            &[
-                "wait",
-                "one_cpu",
-                "floor_pingpong_iceoryx2_event",
-                "loop_iceoryx2",
-                "floor_pingpong",
-                "socket_loop",
-                "loop_zenoh",
-                "zenoh_over_socket_p50",
-                "zenoh_over_socket_p99",
-                "loop_over_floor_p50",
-                "loop_over_floor_p99",
-                "socket_over_loop_p50",
-                "socket_over_loop_p99",
-                "loop_with_disturbance",
-                "disturbance_latency",
-                "disturbance_over_control_p50",
-                "disturbance_over_control_p99",
-            ],
-            "round_trip",
-        );
-        for part in [
+        let wait = r["wait"].as_str().unwrap();
+        assert_eq!((r["rounds"].as_u64(), r["ticks_per_round"].as_u64()), (Some(3), Some(2000)));
+        // The rounds alternate: each runs every configuration, the next in reverse.
+        let order: Vec<Vec<String>> = serde_json::from_value(r["run_order"].clone()).unwrap();
+        assert_eq!(order.len(), 3);
+        let mut back = order[0].clone();
+        back.reverse();
+        assert_eq!((&order[1], &order[2]), (&back, &order[0]), "{wait}: alternating rounds");
+        let parts = [
             "loop_iceoryx2",
             "floor_pingpong",
             "socket_loop",
             "loop_zenoh",
             "loop_with_disturbance",
             "disturbance_latency",
+        ];
+        for part in parts {
+            assert_measured(&r[part], 3, 2000, &format!("{wait} {part}"));
+        }
+        for (ratio, a, b) in [
+            ("loop_over_floor", "loop_iceoryx2", "floor_pingpong"),
+            ("socket_over_loop", "socket_loop", "loop_iceoryx2"),
+            ("zenoh_over_socket", "loop_zenoh", "socket_loop"),
+            ("disturbance_cost", "loop_with_disturbance", "loop_iceoryx2"),
+            ("disturbance_over_control", "disturbance_latency", "loop_with_disturbance"),
         ] {
-            keys(&r[part], &STATS, part);
-            assert_eq!(r[part]["count"], 2000, "{part}: one sample per tick");
-            let s = &r[part];
-            assert!(
-                s["p50_us"].as_f64().unwrap() <= s["p99_us"].as_f64().unwrap()
-                    && s["p99_us"].as_f64().unwrap() <= s["max_us"].as_f64().unwrap()
-            );
+            for (at, k) in [("p50", "p50_us"), ("p99", "p99_us")] {
+                let at_name = format!("{wait} {ratio}_{at}");
+                assert_ratio(&r[format!("{ratio}_{at}")], &r[a], &r[b], k, &at_name);
+            }
+        }
+        // What is printed is what the JSON holds.
+        for (name, key) in [
+            ("loop/floor", "loop_over_floor_p50"),
+            ("socket/loop", "socket_over_loop_p50"),
+            ("zenoh/socket", "zenoh_over_socket_p50"),
+        ] {
+            let printed = printed_p50(&stdout, wait, name);
+            let median = r[key]["median"].as_f64().unwrap();
+            assert!((printed - median).abs() <= 0.005 + 1e-9, "{wait} {name}: printed {printed}, JSON {median}");
         }
         // Event waits: loop, floor and baseline again with both ends on one CPU; spin
         // has none (two spinners cannot share a CPU).
-        if r["wait"] == "event" {
+        if wait == "event" {
             let o = &r["one_cpu"];
-            keys(
-                o,
-                &[
-                    "cpu",
-                    "loop_iceoryx2",
-                    "floor_pingpong",
-                    "floor_pingpong_iceoryx2_event",
-                    "socket_loop",
-                    "socket_over_loop_p50",
-                    "socket_over_loop_p99",
-                    "loop_over_floor_p50",
-                ],
-                "one_cpu",
-            );
+            keys(o, &["cpu", "socket_over_loop_p50", "socket_over_loop_p99", "loop_over_floor_p50"], "one_cpu");
             for part in ["loop_iceoryx2", "floor_pingpong", "floor_pingpong_iceoryx2_event", "socket_loop"] {
-                assert_eq!(o[part]["count"], 2000, "one CPU, {part}: one sample per tick");
+                assert_measured(&o[part], 3, 2000, &format!("one CPU, {part}"));
             }
-            assert_eq!(
-                r["floor_pingpong_iceoryx2_event"]["count"], 2000,
-                "the iceoryx2 event floor: one sample per tick"
-            );
-            let ratio = o["socket_over_loop_p50"].as_f64().unwrap();
-            let expect = o["socket_loop"]["p50_us"].as_f64().unwrap() / o["loop_iceoryx2"]["p50_us"].as_f64().unwrap();
-            assert!((ratio - expect).abs() < 1e-9, "{ratio} is socket p50 / loop p50 ({expect})");
+            assert_ratio(&o["socket_over_loop_p50"], &o["socket_loop"], &o["loop_iceoryx2"], "p50_us", "one CPU");
+            assert_measured(&r["floor_pingpong_iceoryx2_event"], 3, 2000, "the iceoryx2 event floor");
         } else {
             assert!(r["one_cpu"].is_null(), "{}", r["one_cpu"]);
+        }
+        // The picture of the comparison, both formats.
+        let png = plots.join(format!("round-trip-{wait}.png"));
+        let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).expect("the PNG")));
+        let info = decoder.read_info().expect("a PNG").info().clone();
+        assert_eq!((info.width, info.height), (1000, 560));
+        let svg = std::fs::read_to_string(plots.join(format!("round-trip-{wait}.svg"))).expect("the SVG");
+        for label in ["loop (iceoryx2)", "floor (bare ping-pong)", "socket loop", "zenoh loop", "loop with D &gt; 0"] {
+            assert!(svg.contains(label), "{wait}: the SVG's legend names {label:?}");
         }
     }
     // Same laws, same ticks: the socket loop's trace is sim's, byte for byte (and sim's
@@ -139,11 +173,13 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
 fn bench_hard_rate_part_reports_every_figure() {
     let _g = serial();
     let dir = scratch("bench_hard_rate_part_reports_every_figure");
-    let json = dir.join("bench.json");
+    let (json, plots) = (dir.join("bench.json"), dir.join("plots"));
     let out = bench_leaving_nothing(
         "hr",
         &[
             "bench",
+            "--plots",
+            plots.to_str().unwrap(),
             "--ticks",
             "200",
             "--waits",
@@ -245,6 +281,11 @@ fn bench_hard_rate_part_reports_every_figure() {
         assert_eq!(r["wake_lateness"]["count"], 300);
     }
     assert!(runs.iter().any(|r| r["record"] == true) && runs.iter().any(|r| r["rt"] == true));
+    // The wake lateness of the realtime runs at the rate, against cyclictest's if it ran.
+    let svg = std::fs::read_to_string(plots.join("hard-rate-1000hz.svg")).expect("the rate's picture");
+    assert!(svg.contains("loop, event") && plots.join("hard-rate-1000hz.png").is_file(), "{svg:.300}");
+    let cyclictest = runs.iter().any(|r| !r["cyclictest"].is_null());
+    assert_eq!(svg.contains("cyclictest (the host)"), cyclictest, "cyclictest's curve where it ran");
 }
 
 /// `--host-only`: the stall profile and each rate's stalls over its budget, no loop run.
@@ -287,6 +328,9 @@ fn bench_host_only_measures_the_host_and_runs_no_loop() {
 fn bench_rejects_bad_input() {
     for (args, field) in [
         (vec!["bench", "--ticks", "0"], "--ticks"),
+        (vec!["bench", "--rounds", "0"], "--rounds"),
+        (vec!["bench", "--ticks", "3", "--rounds", "4"], "--ticks"),
+        (vec!["bench", "--plots", "/etc/hostname"], "--plots"),
         (vec!["bench", "--rates", "0"], "--rates"),
         (vec!["bench", "--seconds", "-1"], "--seconds"),
         (vec!["bench", "--host-only", "--skip-hard-rate"], "--skip-hard-rate"),

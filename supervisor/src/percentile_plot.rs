@@ -6,7 +6,6 @@ use plotters::coord::combinators::{BindKeyPoints, IntoLogRange};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::histograms::Percentiles;
 use crate::plotting::tick_label;
 use crate::review::palette::Rgb;
 
@@ -24,14 +23,17 @@ pub struct Theme {
 /// Dark, like the viewer the recording opens in.
 pub const DARK: Theme = Theme { background: [0, 0, 0], foreground: [225, 225, 225], grid: [55, 55, 55] };
 
-/// One curve: its legend, its colour, its points.
-pub struct Curve<'a> {
+/// Light, like the docs' other figures.
+pub const LIGHT: Theme = Theme { background: [255, 255, 255], foreground: [20, 20, 20], grid: [215, 215, 215] };
+
+/// One curve: its legend, its colour, its points `(1/(1 − p), µs)`, both increasing.
+pub struct Curve {
     /// Legend.
     pub label: String,
     /// Colour.
     pub color: Rgb,
     /// The curve.
-    pub percentiles: &'a Percentiles,
+    pub points: Vec<(f64, f64)>,
 }
 
 /// The label of the percentile at 1/(1 − p) = `x`: 50 % at 2, 99.9 % at 1000.
@@ -67,7 +69,7 @@ where
     // The legend in a column of its own, right of the plot: never over a curve.
     let (width, _) = root.dim_in_pixel();
     let (plot, legend) = root.split_horizontally(width * 4 / 5);
-    let points = curves.iter().flat_map(|c| c.percentiles.points.iter());
+    let points = curves.iter().flat_map(|c| c.points.iter());
     let (x_max, y_min, y_max) =
         points.fold((10.0f64, f64::INFINITY, 0.0f64), |(x, lo, hi), &(px, v)| (x.max(px), lo.min(v), hi.max(v)));
     let (y_min, y_max) = if y_min.is_finite() { (y_min.max(1e-3) / 1.5, y_max.max(1e-3) * 1.5) } else { (1.0, 10.0) };
@@ -94,10 +96,11 @@ where
     let line_height = 22 * scale as i32;
     for (i, c) in curves.iter().enumerate() {
         let color = rgb(c.color);
-        chart.draw_series(LineSeries::new(c.percentiles.points.iter().copied(), color.stroke_width(2 * scale)))?;
-        if let [only] = c.percentiles.points[..] {
-            // One sample: a line of one point draws nothing.
-            chart.draw_series(std::iter::once(Circle::new(only, 4 * scale, color.filled())))?;
+        chart.draw_series(LineSeries::new(c.points.iter().copied(), color.stroke_width(2 * scale)))?;
+        if c.points.len() < 20 {
+            // Few points (one sample, or a few percentiles): each marked, so a curve of
+            // one point shows and the percentiles read as samples, not a line.
+            chart.draw_series(c.points.iter().map(|&p| Circle::new(p, 3 * scale, color.filled())))?;
         }
         let (x, y) = (4 * scale as i32, (12 + 8) * scale as i32 + i as i32 * line_height);
         let swatch = 18 * scale as i32;

@@ -7,8 +7,10 @@
 pub mod hard_rate;
 pub mod host;
 pub mod netns;
+pub mod pictures;
 pub mod pingpong;
 pub mod round_trip;
+pub mod rounds;
 pub mod sem_floor;
 pub mod socket;
 
@@ -32,9 +34,16 @@ pub struct BenchArgs {
     /// The law and plant to run (defaults: robust, D = 0, i.e. IV.A with the paper's gains)
     #[command(flatten)]
     pub experiment: ExperimentArgs,
-    /// Round trips per configuration (lockstep part)
+    /// Round trips per configuration (lockstep part), split evenly over the rounds
     #[arg(long, default_value_t = 100_000)]
     pub ticks: u64,
+    /// Alternating rounds of the lockstep part: each configuration runs once per round,
+    /// and each ratio is the median of its per-round ratios
+    #[arg(long, default_value_t = 5)]
+    pub rounds: usize,
+    /// Write the latency percentile plots here (PNG and SVG per comparison)
+    #[arg(long, value_name = "DIR")]
+    pub plots: Option<PathBuf>,
     /// Wait strategies to compare
     #[arg(long, value_enum, value_delimiter = ',', default_value = "event,spin")]
     pub waits: Vec<WaitMode>,
@@ -81,6 +90,8 @@ pub struct BenchArgs {
 pub struct Stats {
     /// Samples.
     pub count: u64,
+    /// Min.
+    pub min_us: f64,
     /// p50.
     pub p50_us: f64,
     /// p90.
@@ -89,6 +100,8 @@ pub struct Stats {
     pub p99_us: f64,
     /// p99.9.
     pub p999_us: f64,
+    /// p99.99.
+    pub p9999_us: f64,
     /// Max.
     pub max_us: f64,
 }
@@ -103,12 +116,25 @@ impl Stats {
         let us = |ns: u64| ns as f64 / 1e3;
         Stats {
             count: r.count,
+            min_us: us(r.min_ns),
             p50_us: us(r.p50_ns),
             p90_us: us(r.p90_ns),
             p99_us: us(r.p99_ns),
             p999_us: us(r.p999_ns),
+            p9999_us: us(r.p9999_ns),
             max_us: us(r.max_ns),
         }
+    }
+
+    /// The percentile curve these figures give: `(1/(1 − p), µs)` at p = 0, 50, 90, 99,
+    /// 99.9, 99.99 % (those the count resolves) and the max at the count.
+    pub fn curve(&self) -> Vec<(f64, f64)> {
+        let at = [(1.0, self.min_us), (2.0, self.p50_us), (10.0, self.p90_us), (100.0, self.p99_us)];
+        let tail = [(1e3, self.p999_us), (1e4, self.p9999_us)];
+        let n = self.count as f64;
+        let mut points: Vec<(f64, f64)> = at.into_iter().chain(tail).filter(|(x, _)| *x < n).collect();
+        points.push((n.max(1.0), self.max_us));
+        points
     }
 
     /// The histogram `name` of a live run's summary; a summary without it is an error.
@@ -185,6 +211,17 @@ impl BenchArgs {
         if self.ticks == 0 {
             return Err(bad("--ticks", "0".into(), "an integer ≥ 1"));
         }
+        if !(1..=1000).contains(&self.rounds) {
+            return Err(bad("--rounds", self.rounds.to_string(), "an integer in 1..=1000"));
+        }
+        if self.ticks < self.rounds as u64 {
+            return Err(bad("--ticks", self.ticks.to_string(), "at least one tick per round (--rounds)"));
+        }
+        if let Some(p) = &self.plots {
+            if p.exists() && !p.is_dir() {
+                return Err(bad("--plots", p.display().to_string(), "a directory (created if missing)"));
+            }
+        }
         if !(self.seconds.is_finite() && self.seconds > 0.0) {
             return Err(bad("--seconds", self.seconds.to_string(), "a finite number > 0"));
         }
@@ -223,6 +260,10 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     round_trip::print(&mut out, &round_trip);
     let hard_rate = if args.skip_hard_rate { None } else { Some(hard_rate::measure(args, &scratch.0, &mut out)?) };
     let netns = if args.netns { Some(netns_rows(args, &scratch.0, &mut out)?) } else { None };
+    if let Some(dir) = &args.plots {
+        let written = pictures::write_all(dir, &round_trip, hard_rate.as_ref())?;
+        let _ = writeln!(out, "\nplots: {} files in {}", written.len(), dir.display());
+    }
     let report = Report { machine, experiment: exp, round_trip, hard_rate, netns };
     if let Some(p) = &args.json {
         let text = serde_json::to_string_pretty(&report).expect("report serialises");

@@ -12,7 +12,10 @@ use common::error::Error;
 use common::options::{ClockMode, Transport, WaitMode};
 use serde::Serialize;
 
-use super::{live_run, pingpong, ratio, sem_floor, socket, BenchArgs, Stats};
+use std::collections::BTreeMap;
+
+use super::rounds::{self, Measured, Spread};
+use super::{live_run, pingpong, sem_floor, socket, BenchArgs, Stats};
 use crate::run::args::LiveArgs;
 use crate::run::child::ChildRun;
 
@@ -23,64 +26,121 @@ pub struct OneCpu {
     /// The CPU (the last allowed one, where `--pin` puts an event-driven loop).
     pub cpu: usize,
     /// The full loop with `--pin`.
-    pub loop_iceoryx2: Stats,
+    pub loop_iceoryx2: Measured,
     /// The bare ping-pong, leader and echo on the CPU (the loop's futex inboxes).
-    pub floor_pingpong: Stats,
+    pub floor_pingpong: Measured,
     /// The same ping-pong woken through iceoryx2 events instead.
-    pub floor_pingpong_iceoryx2_event: Stats,
+    pub floor_pingpong_iceoryx2_event: Measured,
     /// The socket loop, leader and controller on the CPU.
-    pub socket_loop: Stats,
+    pub socket_loop: Measured,
     /// socket / loop at p50 (> 1: the loop is faster).
-    pub socket_over_loop_p50: f64,
+    pub socket_over_loop_p50: Spread,
     /// ... at p99.
-    pub socket_over_loop_p99: f64,
+    pub socket_over_loop_p99: Spread,
     /// loop / floor at p50.
-    pub loop_over_floor_p50: f64,
+    pub loop_over_floor_p50: Spread,
 }
 
-/// The round-trip part for one wait strategy.
+/// The round-trip part for one wait strategy: every configuration in every round, and
+/// each ratio the median of its per-round ratios.
 #[derive(Debug, Clone, Serialize)]
 pub struct RoundTrip {
+    /// Wait strategy.
+    pub wait: WaitMode,
+    /// Rounds run.
+    pub rounds: usize,
+    /// Round trips per configuration and round.
+    pub ticks_per_round: u64,
+    /// The configurations of each round, in the order they ran.
+    pub run_order: Vec<Vec<&'static str>>,
     /// Event waits: the same three on one CPU (`None` for spin: two spinners cannot
     /// share a CPU).
     pub one_cpu: Option<OneCpu>,
-    /// Wait strategy.
-    pub wait: WaitMode,
     /// Full loop over iceoryx2 (sense → actuate).
-    pub loop_iceoryx2: Stats,
+    pub loop_iceoryx2: Measured,
     /// Bare iceoryx2 ping-pong.
-    pub floor_pingpong: Stats,
+    pub floor_pingpong: Measured,
     /// The loop over a Unix domain socket.
-    pub socket_loop: Stats,
+    pub socket_loop: Measured,
     /// The same loop over Zenoh on loopback (`--transport zenoh`): TCP, three processes.
-    pub loop_zenoh: Stats,
+    pub loop_zenoh: Measured,
     /// Zenoh loop / socket loop at p50.
-    pub zenoh_over_socket_p50: f64,
+    pub zenoh_over_socket_p50: Spread,
     /// ... at p99.
-    pub zenoh_over_socket_p99: f64,
+    pub zenoh_over_socket_p99: Spread,
     /// The ping-pong floor woken through iceoryx2 events instead of the loop's futex
     /// inboxes (event waits only).
-    pub floor_pingpong_iceoryx2_event: Option<Stats>,
+    pub floor_pingpong_iceoryx2_event: Option<Measured>,
     /// The ping-pong floor with a shared-memory semaphore as the event (event waits only).
-    pub floor_pingpong_semaphore: Option<Stats>,
-    /// Share of a core its leader used (the semaphore's timed wait polls).
-    pub floor_pingpong_semaphore_cpu: Option<f64>,
+    pub floor_pingpong_semaphore: Option<Measured>,
+    /// Share of a core its leader used (the semaphore's timed wait polls), per round.
+    pub floor_pingpong_semaphore_cpu: Option<Spread>,
     /// loop / floor at p50.
-    pub loop_over_floor_p50: f64,
+    pub loop_over_floor_p50: Spread,
     /// loop / floor at p99.
-    pub loop_over_floor_p99: f64,
+    pub loop_over_floor_p99: Spread,
     /// socket / loop at p50.
-    pub socket_over_loop_p50: f64,
+    pub socket_over_loop_p50: Spread,
     /// socket / loop at p99.
-    pub socket_over_loop_p99: f64,
+    pub socket_over_loop_p99: Spread,
     /// The full loop with `D > 0`: sense → control held.
-    pub loop_with_disturbance: Stats,
+    pub loop_with_disturbance: Measured,
     /// ... and sense → disturbance held (the injector's answer).
-    pub disturbance_latency: Stats,
-    /// disturbance latency / sense → actuate (both with `D > 0`) at p50.
-    pub disturbance_over_control_p50: f64,
+    pub disturbance_latency: Measured,
+    /// sense → actuate with D > 0 / with D = 0 at p50: what the injector costs the loop.
+    pub disturbance_cost_p50: Spread,
     /// ... at p99.
-    pub disturbance_over_control_p99: f64,
+    pub disturbance_cost_p99: Spread,
+    /// disturbance latency / sense → actuate (both with `D > 0`) at p50.
+    pub disturbance_over_control_p50: Spread,
+    /// ... at p99.
+    pub disturbance_over_control_p99: Spread,
+}
+
+/// One configuration of the comparison.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Which {
+    Loop,
+    Zenoh,
+    WithDisturbance,
+    Floor,
+    FloorEvent,
+    FloorSemaphore,
+    Socket,
+    PinnedLoop,
+    PinnedFloor,
+    PinnedFloorEvent,
+    PinnedSocket,
+}
+
+impl Which {
+    /// Its name in `run_order`.
+    fn name(self) -> &'static str {
+        match self {
+            Which::Loop => "loop",
+            Which::Zenoh => "zenoh",
+            Which::WithDisturbance => "loop with D > 0",
+            Which::Floor => "floor",
+            Which::FloorEvent => "floor, iceoryx2 event",
+            Which::FloorSemaphore => "floor, semaphore",
+            Which::Socket => "socket",
+            Which::PinnedLoop => "loop, one CPU",
+            Which::PinnedFloor => "floor, one CPU",
+            Which::PinnedFloorEvent => "floor, iceoryx2 event, one CPU",
+            Which::PinnedSocket => "socket, one CPU",
+        }
+    }
+}
+
+/// Every configuration for `wait`: the one-CPU ones and the floors woken otherwise only
+/// for event waits.
+fn configurations(wait: WaitMode) -> Vec<Which> {
+    use Which::*;
+    let mut all = vec![Loop, Floor, Socket, Zenoh, WithDisturbance];
+    if wait == WaitMode::Event {
+        all.extend([FloorEvent, FloorSemaphore, PinnedLoop, PinnedFloor, PinnedFloorEvent, PinnedSocket]);
+    }
+    all
 }
 
 /// The ping-pong floor of run `id` (its files removed after, whatever the outcome).
@@ -90,36 +150,7 @@ fn floor(id: &str, exp: &Experiment, wait: WaitMode, iceoryx2_event: bool) -> Re
     Ok(Stats::of(&h?))
 }
 
-/// Loop, floor and socket baseline on one CPU (event waits). The loop (`pinned_loop`:
-/// the D = 0 loop with `--pin`) places itself; the floor's and the baseline's
-/// leaders are this thread, bound to the CPU while they run, and their peers inherit the
-/// binding when they are spawned.
-fn one_cpu_round_trip(exp: &Experiment, pinned_loop: &ChildRun, w: &str) -> Result<OneCpu, Error> {
-    let cpu = common::os::rt::event_loop_cpu();
-    let loop_iceoryx2 = Stats::of_summary(&live_run(pinned_loop)?, "sense_to_actuate")?;
-    let (floor_pingpong, floor_pingpong_iceoryx2_event, socket_loop) = {
-        let _pin = common::os::rt::PinnedThread::to(cpu)
-            .ok_or_else(|| Error::Internal(format!("cannot bind the bench to CPU {cpu}")))?;
-        let id = format!("benchpp{}-{w}-pin", std::process::id());
-        (
-            floor(&id, exp, WaitMode::Event, false)?,
-            floor(&id, exp, WaitMode::Event, true)?,
-            Stats::of(&socket::run(exp, WaitMode::Event, |_| {})?),
-        )
-    };
-    Ok(OneCpu {
-        cpu,
-        socket_over_loop_p50: ratio(socket_loop.p50_us, loop_iceoryx2.p50_us),
-        socket_over_loop_p99: ratio(socket_loop.p99_us, loop_iceoryx2.p99_us),
-        loop_over_floor_p50: ratio(loop_iceoryx2.p50_us, floor_pingpong.p50_us),
-        loop_iceoryx2,
-        floor_pingpong,
-        floor_pingpong_iceoryx2_event,
-        socket_loop,
-    })
-}
-
-/// The loop of the round trip for `wait` (lockstep, this bench's ticks), with run id `id`.
+/// The loop of the round trip for `wait` (lockstep, `exp`'s ticks), with run id `id`.
 fn lockstep_loop(args: &BenchArgs, exp: &Experiment, wait: WaitMode, id: String) -> ChildRun {
     ChildRun {
         experiment: ExperimentArgs { rate: Some(exp.rate), duration: Some(exp.duration), ..args.experiment.clone() },
@@ -129,10 +160,11 @@ fn lockstep_loop(args: &BenchArgs, exp: &Experiment, wait: WaitMode, id: String)
     }
 }
 
-/// The socket baseline, writing its trace to `--socket-trace` (event waits).
-fn socket_baseline(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<Stats, Error> {
-    let mut trace = match (&args.socket_trace, wait) {
-        (Some(p), WaitMode::Event) => {
+/// The socket baseline, writing its trace to `--socket-trace` when `trace` (event waits,
+/// first round).
+fn socket_baseline(args: &BenchArgs, exp: &Experiment, wait: WaitMode, trace: bool) -> Result<Stats, Error> {
+    let mut trace = match (&args.socket_trace, wait, trace) {
+        (Some(p), WaitMode::Event, true) => {
             Some(common::trace::TraceWriter::create(p, exp.controller).map_err(|e| Error::Internal(e.to_string()))?)
         }
         _ => None,
@@ -154,136 +186,245 @@ fn socket_baseline(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result
     Ok(Stats::of(&sock))
 }
 
-/// Every configuration of the round trip for `wait`.
-pub fn measure(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<RoundTrip, Error> {
-    let w = crate::spelling::kebab(&wait);
-    let pid = std::process::id();
-    // Every variant of the loop is the lockstep loop with one change (and a run id of its
-    // own): over Zenoh on loopback, with D > 0, on one CPU.
-    let base = lockstep_loop(args, exp, wait, format!("bench{pid}-{w}"));
-    let loop_iceoryx2 = Stats::of_summary(&live_run(&base)?, "sense_to_actuate")?;
-    let mut zenoh = lockstep_loop(args, exp, wait, format!("benchz{pid}-{w}"));
-    zenoh.live.transport = Transport::Zenoh;
-    let loop_zenoh = Stats::of_summary(&live_run(&zenoh)?, "sense_to_actuate")?;
-    // The same loop with the injector on the critical path.
-    let mut with_d = base.clone();
-    with_d.experiment.disturbance =
-        Some(if exp.disturbance > 0.0 { exp.disturbance } else { args.hard_rate_disturbance.max(1.0) });
-    let with_d = live_run(&with_d)?;
-    let loop_with_disturbance = Stats::of_summary(&with_d, "sense_to_actuate")?;
-    let disturbance_latency = Stats::of_summary(&with_d, "disturbance_latency")?;
-    let floor_pingpong = floor(&format!("benchpp{pid}-{w}"), exp, wait, false)?;
-    let event = wait == WaitMode::Event;
-    let floor_pingpong_iceoryx2_event =
-        if event { Some(floor(&format!("benchev{pid}"), exp, wait, true)?) } else { None };
-    let (floor_pingpong_semaphore, floor_pingpong_semaphore_cpu) = if event {
-        let id = format!("benchsem{pid}");
-        let r = sem_floor::lead(&id, exp.ticks(), 1000.min(exp.ticks()));
-        common::os::bus::remove_run_files(&id);
-        let (h, cpu) = r?;
-        (Some(Stats::of(&h)), Some(cpu))
-    } else {
-        (None, None)
+/// What one run of a configuration measured: its figures by name, and the share of a
+/// core the semaphore floor's leader used.
+type Got = (Vec<(&'static str, Stats)>, Option<f64>);
+
+/// Runs `which` once in round `round` (`exp`: this round's ticks).
+fn run_once(args: &BenchArgs, exp: &Experiment, wait: WaitMode, which: Which, round: usize) -> Result<Got, Error> {
+    let (w, pid) = (crate::spelling::kebab(&wait), std::process::id());
+    let child = |tag: &str| lockstep_loop(args, exp, wait, format!("bench{tag}{pid}-{w}-{round}"));
+    let sense = |run: &ChildRun| Stats::of_summary(&live_run(run)?, "sense_to_actuate");
+    let cpu = common::os::rt::event_loop_cpu();
+    let pinned = || {
+        common::os::rt::PinnedThread::to(cpu)
+            .ok_or_else(|| Error::Internal(format!("cannot bind the bench to CPU {cpu}")))
     };
-    let socket_loop = socket_baseline(args, exp, wait)?;
-    let one_cpu = if event {
-        let mut pinned = lockstep_loop(args, exp, wait, format!("bench{pid}-{w}-pin"));
-        pinned.live.pin = true;
-        Some(one_cpu_round_trip(exp, &pinned, w.as_str())?)
-    } else {
-        None
+    let one = |key, s: Result<Stats, Error>| s.map(|s| (vec![(key, s)], None));
+    match which {
+        Which::Loop => one("loop", sense(&child(""))),
+        Which::Zenoh => {
+            let mut zenoh = child("z");
+            zenoh.live.transport = Transport::Zenoh;
+            one("zenoh", sense(&zenoh))
+        }
+        Which::WithDisturbance => {
+            let mut with_d = child("d");
+            with_d.experiment.disturbance =
+                Some(if exp.disturbance > 0.0 { exp.disturbance } else { args.hard_rate_disturbance.max(1.0) });
+            let summary = live_run(&with_d)?;
+            let control = Stats::of_summary(&summary, "sense_to_actuate")?;
+            Ok((vec![("with_d", control), ("d_latency", Stats::of_summary(&summary, "disturbance_latency")?)], None))
+        }
+        Which::Floor => one("floor", floor(&format!("benchpp{pid}-{w}"), exp, wait, false)),
+        Which::FloorEvent => one("floor_event", floor(&format!("benchev{pid}"), exp, wait, true)),
+        Which::FloorSemaphore => {
+            let id = format!("benchsem{pid}");
+            let r = sem_floor::lead(&id, exp.ticks(), 1000.min(exp.ticks()));
+            common::os::bus::remove_run_files(&id);
+            let (h, share) = r?;
+            Ok((vec![("floor_semaphore", Stats::of(&h))], Some(share)))
+        }
+        Which::Socket => one("socket", socket_baseline(args, exp, wait, round == 0)),
+        Which::PinnedLoop => {
+            let mut run = child("p");
+            run.live.pin = true;
+            one("pin_loop", sense(&run))
+        }
+        // The leaders are this thread, bound to the CPU while they run; their peers
+        // inherit the binding when they are spawned.
+        Which::PinnedFloor => {
+            let _pin = pinned()?;
+            one("pin_floor", floor(&format!("benchpp{pid}-{w}-pin"), exp, wait, false))
+        }
+        Which::PinnedFloorEvent => {
+            let _pin = pinned()?;
+            one("pin_floor_event", floor(&format!("benchpp{pid}-{w}-pin"), exp, wait, true))
+        }
+        Which::PinnedSocket => {
+            let _pin = pinned()?;
+            one("pin_socket", socket::run(exp, wait, |_| {}).map(|h| Stats::of(&h)))
+        }
+    }
+}
+
+/// What the rounds measured: each figure's rounds by name, the semaphore floor's share
+/// of a core per round, the ticks per round, the order of each round.
+struct Rounds {
+    figures: BTreeMap<&'static str, Vec<Stats>>,
+    shares: Vec<f64>,
+    per_round: u64,
+    order: Vec<Vec<&'static str>>,
+}
+
+/// Every configuration for `wait` in `args.rounds` alternating rounds of
+/// `--ticks / --rounds` round trips.
+fn measure_rounds(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<Rounds, Error> {
+    let per_round = (exp.ticks() / args.rounds as u64).max(1);
+    let round_exp = Experiment { duration: per_round as f64 / exp.rate, ..exp.clone() };
+    let configs = configurations(wait);
+    let mut r = Rounds { figures: BTreeMap::new(), shares: Vec::new(), per_round, order: Vec::new() };
+    for round in 0..args.rounds {
+        eprintln!("bench: round {}/{} ({})", round + 1, args.rounds, crate::spelling::kebab(&wait));
+        let order = rounds::order(round, configs.len());
+        r.order.push(order.iter().map(|&i| configs[i].name()).collect());
+        for i in order {
+            let (got, share) = run_once(args, &round_exp, wait, configs[i], round)?;
+            for (key, s) in got {
+                r.figures.entry(key).or_default().push(s);
+            }
+            r.shares.extend(share);
+        }
+    }
+    Ok(r)
+}
+
+/// Every configuration of the round trip for `wait`, in rounds, and their ratios.
+pub fn measure(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<RoundTrip, Error> {
+    let Rounds { mut figures, shares, per_round: ticks_per_round, order: run_order } = measure_rounds(args, exp, wait)?;
+    let mut take = |key: &str| figures.remove(key).map(Measured::of);
+    let missing = || Error::Internal("a configuration of the round trip did not run".into());
+    let p50: fn(&Stats) -> f64 = |s| s.p50_us;
+    let p99: fn(&Stats) -> f64 = |s| s.p99_us;
+    let loop_iceoryx2 = take("loop").ok_or_else(missing)?;
+    let floor_pingpong = take("floor").ok_or_else(missing)?;
+    let socket_loop = take("socket").ok_or_else(missing)?;
+    let loop_zenoh = take("zenoh").ok_or_else(missing)?;
+    let loop_with_disturbance = take("with_d").ok_or_else(missing)?;
+    let disturbance_latency = take("d_latency").ok_or_else(missing)?;
+    let one_cpu = match (take("pin_loop"), take("pin_floor"), take("pin_floor_event"), take("pin_socket")) {
+        (Some(l), Some(f), Some(e), Some(s)) => Some(OneCpu {
+            cpu: common::os::rt::event_loop_cpu(),
+            socket_over_loop_p50: s.over(&l, p50),
+            socket_over_loop_p99: s.over(&l, p99),
+            loop_over_floor_p50: l.over(&f, p50),
+            loop_iceoryx2: l,
+            floor_pingpong: f,
+            floor_pingpong_iceoryx2_event: e,
+            socket_loop: s,
+        }),
+        _ => None,
     };
     Ok(RoundTrip {
-        one_cpu,
         wait,
-        loop_over_floor_p50: ratio(loop_iceoryx2.p50_us, floor_pingpong.p50_us),
-        loop_over_floor_p99: ratio(loop_iceoryx2.p99_us, floor_pingpong.p99_us),
-        socket_over_loop_p50: ratio(socket_loop.p50_us, loop_iceoryx2.p50_us),
-        socket_over_loop_p99: ratio(socket_loop.p99_us, loop_iceoryx2.p99_us),
-        zenoh_over_socket_p50: ratio(loop_zenoh.p50_us, socket_loop.p50_us),
-        zenoh_over_socket_p99: ratio(loop_zenoh.p99_us, socket_loop.p99_us),
-        loop_zenoh,
+        rounds: args.rounds,
+        ticks_per_round,
+        run_order,
+        one_cpu,
+        loop_over_floor_p50: loop_iceoryx2.over(&floor_pingpong, p50),
+        loop_over_floor_p99: loop_iceoryx2.over(&floor_pingpong, p99),
+        socket_over_loop_p50: socket_loop.over(&loop_iceoryx2, p50),
+        socket_over_loop_p99: socket_loop.over(&loop_iceoryx2, p99),
+        zenoh_over_socket_p50: loop_zenoh.over(&socket_loop, p50),
+        zenoh_over_socket_p99: loop_zenoh.over(&socket_loop, p99),
+        disturbance_cost_p50: loop_with_disturbance.over(&loop_iceoryx2, p50),
+        disturbance_cost_p99: loop_with_disturbance.over(&loop_iceoryx2, p99),
+        disturbance_over_control_p50: disturbance_latency.over(&loop_with_disturbance, p50),
+        disturbance_over_control_p99: disturbance_latency.over(&loop_with_disturbance, p99),
+        floor_pingpong_iceoryx2_event: take("floor_event"),
+        floor_pingpong_semaphore: take("floor_semaphore"),
+        floor_pingpong_semaphore_cpu: (!shares.is_empty()).then(|| Spread::of(shares)),
         loop_iceoryx2,
         floor_pingpong,
-        floor_pingpong_iceoryx2_event,
-        floor_pingpong_semaphore,
-        floor_pingpong_semaphore_cpu,
         socket_loop,
-        disturbance_over_control_p50: ratio(disturbance_latency.p50_us, loop_with_disturbance.p50_us),
-        disturbance_over_control_p99: ratio(disturbance_latency.p99_us, loop_with_disturbance.p99_us),
+        loop_zenoh,
         loop_with_disturbance,
         disturbance_latency,
     })
 }
 
-/// One line of the round-trip table.
-fn row(out: &mut impl Write, name: &str, s: &Stats) {
+/// What the names of the round-trip table mean (printed once, above it).
+pub const GLOSSARY: &str = "\
+glossary
+  loop      the real plant and controller processes, lockstep over iceoryx2;
+            sense → actuate as the plant sees it (state published → control held)
+  floor     a bare iceoryx2 ping-pong with the loop's payloads and waits: the bus alone
+            (woken as the loop is; 'iceoryx2 event' and 'semaphore' wake it otherwise)
+  socket    the same loop over a Unix domain socket: the conventional baseline
+  zenoh     the same loop over Zenoh on loopback TCP
+  D > 0     the loop with the disturbance injector answering each state too
+  one CPU   loop, floor and socket with both ends on one CPU (event waits)
+  a/b       the median over the rounds of each round's a / b (min–max over the rounds);
+            the rows are each percentile's median over the rounds";
+
+/// One line of the round-trip table: the medians, and the p50's spread over the rounds.
+fn row(out: &mut impl Write, name: &str, m: &Measured) {
+    let s = &m.median;
+    let p50 = Spread::of(m.rounds.iter().map(|r| r.p50_us).collect());
     let _ = writeln!(
         out,
-        "{:<34} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1}",
-        name, s.count, s.p50_us, s.p90_us, s.p99_us, s.p999_us, s.max_us
+        "  {:<30} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1}   {:.1}–{:.1}",
+        name, s.count, s.p50_us, s.p90_us, s.p99_us, s.p999_us, s.max_us, p50.min, p50.max
     );
 }
 
-/// The round-trip table and its ratios.
+/// One ratio line: `a/b p50 median (min–max), p99 …`.
+fn ratio_line(out: &mut impl Write, name: &str, p50: &Spread, p99: Option<&Spread>) {
+    let f = |s: &Spread| format!("{:.2} ({:.2}–{:.2})", s.median, s.min, s.max);
+    let p99 = p99.map(|s| format!(", p99 {}", f(s))).unwrap_or_default();
+    let _ = writeln!(out, "  → {name}: p50 {}{p99}", f(p50));
+}
+
+/// The round-trip table of one wait strategy, its rows grouped by the question they
+/// answer, each ratio under the rows it compares.
+fn print_one(out: &mut impl Write, r: &RoundTrip) {
+    let w = crate::spelling::kebab(&r.wait);
+    let _ = writeln!(
+        out,
+        "\nround trip, {w} waits: sense → actuate [µs], medians of {} alternating rounds of {} ticks",
+        r.rounds, r.ticks_per_round
+    );
+    let _ = writeln!(
+        out,
+        "  {:<30} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}   p50 min–max",
+        "configuration", "count", "p50", "p90", "p99", "p99.9", "max"
+    );
+    let _ = writeln!(out, "what the loop costs over its bus");
+    row(out, "loop", &r.loop_iceoryx2);
+    row(out, "floor", &r.floor_pingpong);
+    for (name, m) in
+        [("floor, iceoryx2 event", &r.floor_pingpong_iceoryx2_event), ("floor, semaphore", &r.floor_pingpong_semaphore)]
+    {
+        if let Some(m) = m {
+            row(out, name, m);
+        }
+    }
+    ratio_line(out, "loop/floor", &r.loop_over_floor_p50, Some(&r.loop_over_floor_p99));
+    if let Some(cpu) = &r.floor_pingpong_semaphore_cpu {
+        let _ = writeln!(
+            out,
+            "  (the semaphore floor's leader used {:.0} % of a core: its timed wait polls)",
+            100.0 * cpu.median
+        );
+    }
+    let _ = writeln!(out, "what the transport costs");
+    row(out, "socket", &r.socket_loop);
+    row(out, "zenoh", &r.loop_zenoh);
+    ratio_line(out, "socket/loop", &r.socket_over_loop_p50, Some(&r.socket_over_loop_p99));
+    ratio_line(out, "zenoh/socket", &r.zenoh_over_socket_p50, Some(&r.zenoh_over_socket_p99));
+    let _ = writeln!(out, "what the disturbance costs");
+    row(out, "loop with D > 0", &r.loop_with_disturbance);
+    row(out, "its disturbance latency", &r.disturbance_latency);
+    ratio_line(out, "D>0/D=0 (loop with D > 0 / loop)", &r.disturbance_cost_p50, Some(&r.disturbance_cost_p99));
+    ratio_line(out, "disturbance/control", &r.disturbance_over_control_p50, Some(&r.disturbance_over_control_p99));
+    if let Some(o) = &r.one_cpu {
+        let _ = writeln!(out, "what the cores cost (all on CPU {})", o.cpu);
+        row(out, "loop, one CPU", &o.loop_iceoryx2);
+        row(out, "floor, one CPU", &o.floor_pingpong);
+        row(out, "floor, iceoryx2 event, one CPU", &o.floor_pingpong_iceoryx2_event);
+        row(out, "socket, one CPU", &o.socket_loop);
+        ratio_line(out, "loop/floor, one CPU", &o.loop_over_floor_p50, None);
+        ratio_line(out, "socket/loop, one CPU", &o.socket_over_loop_p50, Some(&o.socket_over_loop_p99));
+    }
+}
+
+/// The round-trip tables, after the glossary.
 pub fn print(out: &mut impl Write, round_trip: &[RoundTrip]) {
     if round_trip.is_empty() {
         return;
     }
-    let _ = writeln!(out, "\nround trip, sense → actuate [µs]");
-    let _ = writeln!(
-        out,
-        "{:<34} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}",
-        "configuration", "count", "p50", "p90", "p99", "p99.9", "max"
-    );
+    let _ = writeln!(out, "\n{GLOSSARY}");
     for r in round_trip {
-        let w = crate::spelling::kebab(&r.wait);
-        for (name, s) in [
-            ("loop over iceoryx2", Some(&r.loop_iceoryx2)),
-            ("floor: iceoryx2 ping-pong", Some(&r.floor_pingpong)),
-            ("floor, iceoryx2 event", r.floor_pingpong_iceoryx2_event.as_ref()),
-            ("floor, semaphore event", r.floor_pingpong_semaphore.as_ref()),
-            ("baseline: loop over Unix socket", Some(&r.socket_loop)),
-            ("loop over Zenoh, loopback TCP", Some(&r.loop_zenoh)),
-            ("loop with D > 0", Some(&r.loop_with_disturbance)),
-            ("  its disturbance latency", Some(&r.disturbance_latency)),
-        ] {
-            let Some(s) = s else { continue };
-            row(out, &format!("{name} ({w})"), s);
-        }
-        let _ = writeln!(
-            out,
-            "  ratios ({w}): loop/floor p50 {:.2}, p99 {:.2}; socket/loop p50 {:.2}, p99 {:.2}; zenoh/socket p50 {:.2}, p99 {:.2}; disturbance/control p50 {:.2}, p99 {:.2}",
-            r.loop_over_floor_p50,
-            r.loop_over_floor_p99,
-            r.socket_over_loop_p50,
-            r.socket_over_loop_p99,
-            r.zenoh_over_socket_p50,
-            r.zenoh_over_socket_p99,
-            r.disturbance_over_control_p50,
-            r.disturbance_over_control_p99
-        );
-        if let Some(o) = &r.one_cpu {
-            for (name, s) in [
-                ("loop over iceoryx2, one CPU", &o.loop_iceoryx2),
-                ("floor: ping-pong, one CPU", &o.floor_pingpong),
-                ("floor, iceoryx2 event, one CPU", &o.floor_pingpong_iceoryx2_event),
-                ("baseline: socket loop, one CPU", &o.socket_loop),
-            ] {
-                row(out, &format!("{name} ({w})"), s);
-            }
-            let _ = writeln!(
-                out,
-                "  ratios ({w}, all on CPU {}): loop/floor p50 {:.2}; socket/loop p50 {:.2}, p99 {:.2}",
-                o.cpu, o.loop_over_floor_p50, o.socket_over_loop_p50, o.socket_over_loop_p99
-            );
-        }
-        if let Some(cpu) = r.floor_pingpong_semaphore_cpu {
-            let _ = writeln!(
-                out,
-                "  semaphore floor: its leader used {:.0} % of a core (the timed wait polls)",
-                100.0 * cpu
-            );
-        }
+        print_one(out, r);
     }
 }

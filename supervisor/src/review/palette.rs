@@ -55,6 +55,16 @@ pub fn categorical(i: usize) -> Rgb {
     CATEGORICAL[i % CATEGORICAL.len()]
 }
 
+/// The same for a white background (the docs' figures): the Okabe–Ito set with blue for
+/// sky blue and without yellow, which do not stand out on white.
+pub const ON_LIGHT: [Rgb; 6] =
+    [[0, 114, 178], [230, 159, 0], [0, 158, 115], [213, 94, 0], [204, 121, 167], [86, 86, 86]];
+
+/// Categorical colour `i` on a white background (cycling).
+pub fn on_light(i: usize) -> Rgb {
+    ON_LIGHT[i % ON_LIGHT.len()]
+}
+
 /// CIE L*a*b* (D65) of an sRGB colour.
 #[cfg(test)]
 pub fn lab(c: Rgb) -> [f64; 3] {
@@ -132,6 +142,16 @@ mod tests {
             for c in set {
                 assert!(delta_e(c, BACKGROUND) >= 2.0 * MIN_DELTA_E, "{name}: {c:?} on the background");
             }
+        }
+    }
+
+    /// The light set is as far apart, and each colour stands out from white.
+    #[test]
+    fn the_light_set_is_distinguishable_on_white() {
+        let (d, i, j) = closest_pair(&ON_LIGHT).unwrap();
+        assert!(d >= MIN_DELTA_E, "{:?} and {:?} are ΔE {d:.1} apart", ON_LIGHT[i], ON_LIGHT[j]);
+        for c in ON_LIGHT {
+            assert!(delta_e(c, [255, 255, 255]) >= 2.0 * MIN_DELTA_E, "{c:?} on white");
         }
     }
 

@@ -274,7 +274,7 @@ fn log_percentiles(stream: &RecordingStream, curves: &[Percentiles]) -> Result<(
     crate::plotting::register_font().map_err(|e| e.to_string())?;
     let curves: Vec<Curve> = curves
         .iter()
-        .map(|p| Curve { label: LABELS[p.index].to_string(), color: timing_colour(p.index), percentiles: p })
+        .map(|p| Curve { label: LABELS[p.index].to_string(), color: timing_colour(p.index), points: p.points.clone() })
         .collect();
     let title = if curves.is_empty() {
         "Timing: latency percentiles (no samples: the run had no tick)"

@@ -1,0 +1,89 @@
+//! `supervisor bench --plots DIR`: each comparison as a latency percentile plot, SVG and
+//! PNG, drawn from the figures the bench prints (each percentile's median over the
+//! rounds): per wait strategy the loop against its floor, the socket baseline, Zenoh
+//! and the loop with D > 0; per rate the realtime runs' wake lateness against
+//! cyclictest's on the same host.
+
+use std::path::{Path, PathBuf};
+
+use common::error::Error;
+use plotters::prelude::{IntoDrawingArea, SVGBackend};
+
+use super::hard_rate::HardRate;
+use super::round_trip::RoundTrip;
+use super::Stats;
+use crate::percentile_plot::{draw, Curve, LIGHT};
+use crate::plotting::{draw_png, register_font};
+use crate::review::palette;
+
+/// Picture size [px].
+const SIZE: (u32, u32) = (1000, 560);
+
+fn curve(i: usize, label: impl Into<String>, s: &Stats) -> Curve {
+    Curve { label: label.into(), color: palette::on_light(i), points: s.curve() }
+}
+
+/// Writes `name`.svg and `name`.png in `dir`.
+fn write(dir: &Path, name: &str, title: &str, curves: &[Curve]) -> Result<Vec<PathBuf>, Error> {
+    let (svg, png) = (dir.join(format!("{name}.svg")), dir.join(format!("{name}.png")));
+    let fail = |p: &Path, e: Box<dyn std::error::Error>| Error::Internal(format!("--plots {}: {e}", p.display()));
+    draw(SVGBackend::new(&svg, SIZE).into_drawing_area(), title, curves, LIGHT, 1).map_err(|e| fail(&svg, e))?;
+    draw_png(&png, SIZE, |area| draw(area, title, curves, LIGHT, 1)).map_err(|e| fail(&png, e))?;
+    Ok(vec![svg, png])
+}
+
+/// The round trip of one wait strategy: every configuration's sense → actuate.
+fn round_trip(dir: &Path, r: &RoundTrip) -> Result<Vec<PathBuf>, Error> {
+    let w = crate::spelling::kebab(&r.wait);
+    let curves = [
+        curve(0, "loop (iceoryx2)", &r.loop_iceoryx2.median),
+        curve(1, "floor (bare ping-pong)", &r.floor_pingpong.median),
+        curve(2, "socket loop", &r.socket_loop.median),
+        curve(3, "zenoh loop (loopback)", &r.loop_zenoh.median),
+        curve(4, "loop with D > 0", &r.loop_with_disturbance.median),
+    ];
+    let title = format!("round trip, {w} waits: sense → actuate (medians of {} rounds)", r.rounds);
+    write(dir, &format!("round-trip-{w}"), &title, &curves)
+}
+
+/// The realtime runs at `rate`: each one's wake lateness, and cyclictest's.
+fn hard_rate_at(dir: &Path, h: &HardRate, rate: f64) -> Result<Vec<PathBuf>, Error> {
+    let mut curves = Vec::new();
+    for run in h.runs.iter().filter(|r| r.rate == rate) {
+        let mut label = crate::spelling::kebab(&run.wait);
+        for (on, flag) in [(run.rt, "--rt"), (run.keep_awake, "--keep-awake"), (run.record, "--record")] {
+            if on {
+                label = format!("{label} {flag}");
+            }
+        }
+        curves.push(curve(curves.len(), format!("loop, {label}"), &run.wake_lateness));
+        if let Some(c) = &run.cyclictest {
+            if !curves.iter().any(|x: &Curve| x.label.starts_with("cyclictest")) {
+                let n = c.count.max(1) as f64;
+                let points = vec![(2.0, c.p50_us), (100.0_f64.min(n), c.p99_us), (n, c.max_us)];
+                curves.push(Curve { label: "cyclictest (the host)".into(), color: [0, 0, 0], points });
+            }
+        }
+    }
+    let title = format!("wake lateness at {rate} Hz, realtime: the loop against cyclictest on this host");
+    write(dir, &format!("hard-rate-{rate}hz"), &title, &curves)
+}
+
+/// Every picture, in `dir` (created if missing); the files written.
+pub fn write_all(dir: &Path, round_trips: &[RoundTrip], hard_rate: Option<&HardRate>) -> Result<Vec<PathBuf>, Error> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(format!("--plots {}", dir.display()), e))?;
+    register_font()?;
+    let mut written = Vec::new();
+    for r in round_trips {
+        written.extend(round_trip(dir, r)?);
+    }
+    if let Some(h) = hard_rate {
+        let mut rates: Vec<f64> = h.runs.iter().map(|r| r.rate).collect();
+        rates.sort_by(f64::total_cmp);
+        rates.dedup();
+        for rate in rates {
+            written.extend(hard_rate_at(dir, h, rate)?);
+        }
+    }
+    Ok(written)
+}
