@@ -285,7 +285,7 @@ fn bench_hard_rate_part_reports_every_figure() {
     let svg = std::fs::read_to_string(plots.join("hard-rate-1000hz.svg")).expect("the rate's picture");
     assert!(svg.contains("loop, event") && plots.join("hard-rate-1000hz.png").is_file(), "{svg:.300}");
     let cyclictest = runs.iter().any(|r| !r["cyclictest"].is_null());
-    assert_eq!(svg.contains("cyclictest (the host)"), cyclictest, "cyclictest's curve where it ran");
+    assert_eq!(svg.contains("cyclictest, same priority"), cyclictest, "cyclictest's curve where it ran");
 }
 
 /// `--host-only`: the stall profile and each rate's stalls over its budget, no loop run.

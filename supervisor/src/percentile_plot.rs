@@ -68,7 +68,7 @@ where
     let root = root.titled(title, font(16))?;
     // The legend in a column of its own, right of the plot: never over a curve.
     let (width, _) = root.dim_in_pixel();
-    let (plot, legend) = root.split_horizontally(width * 4 / 5);
+    let (plot, legend) = root.split_horizontally(width * 3 / 4);
     let points = curves.iter().flat_map(|c| c.points.iter());
     let (x_max, y_min, y_max) =
         points.fold((10.0f64, f64::INFINITY, 0.0f64), |(x, lo, hi), &(px, v)| (x.max(px), lo.min(v), hi.max(v)));

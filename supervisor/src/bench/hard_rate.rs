@@ -349,7 +349,7 @@ fn run_one(
 }
 
 /// The name of a run's configuration in the table.
-fn config_name(r: &HardRateRun) -> String {
+pub fn config_name(r: &HardRateRun) -> String {
     format!(
         "{}{}{}{}{}{}{}{}",
         crate::spelling::kebab(&r.wait),

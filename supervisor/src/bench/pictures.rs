@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use common::error::Error;
 use plotters::prelude::{IntoDrawingArea, SVGBackend};
 
-use super::hard_rate::HardRate;
+use super::hard_rate::{self, HardRate};
 use super::round_trip::RoundTrip;
 use super::Stats;
 use crate::percentile_plot::{draw, Curve, LIGHT};
@@ -46,24 +46,26 @@ fn round_trip(dir: &Path, r: &RoundTrip) -> Result<Vec<PathBuf>, Error> {
     write(dir, &format!("round-trip-{w}"), &title, &curves)
 }
 
-/// The realtime runs at `rate`: each one's wake lateness, and cyclictest's.
+/// The realtime runs of the picture: the default event-driven loop, with `--rt`, kept
+/// awake, and spinning (the table has the rest).
+const PICTURED: [&str; 4] = ["event", "event --rt", "event --rt --keep-awake", "spin --rt"];
+
+/// The realtime runs at `rate`: each pictured one's wake lateness, and cyclictest's at
+/// the priority of `--rt`.
 fn hard_rate_at(dir: &Path, h: &HardRate, rate: f64) -> Result<Vec<PathBuf>, Error> {
     let mut curves = Vec::new();
-    for run in h.runs.iter().filter(|r| r.rate == rate) {
-        let mut label = crate::spelling::kebab(&run.wait);
-        for (on, flag) in [(run.rt, "--rt"), (run.keep_awake, "--keep-awake"), (run.record, "--record")] {
-            if on {
-                label = format!("{label} {flag}");
-            }
+    let mut cyclictest = None;
+    for name in PICTURED {
+        let Some(run) = h.runs.iter().find(|r| r.rate == rate && hard_rate::config_name(r) == name) else { continue };
+        curves.push(curve(curves.len(), format!("loop, {name}"), &run.wake_lateness));
+        if name == "event --rt" {
+            cyclictest = run.cyclictest.clone();
         }
-        curves.push(curve(curves.len(), format!("loop, {label}"), &run.wake_lateness));
-        if let Some(c) = &run.cyclictest {
-            if !curves.iter().any(|x: &Curve| x.label.starts_with("cyclictest")) {
-                let n = c.count.max(1) as f64;
-                let points = vec![(2.0, c.p50_us), (100.0_f64.min(n), c.p99_us), (n, c.max_us)];
-                curves.push(Curve { label: "cyclictest (the host)".into(), color: [0, 0, 0], points });
-            }
-        }
+    }
+    if let Some(c) = cyclictest {
+        let n = c.count.max(1) as f64;
+        let points = vec![(2.0, c.p50_us), (100.0_f64.min(n), c.p99_us), (n, c.max_us)];
+        curves.push(Curve { label: "cyclictest, same priority".into(), color: [0, 0, 0], points });
     }
     let title = format!("wake lateness at {rate} Hz, realtime: the loop against cyclictest on this host");
     write(dir, &format!("hard-rate-{rate}hz"), &title, &curves)
