@@ -169,6 +169,57 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
     assert!(std::fs::read(&sock).unwrap() == std::fs::read(&sim).unwrap(), "socket baseline trace differs from sim");
 }
 
+/// One realtime run of the hard-rate part (0.3 s, `ticks` ticks): every field, every
+/// figure, CPU times a 0.3 s run can have.
+fn assert_hard_rate_run(r: &serde_json::Value, ticks: u64) {
+    keys(
+        r,
+        &[
+            "rate",
+            "wait",
+            "rt",
+            "pin",
+            "keep_awake",
+            "profile",
+            "record",
+            "rt_granted",
+            "ticks",
+            "wake_lateness",
+            "period_jitter",
+            "sense_to_actuate",
+            "disturbance_latency",
+            "disturbance_misses",
+            "disturbance_miss_rate",
+            "disturbance_over_control_p50",
+            "cpu_seconds",
+            "wake_spin_us",
+            "misses",
+            "miss_rate",
+            "overruns",
+            "overrun_rate",
+            "host_stall_rate_over_budget",
+            "cyclictest",
+        ],
+        "run",
+    );
+    for part in ["wake_lateness", "period_jitter", "sense_to_actuate", "disturbance_latency"] {
+        keys(&r[part], &STATS, part);
+    }
+    keys(&r["cpu_seconds"], &["plant", "controller", "injector", "supervisor"], "cpu_seconds");
+    if !r["cyclictest"].is_null() {
+        let late = r["cyclictest"]["late_over_budget_per_tick"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&late), "a share of wake-ups: {late}");
+    }
+    // /proc's CPU time has 10 ms resolution: a 0.3 s event-driven plant may read 0; it
+    // can never exceed what its run could use (two CPUs, start-up included).
+    for who in ["plant", "controller", "injector"] {
+        let cpu = r["cpu_seconds"][who].as_f64().unwrap();
+        assert!((0.0..=2.0 * (0.3 + 2.0)).contains(&cpu), "{who}: {cpu} s of CPU");
+    }
+    assert_eq!(r["ticks"], ticks);
+    assert_eq!(r["wake_lateness"]["count"], ticks);
+}
+
 #[test]
 fn bench_hard_rate_part_reports_every_figure() {
     let _g = serial();
@@ -233,52 +284,7 @@ fn bench_hard_rate_part_reports_every_figure() {
         assert_eq!(r["rt_granted"], format!("plant {placed}; controller {placed}"), "{r}");
     }
     for r in runs {
-        keys(
-            r,
-            &[
-                "rate",
-                "wait",
-                "rt",
-                "pin",
-                "keep_awake",
-                "profile",
-                "record",
-                "rt_granted",
-                "ticks",
-                "wake_lateness",
-                "period_jitter",
-                "sense_to_actuate",
-                "disturbance_latency",
-                "disturbance_misses",
-                "disturbance_miss_rate",
-                "disturbance_over_control_p50",
-                "cpu_seconds",
-                "wake_spin_us",
-                "misses",
-                "miss_rate",
-                "overruns",
-                "overrun_rate",
-                "host_stall_rate_over_budget",
-                "cyclictest",
-            ],
-            "run",
-        );
-        for part in ["wake_lateness", "period_jitter", "sense_to_actuate", "disturbance_latency"] {
-            keys(&r[part], &STATS, part);
-        }
-        keys(&r["cpu_seconds"], &["plant", "controller", "injector", "supervisor"], "cpu_seconds");
-        if !r["cyclictest"].is_null() {
-            let late = r["cyclictest"]["late_over_budget_per_tick"].as_f64().unwrap();
-            assert!((0.0..=1.0).contains(&late), "a share of wake-ups: {late}");
-        }
-        // /proc's CPU time has 10 ms resolution: a 0.3 s event-driven plant may read 0; it
-        // can never exceed what its run could use (two CPUs, start-up included).
-        for who in ["plant", "controller", "injector"] {
-            let cpu = r["cpu_seconds"][who].as_f64().unwrap();
-            assert!((0.0..=2.0 * (0.3 + 2.0)).contains(&cpu), "{who}: {cpu} s of CPU");
-        }
-        assert_eq!(r["ticks"], 300);
-        assert_eq!(r["wake_lateness"]["count"], 300);
+        assert_hard_rate_run(r, 300);
     }
     assert!(runs.iter().any(|r| r["record"] == true) && runs.iter().any(|r| r["rt"] == true));
     // The wake lateness of the realtime runs at the rate, against cyclictest's if it ran.

@@ -5,6 +5,7 @@
 
 mod support;
 
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::Duration;
 
@@ -290,6 +291,71 @@ fn sh(cmd: &str) {
     );
 }
 
+/// One run across the namespaces (`hosts`): the supervisor listening in the first, the
+/// controller connecting from the second; the link cut `link_down_after` into the run;
+/// with `delay_ms`, the controller reaches both through a relay in its namespace adding
+/// this much each way. Its output, summary and trace.
+fn run_across(
+    hosts: &Hosts,
+    dir: &Path,
+    name: &str,
+    extra: &[&str],
+    link_down_after: Option<Duration>,
+    delay_ms: Option<f64>,
+) -> (Output, serde_json::Value, PathBuf) {
+    let locator = format!("tcp/{}:7447", hosts.addr[0]);
+    let mut relay = delay_ms.map(|d| {
+        hosts
+            .command(1, "supervisor")
+            .args(["relay", "--delay-ms", &d.to_string()])
+            .args(["--route", &format!("tcp/127.0.0.1:9001={locator}")])
+            .args(["--route", &format!("tcp/127.0.0.1:9002=tcp/{}:7448", hosts.addr[0])])
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap()
+    });
+    let (connect, plant) = match delay_ms {
+        Some(_) => ("tcp/127.0.0.1:9001".to_string(), vec!["--plant", "tcp/127.0.0.1:9002"]),
+        None => (locator.clone(), vec![]),
+    };
+    let sum = dir.join(format!("{name}.json"));
+    let csv = dir.join(format!("{name}.csv"));
+    let run_id = format!("tz-ns-{name}");
+    let sup = hosts
+        .command(0, "supervisor")
+        .args(["--transport", "zenoh", "--remote-controller", "--listen", &locator, "--run-id", &run_id])
+        .args(["--summary", sum.to_str().unwrap(), "--trace", csv.to_str().unwrap()])
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let ctl = hosts
+        .command(1, "controller")
+        .args(["--transport", "zenoh", "--connect", &connect, "--run-id", &run_id])
+        .args(&plant)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    if let Some(after) = link_down_after {
+        std::thread::sleep(after);
+        hosts.controller_link(false);
+    }
+    let out = sup.wait_with_output().unwrap();
+    if link_down_after.is_some() {
+        hosts.controller_link(true);
+    }
+    let mut ctl = ctl;
+    let _ = ctl.kill();
+    let _ = ctl.wait();
+    if let Some(r) = relay.as_mut() {
+        let _ = r.kill();
+        let _ = r.wait();
+    }
+    let summary = if sum.exists() { json(&sum) } else { serde_json::Value::Null };
+    (out, summary, csv)
+}
+
 /// Plant and supervisor on one "host", the controller on another, over a veth pair: a
 /// lockstep run equals `sim`; a realtime run completes with its misses counted; the
 /// controller's link going down puts the plant in its safe state and the supervisor
@@ -302,60 +368,8 @@ fn across_two_network_namespaces() {
     let _g = serial();
     let dir = scratch("across_two_network_namespaces");
     let hosts = Hosts::new("t");
-    // `delay`: the controller reaches both through a relay in its namespace adding this
-    // much each way.
     let run = |name: &str, extra: &[&str], link_down_after: Option<Duration>, delay_ms: Option<f64>| {
-        let locator = format!("tcp/{}:7447", hosts.addr[0]);
-        let mut relay = delay_ms.map(|d| {
-            hosts
-                .command(1, "supervisor")
-                .args(["relay", "--delay-ms", &d.to_string()])
-                .args(["--route", &format!("tcp/127.0.0.1:9001={locator}")])
-                .args(["--route", &format!("tcp/127.0.0.1:9002=tcp/{}:7448", hosts.addr[0])])
-                .stderr(Stdio::null())
-                .spawn()
-                .unwrap()
-        });
-        let (connect, plant) = match delay_ms {
-            Some(_) => ("tcp/127.0.0.1:9001".to_string(), vec!["--plant", "tcp/127.0.0.1:9002"]),
-            None => (locator.clone(), vec![]),
-        };
-        let sum = dir.join(format!("{name}.json"));
-        let csv = dir.join(format!("{name}.csv"));
-        let run_id = format!("tz-ns-{name}");
-        let sup = hosts
-            .command(0, "supervisor")
-            .args(["--transport", "zenoh", "--remote-controller", "--listen", &locator, "--run-id", &run_id])
-            .args(["--summary", sum.to_str().unwrap(), "--trace", csv.to_str().unwrap()])
-            .args(extra)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let ctl = hosts
-            .command(1, "controller")
-            .args(["--transport", "zenoh", "--connect", &connect, "--run-id", &run_id])
-            .args(&plant)
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        if let Some(after) = link_down_after {
-            std::thread::sleep(after);
-            hosts.controller_link(false);
-        }
-        let out = sup.wait_with_output().unwrap();
-        if link_down_after.is_some() {
-            hosts.controller_link(true);
-        }
-        let mut ctl = ctl;
-        let _ = ctl.kill();
-        let _ = ctl.wait();
-        if let Some(r) = relay.as_mut() {
-            let _ = r.kill();
-            let _ = r.wait();
-        }
-        let summary = if sum.exists() { json(&sum) } else { serde_json::Value::Null };
-        (out, summary, csv)
+        run_across(&hosts, &dir, name, extra, link_down_after, delay_ms)
     };
 
     let exp = ["--disturbance", "10", "--duration", "1"];

@@ -111,6 +111,24 @@ impl Ports {
         Ok(Ports { bus, state_out, inboxes, inputs, defer_injector })
     }
 
+    /// Publishes `State_k` (the closing sample if `last`, waking everyone). The injector
+    /// (second inbox) is woken with it only when this tick's disturbance is not here yet
+    /// (`ahead_here` false: tick 0, or after it fell behind); otherwise once the control
+    /// is held, to answer the next tick's off the critical path: `true` then, and the
+    /// caller wakes it.
+    fn publish(&self, state: State, last: bool, ahead_here: bool) -> Result<bool, Error> {
+        let defer = self.defer_injector && !last && ahead_here;
+        let woken = if last {
+            self.inboxes.len()
+        } else if defer {
+            1
+        } else {
+            self.inboxes.len() - 1
+        };
+        self.state_out.send_notifying(state, woken)?;
+        Ok(defer)
+    }
+
     /// Waits until everyone listens (controller, supervisor and its injector subscribed,
     /// their publishers up): before that the first samples would go to nobody. `false`:
     /// stopped (or orphaned) while waiting.
@@ -284,18 +302,7 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
         let publish_ns = now_ns();
         let flags = policy.flags() | if last { msg::FLAG_FINAL } else { 0 };
         let state = State { rt_granted, publish_ns, flags, ..measured };
-        // The injector (second inbox) is woken with the state only when this tick's
-        // disturbance is not here yet (tick 0, or after it fell behind); otherwise once
-        // the control is held, to answer the next tick's off the critical path.
-        let defer = ports.defer_injector && !last && policy.holds_ahead(k);
-        let woken = if last {
-            ports.inboxes.len()
-        } else if defer {
-            1
-        } else {
-            ports.inboxes.len() - 1
-        };
-        ports.state_out.send_notifying(state, woken)?;
+        let defer = ports.publish(state, last, policy.holds_ahead(k))?;
         if let Some(d) = diverged {
             eprintln!("plant: diverged at tick {k}, t = {:.6} s: {d}", exp.time_of(k));
             return Ok(Exit::Diverged);
