@@ -106,8 +106,9 @@ impl Metrics {
         self.monitor.as_ref().map(Monitor::expected)
     }
 
-    /// Adds one tick.
-    pub fn add(&mut self, r: &TraceRow) {
+    /// Adds one tick; returns the slowest adaptation rate [1/s] of the identifiability
+    /// window this tick closed, if it closed one (IV.A and IV.B), for the recording.
+    pub fn add(&mut self, r: &TraceRow) -> Option<f64> {
         if self.ticks == 0 {
             self.v_first = r.v;
         } else if self.v_prev.is_finite() {
@@ -122,9 +123,7 @@ impl Metrics {
             self.sum_sq += e.component_mul(&e);
             self.max_err = self.max_err.sup(&e.abs());
         }
-        if let Some(m) = self.monitor.as_mut() {
-            let _ = m.add(r.t, &r.q, &r.dq);
-        }
+        let closed = self.monitor.as_mut().and_then(|m| m.add(r.t, &r.q, &r.dq));
         self.max_tau = self.max_tau.sup(&r.tau.abs());
         self.max_d = self.max_d.max(crate::disturbance::ball_norm(&r.d));
         // A row whose control the supervisor never saw has NaN estimates: the last
@@ -132,6 +131,7 @@ impl Metrics {
         if r.estimates.iter().all(|v| v.is_finite()) {
             self.last_estimates = r.estimates;
         }
+        closed
     }
 
     /// Ticks are missing before the next row (a live run's lost ticks): the next V is
@@ -169,7 +169,7 @@ impl Metrics {
 }
 
 /// The identifiability monitor for the laws that adapt `â` (IV.A, IV.B).
-pub fn monitor_of(exp: &Experiment) -> Option<Monitor> {
+fn monitor_of(exp: &Experiment) -> Option<Monitor> {
     if !matches!(exp.controller, LawKind::MultiInput | LawKind::Robust) {
         return None;
     }

@@ -172,7 +172,9 @@ fn the_baselines_order_as_their_models_do() {
         .resolve()
         .unwrap();
         let mut m = common::metrics::Metrics::new(&exp);
-        common::sim::run(&exp, |r| m.add(r));
+        common::sim::run(&exp, |r| {
+            m.add(r);
+        });
         let s = m.summary();
         (s.rms_error, s.max_abs_tau)
     };

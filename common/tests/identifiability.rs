@@ -25,7 +25,9 @@ fn monitored(trajectory: Trajectory, gains: GainPreset, duration: f64) -> (Exper
     .resolve()
     .unwrap();
     let mut m = Metrics::new(&exp);
-    common::sim::run(&exp, |r| m.add(r));
+    common::sim::run(&exp, |r| {
+        m.add(r);
+    });
     let report = m.summary().identifiability.expect("IV.A is monitored");
     (exp, report)
 }

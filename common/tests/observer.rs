@@ -106,7 +106,9 @@ fn a_gap_is_predicted_across_and_a_stale_tick_ignored() {
 fn rms(args: common::config::ExperimentArgs) -> [f64; 3] {
     let exp = args.resolve().unwrap();
     let mut m = common::metrics::Metrics::new(&exp);
-    let outcome = common::sim::run(&exp, |r| m.add(r));
+    let outcome = common::sim::run(&exp, |r| {
+        m.add(r);
+    });
     assert_eq!(outcome.diverged, None, "{:?}", exp.measurement);
     m.summary().rms_error
 }

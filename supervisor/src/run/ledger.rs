@@ -354,7 +354,7 @@ impl<'a> Ledger<'a> {
         let x = Measurement { q: V3::from(prev.q), dq: V3::from(prev.dq), ddq: V3::from(prev.ddq) };
         let row = common::sim::trace_row(&self.law, &self.truth, exp, prev.tick, &x, &out, V3::from(st.applied_d));
         self.max_applied_d = self.max_applied_d.max(common::disturbance::ball_norm(&row.d));
-        self.metrics.add(&row);
+        let closed = self.metrics.add(&row);
         if let Some(t) = self.trace.as_mut() {
             if let Err(e) = t.write(&row) {
                 self.trace_error.get_or_insert(e);
@@ -366,7 +366,7 @@ impl<'a> Ledger<'a> {
                 sense_to_actuate_ns: st.prev_sense_to_actuate_ns,
                 compute_ns: used.map(|c| c.compute_ns).unwrap_or(0),
             };
-            r.row(&row, Some(timing));
+            r.row(&row, Some(timing), closed);
             let (k, t) = (prev.tick, exp.time_of(prev.tick));
             // The first of a run of misses or overruns is an event; the rest are counts.
             if st.flags & msg::FLAG_MISS != 0 && !self.in_miss_run {

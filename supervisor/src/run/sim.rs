@@ -21,9 +21,9 @@ pub fn run(args: &RunArgs, exp: &Experiment, faults: &TimingFaults) -> Result<co
     let mut write_error = None;
     let started = std::time::Instant::now();
     let outcome = common::sim::run_with_faults(exp, faults, |row| {
-        metrics.add(row);
+        let closed = metrics.add(row);
         if let Some(r) = recorder.as_mut() {
-            r.row(row, None);
+            r.row(row, None, closed);
         }
         if let Some(t) = trace.as_mut() {
             if let Err(e) = t.write(row) {

@@ -129,9 +129,9 @@ fn run_one(values: Combination, exp: &Experiment, record: Option<&Path>) -> Resu
     let targets = Targets { file: record.map(Path::to_path_buf), viewer: None };
     let mut recorder = Recorder::start(&targets, exp, Source::Sim)?;
     let outcome = common::sim::run(exp, |r| {
-        metrics.add(r);
+        let closed = metrics.add(r);
         if let Some(rec) = recorder.as_mut() {
-            rec.row(r, None);
+            rec.row(r, None, closed);
         }
     });
     if let Some(report) = recorder.map(Recorder::finish) {

@@ -289,7 +289,8 @@ fn log_percentiles(stream: &RecordingStream, curves: &[Percentiles]) -> Result<(
     stream.log_static(PERCENTILES, &image).map_err(|e| e.to_string())
 }
 
-/// The identifiability monitor's window ends in `rows`: `(tick, t, log₁₀ rate)`.
+/// The identifiability windows a batch closed: `(tick, t, slowest rate [1/s])`, logged
+/// as log₁₀ at the window's last tick.
 fn log_adaptation_rates(stream: &RecordingStream, closed: &[(u64, f64, f64)]) -> Result<(), String> {
     if closed.is_empty() {
         return Ok(());
@@ -303,15 +304,14 @@ fn log_adaptation_rates(stream: &RecordingStream, closed: &[(u64, f64, f64)]) ->
     stream.send_columns(ADAPTATION_RATE, times, cols).map_err(|e| e.to_string())
 }
 
-/// One stream's logging state: what each batch needs (truth, sizes, D, the
-/// identifiability monitor). The first error is kept; logging goes on after it.
+/// One stream's logging state: what each batch needs (truth, sizes, D, the ratio
+/// plots). The first error is kept; logging goes on after it.
 pub struct Logger {
     stream: RecordingStream,
     truth: Vec<f64>,
     n_s: usize,
     bound: f64,
     groups: Vec<Range<usize>>,
-    monitor: Option<common::identifiability::Monitor>,
     /// Rows logged.
     pub rows: u64,
     /// The first error.
@@ -329,7 +329,6 @@ impl Logger {
             n_s: exp.controller.sliding_names().len(),
             bound: exp.disturbance,
             groups: ratio_groups(exp.controller),
-            monitor: common::metrics::monitor_of(exp),
             rows: 0,
         }
     }
@@ -337,21 +336,15 @@ impl Logger {
     /// Logs one message.
     pub fn log(&mut self, msg: &Msg) {
         let result = match msg {
-            Msg::Batch { rows, events } => {
+            Msg::Batch { rows, events, windows } => {
                 self.rows += rows.len() as u64;
                 let logged = if rows.is_empty() {
                     Ok(())
                 } else {
                     log_rows(&self.stream, rows, &self.truth, self.n_s, self.bound, &self.groups)
                 };
-                let closed: Vec<(u64, f64, f64)> = match self.monitor.as_mut() {
-                    None => vec![],
-                    Some(m) => {
-                        rows.iter().filter_map(|(r, _)| m.add(r.t, &r.q, &r.dq).map(|v| (r.tick, r.t, v))).collect()
-                    }
-                };
                 logged
-                    .and_then(|()| log_adaptation_rates(&self.stream, &closed))
+                    .and_then(|()| log_adaptation_rates(&self.stream, windows))
                     .and_then(|()| log_events(&self.stream, events))
             }
             Msg::Histograms(curves) => log_percentiles(&self.stream, curves),

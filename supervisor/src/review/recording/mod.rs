@@ -130,6 +130,9 @@ pub enum Msg {
         rows: Arc<Vec<(TraceRow, Option<TickTiming>)>>,
         /// The events.
         events: Arc<Vec<Event>>,
+        /// The identifiability windows the ticks closed: `(tick, t, slowest rate [1/s])`,
+        /// from the run's own monitor (the summary's).
+        windows: Arc<Vec<(u64, f64, f64)>>,
     },
     /// The final histograms' percentile curves.
     Histograms(Arc<Vec<Percentiles>>),
@@ -206,6 +209,7 @@ pub struct Recorder {
     viewer: Option<ViewerOutput>,
     batch: Vec<(TraceRow, Option<TickTiming>)>,
     events: Vec<Event>,
+    windows: Vec<(u64, f64, f64)>,
     batch_rows: usize,
 }
 
@@ -281,12 +285,17 @@ impl Recorder {
             None => None,
         };
         let batch_rows = batch_rows(exp.rate);
-        Ok(Some(Recorder { file, viewer, batch: Vec::with_capacity(batch_rows), events: Vec::new(), batch_rows }))
+        let batch = Vec::with_capacity(batch_rows);
+        Ok(Some(Recorder { file, viewer, batch, events: Vec::new(), windows: Vec::new(), batch_rows }))
     }
 
-    /// Queues one tick (sent in batches).
-    pub fn row(&mut self, row: &TraceRow, timing: Option<TickTiming>) {
+    /// Queues one tick (sent in batches), with the slowest adaptation rate of the
+    /// identifiability window it closed, if it closed one (`Metrics::add`'s).
+    pub fn row(&mut self, row: &TraceRow, timing: Option<TickTiming>, closed_window: Option<f64>) {
         self.batch.push((*row, timing));
+        if let Some(rate) = closed_window {
+            self.windows.push((row.tick, row.t, rate));
+        }
         if self.batch.len() >= self.batch_rows {
             self.flush();
         }
@@ -297,7 +306,8 @@ impl Recorder {
         if !self.batch.is_empty() || !self.events.is_empty() {
             let rows = std::mem::replace(&mut self.batch, Vec::with_capacity(self.batch_rows));
             let events = std::mem::take(&mut self.events);
-            self.send(Msg::Batch { rows: Arc::new(rows), events: Arc::new(events) });
+            let windows = std::mem::take(&mut self.windows);
+            self.send(Msg::Batch { rows: Arc::new(rows), events: Arc::new(events), windows: Arc::new(windows) });
         }
     }
 
