@@ -289,7 +289,10 @@ fn bench_hard_rate_part_reports_every_figure() {
     assert!(runs.iter().any(|r| r["record"] == true) && runs.iter().any(|r| r["rt"] == true));
     // The wake lateness of the realtime runs at the rate, against cyclictest's if it ran.
     let svg = std::fs::read_to_string(plots.join("hard-rate-1000hz.svg")).expect("the rate's picture");
-    assert!(svg.contains("loop, event") && plots.join("hard-rate-1000hz.png").is_file(), "{svg:.300}");
+    for label in ["loop, event", "loop, event --rt", "loop, event --rt --keep-awake", "loop, spin --rt"] {
+        assert!(svg.lines().any(|l| l.trim() == label), "the picture has the curve {label:?}");
+    }
+    assert!(plots.join("hard-rate-1000hz.png").is_file());
     let cyclictest = runs.iter().any(|r| !r["cyclictest"].is_null());
     assert_eq!(svg.contains("cyclictest, same priority"), cyclictest, "cyclictest's curve where it ran");
 }

@@ -161,7 +161,8 @@ pub struct MachineInfo {
 pub struct Report {
     /// The machine.
     pub machine: MachineInfo,
-    /// The experiment the loops ran.
+    /// The experiment the loops ran, its duration `--ticks` long (each round of the
+    /// round trip runs `ticks_per_round` ticks of it).
     pub experiment: common::config::Experiment,
     /// Round trips per wait strategy.
     pub round_trip: Vec<round_trip::RoundTrip>,
@@ -254,7 +255,8 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     let waits: &[WaitMode] = if args.host_only { &[] } else { &args.waits };
     if !waits.is_empty() {
         let line = crate::spelling::exp_line(&exp);
-        let _ = writeln!(out, "loop: {line}, {} ticks per configuration (lockstep)", exp.ticks());
+        let per_round = (exp.ticks() / args.rounds as u64).max(1);
+        let _ = writeln!(out, "loop: {line}; lockstep, {} rounds of {per_round} ticks per configuration", args.rounds);
     }
     let round_trip = waits.iter().map(|&w| round_trip::measure(args, &exp, w)).collect::<Result<Vec<_>, _>>()?;
     round_trip::print(&mut out, &round_trip);

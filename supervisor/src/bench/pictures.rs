@@ -55,8 +55,13 @@ const PICTURED: [&str; 4] = ["event", "event --rt", "event --rt --keep-awake", "
 fn hard_rate_at(dir: &Path, h: &HardRate, rate: f64) -> Result<Vec<PathBuf>, Error> {
     let mut curves = Vec::new();
     let mut cyclictest = None;
+    // The table names a run of another profile than `smooth` after it: the pictured runs
+    // are those of the bench's profile (the first run's).
+    let profile = h.runs.first().map(|r| r.profile.clone()).unwrap_or_default();
+    let suffix = if profile == "smooth" { String::new() } else { format!(" {profile}") };
     for name in PICTURED {
-        let Some(run) = h.runs.iter().find(|r| r.rate == rate && hard_rate::config_name(r) == name) else { continue };
+        let named = |r: &&super::hard_rate::HardRateRun| hard_rate::config_name(r) == format!("{name}{suffix}");
+        let Some(run) = h.runs.iter().filter(|r| r.rate == rate).find(named) else { continue };
         curves.push(curve(curves.len(), format!("loop, {name}"), &run.wake_lateness));
         if name == "event --rt" {
             cyclictest = run.cyclictest.clone();
