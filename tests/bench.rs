@@ -340,6 +340,7 @@ fn bench_rejects_bad_input() {
         (vec!["bench", "--rounds", "0"], "--rounds"),
         (vec!["bench", "--ticks", "3", "--rounds", "4"], "--ticks"),
         (vec!["bench", "--plots", "/etc/hostname"], "--plots"),
+        (vec!["bench", "--plots", "/nonexistent-cmm/plots"], "--plots"),
         (vec!["bench", "--rates", "0"], "--rates"),
         (vec!["bench", "--seconds", "-1"], "--seconds"),
         (vec!["bench", "--host-only", "--skip-hard-rate"], "--skip-hard-rate"),

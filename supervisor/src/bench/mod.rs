@@ -222,6 +222,9 @@ impl BenchArgs {
             if p.exists() && !p.is_dir() {
                 return Err(bad("--plots", p.display().to_string(), "a directory (created if missing)"));
             }
+            // Before the bench's minutes: a directory that cannot be written, or created.
+            let probe = if p.is_dir() { p.join("round-trip-event.png") } else { p.clone() };
+            common::config::check_writable("--plots", &probe)?;
         }
         if !(self.seconds.is_finite() && self.seconds > 0.0) {
             return Err(bad("--seconds", self.seconds.to_string(), "a finite number > 0"));
