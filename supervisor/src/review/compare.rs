@@ -21,8 +21,7 @@ use re_log_encoding::DecoderApp;
 use re_sdk::log::TimeColumn;
 use re_sdk::log::{Chunk, ChunkId, LogMsg};
 use re_sdk::RecordingStream;
-use re_sdk_types::archetypes::{Scalars, SeriesLines};
-use re_sdk_types::components::Color;
+use re_sdk_types::archetypes::Scalars;
 
 use crate::review::blueprint::{Layout, Node, View, ViewKind};
 use crate::review::palette;
@@ -61,9 +60,6 @@ fn overlay_path(prefix: &str, entity: &str, part: &str) -> String {
         format!("{prefix}{entity}/{part}")
     }
 }
-
-const ERROR_NAMES: [&str; 3] = ["x − x_d [m]", "θ − θ_d [rad]", "x3 − x3_d [m]"];
-const TAU_NAMES: [&str; 3] = ["τ1 [N]", "τ2 [N·m]", "τ3 [N]"];
 
 /// Differenced when there are two runs: (entity, its difference's entity, title, series).
 const DIFFERENCED: [(&str, &str, &str, [&str; 3]); 2] = [
@@ -314,15 +310,11 @@ pub fn merge(runs: &[PathBuf], labels: &[String], duration: f64, out: &Path) -> 
         kept.push(copy(&stream, path, &prefix, differences)?);
         // The line of each overlaid series is named after its run and drawn in its
         // colour (after the copy: the run's own static style is replaced).
-        let [r, g, b] = palette::categorical(i);
         // Earlier runs wider: where runs agree, each line shows inside the one before.
         let width = palette::MEASURED_WIDTH * (1 + (runs.len() - 1 - i).min(3)) as f32;
+        let lines = Style::new(&[label], [palette::categorical(i)], width).lines();
         for (entity, parts, _) in OVERLAID {
             for part in parts.iter() {
-                let lines = SeriesLines::new()
-                    .with_names([label.clone()])
-                    .with_colors([Color::from_rgb(r, g, b)])
-                    .with_widths([width]);
                 stream.log_static(overlay_path(&prefix, entity, part), &lines).map_err(|e| fail(&e))?;
             }
         }
@@ -330,10 +322,7 @@ pub fn merge(runs: &[PathBuf], labels: &[String], duration: f64, out: &Path) -> 
     if differences {
         let both: Option<Vec<[Series; 2]>> = kept.into_iter().collect();
         for (i, (_, to, _, names)) in DIFFERENCED.iter().enumerate() {
-            let colors = palette::AXIS.map(|[r, g, b]| Color::from_rgb(r, g, b));
-            let lines =
-                SeriesLines::new().with_names(*names).with_colors(colors).with_widths([palette::MEASURED_WIDTH; 3]);
-            stream.log_static(*to, &lines).map_err(|e| fail(&e))?;
+            stream.log_static(*to, &Style::axes(names).lines()).map_err(|e| fail(&e))?;
             if let Some([a, b]) = both.as_deref() {
                 log_difference(&stream, to, &a[i], &b[i]).map_err(|e| fail(&e))?;
             }

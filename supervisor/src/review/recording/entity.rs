@@ -52,6 +52,11 @@ pub const DISTURBANCE_BOUND: &str = "/disturbance/bound";
 pub const TIMING: &str = "/timing/latency";
 /// Events.
 pub const EVENTS: &str = "/events";
+/// The series of [`ERROR`], per axis.
+pub const ERROR_NAMES: [&str; 3] = ["x − x_d [m]", "θ − θ_d [rad]", "x3 − x3_d [m]"];
+/// The series of [`TAU`], per axis.
+pub const TAU_NAMES: [&str; 3] = ["τ1 [N]", "τ2 [N·m]", "τ3 [N]"];
+
 /// The timing histograms' percentile plot (a picture, logged at the end of a live run).
 pub const PERCENTILES: &str = "/histograms/percentiles";
 
@@ -71,14 +76,21 @@ pub struct Style {
 }
 
 impl Style {
-    fn new<S: ToString>(names: &[S], colors: impl IntoIterator<Item = Rgb>, width: f32) -> Style {
+    /// `names` in `colors` (one each), all `width` wide.
+    pub fn new<S: ToString>(names: &[S], colors: impl IntoIterator<Item = Rgb>, width: f32) -> Style {
         let colors: Vec<Rgb> = colors.into_iter().take(names.len()).collect();
         Style { names: names.iter().map(S::to_string).collect(), widths: vec![width; colors.len()], colors }
     }
 
     /// The measured series of the three axes, in the axes' colours.
-    fn axes(names: &[&str]) -> Style {
+    pub fn axes(names: &[&str]) -> Style {
         Style::new(names, palette::AXIS, palette::MEASURED_WIDTH)
+    }
+
+    /// The entity's static `SeriesLines`: what the viewer draws its series with.
+    pub fn lines(&self) -> SeriesLines {
+        let colors = self.colors.iter().map(|c| Color::from_rgb(c[0], c[1], c[2]));
+        SeriesLines::new().with_names(self.names.clone()).with_colors(colors).with_widths(self.widths.clone())
     }
 }
 
@@ -122,8 +134,8 @@ pub fn styles(kind: LawKind) -> Vec<(String, Style)> {
     let mut styles = vec![
         (STATE, Style::axes(&["x [m]", "θ [rad]", "x3 [m]"])),
         (REFERENCE, Style::new(&["x_d [m]", "θ_d [rad]", "x3_d [m]"], palette::DESIRED, palette::GUIDE_WIDTH)),
-        (ERROR, Style::axes(&["x − x_d [m]", "θ − θ_d [rad]", "x3 − x3_d [m]"])),
-        (TAU, Style::axes(&["τ1 [N]", "τ2 [N·m]", "τ3 [N]"])),
+        (ERROR, Style::axes(&ERROR_NAMES)),
+        (TAU, Style::axes(&TAU_NAMES)),
         (SLIDING, Style::axes(&sliding)),
         (ESTIMATE, Style::new(names, estimate_colours, palette::MEASURED_WIDTH)),
         (
@@ -195,9 +207,7 @@ fn log_events(stream: &RecordingStream, events: &[Event]) -> Result<(), String> 
 
 fn log_static(stream: &RecordingStream, exp: &Experiment) -> Result<(), String> {
     for (path, style) in styles(exp.controller) {
-        let colors = style.colors.iter().map(|c| Color::from_rgb(c[0], c[1], c[2]));
-        let lines = SeriesLines::new().with_names(style.names).with_colors(colors).with_widths(style.widths);
-        stream.log_static(path, &lines).map_err(|e| e.to_string())?;
+        stream.log_static(path, &style.lines()).map_err(|e| e.to_string())?;
     }
     Ok(())
 }
