@@ -55,6 +55,19 @@ impl std::str::FromStr for EstimateSpec {
     }
 }
 
+/// Whether the law adapts its estimates (`--adaptation`): `off` freezes them where
+/// they are, as the safe state does (not in the paper: a way to watch a tuned law
+/// without learning, or to stop learning once the estimates are good).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Adaptation {
+    /// The paper's update laws (eqs 8, 15, 26).
+    #[default]
+    On,
+    /// The estimates stay as they are.
+    Off,
+}
+
 /// Where the machine starts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -172,6 +185,10 @@ pub struct ExperimentArgs {
     /// [default: 0]
     #[arg(long, value_name = "P", allow_negative_numbers = true)]
     pub miss_rate: Option<f64>,
+    /// Not in the paper: `off` freezes the estimates (multi-input, robust,
+    /// single-input) [default: on]
+    #[arg(long, value_enum)]
+    pub adaptation: Option<Adaptation>,
     /// The plant (Table I and geometry overrides); TOML only, as a `[plant]` table.
     #[arg(skip)]
     pub plant: Option<Physical>,
@@ -262,6 +279,8 @@ pub struct Experiment {
     pub leakage: Leakage,
     /// Its σ.
     pub sigma: f64,
+    /// Whether the estimates adapt.
+    pub adaptation: Adaptation,
     /// The plant.
     pub plant: Physical,
 }
@@ -358,6 +377,7 @@ impl ExperimentArgs {
             miss_rate: self.miss_rate.or(lower.miss_rate),
             leakage: self.leakage.or(lower.leakage),
             sigma: self.sigma.or(lower.sigma),
+            adaptation: self.adaptation.or(lower.adaptation),
             plant: self.plant.or(lower.plant),
         }
     }
@@ -389,7 +409,7 @@ impl ExperimentArgs {
         let phi = non_negative("--phi", self.phi.unwrap_or(disturbance / kd_min))?;
         let k = positive("--k", self.k.unwrap_or(SingleGains::DEFAULT.k))?;
         let belt_hardening = non_negative("--belt-hardening", self.belt_hardening.unwrap_or(100.0))?;
-        let (projection, leakage, sigma) = self.adaptation(controller)?;
+        let (projection, leakage, sigma, adaptation) = self.adaptation_of(controller)?;
         let seed = self.seed.unwrap_or(1);
         let sensor = Sensor {
             resolution: non_negative("--encoder-resolution", self.encoder_resolution.unwrap_or(0.0))?,
@@ -430,6 +450,7 @@ impl ExperimentArgs {
             miss_rate,
             leakage,
             sigma,
+            adaptation,
             plant,
         })
     }
@@ -533,8 +554,9 @@ impl ExperimentArgs {
         Ok((mode, bandwidth))
     }
 
-    /// Projection and leakage (only for the laws that adapt â) and σ.
-    fn adaptation(&self, controller: LawKind) -> Result<(bool, Leakage, f64), ConfigError> {
+    /// Projection and leakage (only for the laws that adapt â), σ, and whether the
+    /// estimates adapt at all (only a law with an update can stop it).
+    fn adaptation_of(&self, controller: LawKind) -> Result<(bool, Leakage, f64, Adaptation), ConfigError> {
         let projection = self.projection.unwrap_or(false);
         let adapts_a = matches!(controller, LawKind::MultiInput | LawKind::Robust);
         if projection && !adapts_a {
@@ -545,7 +567,11 @@ impl ExperimentArgs {
             return Err(bad("--leakage", report_kebab(&leakage), "none except with the multi-input or robust law"));
         }
         let sigma = non_negative("--sigma", self.sigma.unwrap_or(DEFAULT_SIGMA))?;
-        Ok((projection, leakage, sigma))
+        let adaptation = self.adaptation.unwrap_or_default();
+        if adaptation == Adaptation::Off && !(adapts_a || controller == LawKind::SingleInput) {
+            return Err(bad("--adaptation", "off", "on with pd and computed-torque (they have no update law)"));
+        }
+        Ok((projection, leakage, sigma, adaptation))
     }
 
     /// The initial estimate: a fraction of the truth (the experiment's choice of how far
@@ -634,6 +660,7 @@ impl Experiment {
             miss_rate: Some(self.miss_rate),
             leakage: Some(self.leakage),
             sigma: Some(self.sigma),
+            adaptation: Some(self.adaptation),
             plant: Some(self.plant),
         }
     }
@@ -701,6 +728,11 @@ impl Experiment {
                 Law::SingleInput(SingleInput::new(g, self.trajectory, e))
             }
         }
+    }
+
+    /// Whether the law's estimates move (`--adaptation on`).
+    pub fn adapts(&self) -> bool {
+        self.adaptation == Adaptation::On
     }
 
     /// The disturbance, if one is configured (`D > 0`).

@@ -33,11 +33,15 @@ pub enum Exit {
     /// behind than the bus holds): the summary lists the lost ticks, the trace marks
     /// them, the metrics leave them out.
     SamplesLost = 10,
+    /// `supervisor tune`: the change took effect later than the tick asked for, or the
+    /// run ended before it took effect. `supervisor replay`: the run replayed differs
+    /// from its recording (the first tick and field are printed).
+    NotAsRecorded = 11,
 }
 
 impl Exit {
     /// Every code, for tables and tests.
-    pub const ALL: [Exit; 11] = [
+    pub const ALL: [Exit; 12] = [
         Exit::Success,
         Exit::Internal,
         Exit::BadInput,
@@ -49,6 +53,7 @@ impl Exit {
         Exit::RateNotKept,
         Exit::Diverged,
         Exit::SamplesLost,
+        Exit::NotAsRecorded,
     ];
 
     /// The process exit status.

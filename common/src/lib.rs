@@ -23,11 +23,13 @@ pub mod model;
 pub mod nap;
 pub mod observer;
 pub mod plant_policy;
+pub mod replay;
 pub mod sensor;
 pub mod sim;
 pub mod timing_faults;
 pub mod trace;
 pub mod trajectory;
+pub mod tuning;
 
 // The OS layer.
 pub mod os;

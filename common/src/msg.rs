@@ -22,7 +22,7 @@ pub const FLAG_FINAL: u32 = 1 << 4;
 /// `State_k`: the plant at `t_k`, and what happened over the previous tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[repr(C)]
-#[type_name("cmm::State/v3")]
+#[type_name("cmm::State/v4")]
 pub struct State {
     /// `k`.
     pub tick: u64,
@@ -41,6 +41,8 @@ pub struct State {
     /// Tick of the control sample that was applied over `[t_{k−1}, t_k)` (`u64::MAX`:
     /// none yet, or the safe state).
     pub applied_control_tick: u64,
+    /// Tick of the disturbance sample applied over `[t_{k−1}, t_k)` (`u64::MAX`: none).
+    pub applied_disturbance_tick: u64,
     /// `FLAG_*` bits.
     pub flags: u32,
     /// `rt::RT_*` bits granted to the plant.
@@ -67,6 +69,11 @@ pub struct State {
     pub rejected: u64,
     /// Disturbance samples rejected so far (non-finite or beyond the bound D).
     pub rejected_disturbances: u64,
+    /// The newest change the plant scheduled (`tuning.rs`; 0: none): before acting on
+    /// this state a reader takes every `Tune` up to it from `cmm/tune/applied`.
+    pub tuning_epoch: u64,
+    /// The tick from which that change is in force.
+    pub tuning_tick: u64,
 }
 
 /// `Control_k`: the controller's answer to `State_k`.
@@ -105,4 +112,33 @@ pub struct Disturbance {
     pub tick: u64,
     /// `d_k`.
     pub d: [f64; 3],
+}
+
+/// Longest change [`Tune`] carries, as JSON.
+pub const TUNE_BYTES: usize = 1024;
+
+/// A change of a running loop (`common::tuning::Change` as JSON, one definition): asked
+/// of the plant by the supervisor (`tick`: the one asked, [`TUNE_NEXT`] for the next),
+/// and announced by the plant to every reader with the tick it takes effect.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
+#[type_name("cmm::Tune/v1")]
+pub struct Tune {
+    /// 1 for the run's first change, then 2, ...
+    pub epoch: u64,
+    /// The tick it is asked for, or from which it is in force.
+    pub tick: u64,
+    /// Bytes of `json` used.
+    pub len: u64,
+    /// The change, as JSON.
+    pub json: [u8; TUNE_BYTES],
+}
+
+/// `Tune::tick` of a request for the next tick.
+pub const TUNE_NEXT: u64 = u64::MAX;
+
+impl Default for Tune {
+    fn default() -> Self {
+        bytemuck::Zeroable::zeroed()
+    }
 }

@@ -60,11 +60,16 @@ impl PolicyConfig {
 
     /// Whether `d` is a disturbance the plant may apply.
     pub fn disturbance_ok(&self, d: [f64; 3]) -> bool {
-        // ball_norm: the profiles' own measure, finite for every finite d (a bound
-        // above sqrt(f64::MAX) is accepted, and its answers' naive norm overflows).
-        let norm = crate::disturbance::ball_norm(&V3::from(d));
-        norm.is_finite() && norm <= self.disturbance_bound * (1.0 + DISTURBANCE_BOUND_SLACK)
+        within(self.disturbance_bound, d)
     }
+}
+
+/// Whether `d` is finite with `‖d‖₂ ≤ bound` (up to round-off).
+fn within(bound: f64, d: [f64; 3]) -> bool {
+    // ball_norm: the profiles' own measure, finite for every finite d (a bound
+    // above sqrt(f64::MAX) is accepted, and its answers' naive norm overflows).
+    let norm = crate::disturbance::ball_norm(&V3::from(d));
+    norm.is_finite() && norm <= bound * (1.0 + DISTURBANCE_BOUND_SLACK)
 }
 
 /// How the policy classified an arriving sample.
@@ -123,6 +128,8 @@ pub struct Applied {
     pub d: V3,
     /// Tick of the control sample in `tau` ([`NO_CONTROL`] if none).
     pub control_tick: u64,
+    /// Tick of the disturbance sample in `d` ([`NO_CONTROL`] if none).
+    pub disturbance_tick: u64,
     /// `State_k` published → `Control_k` arrived [ns] (0 on a miss).
     pub sense_to_actuate_ns: u64,
     /// `State_k` published → `Disturbance_k` arrived [ns] (0 if none or missed).
@@ -162,6 +169,12 @@ pub struct PlantPolicy {
     held_tau: V3,
     held_d: V3,
     control_tick: u64,
+    disturbance_tick: u64,
+    /// A tuned bound D from a tick on (`tuning.rs`): an answer for that tick or a
+    /// later one is checked against it, even when it comes a tick ahead.
+    bound_from: Option<(u64, f64)>,
+    /// A `Disturbance_k` is owed every tick (the run started with D > 0).
+    owes_disturbance: bool,
     safe: bool,
     fresh_in_row: u32,
     miss_run: u64,
@@ -181,6 +194,9 @@ impl PlantPolicy {
             held_tau: V3::zeros(),
             held_d: V3::zeros(),
             control_tick: NO_CONTROL,
+            disturbance_tick: NO_CONTROL,
+            bound_from: None,
+            owes_disturbance: cfg.needs_disturbance(),
             safe: false,
             fresh_in_row: 0,
             miss_run: 0,
@@ -234,23 +250,42 @@ impl PlantPolicy {
         Arrival::Fresh
     }
 
+    /// From tick `from` on, disturbances are bounded by `bound` (a tuned D). Whether one
+    /// is owed every tick stays as the run started: its injector answers D = 0 with 0.
+    pub fn retune_disturbance_bound(&mut self, from: u64, bound: f64) {
+        // The change before this one is in force from its tick: it becomes the bound
+        // of every tick before `from` (changes come in order, one tick apart at least).
+        if let Some((_, earlier)) = self.bound_from.filter(|&(k, _)| k < from) {
+            self.cfg.disturbance_bound = earlier;
+        }
+        self.bound_from = Some((from, bound));
+    }
+
+    /// Whether `d` may be applied at `tick`.
+    fn disturbance_ok(&self, tick: u64, d: [f64; 3]) -> bool {
+        match self.bound_from {
+            Some((from, bound)) if tick >= from => within(bound, d),
+            _ => self.cfg.disturbance_ok(d),
+        }
+    }
+
     /// A `Disturbance` sample for `tick` with value `d` arrived at `at_ns`.
     /// One for the tick after the open one (or for tick 0 before it opens) is kept for
     /// that tick: an answer computed ahead, which needs no wait once the tick opens.
     pub fn disturbance(&mut self, tick: u64, d: [f64; 3], at_ns: u64) -> Arrival {
-        let cfg = self.cfg;
+        let valid = self.disturbance_ok(tick, d);
         if tick == self.next_tick {
             if self.ahead.is_some() {
                 return Arrival::Duplicate;
             }
-            self.ahead = Some((tick, V3::from(d), at_ns, cfg.disturbance_ok(d)));
+            self.ahead = Some((tick, V3::from(d), at_ns, valid));
             return Arrival::Ahead;
         }
         let Some(w) = self.open.as_mut().filter(|w| w.tick == tick) else { return Arrival::Stale };
         if at_ns > w.deadline_ns {
             return Arrival::Late;
         }
-        if !cfg.disturbance_ok(d) {
+        if !valid {
             w.disturbance_rejected = true;
             return Arrival::Rejected;
         }
@@ -266,7 +301,7 @@ impl PlantPolicy {
     pub fn wait(&self, now_ns: u64) -> Wait {
         let Some(w) = &self.open else { return Wait::Close };
         let control_done = w.control.is_some() || w.rejected;
-        let disturbance_done = !self.cfg.needs_disturbance() || w.disturbance.is_some() || w.disturbance_rejected;
+        let disturbance_done = !self.owes_disturbance || w.disturbance.is_some() || w.disturbance_rejected;
         if (control_done && disturbance_done) || now_ns >= w.deadline_ns {
             Wait::Close
         } else {
@@ -286,7 +321,7 @@ impl PlantPolicy {
             if w.control.is_none() {
                 return Err(Missing::Control(w.tick));
             }
-            if self.cfg.needs_disturbance() && w.disturbance.is_none() && !w.disturbance_rejected {
+            if self.owes_disturbance && w.disturbance.is_none() && !w.disturbance_rejected {
                 return Err(Missing::Disturbance(w.tick));
             }
         }
@@ -328,13 +363,14 @@ impl PlantPolicy {
         let disturbance_latency_ns = match w.disturbance {
             Some((d, at)) => {
                 self.held_d = d;
+                self.disturbance_tick = w.tick;
                 at.saturating_sub(w.publish_ns)
             }
             None => {
                 if w.disturbance_rejected {
                     self.counters.rejected_disturbances += 1;
                 }
-                if self.cfg.needs_disturbance() {
+                if self.owes_disturbance {
                     self.counters.disturbance_misses += 1;
                     self.flags |= FLAG_DISTURBANCE_MISS;
                 }
@@ -350,6 +386,7 @@ impl PlantPolicy {
             tau: self.held_tau,
             d: self.held_d,
             control_tick: self.control_tick,
+            disturbance_tick: self.disturbance_tick,
             sense_to_actuate_ns,
             disturbance_latency_ns,
             transition,
@@ -375,6 +412,11 @@ impl PlantPolicy {
     /// What is held now: control force, disturbance, tick of the control.
     pub fn held(&self) -> (V3, V3, u64) {
         (self.held_tau, self.held_d, self.control_tick)
+    }
+
+    /// Tick of the disturbance held now ([`NO_CONTROL`] if none).
+    pub fn held_disturbance_tick(&self) -> u64 {
+        self.disturbance_tick
     }
 }
 
@@ -650,6 +692,40 @@ mod tests {
         assert_eq!(a.d, V3::new(0.2, 0.2, 0.2), "the last good d is held");
         assert_eq!(p.counters().rejected_disturbances, 1);
         assert_eq!(p.counters().disturbance_misses, 1);
+    }
+
+    #[test]
+    fn a_tuned_bound_holds_from_its_tick_even_for_an_answer_ahead() {
+        // D = 1, tuned to 3 from tick 2 and to 0 from tick 4: an answer is checked
+        // against the bound of the tick it is for, when it comes a tick ahead too.
+        let mut p = policy(true, false);
+        p.retune_disturbance_bound(2, 3.0);
+        let big = [2.0, 0.0, 0.0];
+        for k in 0..2 {
+            let publish = open(&mut p, k);
+            assert_eq!(p.disturbance(k, big, publish + 1), Arrival::Rejected, "tick {k}: D is still 1");
+            p.control(k, U, publish + 1);
+            p.close(false).unwrap();
+        }
+        let publish = open(&mut p, 2);
+        assert_eq!(p.disturbance(2, big, publish + 1), Arrival::Fresh, "tick 2: D = 3");
+        p.retune_disturbance_bound(4, 0.0);
+        assert_eq!(p.disturbance(3, big, publish + 2), Arrival::Ahead);
+        p.control(2, U, publish + 1);
+        assert_eq!(p.close(false).unwrap().disturbance_tick, 2);
+        let publish = open(&mut p, 3);
+        p.control(3, U, publish + 1);
+        let a = p.close(false).unwrap();
+        assert_eq!((a.d, a.disturbance_tick), (V3::from(big), 3), "the answer ahead, valid at tick 3");
+        let publish = open(&mut p, 4);
+        assert_eq!(p.disturbance(4, [1e-9, 0.0, 0.0], publish + 1), Arrival::Rejected, "tick 4: D = 0");
+        assert_eq!(p.disturbance(4, [0.0; 3], publish + 1), Arrival::Fresh, "zero is owed and valid");
+        assert_eq!(p.wait(publish + 1), Wait::Until(publish + BUDGET), "still owed at D = 0: the control");
+        p.control(4, U, publish + 1);
+        let a = p.close(false).unwrap();
+        assert_eq!((a.d, a.disturbance_tick), (V3::zeros(), 4));
+        // Ticks 0 and 1 (tick 4 had a valid answer after the rejected one).
+        assert_eq!(p.counters().rejected_disturbances, 2);
     }
 
     #[test]

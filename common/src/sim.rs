@@ -8,11 +8,13 @@ use crate::machine::Machine;
 use crate::model::{Params, V3};
 use crate::plant_policy::{Counters, PlantPolicy, PolicyConfig};
 use crate::timing_faults::{lost_at_random, TimingFaults};
-use crate::trace::TraceRow;
+use crate::trace::{Provenance, TraceRow};
+use crate::tuning::{self, Applied, Tuned};
 
 /// Assembles the trace row of tick `k` (shared with the live supervisor, so that both
 /// derive the same columns from the same values).
 #[inline]
+#[allow(clippy::too_many_arguments)] // the values of one row, each named
 pub fn trace_row(
     law: &Law,
     truth: &Params,
@@ -21,6 +23,7 @@ pub fn trace_row(
     x: &Measurement,
     out: &ControlOutput,
     d: V3,
+    from: Provenance,
 ) -> TraceRow {
     let t = exp.time_of(tick);
     TraceRow {
@@ -34,6 +37,7 @@ pub fn trace_row(
         s: out.s,
         estimates: out.estimates,
         v: law.lyapunov(truth, out),
+        from,
     }
 }
 
@@ -66,14 +70,31 @@ pub fn run(exp: &Experiment, sink: impl FnMut(&TraceRow)) -> Outcome {
 /// (the previous ones while none is), exactly as the live supervisor's ledger does.
 /// A run that diverges (`divergence`) stops at the first tick whose state or estimates
 /// diverged; the trace ends with the tick before it, as a live run's does.
-pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl FnMut(&TraceRow)) -> Outcome {
+pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, sink: impl FnMut(&TraceRow)) -> Outcome {
+    run_scheduled(exp, faults, &[], sink)
+}
+
+/// [`run_with_faults`] with the changes `schedule` (resolved by
+/// `tuning::Schedule::resolve`): each is in force from its tick on, for the law, the
+/// disturbance and the plant's bound D alike, as in a tuned live run.
+pub fn run_scheduled(
+    exp: &Experiment,
+    faults: &TimingFaults,
+    schedule: &[Applied],
+    mut sink: impl FnMut(&TraceRow),
+) -> Outcome {
     let truth = exp.params();
     let dt = exp.period();
     let period_ns = exp.period_ns();
     let mut machine = Machine::new(truth, exp.initial_state(), dt, exp.substeps);
     let mut law = exp.law();
     let mut reader = exp.reader();
-    let disturbance = exp.disturbance();
+    // The injector exists when the run starts with D > 0; a change to D = 0 answers 0.
+    let injected = exp.disturbance().is_some();
+    let mut tuned = Tuned::new(exp);
+    for a in schedule {
+        tuned.schedule(a.epoch, a.tick, &a.change).expect("a resolved schedule");
+    }
     let mut policy = PlantPolicy::new(PolicyConfig {
         miss_limit: faults.miss_limit,
         max_force: faults.max_force,
@@ -95,7 +116,11 @@ pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl F
         if let Some(d) = divergence::check_state(&x.q, &x.dq) {
             return Outcome { counters: policy.counters(), policy: watch.report(), diverged: Some((k, d)) };
         }
-        let frozen = policy.safe().then(|| law.estimates());
+        if let Some(now) = tuned.advance(k) {
+            law = tuning::retuned(&law, now);
+            policy.retune_disturbance_bound(k, now.disturbance);
+        }
+        let frozen = (policy.safe() || !tuned.current().adapts()).then(|| law.estimates());
         let computed = law.step(t, &reader.read(k, &x), dt);
         if let Some(before) = frozen {
             law.set_estimates(&before);
@@ -110,13 +135,13 @@ pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl F
                 filling
             }
         };
-        let d = disturbance.map_or(V3::zeros(), |d| d.eval(&x.q, &x.dq, t));
+        let d = tuned.disturbance_at(k).map_or(V3::zeros(), |d| d.eval(&x.q, &x.dq, t));
         let publish = k.saturating_mul(period_ns);
         policy.open(k, publish, publish.saturating_add(period_ns), 0, period_ns);
         if !faults.lost_controls.contains(k) && !lost_at_random(exp.seed, k, exp.miss_rate) {
             policy.control(k, out.tau.into(), publish);
         }
-        if disturbance.is_some() && !faults.lost_disturbances.contains(k) {
+        if injected && !faults.lost_disturbances.contains(k) {
             policy.disturbance(k, d.into(), publish);
         }
         let applied = policy.close(false).expect("a realtime policy never faults");
@@ -128,7 +153,13 @@ pub fn run_with_faults(exp: &Experiment, faults: &TimingFaults, mut sink: impl F
             return Outcome { counters: policy.counters(), policy: watch.report(), diverged: Some((k, d)) };
         }
         let row = ControlOutput { tau: applied.tau, s: shown.0, estimates: shown.1 };
-        sink(&trace_row(&law, &truth, exp, k, &x, &row, applied.d));
+        let from = Provenance {
+            control_tick: applied.control_tick,
+            disturbance_tick: applied.disturbance_tick,
+            safe: policy.safe(),
+            tuning: tuned.epoch_in_force(),
+        };
+        sink(&trace_row(&law, &truth, exp, k, &x, &row, applied.d, from));
         machine.step(&applied.tau, &applied.d);
     }
     Outcome { counters: policy.counters(), policy: watch.report(), diverged: None }

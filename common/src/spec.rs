@@ -27,6 +27,9 @@ pub struct Spec {
     /// The controller is started by hand on another host (the plant waits longer for it).
     #[serde(default)]
     pub remote_controller: bool,
+    /// The changes the run made so far (`tuning.rs`): a restarted controller takes them.
+    #[serde(default)]
+    pub tuning: Vec<crate::tuning::Applied>,
 }
 
 impl Spec {
@@ -49,6 +52,7 @@ impl Spec {
             build: crate::version::build().to_owned(),
             net: None,
             remote_controller: false,
+            tuning: Vec::new(),
         }
     }
 

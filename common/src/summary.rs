@@ -15,7 +15,7 @@ use crate::model::Geometry;
 use crate::options::LiveOptions;
 
 /// The summary's schema version; a reader of another version refuses the file.
-pub const SCHEMA: u32 = 3;
+pub const SCHEMA: u32 = 4;
 
 /// Ticks `start..end` (half-open).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -333,6 +333,9 @@ pub struct Summary {
     pub max_applied_disturbance_norm: Option<f64>,
     /// Tracking error, forces, V, estimates.
     pub tracking: TrackingSummary,
+    /// The changes in force during the run, in order, each from its tick (`supervisor
+    /// tune`, `sim --schedule`): `tuning::Schedule::of` them replays the run in `sim`.
+    pub tuning: Vec<crate::tuning::Applied>,
     /// The recording, if any.
     #[serde(deserialize_with = "Option::deserialize")]
     pub recording: Option<RecordingReport>,

@@ -31,6 +31,31 @@ pub struct TraceRow {
     pub estimates: [f64; MAX_ESTIMATES],
     /// Lyapunov function with the true parameters.
     pub v: f64,
+    /// Where the applied inputs came from (what `supervisor replay` re-runs).
+    pub from: Provenance,
+}
+
+/// Which samples the plant applied over a tick, and what was in force: enough to re-run
+/// a realtime run, misses and all, in one process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Provenance {
+    /// Tick of the control applied ([`crate::plant_policy::NO_CONTROL`]: none).
+    pub control_tick: u64,
+    /// Tick of the disturbance applied (`NO_CONTROL`: none).
+    pub disturbance_tick: u64,
+    /// The plant was in its safe state after this tick closed.
+    pub safe: bool,
+    /// The change in force (`tuning.rs`: 0 before the first).
+    pub tuning: u64,
+}
+
+/// A tick column: the tick, or -1 for none.
+fn tick_field(k: u64) -> String {
+    if k == crate::plant_policy::NO_CONTROL {
+        "-1".to_owned()
+    } else {
+        k.to_string()
+    }
 }
 
 impl TraceRow {
@@ -48,7 +73,7 @@ pub fn header(kind: LawKind) -> Vec<&'static str> {
     ];
     h.extend_from_slice(kind.sliding_names());
     h.extend_from_slice(kind.estimate_names());
-    h.push("V");
+    h.extend_from_slice(&["V", "control_tick", "disturbance_tick", "safe", "tuning"]);
     h
 }
 
@@ -76,6 +101,18 @@ impl<W: Write> TraceWriter<W> {
 
     /// Appends one row.
     pub fn write(&mut self, r: &TraceRow) -> std::io::Result<()> {
+        self.fill(r);
+        self.out.write_record(&self.fields)?;
+        Ok(())
+    }
+
+    /// The fields `write` writes for `r`, in header order (what `replay` compares).
+    pub fn fields_of(&mut self, r: &TraceRow) -> &[String] {
+        self.fill(r);
+        &self.fields
+    }
+
+    fn fill(&mut self, r: &TraceRow) {
         let f = &mut self.fields;
         f.clear();
         f.push(r.tick.to_string());
@@ -87,8 +124,10 @@ impl<W: Write> TraceWriter<W> {
         f.extend(r.s.iter().take(self.kind.sliding_names().len()).map(|x| x.to_string()));
         f.extend(r.estimates.iter().take(self.kind.n_estimates()).map(|x| x.to_string()));
         f.push(r.v.to_string());
-        self.out.write_record(&*f)?;
-        Ok(())
+        f.push(tick_field(r.from.control_tick));
+        f.push(tick_field(r.from.disturbance_tick));
+        f.push(u8::from(r.from.safe).to_string());
+        f.push(r.from.tuning.to_string());
     }
 
     /// Appends the marker row of a tick whose samples never reached the writer: its tick

@@ -6,7 +6,7 @@
 use crate::error::Error;
 
 /// The sample type names (iceoryx2 type names, versioned by hand in `msg`).
-pub const SAMPLE_TYPES: [&str; 3] = ["cmm::State/v3", "cmm::Control/v2", "cmm::Disturbance/v1"];
+pub const SAMPLE_TYPES: [&str; 4] = ["cmm::State/v4", "cmm::Control/v2", "cmm::Disturbance/v1", "cmm::Tune/v1"];
 
 static BUILD: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
     format!("{}+{} ({})", env!("CARGO_PKG_VERSION"), env!("CMM_GIT_COMMIT"), SAMPLE_TYPES.join(", "))
@@ -15,7 +15,7 @@ static BUILD: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
 /// What a spec without a build says (a supervisor older than this check).
 pub const NO_BUILD: &str = "(no build: older than the build check)";
 
-/// This build: `<version>+<commit> (cmm::State/v3, ...)`; every binary's `--version`
+/// This build: `<version>+<commit> (cmm::State/v4, ...)`; every binary's `--version`
 /// prints `<program> <build>` (clap's `version`).
 pub fn build() -> &'static str {
     &BUILD
@@ -40,12 +40,12 @@ mod tests {
     use iceoryx2::prelude::ZeroCopySend;
 
     use super::*;
-    use crate::msg::{Control, Disturbance, State};
+    use crate::msg::{Control, Disturbance, State, Tune};
 
     #[test]
     fn the_build_names_the_sample_types_the_bus_uses() {
         // SAFETY: type_name only returns the derive's string.
-        let names = unsafe { [State::type_name(), Control::type_name(), Disturbance::type_name()] };
+        let names = unsafe { [State::type_name(), Control::type_name(), Disturbance::type_name(), Tune::type_name()] };
         assert_eq!(names, SAMPLE_TYPES);
         assert!(build().starts_with(env!("CARGO_PKG_VERSION")));
     }

@@ -21,12 +21,14 @@ use common::model::V3;
 use common::msg::{self, Control, State};
 use common::nap::Nap;
 use common::options::Transport;
+use common::os::bus::changes::Changes;
 use common::os::bus::net::{self, Fetched, Peer};
 use common::os::bus::{self, Endpoint};
 use common::os::clock::{now_ns, sleep_until_ns};
 use common::os::rt::{self, Role};
 use common::os::signals;
 use common::spec::Spec;
+use common::tuning;
 
 /// Longest block in an inbox wait: a stop request or a dead parent is seen this often.
 const WAIT_SLICE: Duration = Duration::from_millis(50);
@@ -120,6 +122,8 @@ fn run(spec: &Spec, remote: bool) -> Result<(), Error> {
     let mut rt_granted = if early { rt::setup(&spec.live, Role::Controller) } else { 0 };
     let bus = Endpoint::open(&spec.route(Peer::Controller), "controller", bus::INBOX_CONTROLLER, spec.live.wait)?;
     let states = bus.inlet::<State>(bus::STATE)?;
+    // A restarted controller takes the changes the run made before it.
+    let mut changes = Changes::open(&bus, exp, &spec.tuning)?;
     if !early {
         rt_granted = rt::setup(&spec.live, Role::Controller);
     }
@@ -160,7 +164,11 @@ fn run(spec: &Spec, remote: bool) -> Result<(), Error> {
             // In its safe state the plant does not apply our force: adapting on data our
             // input did not shape would drive the estimates away (a free-running plant
             // gives large s), so the law's output is computed but its update undone.
-            let frozen = (state.flags & msg::FLAG_SAFE_STATE != 0).then(|| law.estimates());
+            if let Some(now) = changes.tuned.advance(state.tick) {
+                law = tuning::retuned(&law, now);
+            }
+            let adapting = changes.tuned.current().adapts();
+            let frozen = (state.flags & msg::FLAG_SAFE_STATE != 0 || !adapting).then(|| law.estimates());
             let out = law.step(exp.time_of(state.tick), &x, dt);
             if let Some(before) = frozen {
                 law.set_estimates(&before);
@@ -179,6 +187,9 @@ fn run(spec: &Spec, remote: bool) -> Result<(), Error> {
                 reserved: 0,
             };
             control_out.send(control)?;
+            // A change announced now is in force from a later tick: taken after the
+            // answer, off its deadline.
+            changes.catch_up(state.tuning_epoch, &bus)?;
             if let Some(wake) = nap.as_mut().and_then(|n| n.wake_after(state.tick, state.publish_ns)) {
                 if wake > now_ns() {
                     sleep_until_ns(wake);

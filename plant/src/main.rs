@@ -15,7 +15,7 @@ use std::time::Duration;
 use common::error::Error;
 use common::exit::Exit;
 use common::machine::Machine;
-use common::msg::{self, Control, Disturbance, State};
+use common::msg::{self, Control, Disturbance, State, Tune};
 use common::options::ClockMode;
 use common::os::bus::net::Peer;
 use common::os::bus::{self, Endpoint, Inlet, Outlet};
@@ -75,10 +75,46 @@ impl Inputs {
     }
 }
 
+/// The changes of a running loop (`common::tuning`), as the plant sees them: it picks
+/// the tick each takes effect (the next it starts, or the one asked if later), announces
+/// it to every reader before the state that first carries its epoch, and checks the
+/// disturbances against the new D from that tick. It reads nothing else of a change:
+/// the supervisor validated it, the controller and the injector apply it.
+struct Tuning {
+    requests: Inlet<Tune>,
+    announce: Outlet<Tune>,
+    epoch: u64,
+    tick: u64,
+}
+
+impl Tuning {
+    /// Takes a waiting request before `State_k` goes out; returns the epoch and tick
+    /// the state carries.
+    fn before_publishing(&mut self, k: u64, policy: &mut PlantPolicy) -> Result<(u64, u64), Error> {
+        while let Some(req) = self.requests.receive()? {
+            let change = common::tuning::Change::from_wire(&req)?;
+            if req.epoch != self.epoch + 1 {
+                return Err(Error::Internal(format!("change {} after change {}", req.epoch, self.epoch)));
+            }
+            let tick = if req.tick == msg::TUNE_NEXT { k + 1 } else { req.tick.max(k + 1) };
+            if let Some(d) = change.disturbance {
+                if !(d.is_finite() && d >= 0.0) {
+                    return Err(Error::Internal(format!("change {}: disturbance bound {d}", req.epoch)));
+                }
+                policy.retune_disturbance_bound(tick, d);
+            }
+            self.announce.send_notifying(change.to_wire(req.epoch, tick)?, 0)?;
+            (self.epoch, self.tick) = (req.epoch, tick);
+        }
+        Ok((self.epoch, self.tick))
+    }
+}
+
 /// The plant's ports: the state it publishes, the inboxes it wakes, what it reads.
 struct Ports {
     bus: Endpoint,
     state_out: Outlet<State>,
+    tuning: Tuning,
     /// Every reader's inbox, the ones on the critical path first.
     inboxes: &'static [&'static str],
     inputs: Inputs,
@@ -108,7 +144,13 @@ impl Ports {
             control: bus.inlet::<Control>(bus::CONTROL)?,
             disturbance: if needs_disturbance { Some(bus.inlet::<Disturbance>(bus::DISTURBANCE)?) } else { None },
         };
-        Ok(Ports { bus, state_out, inboxes, inputs, defer_injector })
+        let tuning = Tuning {
+            requests: bus.inlet::<Tune>(bus::TUNE_REQUEST)?,
+            announce: bus.outlet::<Tune>(bus::TUNE_APPLIED, &[])?,
+            epoch: 0,
+            tick: 0,
+        };
+        Ok(Ports { bus, state_out, tuning, inboxes, inputs, defer_injector })
     }
 
     /// Publishes `State_k` (the closing sample if `last`, waking everyone). The injector
@@ -142,6 +184,11 @@ impl Ports {
                     "a reader of the state (controller, supervisor or injector)",
                 ),
                 (bus.publishers::<Control>(bus::CONTROL)? < 1, "the controller's control publisher"),
+                (
+                    bus.subscribers::<Tune>(bus::TUNE_APPLIED)? < self.inboxes.len(),
+                    "a reader of the changes (controller, supervisor or injector)",
+                ),
+                (bus.publishers::<Tune>(bus::TUNE_REQUEST)? < 1, "the supervisor's change publisher"),
                 (
                     self.inputs.disturbance.is_some() && bus.publishers::<Disturbance>(bus::DISTURBANCE)? < 1,
                     "the injector's disturbance publisher",
@@ -202,6 +249,7 @@ struct TickTiming {
 fn state_of(k: u64, spec: &Spec, machine: &Machine, policy: &PlantPolicy, prev: TickTiming) -> State {
     let x = machine.measurement();
     let (held_tau, held_d, applied_control_tick) = policy.held();
+    let applied_disturbance_tick = policy.held_disturbance_tick();
     let c = policy.counters();
     State {
         tick: k,
@@ -212,6 +260,7 @@ fn state_of(k: u64, spec: &Spec, machine: &Machine, policy: &PlantPolicy, prev: 
         applied_tau: held_tau.into(),
         applied_d: held_d.into(),
         applied_control_tick,
+        applied_disturbance_tick,
         flags: 0,
         rt_granted: 0,
         publish_ns: 0,
@@ -225,6 +274,8 @@ fn state_of(k: u64, spec: &Spec, machine: &Machine, policy: &PlantPolicy, prev: 
         overruns: c.overruns,
         rejected: c.rejected,
         rejected_disturbances: c.rejected_disturbances,
+        tuning_epoch: 0,
+        tuning_tick: 0,
     }
 }
 
@@ -248,7 +299,7 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
     let (exp, live) = (&spec.experiment, &spec.live);
     let early = rt::setup_before_the_bus(live);
     let (mut rt_granted, mut awake) = if early { real_time(spec) } else { (0, None) };
-    let ports = Ports::open(spec)?;
+    let mut ports = Ports::open(spec)?;
     if !early {
         (rt_granted, awake) = real_time(spec);
     }
@@ -299,9 +350,10 @@ fn run(spec: &Spec) -> Result<Exit, Error> {
         // A disturbance answered a tick ahead is taken now, before the state goes out:
         // it is this tick's, and the tick then waits for the control alone.
         ports.inputs.drain(&mut policy)?;
+        let (tuning_epoch, tuning_tick) = ports.tuning.before_publishing(k, &mut policy)?;
         let publish_ns = now_ns();
         let flags = policy.flags() | if last { msg::FLAG_FINAL } else { 0 };
-        let state = State { rt_granted, publish_ns, flags, ..measured };
+        let state = State { rt_granted, publish_ns, flags, tuning_epoch, tuning_tick, ..measured };
         let defer = ports.publish(state, last, policy.holds_ahead(k))?;
         if let Some(d) = diverged {
             eprintln!("plant: diverged at tick {k}, t = {:.6} s: {d}", exp.time_of(k));

@@ -33,6 +33,11 @@ pub enum Command {
     Sim(SimArgs),
     /// A grid of experiments run as `sim` on every core: one row per run to CSV and JSON
     Sweep(crate::sweep::SweepArgs),
+    /// Changes a running loop from a tick on: gains, disturbance, adaptation
+    Tune(crate::tune::TuneArgs),
+    /// Re-runs a recorded run in this process from its trace and summary: identical,
+    /// or the first tick and column that differ
+    Replay(crate::review::replay::ReplayArgs),
     /// Runs side by side: recordings overlaid in one, one plot per quantity and axis
     Compare(crate::review::compare::CompareArgs),
     /// The docs' figures, drawn from runs in this process (parameter convergence)

@@ -12,6 +12,8 @@ mod review;
 mod run;
 mod spelling;
 mod sweep;
+mod tune;
+mod tune_protocol;
 
 use cli::{BenchPeer, Command};
 use common::error::Error;
@@ -31,13 +33,16 @@ fn run(cli: &cli::Cli) -> Result<Exit, Error> {
         }
         .map(|()| Exit::Success),
         Some(Command::Sweep(args)) => sweep::run(args),
+        Some(Command::Tune(args)) => tune::run(args),
+        Some(Command::Replay(args)) => review::replay::run(args),
         Some(Command::Compare(args)) => review::compare::run(args),
         Some(Command::Figure(args)) => review::figures::run(args).map(|()| Exit::Success),
         Some(Command::Relay(args)) => relay::run(args).map(|()| Exit::Success),
         Some(Command::Sim(args)) => {
             let exp = args.run.resolve()?;
             let faults = args.faults()?;
-            run::sim::run(&args.run, &exp, &faults)
+            let schedule = args.schedule(&exp)?;
+            run::sim::run(&args.run, &exp, &faults, &schedule)
         }
         None => {
             // Every input is checked before anything starts.

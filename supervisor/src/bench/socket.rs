@@ -116,7 +116,14 @@ pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) ->
             return Err(Error::Internal(format!("socket loop out of order: tick {k}, answer {}", c.tick)));
         }
         let out = common::control::ControlOutput { tau: V3::from(c.tau), s: V3::from(c.s), estimates: c.estimates };
-        sink(&common::sim::trace_row(&law, &truth, exp, k, &x, &out, V3::zeros()));
+        // Every answer is applied at its tick; D = 0, no change: as `sim` has it.
+        let from = common::trace::Provenance {
+            control_tick: k,
+            disturbance_tick: common::plant_policy::NO_CONTROL,
+            safe: false,
+            tuning: 0,
+        };
+        sink(&common::sim::trace_row(&law, &truth, exp, k, &x, &out, V3::zeros(), from));
         machine.step(&out.tau, &V3::zeros());
     }
     drop(stream);

@@ -9,5 +9,6 @@ pub mod figures;
 pub mod geometry;
 pub mod palette;
 pub mod recording;
+pub mod replay;
 pub mod rrd_footer;
 pub mod viewer_link;

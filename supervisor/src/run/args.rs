@@ -306,9 +306,22 @@ pub struct SimArgs {
     /// in the live plant [N]
     #[arg(long, default_value_t = DEFAULTS.max_force, allow_negative_numbers = true)]
     pub max_force: f64,
+    /// Changes from a tick on, as `supervisor tune` makes them in a live run: a TOML
+    /// file of `[[change]]` tables (`at_tick` or `at_time`, and any of kd, gamma,
+    /// lambda, phi, k, sigma, disturbance, profile, adaptation)
+    #[arg(long, value_name = "FILE.toml")]
+    pub schedule: Option<std::path::PathBuf>,
 }
 
 impl SimArgs {
+    /// The `--schedule` changes, validated in order over `exp`.
+    pub fn schedule(&self, exp: &common::config::Experiment) -> Result<Vec<common::tuning::Applied>, ConfigError> {
+        match &self.schedule {
+            None => Ok(Vec::new()),
+            Some(path) => common::tuning::Schedule::read(path)?.resolve(exp),
+        }
+    }
+
     /// The scripted timing faults, validated.
     pub fn faults(&self) -> Result<common::timing_faults::TimingFaults, ConfigError> {
         use common::timing_faults::{TickSet, TimingFaults};

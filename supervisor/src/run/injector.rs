@@ -17,6 +17,7 @@ use common::model::V3;
 use common::msg::{self, Disturbance, State};
 use common::nap::Nap;
 use common::options::{LiveOptions, WaitMode};
+use common::os::bus::changes::Changes;
 use common::os::bus::{self, Endpoint, Route};
 use common::os::clock::{now_ns, sleep_until_ns, thread_cpu_ns};
 use common::os::rt::{self, Role};
@@ -92,7 +93,6 @@ impl Drop for Injector {
 /// The thread: answers every state until the closing sample or the stop flag.
 fn serve(route: &Route, exp: &Experiment, live: LiveOptions, stop: &AtomicBool) -> Result<InjectorReport, Error> {
     let wait = rt::injector_wait(live.wait, rt::allowed_cpus().len());
-    let disturbance = exp.disturbance().expect("the injector runs only when D > 0");
     let bus = Endpoint::open(route, "injector", bus::INBOX_INJECTOR, wait)?;
     let out = bus.outlet::<Disturbance>(bus::DISTURBANCE, &[bus::INBOX_PLANT])?;
     // Node and publisher first, then real-time: on a CPU shared with a spinning thread
@@ -102,6 +102,7 @@ fn serve(route: &Route, exp: &Experiment, live: LiveOptions, stop: &AtomicBool) 
     // come late (3 to 17 disturbance misses at ticks 0.. of every `--rt` run, seen
     // before this order).
     let rt_granted = rt::setup(&live, Role::Injector);
+    let mut changes = Changes::open(&bus, exp, &[])?;
     let states = bus.inlet::<State>(bus::STATE)?;
     let mut nap = (live.naps() && wait == WaitMode::Spin).then(|| Nap::new(exp.period_ns()));
     let mut report = InjectorReport { answered: 0, rt_granted, cpu_seconds: 0.0 };
@@ -113,21 +114,31 @@ fn serve(route: &Route, exp: &Experiment, live: LiveOptions, stop: &AtomicBool) 
     // `d_k` too if it was not sent yet: tick 0, or after falling behind), so the plant
     // holds it before it senses and never waits for it. The values are those of
     // `d(q, q', t)`, which for these profiles does not read the state, so the physics,
-    // the traces and `sim` are unchanged.
-    let ahead = !disturbance.needs_state();
+    // the traces and `sim` are unchanged. Which profile, and whether ahead, is the one
+    // in force at the tick answered (a change announced with `State_k` is in force
+    // from `k + 1` at the earliest, and taken before `d_{k+1}` is computed).
     let mut answered_to: Option<u64> = None;
     loop {
         while let Some(st) = states.receive()? {
             if st.flags & msg::FLAG_FINAL != 0 {
                 return done(report);
             }
+            changes.tuned.advance(st.tick);
             let (q, dq) = (V3::from(st.q), V3::from(st.dq));
-            let first = if ahead && answered_to.is_some_and(|a| a >= st.tick) { st.tick + 1 } else { st.tick };
-            let last = if ahead { st.tick + 1 } else { st.tick };
-            for k in first..=last {
-                let d = disturbance.eval(&q, &dq, exp.time_of(k));
-                out.send(Disturbance { tick: k, d: d.into() })?;
-                answered_to = Some(k);
+            let answer = |k: u64, d: Option<&common::disturbance::Disturbance>| {
+                let d = d.map_or(V3::zeros(), |d| d.eval(&q, &dq, exp.time_of(k)));
+                out.send(Disturbance { tick: k, d: d.into() })
+            };
+            if answered_to.is_none_or(|a| a < st.tick) {
+                answer(st.tick, changes.tuned.disturbance_at(st.tick))?;
+            }
+            changes.catch_up(st.tuning_epoch, &bus)?;
+            let next = st.tick + 1;
+            let ahead = changes.tuned.disturbance_at(next);
+            answered_to = Some(st.tick);
+            if ahead.is_none_or(|d| !d.needs_state()) {
+                answer(next, ahead)?;
+                answered_to = Some(next);
             }
             report.answered += 1;
             if let Some(wake) = nap.as_mut().and_then(|n| n.wake_after(st.tick, st.publish_ns)) {

@@ -13,7 +13,8 @@ use common::model::{Params, V3};
 use common::msg::{self, Control, State};
 use common::options::{ClockMode, LiveOptions};
 use common::os::rt::describe as describe_rt;
-use common::trace::TraceWriter;
+use common::trace::{Provenance, TraceWriter};
+use common::tuning::{self, Applied, Change, Tuned};
 
 use crate::histograms::{Kind, Timing};
 use crate::review::recording::{Level, Recorder, TickTiming};
@@ -124,6 +125,10 @@ pub struct Ledger<'a> {
     estimate_bound: EstimateBound,
     /// The first control whose estimates diverged: its tick and what.
     pub diverged: Option<(u64, Divergence)>,
+    /// What is in force at each tick closed (`tuning.rs`), and what the plant scheduled.
+    pub tuned: Tuned,
+    /// Every change the plant scheduled, in order (acknowledged; in force from its tick).
+    pub scheduled: Vec<Applied>,
 }
 
 impl<'a> Ledger<'a> {
@@ -169,7 +174,36 @@ impl<'a> Ledger<'a> {
             rt_plant: 0,
             rt_controller: 0,
             first_publish_ns: None,
+            tuned: Tuned::new(exp),
+            scheduled: Vec::new(),
         }
+    }
+
+    /// The plant announced a change: in force from its tick, for the rows closed from
+    /// then on (V of the law in force), and acknowledged to whoever asked for it.
+    pub fn take_change(&mut self, epoch: u64, tick: u64, change: Change) -> Result<(), common::error::Error> {
+        if epoch <= self.tuned.epoch() {
+            return Ok(());
+        }
+        self.tuned.schedule(epoch, tick, &change)?;
+        self.scheduled.push(Applied { epoch, tick, change: change.at(tick) });
+        Ok(())
+    }
+
+    /// The experiment the run started with.
+    pub fn exp(&self) -> &Experiment {
+        self.exp
+    }
+
+    /// Whether the run has a disturbance injector (it started with D > 0).
+    pub fn injected(&self) -> bool {
+        self.exp.disturbance().is_some()
+    }
+
+    /// The changes in force by the last row closed.
+    pub fn applied(&self) -> &[Applied] {
+        let n = self.tuned.epoch_in_force() as usize;
+        &self.scheduled[..n.min(self.scheduled.len())]
     }
 
     /// Ticks per second of the plant's states so far (its first to its newest publish).
@@ -350,9 +384,23 @@ impl<'a> Ledger<'a> {
                 (V3::repeat(f64::NAN), [f64::NAN; MAX_ESTIMATES])
             }
         };
+        if let Some(now) = self.tuned.advance(prev.tick) {
+            self.law = tuning::retuned(&self.law, now);
+            let epoch = self.tuned.epoch_in_force() as usize;
+            if let (Some(r), Some(a)) = (self.recorder.as_mut(), self.scheduled.get(epoch - 1)) {
+                r.event(prev.tick, exp.time_of(prev.tick), Level::Info, a.event());
+            }
+        }
         let out = ControlOutput { tau: V3::from(st.applied_tau), s, estimates };
         let x = Measurement { q: V3::from(prev.q), dq: V3::from(prev.dq), ddq: V3::from(prev.ddq) };
-        let row = common::sim::trace_row(&self.law, &self.truth, exp, prev.tick, &x, &out, V3::from(st.applied_d));
+        let from = Provenance {
+            control_tick: st.applied_control_tick,
+            disturbance_tick: st.applied_disturbance_tick,
+            safe: st.flags & msg::FLAG_SAFE_STATE != 0,
+            tuning: self.tuned.epoch_in_force(),
+        };
+        let d = V3::from(st.applied_d);
+        let row = common::sim::trace_row(&self.law, &self.truth, exp, prev.tick, &x, &out, d, from);
         self.max_applied_d = self.max_applied_d.max(common::disturbance::ball_norm(&row.d));
         let closed = self.metrics.add(&row);
         if let Some(t) = self.trace.as_mut() {

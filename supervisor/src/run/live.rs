@@ -15,11 +15,11 @@ use common::config::Experiment;
 use common::error::Error;
 use common::exit::Exit;
 use common::metrics::Metrics;
-use common::msg::{Control, State};
+use common::msg::{Control, State, Tune};
 use common::options::user_ms_to_ns;
 use common::options::{ClockMode, WaitMode};
 use common::os::bus::net::{self, Peer, Rendezvous};
-use common::os::bus::{self, Endpoint, Inlet, Transport};
+use common::os::bus::{self, Endpoint, Inlet, Outlet, Transport};
 use common::os::clock::now_ns;
 use common::os::cpu_claim::CpuClaim;
 use common::os::run_claim::RunClaim;
@@ -34,6 +34,7 @@ use super::report::{self, CpuSeconds};
 use super::run_guard::{RunGuard, REAP_TIMEOUT};
 use super::status::StatusLine;
 use super::supervision::{At, ChildEnd, Decision, Fault, Observation, Watch, WatchConfig};
+use super::tune_server::TuneServer;
 use crate::review::recording::{Level, Recorder};
 
 /// Test hook: the supervisor fails with an internal error once it has seen this tick
@@ -50,6 +51,10 @@ pub struct SupervisorBus {
     endpoint: Endpoint,
     states: Inlet<State>,
     controls: Inlet<Control>,
+    /// `supervisor tune`'s requests, to the plant; the changes the plant scheduled.
+    tune_requests: Outlet<Tune>,
+    changes: Inlet<Tune>,
+    tune_server: TuneServer,
     injector: Option<Injector>,
     /// `--remote-controller`: the spec served to the controller on another host.
     spec_server: Option<net::SpecServer>,
@@ -66,6 +71,9 @@ impl SupervisorBus {
         Ok(SupervisorBus {
             states: endpoint.inlet::<State>(bus::STATE)?,
             controls: endpoint.inlet::<Control>(bus::CONTROL)?,
+            tune_requests: endpoint.outlet::<Tune>(bus::TUNE_REQUEST, &[])?,
+            changes: endpoint.inlet::<Tune>(bus::TUNE_APPLIED)?,
+            tune_server: TuneServer::open(&spec.run_id)?,
             injector: if exp.disturbance().is_some() {
                 Some(Injector::start(spec.route(Peer::Injector), exp, spec.live)?)
             } else {
@@ -75,6 +83,15 @@ impl SupervisorBus {
             remote_controller: None,
             endpoint,
         })
+    }
+
+    /// Hands every change the plant scheduled to the ledger (before the states that
+    /// announce them).
+    fn drain_changes(&self, ledger: &mut Ledger) -> Result<(), Error> {
+        while let Some(t) = self.changes.receive()? {
+            ledger.take_change(t.epoch, t.tick, common::tuning::Change::from_wire(&t)?)?;
+        }
+        Ok(())
     }
 
     /// Hands every waiting control sample to the ledger; whether any came.
@@ -132,6 +149,9 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
     let mut ended = supervise(&mut guard, &mut ledger, live_args, spec, &stop)?;
     let plant_end = shut_down(&mut guard, &mut ledger, &mut ended)?;
     ledger.close_all();
+    if let Some(bus) = guard.bus.as_mut() {
+        bus.tune_server.finish(&ledger);
+    }
     drop(guard);
     // A plant that diverged closed the run with its final sample, then said so in its code.
     if ended.fault.is_none() && plant_end.and_then(ChildEnd::exit) == Some(Exit::Diverged) {
@@ -265,22 +285,41 @@ fn watch_config(live_args: &LiveArgs, spec: &Spec) -> WatchConfig {
     }
 }
 
-/// Drains every state waiting, each with the controls published before it, and closes
-/// its tick in the ledger. (The disturbance was answered by the injector thread long
-/// ago.) Whether the final state was among them.
+/// States the main thread takes in one pass before it looks at supervision and the
+/// tune socket again: a lockstep plant publishes as fast as the supervisor reads.
+const DRAIN_BATCH: usize = 1024;
+
+/// What one pass of [`drain`] found.
+struct Drained {
+    /// The final state was among them.
+    finished: bool,
+    /// The batch was full: more may be waiting (no pause before the next pass).
+    more: bool,
+}
+
+/// Drains the states waiting (at most [`DRAIN_BATCH`]), each with the controls
+/// published before it, and closes its tick in the ledger. (The disturbance was
+/// answered by the injector thread long ago.)
 fn drain(
     guard: &mut RunGuard<SupervisorBus>,
     ledger: &mut Ledger,
     heard: &mut Heard,
     hooks: &mut Hooks,
     status: &StatusLine,
-) -> Result<bool, Error> {
+) -> Result<Drained, Error> {
     if let Some(e) = guard.bus.as_mut().and_then(|b| b.injector.as_mut()).and_then(Injector::failed) {
         return Err(e);
     }
     let bus = guard.bus();
     let mut finished = false;
-    while let Some(st) = bus.states.receive()? {
+    let mut taken = 0;
+    bus.drain_changes(ledger)?;
+    while taken < DRAIN_BATCH {
+        let Some(st) = bus.states.receive()? else { break };
+        taken += 1;
+        if st.tuning_epoch > ledger.tuned.epoch() {
+            bus.drain_changes(ledger)?;
+        }
         heard.state_ns = now_ns();
         heard.first_state_ns.get_or_insert(heard.state_ns);
         if bus.drain_controls(ledger)? {
@@ -296,7 +335,7 @@ fn drain(
     if bus.drain_controls(ledger)? {
         heard.control_ns = now_ns();
     }
-    Ok(finished)
+    Ok(Drained { finished, more: taken == DRAIN_BATCH })
 }
 
 /// What the supervision policy sees now.
@@ -352,7 +391,13 @@ fn supervise(
     let mut status = StatusLine::new(spec.experiment.ticks(), live_args.progress, started);
     let fault = loop {
         // 1. Every state and control that came.
-        let finished = drain(guard, ledger, &mut heard, &mut hooks, &status)?;
+        let Drained { finished, more } = drain(guard, ledger, &mut heard, &mut hooks, &status)?;
+        if let Some(bus) = guard.bus.as_mut() {
+            for line in bus.tune_server.poll(ledger, &bus.tune_requests) {
+                ledger.event(Level::Info, line.clone());
+                status.println(line);
+            }
+        }
         if let Some((at, d)) = ledger.diverged {
             ledger.event(Level::Error, format!("the controller's estimates diverged at tick {at}: {d}"));
             break Some(Fault::EstimatesDiverged { at, what: d.to_string() });
@@ -382,6 +427,7 @@ fn supervise(
                 status.println(&text);
                 ledger.event(Level::Error, text);
                 spec.resume_estimates = ledger.last_published_estimates();
+                spec.tuning = ledger.scheduled.clone();
                 guard.controller = Some(Proc::spawn("controller", &spec.to_json())?);
                 heard.control_ns = observation.now_ns;
             }
@@ -389,7 +435,9 @@ fn supervise(
         status.show(observation.now_ns, ledger, || sizes(guard, ledger));
         // The main thread is not notified per tick (only by the closing sample): this is
         // the pace at which it drains (1 ms: at 10 kHz ten samples, far from the hold).
-        guard.bus().endpoint.wait(Duration::from_millis(1))?;
+        if !more {
+            guard.bus().endpoint.wait(Duration::from_millis(1))?;
+        }
     };
     status.finish();
     Ok(report::Ended {

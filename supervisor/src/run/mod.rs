@@ -14,3 +14,4 @@ pub mod run_guard;
 pub mod sim;
 pub mod status;
 pub mod supervision;
+pub mod tune_server;

@@ -83,9 +83,10 @@ pub fn sim(
     metrics: &Metrics,
     recorder: Option<Recorder>,
     ticks_per_s: f64,
-    policy: summary::Policy,
-    diverged: Option<(u64, Divergence)>,
+    outcome: common::sim::Outcome,
+    tuning: &[common::tuning::Applied],
 ) -> Result<Exit, Error> {
+    let common::sim::Outcome { policy, diverged, .. } = outcome;
     let tracking = metrics.summary();
     let last = tracking.ticks.saturating_sub(1);
     let diverged_line = diverged.map(|(k, d)| format!("diverged at tick {k}, t = {:.6} s: {d}", exp.time_of(k)));
@@ -128,6 +129,7 @@ pub fn sim(
             histograms: Vec::new(),
             max_applied_disturbance_norm: None,
             tracking,
+            tuning: tuning.to_vec(),
             recording,
         };
         write_summary(p, &summary)?;
@@ -230,6 +232,7 @@ pub fn live(
         histograms: timing.rows(),
         max_applied_disturbance_norm: Some(ledger.max_applied_d),
         tracking,
+        tuning: ledger.applied().to_vec(),
         recording,
     };
     print_live(&summary, exp, live);

@@ -4,12 +4,18 @@ use common::config::Experiment;
 use common::error::Error;
 use common::metrics::Metrics;
 use common::timing_faults::TimingFaults;
+use common::tuning::Applied;
 
 use super::args::RunArgs;
 use super::report;
 
 /// Runs the experiment in this process.
-pub fn run(args: &RunArgs, exp: &Experiment, faults: &TimingFaults) -> Result<common::exit::Exit, Error> {
+pub fn run(
+    args: &RunArgs,
+    exp: &Experiment,
+    faults: &TimingFaults,
+    schedule: &[Applied],
+) -> Result<common::exit::Exit, Error> {
     let (mut trace, mut recorder) = super::outputs::open(
         args,
         exp,
@@ -20,9 +26,13 @@ pub fn run(args: &RunArgs, exp: &Experiment, faults: &TimingFaults) -> Result<co
     report::before(&metrics);
     let mut write_error = None;
     let started = std::time::Instant::now();
-    let outcome = common::sim::run_with_faults(exp, faults, |row| {
+    let mut changes = schedule.iter().peekable();
+    let outcome = common::sim::run_scheduled(exp, faults, schedule, |row| {
         let closed = metrics.add(row);
         if let Some(r) = recorder.as_mut() {
+            if let Some(a) = changes.next_if(|a| a.tick <= row.tick) {
+                r.event(a.tick, exp.time_of(a.tick), crate::review::recording::Level::Info, a.event());
+            }
             r.row(row, None, closed);
         }
         if let Some(t) = trace.as_mut() {
@@ -41,5 +51,8 @@ pub fn run(args: &RunArgs, exp: &Experiment, faults: &TimingFaults) -> Result<co
         return Err(Error::io("--trace: writing failed", e));
     }
     let ticks_per_s = metrics.summary().ticks as f64 / elapsed.max(1e-9);
-    report::sim(args, exp, &metrics, recorder, ticks_per_s, outcome.policy, outcome.diverged)
+    // The changes in force by the end (a diverged run stops before the later ones).
+    let last = metrics.summary().ticks;
+    let in_force: Vec<Applied> = schedule.iter().filter(|a| a.tick < last).cloned().collect();
+    report::sim(args, exp, &metrics, recorder, ticks_per_s, outcome, &in_force)
 }

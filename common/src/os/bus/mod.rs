@@ -6,6 +6,7 @@
 //! [`Inlet`] (samples copied out, oldest first); every wait of every process goes through
 //! [`Endpoint::wait`].
 
+pub mod changes;
 pub mod futex;
 pub mod net;
 pub mod shm;
@@ -22,6 +23,10 @@ pub use shm::{config, leftover_shm, remove_run_files, sweep_dead_nodes};
 
 /// `State_k`, plant → controller, supervisor.
 pub const STATE: &str = "cmm/state";
+/// A change asked of the plant, supervisor → plant (`tuning.rs`).
+pub const TUNE_REQUEST: &str = "cmm/tune/request";
+/// A change the plant scheduled, with its tick: plant → controller, injector, supervisor.
+pub const TUNE_APPLIED: &str = "cmm/tune/applied";
 /// `Control_k`, controller → plant, supervisor.
 pub const CONTROL: &str = "cmm/control";
 /// `Disturbance_k`, supervisor → plant.
@@ -56,6 +61,26 @@ pub fn hold_for(rate: f64) -> usize {
         BUFFER
     }
 }
+
+/// Samples each subscriber of a service of `T` holds: `hold` for the loop's samples;
+/// a large one (a change, `msg::Tune`: a few per run, one pending at a time) is held
+/// [`LARGE_HOLD`] deep, so its shared memory stays small at any rate. Both sides of a
+/// service compute it from `T`, so their QoS agree.
+pub fn hold_of<T>(hold: usize) -> usize {
+    if is_large::<T>() {
+        LARGE_HOLD
+    } else {
+        hold
+    }
+}
+
+/// Whether `T` is a large payload (a change): held [`LARGE_HOLD`] deep, never dropped.
+pub fn is_large<T>() -> bool {
+    std::mem::size_of::<T>() > 512
+}
+
+/// [`hold_of`] a large payload.
+pub const LARGE_HOLD: usize = 16;
 
 /// What travels on the bus: a plain `#[repr(C)]` value, placed in shared memory as it is
 /// (iceoryx2) or sent as its bytes (Zenoh).

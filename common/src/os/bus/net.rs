@@ -253,10 +253,12 @@ impl Port {
     /// A publisher on `service` waking the inboxes `notify`.
     pub fn outlet<T: Payload>(&self, service: &str, notify: &[&str]) -> Result<NetOutlet<T>, BusError> {
         let key = key(&self.run_id, service);
+        // A change (the one large payload) is never dropped, whatever the clock.
+        let large = super::is_large::<T>();
         let publisher = self
             .session
             .declare_publisher(key.clone())
-            .congestion_control(if self.lossless { CongestionControl::Block } else { CongestionControl::Drop })
+            .congestion_control(if self.lossless || large { CongestionControl::Block } else { CongestionControl::Drop })
             .priority(Priority::RealTime)
             .express(true)
             .wait()
@@ -269,7 +271,7 @@ impl Port {
     /// A subscriber on `service` holding up to the route's `hold` samples.
     pub fn inlet<T: Payload>(&self, service: &str) -> Result<NetInlet<T>, BusError> {
         let key = key(&self.run_id, service);
-        let (tx, rx): (SyncSender<T>, Receiver<T>) = std::sync::mpsc::sync_channel(self.hold);
+        let (tx, rx): (SyncSender<T>, Receiver<T>) = std::sync::mpsc::sync_channel(super::hold_of::<T>(self.hold));
         let malformed = Arc::new(AtomicU64::new(0));
         let (inbox, bit, bad) = (self.inbox.clone(), self.inbox_bit, malformed.clone());
         let subscriber = self

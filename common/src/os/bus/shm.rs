@@ -230,14 +230,14 @@ impl Port {
 
     /// A publisher on `service` notifying the inboxes `notify`.
     pub fn outlet<T: Payload>(&self, service: &str, notify: &[&str]) -> Result<ShmOutlet<T>, BusError> {
-        let publisher = publisher::<T>(&self.node, service, self.hold)?;
+        let publisher = publisher::<T>(&self.node, service, super::hold_of::<T>(self.hold))?;
         let notifiers = notify.iter().map(|n| futex_inbox(&self.run_id, n)).collect::<Result<Vec<_>, _>>()?;
         Ok(ShmOutlet { publisher, notifiers })
     }
 
     /// A subscriber on `service` with the full buffer.
     pub fn inlet<T: Payload>(&self, service: &str) -> Result<ShmInlet<T>, BusError> {
-        Ok(ShmInlet { subscriber: subscriber::<T>(&self.node, service, self.hold)? })
+        Ok(ShmInlet { subscriber: subscriber::<T>(&self.node, service, super::hold_of::<T>(self.hold))? })
     }
 
     /// Blocks on the inbox until notified or `timeout` (returns at once if notified
@@ -250,12 +250,12 @@ impl Port {
 
     /// Number of subscribers of the pub-sub service `service`.
     pub fn subscribers<T: Payload>(&self, service: &str) -> Result<usize, BusError> {
-        subscribers::<T>(&self.node, service, self.hold)
+        subscribers::<T>(&self.node, service, super::hold_of::<T>(self.hold))
     }
 
     /// Number of publishers of the pub-sub service `service`.
     pub fn publishers<T: Payload>(&self, service: &str) -> Result<usize, BusError> {
-        publishers::<T>(&self.node, service, self.hold)
+        publishers::<T>(&self.node, service, super::hold_of::<T>(self.hold))
     }
 }
 
