@@ -405,6 +405,11 @@ fn supervise(
         if finished {
             break None;
         }
+        // Samples still waiting: take them before judging the children (a plant that
+        // has ended may have states queued behind this batch, its final one last).
+        if more {
+            continue;
+        }
         // 2. Supervision: children alive, samples flowing, stop requests.
         if let Some(theirs) = guard.bus().spec_server.as_ref().and_then(net::SpecServer::refused) {
             break Some(Fault::ControllerRefused { theirs, ours: spec.build.clone() });
@@ -435,9 +440,7 @@ fn supervise(
         status.show(observation.now_ns, ledger, || sizes(guard, ledger));
         // The main thread is not notified per tick (only by the closing sample): this is
         // the pace at which it drains (1 ms: at 10 kHz ten samples, far from the hold).
-        if !more {
-            guard.bus().endpoint.wait(Duration::from_millis(1))?;
-        }
+        guard.bus().endpoint.wait(Duration::from_millis(1))?;
     };
     status.finish();
     Ok(report::Ended {
