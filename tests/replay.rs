@@ -42,6 +42,7 @@ fn a_realtime_run_with_misses_a_safe_state_and_a_change_replays_identical() {
     let sup = command("supervisor")
         .args(["--run-id", run_id, "--duration", "4", "--disturbance", "10", "--miss-limit", "5"])
         .args(["--trace", dir.join("run.csv").to_str().unwrap(), "--summary", dir.join("run.json").to_str().unwrap()])
+        .args(["--record", dir.join("run.rrd").to_str().unwrap()])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -72,6 +73,11 @@ fn a_realtime_run_with_misses_a_safe_state_and_a_change_replays_identical() {
     assert!(said.starts_with("identical: 4000 ticks"), "{said}");
     assert!(!said.contains(" 0 held controls") && !said.contains(" 0 ticks in the safe state"), "{said}");
     assert!(said.contains("1 changes"), "{said}");
+    // The recording alone holds what the replay needs, and replays the same.
+    let out = supervisor(&["replay", dir.join("run.rrd").to_str().unwrap()]);
+    let from_rrd = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{from_rrd}");
+    assert!(from_rrd.starts_with("identical: 4000 ticks") && from_rrd.contains("1 changes"), "{from_rrd}");
     // One value edited: named at its tick and column.
     let k = s.misses.first_miss_tick.unwrap() as usize + 3;
     for (column, name) in [("x", "x.csv"), ("tau2", "tau.csv"), ("d3", "d.csv"), ("ahat4", "est.csv")] {
@@ -92,4 +98,30 @@ fn a_realtime_run_with_misses_a_safe_state_and_a_change_replays_identical() {
     let (code, said) = replay(&dir, "which.csv");
     assert_eq!(code, Some(11), "{said}");
     assert!(said.starts_with(&format!("differs: tick {k}, column ")), "{said}");
+}
+
+/// `sim --schedule --record`: the recording replays identical; its trace, replayed with
+/// the summary of the same experiment without the change, differs at the change's tick
+/// (the replay recomputes the run; it does not read the answers back).
+#[test]
+fn a_scheduled_sim_recording_replays_identical() {
+    let dir = scratch("a_scheduled_sim_recording_replays_identical");
+    let schedule = dir.join("s.toml");
+    std::fs::write(&schedule, "[[change]]\nat_time = 0.5\nlambda = 30.0\nprofile = \"worst-case\"\n").unwrap();
+    let rrd = dir.join("sim.rrd");
+    let (trace, plain) = (dir.join("t.csv"), dir.join("plain.json"));
+    let args = ["sim", "--duration", "1", "--disturbance", "10"];
+    let out = supervisor(&[&args[..], &["--summary", plain.to_str().unwrap()]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let outputs = ["--record", rrd.to_str().unwrap(), "--trace", trace.to_str().unwrap()];
+    let out = supervisor(&[&args[..], &outputs, &["--schedule", schedule.to_str().unwrap()]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = supervisor(&["replay", rrd.to_str().unwrap()]);
+    let said = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{said}");
+    assert!(said.starts_with("identical: 1000 ticks") && said.contains("1 changes"), "{said}");
+    let out = supervisor(&["replay", "--trace", trace.to_str().unwrap(), "--summary", plain.to_str().unwrap()]);
+    let said = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert_eq!(out.status.code(), Some(11), "{said}");
+    assert!(said.starts_with("differs: tick 500, column "), "{said}");
 }

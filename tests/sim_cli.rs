@@ -59,10 +59,7 @@ fn trace_reads_back_bit_identical_to_the_loop() {
             want.extend(r.s.iter().take(n_s));
             want.extend(r.estimates.iter().take(n_e));
             want.push(r.v);
-            let tick = |k: u64| if k == common::plant_policy::NO_CONTROL { -1.0 } else { k as f64 };
-            let from = &r.from;
-            want.extend([tick(from.control_tick), tick(from.disturbance_tick), f64::from(u8::from(from.safe))]);
-            want.push(from.tuning as f64);
+            want.extend(r.from.values());
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(got), bits(&want), "row {}", r.tick);
         }

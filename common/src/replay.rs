@@ -14,7 +14,7 @@ use crate::machine::Machine;
 use crate::model::V3;
 use crate::plant_policy::NO_CONTROL;
 use crate::sim::trace_row;
-use crate::trace::{header, Provenance, TraceWriter};
+use crate::trace::{header, Provenance, TraceRow, TraceWriter};
 use crate::tuning::{self, Applied, Tuned};
 
 /// How a replay ended.
@@ -65,6 +65,19 @@ impl std::fmt::Display for Difference {
 #[error("{0}")]
 pub struct Unreplayable(pub String);
 
+/// A recorded run, as `replay` reads it: what the plant applied at each tick, and
+/// whether a replayed row is what was recorded. A trace ([`TraceRecord`]) holds every
+/// column; a recording holds most of them (the supervisor's `replay RUN.rrd`).
+pub trait Recorded {
+    /// Ticks recorded (rows `0..ticks`).
+    fn ticks(&self) -> u64;
+    /// Tick `k`: the ticks of the control and the disturbance the plant applied
+    /// ([`NO_CONTROL`]: none) and whether it was in its safe state after the tick.
+    fn provenance(&self, k: u64) -> Result<(u64, u64, bool), Unreplayable>;
+    /// The first recorded field of tick `k` that is not `replayed`'s.
+    fn compare(&mut self, k: u64, replayed: &TraceRow) -> Option<Difference>;
+}
+
 /// One recorded row: its fields as written, in [`header`] order.
 pub type Row = Vec<String>;
 
@@ -101,29 +114,63 @@ impl Columns {
     }
 }
 
-/// Checks that `exp`'s run can be replayed from its trace at all.
-fn replayable(exp: &Experiment, names: &[String]) -> Result<(), Unreplayable> {
-    let expected = header(exp.controller);
-    if names.iter().map(String::as_str).ne(expected.iter().copied()) {
-        return Err(Unreplayable(format!(
-            "the trace's columns are not those of this build for the {} law ({} columns, expected {})",
-            crate::tuning::kebab(&exp.controller),
-            names.len(),
-            expected.len()
-        )));
+/// A trace read back: its header and rows, as written.
+pub struct TraceRecord {
+    names: Vec<String>,
+    rows: Vec<Row>,
+    columns: Columns,
+    writer: TraceWriter<std::io::Sink>,
+}
+
+impl TraceRecord {
+    /// The trace `rows` (header `names`) of a run of `exp`: refused unless its columns
+    /// are those this build writes for `exp`'s law, every row complete and in order.
+    pub fn new(exp: &Experiment, names: Vec<String>, rows: Vec<Row>) -> Result<TraceRecord, Unreplayable> {
+        let expected = header(exp.controller);
+        if names.iter().map(String::as_str).ne(expected.iter().copied()) {
+            return Err(Unreplayable(format!(
+                "the trace's columns are not those of this build for the {} law ({} columns, expected {})",
+                crate::tuning::kebab(&exp.controller),
+                names.len(),
+                expected.len()
+            )));
+        }
+        for (k, row) in (0u64..).zip(&rows) {
+            if row.len() != names.len() || row[0] != k.to_string() || row.iter().any(|f| f == "NaN") {
+                return Err(Unreplayable(format!(
+                    "row {k} is not a complete row of tick {k} (a tick the supervisor lost?)"
+                )));
+            }
+        }
+        let writer = TraceWriter::new(std::io::sink(), exp.controller).expect("a sink takes the header");
+        Ok(TraceRecord { columns: Columns::of(&expected), names, rows, writer })
     }
+}
+
+impl Recorded for TraceRecord {
+    fn ticks(&self) -> u64 {
+        self.rows.len() as u64
+    }
+
+    fn provenance(&self, k: u64) -> Result<(u64, u64, bool), Unreplayable> {
+        self.columns.read(&self.rows[k as usize], k)
+    }
+
+    fn compare(&mut self, k: u64, replayed: &TraceRow) -> Option<Difference> {
+        let row = &self.rows[k as usize];
+        let mine = self.writer.fields_of(replayed);
+        let i = mine.iter().zip(row).position(|(a, b)| a != b)?;
+        Some(Difference { tick: k, column: self.names[i].clone(), recorded: row[i].clone(), replayed: mine[i].clone() })
+    }
+}
+
+/// Replays `recorded`, a run of `exp` with the changes `schedule`.
+pub fn replay(exp: &Experiment, schedule: &[Applied], recorded: &mut impl Recorded) -> Result<Verdict, Unreplayable> {
     if exp.delay_ticks != 0 {
         return Err(Unreplayable(
             "a run with --delay-ticks applies a control ticks after its own: run sim again".into(),
         ));
     }
-    Ok(())
-}
-
-/// Replays `rows` (a trace of `exp` with the changes `schedule`, header `names`).
-pub fn replay(exp: &Experiment, schedule: &[Applied], names: &[String], rows: &[Row]) -> Result<Verdict, Unreplayable> {
-    replayable(exp, names)?;
-    let columns = Columns::of(&header(exp.controller));
     let truth = exp.params();
     let dt = exp.period();
     let mut machine = Machine::new(truth, exp.initial_state(), dt, exp.substeps);
@@ -135,16 +182,13 @@ pub fn replay(exp: &Experiment, schedule: &[Applied], names: &[String], rows: &[
             .schedule(a.epoch, a.tick, &a.change)
             .map_err(|e| Unreplayable(format!("the summary's change {}: {e}", a.epoch)))?;
     }
-    let mut writer = TraceWriter::new(std::io::sink(), exp.controller).expect("a sink takes the header");
-    let mut outputs: Vec<ControlOutput> = Vec::with_capacity(rows.len());
-    let mut disturbances: Vec<V3> = Vec::with_capacity(rows.len());
+    let n = recorded.ticks() as usize;
+    let mut outputs: Vec<ControlOutput> = Vec::with_capacity(n);
+    let mut disturbances: Vec<V3> = Vec::with_capacity(n);
     let mut shown = (V3::zeros(), law.estimates());
     let (mut counts, mut prev_safe) = (Counts::default(), false);
-    for (k, row) in (0u64..).zip(rows) {
-        if row.len() != names.len() || row[0] != k.to_string() {
-            return Err(Unreplayable(format!("row {k} is not tick {k} with {} fields (a lost tick?)", names.len())));
-        }
-        let (control_tick, disturbance_tick, safe) = columns.read(row, k)?;
+    for k in 0..recorded.ticks() {
+        let (control_tick, disturbance_tick, safe) = recorded.provenance(k)?;
         let x = machine.measurement();
         if let Some(now) = tuned.advance(k) {
             law = tuning::retuned(&law, now);
@@ -169,13 +213,8 @@ pub fn replay(exp: &Experiment, schedule: &[Applied], names: &[String], rows: &[
         let from = Provenance { control_tick, disturbance_tick, safe, tuning: tuned.epoch_in_force() };
         let mine = ControlOutput { tau, s: shown.0, estimates: shown.1 };
         let replayed = trace_row(&law, &truth, exp, k, &x, &mine, d, from);
-        if let Some(i) = writer.fields_of(&replayed).iter().zip(row).position(|(a, b)| a != b) {
-            return Ok(Verdict::Differs(Difference {
-                tick: k,
-                column: names[i].clone(),
-                recorded: row[i].clone(),
-                replayed: writer.fields_of(&replayed)[i].clone(),
-            }));
+        if let Some(d) = recorded.compare(k, &replayed) {
+            return Ok(Verdict::Differs(d));
         }
         counts.ticks += 1;
         counts.held_controls += u64::from(control_tick != NO_CONTROL && control_tick < k);

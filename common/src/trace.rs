@@ -49,6 +49,15 @@ pub struct Provenance {
     pub tuning: u64,
 }
 
+impl Provenance {
+    /// As numbers, in the trace's column order (a tick of none is -1): what a
+    /// recording logs per tick.
+    pub fn values(&self) -> [f64; 4] {
+        let tick = |k: u64| if k == crate::plant_policy::NO_CONTROL { -1.0 } else { k as f64 };
+        [tick(self.control_tick), tick(self.disturbance_tick), f64::from(u8::from(self.safe)), self.tuning as f64]
+    }
+}
+
 /// A tick column: the tick, or -1 for none.
 fn tick_field(k: u64) -> String {
     if k == crate::plant_policy::NO_CONTROL {

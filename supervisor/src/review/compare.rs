@@ -17,9 +17,8 @@ use clap::Args;
 use common::config::ConfigError;
 use common::error::Error;
 use common::exit::Exit;
-use re_log_encoding::DecoderApp;
 use re_sdk::log::TimeColumn;
-use re_sdk::log::{Chunk, ChunkId, LogMsg};
+use re_sdk::log::{Chunk, ChunkId};
 use re_sdk::RecordingStream;
 use re_sdk_types::archetypes::Scalars;
 
@@ -27,6 +26,7 @@ use crate::review::blueprint::{Layout, Node, View, ViewKind};
 use crate::review::palette;
 use crate::review::recording::entity::*;
 use crate::review::recording::{APP_ID, SIM_TIME, TICK};
+use crate::review::rrd_reader::{columns, for_each_chunk};
 
 /// `supervisor compare` flags.
 #[derive(Debug, Clone, Args)]
@@ -69,23 +69,6 @@ const DIFFERENCED: [(&str, &str, &str, [&str; 3]); 2] = [
 
 fn bad(field: &str, value: &Path, accepted: &str) -> Error {
     ConfigError { field: field.into(), value: value.display().to_string(), accepted: accepted.into() }.into()
-}
-
-/// Calls `f` with every chunk of the recording store of `path`, in file order; a
-/// message that does not decode ends the read with `bad`'s error.
-fn for_each_chunk(
-    path: &Path,
-    bad: impl Fn() -> Error,
-    mut f: impl FnMut(Chunk) -> Result<(), Error>,
-) -> Result<(), Error> {
-    let file = std::fs::File::open(path).map_err(|_| bad())?;
-    for msg in DecoderApp::decode_lazy(std::io::BufReader::new(file)) {
-        let LogMsg::ArrowMsg(store, arrow) = msg.map_err(|_| bad())? else { continue };
-        if store.kind() == re_sdk::StoreKind::Recording {
-            f(Chunk::from_arrow_msg(&arrow).map_err(|_| bad())?)?;
-        }
-    }
-    Ok(())
 }
 
 /// One input, read once to check it is a recording of a run: its name and length [s].
@@ -143,16 +126,6 @@ pub fn labels(names: &[String]) -> Vec<String> {
 
 /// Per tick, the `sim_time` [ns] and values of one entity (for the difference).
 type Series = BTreeMap<i64, (i64, Vec<f64>)>;
-
-/// The per-tick scalars of a chunk: `tick`, `sim_time` [ns] and the values of each row.
-fn columns(chunk: &Chunk) -> (Vec<i64>, Vec<i64>, Vec<Vec<f64>>) {
-    let scalars = Scalars::descriptor_scalars().component;
-    (
-        chunk.iter_indices(&TICK.into()).map(|(t, _)| t.as_i64()).collect(),
-        chunk.iter_indices(&SIM_TIME.into()).map(|(t, _)| t.as_i64()).collect(),
-        chunk.iter_slices::<f64>(scalars).map(|v| v.to_vec()).collect(),
-    )
-}
 
 /// Both time columns of the output, from `tick` and `sim_time` [ns].
 fn time_columns(ticks: &[i64], ns: &[i64]) -> [TimeColumn; 2] {

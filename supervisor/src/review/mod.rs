@@ -11,4 +11,5 @@ pub mod palette;
 pub mod recording;
 pub mod replay;
 pub mod rrd_footer;
+pub mod rrd_reader;
 pub mod viewer_link;

@@ -95,6 +95,7 @@ pub fn sim(
             Some(line) => r.event(last, exp.time_of(last), Level::Error, line.clone()),
             None => r.event(last, exp.time_of(last), Level::Info, "sim end"),
         }
+        r.changes(tuning);
         r.finish()
     });
     let mut out = std::io::stdout().lock();
@@ -192,6 +193,7 @@ pub fn live(
             None => r.event(k, exp.time_of(k), Level::Info, format!("end after {} ticks", tracking.ticks)),
         }
         r.histograms(ledger.timing.percentiles());
+        r.changes(ledger.applied());
         r.finish()
     });
     let rt_granted = summary::RtGranted {

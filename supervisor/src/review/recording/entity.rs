@@ -7,7 +7,7 @@ use common::control::LawKind;
 use common::trace::TraceRow;
 use re_sdk::log::TimeColumn;
 use re_sdk::RecordingStream;
-use re_sdk_types::archetypes::{EncodedImage, Scalars, SeriesLines, TextLog};
+use re_sdk_types::archetypes::{EncodedImage, Scalars, SeriesLines, TextDocument, TextLog};
 use re_sdk_types::components::{Color, MediaType};
 use std::ops::Range;
 
@@ -56,6 +56,18 @@ pub const EVENTS: &str = "/events";
 pub const ERROR_NAMES: [&str; 3] = ["x − x_d [m]", "θ − θ_d [rad]", "x3 − x3_d [m]"];
 /// The series of [`TAU`], per axis.
 pub const TAU_NAMES: [&str; 3] = ["τ1 [N]", "τ2 [N·m]", "τ3 [N]"];
+
+/// Which samples the plant applied at each tick, and the change in force: the trace's
+/// `control_tick, disturbance_tick, safe, tuning` (-1: none). Not drawn: what `supervisor
+/// replay RUN.rrd` needs.
+pub const APPLIED: &str = "/plant/applied";
+
+/// The experiment the run started with, as JSON (a static text document).
+pub const EXPERIMENT: &str = "/run/experiment";
+
+/// The changes in force during the run, as JSON (`tuning::Applied`s; static, logged at
+/// the end).
+pub const CHANGES: &str = "/run/changes";
 
 /// The timing histograms' percentile plot (a picture, logged at the end of a live run).
 pub const PERCENTILES: &str = "/histograms/percentiles";
@@ -209,7 +221,14 @@ fn log_static(stream: &RecordingStream, exp: &Experiment) -> Result<(), String> 
     for (path, style) in styles(exp.controller) {
         stream.log_static(path, &style.lines()).map_err(|e| e.to_string())?;
     }
-    Ok(())
+    log_json(stream, EXPERIMENT, exp)
+}
+
+/// `value` as a static JSON text document at `path`.
+fn log_json(stream: &RecordingStream, path: &str, value: &impl serde::Serialize) -> Result<(), String> {
+    let json = serde_json::to_string(value).map_err(|e| e.to_string())?;
+    let doc = TextDocument::new(json).with_media_type(MediaType::plain_text());
+    stream.log_static(path, &doc).map_err(|e| e.to_string())
 }
 
 fn log_rows(
@@ -252,6 +271,7 @@ fn log_rows(
     send(REFERENCE, 3, v3(&|r| r.q_des.into()))?;
     send(ERROR, 3, v3(&|r| r.error().into()))?;
     send(TAU, 3, v3(&|r| r.tau.into()))?;
+    send(APPLIED, 4, rows.iter().flat_map(|(r, _)| r.from.values()).collect())?;
     send(DISTURBANCE, 3, v3(&|r| r.d.into()))?;
     send(SLIDING, n_s, rows.iter().flat_map(|(r, _)| r.s.iter().take(n_s).copied().collect::<Vec<_>>()).collect())?;
     let k = truth.len();
@@ -358,6 +378,7 @@ impl Logger {
                     .and_then(|()| log_events(&self.stream, events))
             }
             Msg::Histograms(curves) => log_percentiles(&self.stream, curves),
+            Msg::Changes(applied) => log_json(&self.stream, CHANGES, &**applied),
         };
         if let Err(e) = result {
             self.error.get_or_insert(e);

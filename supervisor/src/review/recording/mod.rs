@@ -136,6 +136,8 @@ pub enum Msg {
     },
     /// The final histograms' percentile curves.
     Histograms(Arc<Vec<Percentiles>>),
+    /// The changes in force during the run (`tuning::Applied`), at its end.
+    Changes(Arc<Vec<common::tuning::Applied>>),
 }
 
 /// What happened to the recording (the summary's).
@@ -321,6 +323,11 @@ impl Recorder {
     /// What the file holds so far [bytes] (`None` without a file, or if it cannot be read).
     pub fn bytes_on_disk(&self) -> Option<u64> {
         self.file.as_ref().and_then(|f| std::fs::metadata(&f.path).ok()).map(|m| m.len())
+    }
+
+    /// Logs the changes in force during the run (what a replay of the recording needs).
+    pub fn changes(&mut self, applied: &[common::tuning::Applied]) {
+        self.send(Msg::Changes(Arc::new(applied.to_vec())));
     }
 
     /// Logs the final histograms' percentile plot.
