@@ -3,6 +3,7 @@
 # software rendering), exactly as a user opening the files sees them:
 #   docs/viewer-disturbance-10.png  the main job (`supervisor --disturbance 10`, live, 10 s)
 #   docs/viewer-sim-vs-live.png     `supervisor compare` of `sim` and that live run
+#   docs/viewer-tune.png            a live run changed at about 8 s with `supervisor tune`
 # Needs: apt-get install mesa-vulkan-drivers libvulkan1; pip install rerun-sdk==0.36.3.
 # Usage: scripts/screenshot.sh [OUT_DIR]   (default docs/)
 set -euo pipefail
@@ -31,5 +32,10 @@ cargo build --release --workspace
 grep "deadline misses" "$tmp/live.txt" || true
 "$bin/supervisor" sim --disturbance 10 --duration 10 --record "$tmp/sim.rrd" > /dev/null
 "$bin/supervisor" compare "$tmp/sim.rrd" "$tmp/live.rrd" --out "$tmp/both.rrd" > /dev/null
+"$bin/supervisor" --disturbance 10 --duration 20 --run-id shot-tune --record "$tmp/tuned.rrd" > /dev/null &
+sleep 8
+"$bin/supervisor" tune --run-id shot-tune --kd 300
+wait
 shot "$tmp/live.rrd" "$out/viewer-disturbance-10.png"
 shot "$tmp/both.rrd" "$out/viewer-sim-vs-live.png"
+shot "$tmp/tuned.rrd" "$out/viewer-tune.png"

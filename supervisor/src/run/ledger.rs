@@ -386,9 +386,11 @@ impl<'a> Ledger<'a> {
         };
         if let Some(now) = self.tuned.advance(prev.tick) {
             self.law = tuning::retuned(&self.law, now);
+            let bound = now.disturbance;
             let epoch = self.tuned.epoch_in_force() as usize;
             if let (Some(r), Some(a)) = (self.recorder.as_mut(), self.scheduled.get(epoch - 1)) {
                 r.event(prev.tick, exp.time_of(prev.tick), Level::Info, a.event());
+                r.bound_from(prev.tick, bound);
             }
         }
         let out = ControlOutput { tau: V3::from(st.applied_tau), s, estimates };

@@ -103,6 +103,7 @@ pub fn sim(
     if let Some(line) = policy_line(&policy) {
         let _ = writeln!(out, "{line}");
     }
+    print_changes(tuning, exp, &mut out);
     let _ = writeln!(out, "{}", plant_line(exp));
     let _ = tracking.print(&mut out);
     if let Some(r) = &recording {
@@ -273,6 +274,20 @@ fn policy_of(last: &common::msg::State, f: &super::ledger::Faults, restarts: u32
     }
 }
 
+/// One line per change in force during the run (`supervisor tune`, `sim --schedule`).
+fn print_changes(tuning: &[common::tuning::Applied], exp: &Experiment, out: &mut impl Write) {
+    for a in tuning {
+        let _ = writeln!(
+            out,
+            "change {:<13} from tick {} (t = {:.3} s): {}",
+            a.epoch,
+            a.tick,
+            exp.time_of(a.tick),
+            a.change.flags()
+        );
+    }
+}
+
 /// Prints a live run's summary: the experiment, the real-time setup, the timing table,
 /// the misses, what was lost, the CPU times, the tracking.
 fn print_live(s: &Summary, exp: &Experiment, live: &LiveOptions) {
@@ -325,6 +340,7 @@ fn print_live(s: &Summary, exp: &Experiment, live: &LiveOptions) {
             b.ticks_more_than_a_period_late, b.max_ms, b.bound_ms
         );
     }
+    print_changes(&s.tuning, exp, &mut out);
     let cpu = s.cpu_seconds.unwrap_or_default();
     let secs = |v: Option<f64>| v.map(|v| format!("{v:.2} s")).unwrap_or_else(|| "–".into());
     let _ = writeln!(

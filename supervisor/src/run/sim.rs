@@ -26,12 +26,19 @@ pub fn run(
     report::before(&metrics);
     let mut write_error = None;
     let started = std::time::Instant::now();
-    let mut changes = schedule.iter().peekable();
+    // Each change with the bound D it leaves in force (for the recording's bound line).
+    let mut tuned = common::tuning::Tuned::new(exp);
+    let bounds: Vec<f64> = schedule
+        .iter()
+        .map(|a| tuned.schedule(a.epoch, a.tick, &a.change).map(|e| e.disturbance))
+        .collect::<Result<_, _>>()?;
+    let mut changes = schedule.iter().zip(&bounds).peekable();
     let outcome = common::sim::run_scheduled(exp, faults, schedule, |row| {
         let closed = metrics.add(row);
         if let Some(r) = recorder.as_mut() {
-            if let Some(a) = changes.next_if(|a| a.tick <= row.tick) {
+            if let Some((a, d)) = changes.next_if(|(a, _)| a.tick <= row.tick) {
                 r.event(a.tick, exp.time_of(a.tick), crate::review::recording::Level::Info, a.event());
+                r.bound_from(a.tick, *d);
             }
             r.row(row, None, closed);
         }

@@ -46,7 +46,8 @@ pub const ADAPTATION_RATE_FLOOR: f64 = -12.0;
 pub const DISTURBANCE: &str = "/disturbance/d";
 /// `‖d_k‖₂`.
 pub const DISTURBANCE_NORM: &str = "/disturbance/norm";
-/// The bound D (a constant: logged at batch edges only).
+/// The bound D (a constant between changes: logged at batch edges and on both sides of
+/// a change only).
 pub const DISTURBANCE_BOUND: &str = "/disturbance/bound";
 /// Per-tick timing of a live run [µs].
 pub const TIMING: &str = "/timing/latency";
@@ -236,7 +237,7 @@ fn log_rows(
     rows: &[(TraceRow, Option<TickTiming>)],
     truth: &[f64],
     n_s: usize,
-    bound: f64,
+    bound: &[(u64, f64, f64)],
     groups: &[Range<usize>],
 ) -> Result<(), String> {
     let n = rows.len();
@@ -284,7 +285,12 @@ fn log_rows(
     send_constant(TRUTH_RATIO, &[1.0])?;
     send(LYAPUNOV, 1, rows.iter().map(|(r, _)| r.v).collect())?;
     send(DISTURBANCE_NORM, 1, rows.iter().map(|(r, _)| common::disturbance::ball_norm(&r.d)).collect())?;
-    send_constant(DISTURBANCE_BOUND, &[bound])?;
+    let bound_times = [
+        TimeColumn::new_sequence(TICK, bound.iter().map(|b| b.0 as i64)),
+        TimeColumn::new_duration_secs(SIM_TIME, bound.iter().map(|b| b.1)),
+    ];
+    let cols = Scalars::new(bound.iter().map(|b| b.2)).columns(std::iter::repeat_n(1, bound.len()));
+    stream.send_columns(DISTURBANCE_BOUND, bound_times, cols.map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;
     if rows.iter().all(|(_, t)| t.is_some()) {
         let us = |ns: u64| ns as f64 / 1e3;
         let timing = rows
@@ -334,6 +340,39 @@ fn log_adaptation_rates(stream: &RecordingStream, closed: &[(u64, f64, f64)]) ->
     stream.send_columns(ADAPTATION_RATE, times, cols).map_err(|e| e.to_string())
 }
 
+/// Where the bound D is drawn in a batch: `(tick, t, D)` at its first and last row, and
+/// at the last row before and the first row from each change (`changes`: the ticks
+/// from which a new D is in force), so the line steps where D changed. `now`: D in
+/// force before the batch, then after it.
+fn bound_points(
+    rows: &[(TraceRow, Option<TickTiming>)],
+    now: &mut f64,
+    changes: &[(u64, f64)],
+) -> Vec<(u64, f64, f64)> {
+    fn push(points: &mut Vec<(u64, f64, f64)>, r: &TraceRow, d: f64) {
+        if points.last().is_none_or(|p| p.0 != r.tick) {
+            points.push((r.tick, r.t, d));
+        }
+    }
+    let mut points: Vec<(u64, f64, f64)> = Vec::new();
+    let mut prev: Option<&TraceRow> = None;
+    for (r, _) in rows {
+        let d = changes.iter().rev().find(|c| c.0 <= r.tick).map_or(*now, |c| c.1);
+        if let Some(p) = prev.filter(|_| d != *now) {
+            push(&mut points, p, *now);
+        }
+        if prev.is_none() || d != *now {
+            push(&mut points, r, d);
+        }
+        prev = Some(r);
+        *now = d;
+    }
+    if let Some(r) = prev {
+        push(&mut points, r, *now);
+    }
+    points
+}
+
 /// One stream's logging state: what each batch needs (truth, sizes, D, the ratio
 /// plots). The first error is kept; logging goes on after it.
 pub struct Logger {
@@ -366,12 +405,13 @@ impl Logger {
     /// Logs one message.
     pub fn log(&mut self, msg: &Msg) {
         let result = match msg {
-            Msg::Batch { rows, events, windows } => {
+            Msg::Batch { rows, events, windows, bounds } => {
                 self.rows += rows.len() as u64;
+                let bound = bound_points(rows, &mut self.bound, bounds);
                 let logged = if rows.is_empty() {
                     Ok(())
                 } else {
-                    log_rows(&self.stream, rows, &self.truth, self.n_s, self.bound, &self.groups)
+                    log_rows(&self.stream, rows, &self.truth, self.n_s, &bound, &self.groups)
                 };
                 logged
                     .and_then(|()| log_adaptation_rates(&self.stream, windows))
@@ -391,5 +431,34 @@ impl Logger {
             self.error.get_or_insert(format!("flush: {e}"));
         }
         (self.rows, self.error)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rows(ticks: std::ops::Range<u64>) -> Vec<(TraceRow, Option<TickTiming>)> {
+        let exp = common::config::ExperimentArgs { duration: Some(1.0), ..Default::default() }.resolve().unwrap();
+        let mut all = Vec::new();
+        common::sim::run(&exp, |r| all.push(*r));
+        all.into_iter().filter(|r| ticks.contains(&r.tick)).map(|r| (r, None)).collect()
+    }
+
+    fn ticks_and_bounds(points: &[(u64, f64, f64)]) -> Vec<(u64, f64)> {
+        points.iter().map(|p| (p.0, p.2)).collect()
+    }
+
+    #[test]
+    fn the_bound_is_drawn_at_batch_edges_and_steps_where_it_changed() {
+        let mut now = 10.0;
+        assert_eq!(ticks_and_bounds(&bound_points(&rows(0..10), &mut now, &[])), vec![(0, 10.0), (9, 10.0)]);
+        let steps = bound_points(&rows(10..20), &mut now, &[(15, 20.0)]);
+        assert_eq!(ticks_and_bounds(&steps), vec![(10, 10.0), (14, 10.0), (15, 20.0), (19, 20.0)]);
+        assert_eq!(now, 20.0, "in force after the batch");
+        let at_first = bound_points(&rows(20..30), &mut now, &[(20, 0.0)]);
+        assert_eq!(ticks_and_bounds(&at_first), vec![(20, 0.0), (29, 0.0)], "the previous batch ended at 20");
+        assert_eq!(ticks_and_bounds(&bound_points(&rows(30..31), &mut now, &[])), vec![(30, 0.0)]);
+        assert!(bound_points(&[], &mut now, &[]).is_empty());
     }
 }

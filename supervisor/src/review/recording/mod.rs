@@ -133,6 +133,8 @@ pub enum Msg {
         /// The identifiability windows the ticks closed: `(tick, t, slowest rate [1/s])`,
         /// from the run's own monitor (the summary's).
         windows: Arc<Vec<(u64, f64, f64)>>,
+        /// Changes of the bound D: `(tick from which it is in force, D)`.
+        bounds: Arc<Vec<(u64, f64)>>,
     },
     /// The final histograms' percentile curves.
     Histograms(Arc<Vec<Percentiles>>),
@@ -212,6 +214,7 @@ pub struct Recorder {
     batch: Vec<(TraceRow, Option<TickTiming>)>,
     events: Vec<Event>,
     windows: Vec<(u64, f64, f64)>,
+    bounds: Vec<(u64, f64)>,
     batch_rows: usize,
 }
 
@@ -288,7 +291,15 @@ impl Recorder {
         };
         let batch_rows = batch_rows(exp.rate);
         let batch = Vec::with_capacity(batch_rows);
-        Ok(Some(Recorder { file, viewer, batch, events: Vec::new(), windows: Vec::new(), batch_rows }))
+        Ok(Some(Recorder {
+            file,
+            viewer,
+            batch,
+            events: Vec::new(),
+            windows: Vec::new(),
+            bounds: Vec::new(),
+            batch_rows,
+        }))
     }
 
     /// Queues one tick (sent in batches), with the slowest adaptation rate of the
@@ -309,7 +320,13 @@ impl Recorder {
             let rows = std::mem::replace(&mut self.batch, Vec::with_capacity(self.batch_rows));
             let events = std::mem::take(&mut self.events);
             let windows = std::mem::take(&mut self.windows);
-            self.send(Msg::Batch { rows: Arc::new(rows), events: Arc::new(events), windows: Arc::new(windows) });
+            let bounds = Arc::new(std::mem::take(&mut self.bounds));
+            self.send(Msg::Batch {
+                rows: Arc::new(rows),
+                events: Arc::new(events),
+                windows: Arc::new(windows),
+                bounds,
+            });
         }
     }
 
@@ -323,6 +340,11 @@ impl Recorder {
     /// What the file holds so far [bytes] (`None` without a file, or if it cannot be read).
     pub fn bytes_on_disk(&self) -> Option<u64> {
         self.file.as_ref().and_then(|f| std::fs::metadata(&f.path).ok()).map(|m| m.len())
+    }
+
+    /// From tick `tick` on, the bound D is `d` (a change of the disturbance).
+    pub fn bound_from(&mut self, tick: u64, d: f64) {
+        self.bounds.push((tick, d));
     }
 
     /// Logs the changes in force during the run (what a replay of the recording needs).
