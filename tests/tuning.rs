@@ -194,6 +194,9 @@ fn bad_changes_are_refused_in_one_line_and_leave_the_run_untouched() {
     assert!(text(&out.stderr).contains("--run-id"), "{}", text(&out.stderr));
     let run_id = "tune-refusals";
     let child = start(run_id, &dir, &["--clock", "lockstep"]);
+    // A client that connects and never sends: the others are served all the same, and
+    // it is told (after a second, or when the run ends if that is sooner).
+    let mut silent = std::os::unix::net::UnixStream::connect(socket(run_id)).unwrap();
     for (change, field) in [
         (&["--kd", "-1"][..], "--kd"),
         (&["--gamma", "1,2,3"], "--gamma"),
@@ -227,6 +230,9 @@ fn bad_changes_are_refused_in_one_line_and_leave_the_run_untouched() {
     assert_eq!(refused.status.code(), Some(2), "{}", text(&refused.stderr));
     assert!(text(&refused.stderr).contains("pending"), "{}", text(&refused.stderr));
     assert!(pending.wait_with_output().unwrap().status.success());
+    let mut told = String::new();
+    std::io::Read::read_to_string(&mut silent, &mut told).unwrap();
+    assert!(told.contains("no request line") || told.contains("ended before it took this request"), "{told}");
     let (trace, s) = finish(child, &dir);
     assert_eq!(s.tuning.len(), 1);
     let schedule = dir.join("schedule.toml");

@@ -5,8 +5,9 @@
 //! the code of `sim` and of the processes (`Machine`, the law, the sensor, the
 //! profiles, `trace_row`) and compared with the recording, field by field as written:
 //! a realtime run with misses, held inputs, safe-state entries and changes replays
-//! identical, or the first tick and column that differ are named. Pure: plain values in,
-//! a verdict out.
+//! identical, or the first tick and column that differ are named. The recorded
+//! decisions themselves are checked against the plant policy's rules. Pure: plain
+//! values in, a verdict out.
 
 use crate::config::Experiment;
 use crate::control::{ControlLaw, ControlOutput};
@@ -164,6 +165,36 @@ impl Recorded for TraceRecord {
     }
 }
 
+/// The plant's policy as a recording states it at tick `k`, checked against the rules
+/// that make it the policy (`plant_policy.rs`): the control applied is this tick's, the
+/// one held before, or none, and none exactly when the plant is in its safe state or
+/// had none yet; the disturbance applied is this tick's or the one held before. What
+/// the replay takes as given (which samples arrived in time) is at least one the
+/// policy could have decided.
+fn policy_consistent(
+    k: u64,
+    (control, disturbance, safe): (u64, u64, bool),
+    held: (u64, u64),
+    ever_applied: bool,
+) -> Option<Difference> {
+    let none_ok = safe || !ever_applied;
+    let control_ok = if control == NO_CONTROL { none_ok } else { !safe && (control == k || control == held.0) };
+    let disturbance_ok = disturbance == k || disturbance == held.1;
+    let show = |t: u64| if t == NO_CONTROL { "-1".to_owned() } else { t.to_string() };
+    let differs = |column: &str, recorded: u64, expected: String| {
+        Some(Difference { tick: k, column: column.into(), recorded: show(recorded), replayed: expected })
+    };
+    if !control_ok {
+        let expected =
+            if safe { "-1 (the safe state applies none)".to_owned() } else { format!("{k} or {}", show(held.0)) };
+        return differs("control_tick", control, expected);
+    }
+    if !disturbance_ok {
+        return differs("disturbance_tick", disturbance, format!("{k} or {}", show(held.1)));
+    }
+    None
+}
+
 /// Replays `recorded`, a run of `exp` with the changes `schedule`.
 pub fn replay(exp: &Experiment, schedule: &[Applied], recorded: &mut impl Recorded) -> Result<Verdict, Unreplayable> {
     if exp.delay_ticks != 0 {
@@ -187,8 +218,14 @@ pub fn replay(exp: &Experiment, schedule: &[Applied], recorded: &mut impl Record
     let mut disturbances: Vec<V3> = Vec::with_capacity(n);
     let mut shown = (V3::zeros(), law.estimates());
     let (mut counts, mut prev_safe) = (Counts::default(), false);
+    let (mut held, mut ever_applied) = ((NO_CONTROL, NO_CONTROL), false);
     for k in 0..recorded.ticks() {
         let (control_tick, disturbance_tick, safe) = recorded.provenance(k)?;
+        if let Some(d) = policy_consistent(k, (control_tick, disturbance_tick, safe), held, ever_applied) {
+            return Ok(Verdict::Differs(d));
+        }
+        held = (control_tick, disturbance_tick);
+        ever_applied |= control_tick != NO_CONTROL;
         let x = machine.measurement();
         if let Some(now) = tuned.advance(k) {
             law = tuning::retuned(&law, now);
@@ -225,4 +262,80 @@ pub fn replay(exp: &Experiment, schedule: &[Applied], recorded: &mut impl Record
     }
     counts.changes = tuned.epoch_in_force();
     Ok(Verdict::Identical(counts))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::ExperimentArgs;
+    use crate::timing_faults::{TickSet, TimingFaults};
+    use crate::tuning::{Change, Schedule};
+
+    /// A `sim` run with lost controls (the ninth to the fifteenth in the safe state),
+    /// lost disturbances and a change at tick 200, as its trace's fields.
+    fn recorded() -> (Experiment, Vec<Applied>, Vec<String>, Vec<Row>) {
+        let exp =
+            ExperimentArgs { duration: Some(0.4), disturbance: Some(10.0), ..Default::default() }.resolve().unwrap();
+        let faults = TimingFaults {
+            lost_controls: TickSet::parse("x", "100..115").unwrap(),
+            lost_disturbances: TickSet::parse("x", "50..=52").unwrap(),
+            ..TimingFaults::none()
+        };
+        let change = Change {
+            at_tick: Some(200),
+            kd: Some(vec![40.0]),
+            profile: Some(crate::disturbance::Profile::WorstCase),
+            ..Default::default()
+        };
+        let schedule = Schedule { change: vec![change] }.resolve(&exp).unwrap();
+        let mut writer = TraceWriter::new(std::io::sink(), exp.controller).unwrap();
+        let mut rows = Vec::new();
+        crate::sim::run_scheduled(&exp, &faults, &schedule, |r| rows.push(writer.fields_of(r).to_vec()));
+        let names = header(exp.controller).iter().map(|s| s.to_string()).collect();
+        (exp, schedule, names, rows)
+    }
+
+    fn verdict(exp: &Experiment, schedule: &[Applied], names: &[String], rows: Vec<Row>) -> Verdict {
+        let mut record = TraceRecord::new(exp, names.to_vec(), rows).unwrap();
+        replay(exp, schedule, &mut record).unwrap()
+    }
+
+    fn edited(rows: &[Row], names: &[String], tick: usize, column: &str, value: &str) -> Vec<Row> {
+        let mut rows = rows.to_vec();
+        let i = names.iter().position(|n| n == column).unwrap();
+        rows[tick][i] = value.to_owned();
+        rows
+    }
+
+    #[test]
+    fn a_run_with_misses_a_safe_state_and_a_change_replays_identical() {
+        let (exp, schedule, names, rows) = recorded();
+        let Verdict::Identical(c) = verdict(&exp, &schedule, &names, rows) else { panic!("differs") };
+        assert_eq!((c.ticks, c.changes), (400, 1));
+        assert_eq!(c.held_disturbances, 3);
+        assert!(c.held_controls >= 8 && c.safe_ticks >= 6, "{c:?}");
+    }
+
+    #[test]
+    fn an_edited_value_or_decision_is_named_at_its_tick_and_column() {
+        let (exp, schedule, names, rows) = recorded();
+        let differs = |rows: Vec<Row>| match verdict(&exp, &schedule, &names, rows) {
+            Verdict::Differs(d) => (d.tick, d.column),
+            Verdict::Identical(_) => panic!("identical"),
+        };
+        for (tick, column) in [(300, "x"), (250, "tau2"), (51, "d1"), (120, "ahat3"), (7, "V")] {
+            let i = names.iter().position(|n| n == column).unwrap();
+            let bumped = (rows[tick][i].parse::<f64>().unwrap() * (1.0 + 1e-12) + 1e-300).to_string();
+            assert_eq!(differs(edited(&rows, &names, tick, column, &bumped)), (tick as u64, column.to_owned()));
+        }
+        // Decisions no policy makes: a control in the safe state, one from two ticks ago.
+        assert_eq!(differs(edited(&rows, &names, 110, "control_tick", "99")), (110, "control_tick".into()));
+        assert_eq!(differs(edited(&rows, &names, 60, "control_tick", "58")), (60, "control_tick".into()));
+        assert_eq!(differs(edited(&rows, &names, 60, "disturbance_tick", "58")), (60, "disturbance_tick".into()));
+        // A decision a policy could make, but not this run's: the physics says so.
+        assert_eq!(differs(edited(&rows, &names, 60, "control_tick", "59")).0, 60);
+        // Without its change the run is not what was recorded, from the change's tick.
+        let Verdict::Differs(d) = verdict(&exp, &[], &names, rows) else { panic!("identical without the change") };
+        assert_eq!(d.tick, 200);
+    }
 }

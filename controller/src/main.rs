@@ -164,6 +164,7 @@ fn run(spec: &Spec, remote: bool) -> Result<(), Error> {
             // In its safe state the plant does not apply our force: adapting on data our
             // input did not shape would drive the estimates away (a free-running plant
             // gives large s), so the law's output is computed but its update undone.
+            changes.due(&state, &bus)?;
             if let Some(now) = changes.tuned.advance(state.tick) {
                 law = tuning::retuned(&law, now);
             }
@@ -189,7 +190,7 @@ fn run(spec: &Spec, remote: bool) -> Result<(), Error> {
             control_out.send(control)?;
             // A change announced now is in force from a later tick: taken after the
             // answer, off its deadline.
-            changes.catch_up(state.tuning_epoch, &bus)?;
+            changes.announced(&state, &bus)?;
             if let Some(wake) = nap.as_mut().and_then(|n| n.wake_after(state.tick, state.publish_ns)) {
                 if wake > now_ns() {
                     sleep_until_ns(wake);

@@ -150,28 +150,46 @@ impl Recorded for RrdRecord {
     }
 }
 
+/// Why `path` cannot be replayed, as bad input (exit 2).
+fn unreplayable<'a>(field: &'static str, path: &'a Path) -> impl Fn(Unreplayable) -> Error + 'a {
+    move |e| bad(field, path, format!("a run that can be replayed ({e})"))
+}
+
+/// A trace and its summary, checked to belong together.
+fn trace_and_summary(trace: &Path, summary: &Path) -> Result<(common::summary::Summary, TraceRecord), Error> {
+    let summary = common::summary::Summary::read(summary)?;
+    let fail = unreplayable("--trace", trace);
+    if summary.misses.controller_restarts > 0 {
+        let why = "its controller was restarted, and resumed from estimates the trace does not hold";
+        return Err(fail(Unreplayable(why.into())));
+    }
+    let (names, rows) = read_rows(trace)?;
+    if rows.len() as u64 != summary.tracking.ticks {
+        let why = format!(
+            "{} rows where its summary has {} ticks: another run's, or cut short",
+            rows.len(),
+            summary.tracking.ticks
+        );
+        return Err(fail(Unreplayable(why)));
+    }
+    let record = TraceRecord::new(&summary.experiment, names, rows).map_err(&fail)?;
+    Ok((summary, record))
+}
+
 /// Runs `supervisor replay`.
 pub fn run(args: &ReplayArgs) -> Result<Exit, Error> {
     let started = std::time::Instant::now();
     let (what, verdict) = match (&args.recording, &args.trace, &args.summary) {
         (Some(rrd), _, _) => {
             let (exp, changes, mut record) = read_rrd(rrd)?;
-            let fail = |e: Unreplayable| Error::Internal(format!("{}: cannot replay: {e}", rrd.display()));
-            record.check().map_err(fail)?;
-            (rrd, replay::replay(&exp, &changes, &mut record).map_err(fail)?)
+            let fail = unreplayable("RUN.rrd", rrd);
+            record.check().map_err(&fail)?;
+            (rrd, replay::replay(&exp, &changes, &mut record).map_err(&fail)?)
         }
         (None, Some(trace), Some(summary)) => {
-            let summary = common::summary::Summary::read(summary)?;
-            if summary.misses.controller_restarts > 0 {
-                return Err(Error::Internal(format!(
-                    "the controller was restarted {} times; a restart resumes from estimates the trace does not hold",
-                    summary.misses.controller_restarts
-                )));
-            }
-            let (names, rows) = read_rows(trace)?;
-            let fail = |e: Unreplayable| Error::Internal(format!("{}: cannot replay: {e}", trace.display()));
-            let mut record = TraceRecord::new(&summary.experiment, names, rows).map_err(fail)?;
-            (trace, replay::replay(&summary.experiment, &summary.tuning, &mut record).map_err(fail)?)
+            let (summary, mut record) = trace_and_summary(trace, summary)?;
+            let verdict = replay::replay(&summary.experiment, &summary.tuning, &mut record);
+            (trace, verdict.map_err(unreplayable("--trace", trace))?)
         }
         _ => unreachable!("clap requires a recording, or a trace with its summary"),
     };

@@ -123,6 +123,7 @@ fn serve(route: &Route, exp: &Experiment, live: LiveOptions, stop: &AtomicBool) 
             if st.flags & msg::FLAG_FINAL != 0 {
                 return done(report);
             }
+            changes.due(&st, &bus)?;
             changes.tuned.advance(st.tick);
             let (q, dq) = (V3::from(st.q), V3::from(st.dq));
             let answer = |k: u64, d: Option<&common::disturbance::Disturbance>| {
@@ -132,7 +133,7 @@ fn serve(route: &Route, exp: &Experiment, live: LiveOptions, stop: &AtomicBool) 
             if answered_to.is_none_or(|a| a < st.tick) {
                 answer(st.tick, changes.tuned.disturbance_at(st.tick))?;
             }
-            changes.catch_up(st.tuning_epoch, &bus)?;
+            changes.announced(&st, &bus)?;
             let next = st.tick + 1;
             let ahead = changes.tuned.disturbance_at(next);
             answered_to = Some(st.tick);

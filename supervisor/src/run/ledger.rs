@@ -362,6 +362,19 @@ impl<'a> Ledger<'a> {
         self.close_settled(true);
     }
 
+    /// A change in force from tick `k`: the law of V retuned, an event and the bound
+    /// line's step in the recording.
+    fn change_at(&mut self, k: u64) {
+        let Some(now) = self.tuned.advance(k) else { return };
+        self.law = tuning::retuned(&self.law, now);
+        let bound = now.disturbance;
+        let epoch = self.tuned.epoch_in_force() as usize;
+        if let (Some(r), Some(a)) = (self.recorder.as_mut(), self.scheduled.get(epoch - 1)) {
+            r.event(k, self.exp.time_of(k), Level::Info, a.event());
+            r.bound_from(k, bound);
+        }
+    }
+
     /// Closes tick `prev.tick` with what `st` (the next state) says was applied over it.
     /// From the tick whose control diverged on, nothing is closed: as in `sim`, the
     /// outputs end with the tick before.
@@ -384,15 +397,7 @@ impl<'a> Ledger<'a> {
                 (V3::repeat(f64::NAN), [f64::NAN; MAX_ESTIMATES])
             }
         };
-        if let Some(now) = self.tuned.advance(prev.tick) {
-            self.law = tuning::retuned(&self.law, now);
-            let bound = now.disturbance;
-            let epoch = self.tuned.epoch_in_force() as usize;
-            if let (Some(r), Some(a)) = (self.recorder.as_mut(), self.scheduled.get(epoch - 1)) {
-                r.event(prev.tick, exp.time_of(prev.tick), Level::Info, a.event());
-                r.bound_from(prev.tick, bound);
-            }
-        }
+        self.change_at(prev.tick);
         let out = ControlOutput { tau: V3::from(st.applied_tau), s, estimates };
         let x = Measurement { q: V3::from(prev.q), dq: V3::from(prev.dq), ddq: V3::from(prev.ddq) };
         let from = Provenance {

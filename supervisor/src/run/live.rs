@@ -94,6 +94,29 @@ impl SupervisorBus {
         Ok(())
     }
 
+    /// Takes the changes up to the one `st` announces before `st` closes a row: the
+    /// plant sent it first, so it is here at once over shared memory and right behind
+    /// over Zenoh; a row is never closed with the law of before a change in force.
+    fn changes_announced_by(&self, st: &State, ledger: &mut Ledger) -> Result<(), Error> {
+        let give_up = now_ns() + 2_000_000_000;
+        while st.tuning_epoch > ledger.tuned.epoch() {
+            self.drain_changes(ledger)?;
+            if st.tuning_epoch <= ledger.tuned.epoch() {
+                break;
+            }
+            if now_ns() > give_up {
+                return Err(Error::Internal(format!(
+                    "state {} announced change {}, which never came (the supervisor has {})",
+                    st.tick,
+                    st.tuning_epoch,
+                    ledger.tuned.epoch()
+                )));
+            }
+            std::thread::sleep(Duration::from_micros(100));
+        }
+        Ok(())
+    }
+
     /// Hands every waiting control sample to the ledger; whether any came.
     fn drain_controls(&self, ledger: &mut Ledger) -> Result<bool, Error> {
         let mut any = false;
@@ -317,9 +340,7 @@ fn drain(
     while taken < DRAIN_BATCH {
         let Some(st) = bus.states.receive()? else { break };
         taken += 1;
-        if st.tuning_epoch > ledger.tuned.epoch() {
-            bus.drain_changes(ledger)?;
-        }
+        bus.changes_announced_by(&st, ledger)?;
         heard.state_ns = now_ns();
         heard.first_state_ns.get_or_insert(heard.state_ns);
         if bus.drain_controls(ledger)? {

@@ -5,7 +5,7 @@
 //! of its first tick. One change is pending at a time. The socket file is removed when
 //! the server is dropped.
 
-use std::io::{BufRead, BufReader, Write};
+use std::io::{Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -18,7 +18,15 @@ use super::ledger::Ledger;
 use crate::tune_protocol::{socket_path, Reply, Request};
 
 /// Longest a connected client may take to send its request line.
-const READ_TIMEOUT: Duration = Duration::from_millis(200);
+const READ_TIMEOUT: Duration = Duration::from_millis(1000);
+
+/// A connection whose request line is still coming (read without blocking: a slow
+/// client never stalls the supervisor's loop).
+struct Incoming {
+    conn: UnixStream,
+    line: Vec<u8>,
+    since: std::time::Instant,
+}
 
 /// A change sent to the plant, waiting for its acknowledgements.
 struct Pending {
@@ -34,6 +42,9 @@ pub struct TuneServer {
     listener: UnixListener,
     path: PathBuf,
     pending: Option<Pending>,
+    incoming: Vec<Incoming>,
+    /// The run ended normally (`finish`).
+    finished: bool,
     /// Requests sent to the plant so far (the next is `sent + 1`).
     sent: u64,
 }
@@ -71,7 +82,7 @@ impl TuneServer {
         let _ = std::fs::remove_file(&path);
         let listener = UnixListener::bind(&path).map_err(|e| Error::io(format!("listen on {}", path.display()), e))?;
         listener.set_nonblocking(true).map_err(|e| Error::io("tune socket", e))?;
-        Ok(TuneServer { listener, path, pending: None, sent: 0 })
+        Ok(TuneServer { listener, path, pending: None, incoming: Vec::new(), finished: false, sent: 0 })
     }
 
     /// Answers what came: acknowledgements of the pending change, and new requests
@@ -85,11 +96,46 @@ impl TuneServer {
             return lines;
         }
         while let Ok((conn, _)) = self.listener.accept() {
-            if let Some(line) = self.take(conn, ledger, requests) {
+            if conn.set_nonblocking(true).is_ok() {
+                self.incoming.push(Incoming { conn, line: Vec::new(), since: std::time::Instant::now() });
+            }
+        }
+        for (conn, line) in self.complete_requests() {
+            if let Some(line) = self.take(conn, &line, ledger, requests) {
                 lines.push(line);
             }
         }
         lines
+    }
+
+    /// The connections whose request line is in (or that gave up, or took too long:
+    /// those are answered here), in arrival order.
+    fn complete_requests(&mut self) -> Vec<(UnixStream, String)> {
+        let mut done = Vec::new();
+        let mut waiting = Vec::new();
+        for mut c in std::mem::take(&mut self.incoming) {
+            let mut chunk = [0u8; 1024];
+            let ended = loop {
+                match c.conn.read(&mut chunk) {
+                    Ok(0) => break true,
+                    Ok(n) => c.line.extend_from_slice(&chunk[..n]),
+                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break false,
+                    Err(_) => break true,
+                }
+                if c.line.len() > 64 * 1024 {
+                    break true;
+                }
+            };
+            if c.line.contains(&b'\n') {
+                done.push((c.conn, String::from_utf8_lossy(&c.line).into_owned()));
+            } else if ended || c.since.elapsed() > READ_TIMEOUT {
+                send(&mut c.conn, &Reply::Refused { error: "no request line within 1 s".into() });
+            } else {
+                waiting.push(c);
+            }
+        }
+        self.incoming = waiting;
+        done
     }
 
     /// Sends the pending change's acknowledgements that are due.
@@ -109,7 +155,9 @@ impl TuneServer {
     }
 
     /// One connection: its request, validated and sent, or refused.
-    fn take(&mut self, mut conn: UnixStream, ledger: &Ledger, requests: &Outlet<Tune>) -> Option<String> {
+    fn take(&mut self, mut conn: UnixStream, line: &str, ledger: &Ledger, requests: &Outlet<Tune>) -> Option<String> {
+        // Replies are short: written blocking, so none is cut off.
+        let _ = conn.set_nonblocking(false);
         if peer_uid(&conn) != Some(common::os::user_dir::uid()) {
             send(&mut conn, &Reply::Refused { error: "only the run's own user may tune it".into() });
             return None;
@@ -118,13 +166,7 @@ impl TuneServer {
             send(&mut conn, &Reply::Refused { error });
             None
         };
-        let _ = conn.set_nonblocking(false);
-        let _ = conn.set_read_timeout(Some(READ_TIMEOUT));
-        let mut line = String::new();
-        if BufReader::new(&conn).read_line(&mut line).is_err() {
-            return refuse(conn, "no request line within 200 ms".into());
-        }
-        let request: Request = match serde_json::from_str(&line) {
+        let request: Request = match serde_json::from_str(line) {
             Ok(r) => r,
             Err(e) => return refuse(conn, format!("not a tune request ({e})")),
         };
@@ -175,11 +217,35 @@ impl TuneServer {
             };
             send(&mut p.conn, &Reply::Ended { reason });
         }
+        self.refuse_the_rest("the run ended before it took this request");
+        self.finished = true;
+    }
+
+    /// Answers every client not served yet (in the backlog or sending its line).
+    fn refuse_the_rest(&mut self, why: &str) {
+        while let Ok((conn, _)) = self.listener.accept() {
+            self.incoming.push(Incoming { conn, line: Vec::new(), since: std::time::Instant::now() });
+        }
+        for mut c in self.incoming.drain(..) {
+            let _ = c.conn.set_nonblocking(false);
+            send(&mut c.conn, &Reply::Ended { reason: why.into() });
+        }
     }
 }
 
 impl Drop for TuneServer {
+    /// On every way out of a run (an error too): whoever still waits is told, and the
+    /// socket file goes.
     fn drop(&mut self) {
+        if let Some(mut p) = self.pending.take() {
+            let reason = format!("the run ended with an error before change {} was confirmed in force", p.epoch);
+            send(&mut p.conn, &Reply::Ended { reason });
+        }
+        self.refuse_the_rest(if self.finished {
+            "the run ended before it took this request"
+        } else {
+            "the run ended with an error before it took this request"
+        });
         let _ = std::fs::remove_file(&self.path);
     }
 }

@@ -1,8 +1,11 @@
 //! The changes of a running loop as a reader of the states takes them (controller,
-//! injector): a state carries the newest change the plant scheduled (`tuning_epoch`),
-//! and the change itself comes on `cmm/tune/applied`, sent by the plant before that
-//! state. The reader takes it after answering the state (the change is in force from a
-//! later tick), so it never delays an answer.
+//! injector): a state carries the newest change the plant scheduled (`tuning_epoch`,
+//! `tuning_tick`), and the change itself comes on `cmm/tune/applied`, sent by the plant
+//! before that state. A change is announced at least a tick before it is in force, so a
+//! reader takes it once it has answered the state's own tick ([`Changes::announced`]),
+//! off that answer's deadline; only when the announcing states never reached it (a
+//! state lost on the network) is a change already due, and it is taken before the
+//! answer ([`Changes::due`]), so no tick runs without it.
 
 use std::time::Duration;
 
@@ -36,9 +39,24 @@ impl Changes {
         Ok(Changes { inlet: bus.inlet::<Tune>(super::TUNE_APPLIED)?, tuned })
     }
 
+    /// Before answering `State_k`: takes the changes it announces if the newest is
+    /// already in force at `k` (the states that announced it earlier were lost).
+    pub fn due(&mut self, state: &crate::msg::State, bus: &Endpoint) -> Result<(), Error> {
+        if state.tuning_epoch > self.tuned.epoch() && state.tuning_tick <= state.tick {
+            self.catch_up(state.tuning_epoch, bus)?;
+        }
+        Ok(())
+    }
+
+    /// After answering `State_k` (with the tick ahead still to answer, for the
+    /// injector): takes every change it announces.
+    pub fn announced(&mut self, state: &crate::msg::State, bus: &Endpoint) -> Result<(), Error> {
+        self.catch_up(state.tuning_epoch, bus)
+    }
+
     /// Takes every change up to `epoch` (the newest a state announced); nothing when
     /// it has them all.
-    pub fn catch_up(&mut self, epoch: u64, bus: &Endpoint) -> Result<(), Error> {
+    fn catch_up(&mut self, epoch: u64, bus: &Endpoint) -> Result<(), Error> {
         let give_up = now_ns() + CHANGE_WAIT_NS;
         while self.tuned.epoch() < epoch {
             match self.inlet.receive()? {

@@ -63,10 +63,10 @@ pub fn hold_for(rate: f64) -> usize {
 }
 
 /// Samples each subscriber of a service of `T` holds: `hold` for the loop's samples;
-/// a large one (a change, `msg::Tune`: a few per run, one pending at a time) is held
+/// a change (`msg::Tune`, 1 KiB: a few per run, one pending at a time) is held
 /// [`LARGE_HOLD`] deep, so its shared memory stays small at any rate. Both sides of a
 /// service compute it from `T`, so their QoS agree.
-pub fn hold_of<T>(hold: usize) -> usize {
+pub fn hold_of<T: 'static>(hold: usize) -> usize {
     if is_large::<T>() {
         LARGE_HOLD
     } else {
@@ -74,9 +74,10 @@ pub fn hold_of<T>(hold: usize) -> usize {
     }
 }
 
-/// Whether `T` is a large payload (a change): held [`LARGE_HOLD`] deep, never dropped.
-pub fn is_large<T>() -> bool {
-    std::mem::size_of::<T>() > 512
+/// Whether `T` is the large payload, a change (`msg::Tune`): held [`LARGE_HOLD`] deep,
+/// never dropped.
+pub fn is_large<T: 'static>() -> bool {
+    std::any::TypeId::of::<T>() == std::any::TypeId::of::<crate::msg::Tune>()
 }
 
 /// [`hold_of`] a large payload.
