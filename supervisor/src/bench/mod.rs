@@ -264,7 +264,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     let round_trip = waits.iter().map(|&w| round_trip::measure(args, &exp, w)).collect::<Result<Vec<_>, _>>()?;
     round_trip::print(&mut out, &round_trip);
     let hard_rate = if args.skip_hard_rate { None } else { Some(hard_rate::measure(args, &scratch.0, &mut out)?) };
-    let netns = if args.netns { Some(netns_rows(args, &scratch.0, &mut out)?) } else { None };
+    let netns = if args.netns { Some(netns_rows(args, &mut out)?) } else { None };
     if let Some(dir) = &args.plots {
         let written = pictures::write_all(dir, &round_trip, hard_rate.as_ref())?;
         let _ = writeln!(out, "\nplots: {} files in {}", written.len(), dir.display());
@@ -278,15 +278,12 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
 }
 
 /// `--netns`: the Zenoh loop across two network namespaces at each rate and delay.
-fn netns_rows(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) -> Result<Vec<netns::NetnsRun>, Error> {
-    // The user's experiment as its TOML file, as every child run gets it.
-    let config = crate::run::child::write_experiment(dir, &args.experiment)?;
-    let mut flags = vec!["--config".to_owned(), config.display().to_string()];
-    if args.experiment.disturbance.is_none() {
-        flags.extend(["--disturbance".into(), args.hard_rate_disturbance.to_string()]);
-    }
-    flags.extend(["--hang-timeout-ms".into(), "10000".into()]);
-    let rows = netns::run(&flags, &args.rates, args.seconds, &args.netns_delays_ms)?;
+fn netns_rows(args: &BenchArgs, out: &mut impl Write) -> Result<Vec<netns::NetnsRun>, Error> {
+    let experiment = ExperimentArgs {
+        disturbance: args.experiment.disturbance.or(Some(args.hard_rate_disturbance)),
+        ..args.experiment.clone()
+    };
+    let rows = netns::run(&experiment, &args.rates, args.seconds, &args.netns_delays_ms)?;
     let _ = writeln!(
         out,
         "

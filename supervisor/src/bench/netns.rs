@@ -9,8 +9,12 @@ use std::process::{Child, Command, Stdio};
 use common::error::Error;
 use serde::Serialize;
 
+use common::config::ExperimentArgs;
+use common::options::Transport;
+
 use super::Stats;
-use crate::run::child::{read_summary, Scratch};
+use crate::run::args::LiveArgs;
+use crate::run::child::ChildRun;
 
 /// One realtime run across the namespaces.
 #[derive(Debug, Clone, Serialize)]
@@ -98,8 +102,32 @@ fn end(mut c: Child) {
     let _ = c.wait();
 }
 
-/// Runs every rate × delay; `experiment` are the runs' experiment flags.
-pub fn run(experiment: &[String], rates: &[f64], seconds: f64, delays_ms: &[f64]) -> Result<Vec<NetnsRun>, Error> {
+/// The supervisor's run of one rate: the user's experiment at `rate` for `seconds`,
+/// over Zenoh, listening on the supervisor's namespace address, waiting for the
+/// controller of the other namespace (as data, like every child run).
+fn supervisor_run(experiment: &ExperimentArgs, rate: f64, seconds: f64, listen: &str, run_id: &str) -> ChildRun {
+    ChildRun {
+        experiment: ExperimentArgs { rate: Some(rate), duration: Some(seconds), ..experiment.clone() },
+        live: LiveArgs {
+            transport: Transport::Zenoh,
+            remote_controller: true,
+            listen: Some(listen.to_owned()),
+            run_id: Some(run_id.to_owned()),
+            hang_timeout_ms: 10_000,
+            ..LiveArgs::default()
+        },
+        record: None,
+        viewer: None,
+    }
+}
+
+/// Runs every rate × delay of `experiment`.
+pub fn run(
+    experiment: &ExperimentArgs,
+    rates: &[f64],
+    seconds: f64,
+    delays_ms: &[f64],
+) -> Result<Vec<NetnsRun>, Error> {
     let hosts = Hosts::new()?;
     let exe = std::env::current_exe().map_err(|e| Error::io("find own executable", e))?;
     let controller = exe.with_file_name("controller");
@@ -107,8 +135,6 @@ pub fn run(experiment: &[String], rates: &[f64], seconds: f64, delays_ms: &[f64]
     let mut rows = Vec::new();
     for &rate in rates {
         for &delay_ms in delays_ms {
-            let scratch = Scratch::new("cmm-bench-netns")?;
-            let summary = scratch.0.join("run.json");
             let run_id = format!("benchns{}", std::process::id());
             let relay = if delay_ms > 0.0 {
                 let routes =
@@ -121,26 +147,8 @@ pub fn run(experiment: &[String], rates: &[f64], seconds: f64, delays_ms: &[f64]
             } else {
                 None
             };
-            let mut a: Vec<String> = experiment.to_vec();
-            a.extend(
-                [
-                    "--transport",
-                    "zenoh",
-                    "--remote-controller",
-                    "--listen",
-                    &listen,
-                    "--run-id",
-                    &run_id,
-                    "--rate",
-                    &rate.to_string(),
-                    "--duration",
-                    &seconds.to_string(),
-                    "--summary",
-                    &summary.display().to_string(),
-                ]
-                .map(String::from),
-            );
-            let sup = hosts.spawn(0, &exe, &a)?;
+            let sup = supervisor_run(experiment, rate, seconds, &listen, &run_id).start(Some(&hosts.ns[0]))?;
+            // The controller joins as on another host, by the command its user types.
             let connect: Vec<String> = if relay.is_some() {
                 ["--connect", "tcp/127.0.0.1:9001", "--plant", "tcp/127.0.0.1:9002"].map(String::from).to_vec()
             } else {
@@ -149,16 +157,13 @@ pub fn run(experiment: &[String], rates: &[f64], seconds: f64, delays_ms: &[f64]
             let mut c = vec!["--transport".to_string(), "zenoh".into(), "--run-id".into(), run_id.clone()];
             c.extend(connect);
             let ctl = hosts.spawn(1, &controller, &c)?;
-            let out = sup.wait_with_output().map_err(|e| Error::io("wait for a namespace run", e))?;
+            let finished = sup.finish()?;
             end(ctl);
             if let Some(r) = relay {
                 end(r);
             }
-            let s = read_summary(&summary)?.ok_or_else(|| {
-                Error::Internal(format!(
-                    "--netns run at {rate} Hz, {delay_ms} ms: no summary: {}",
-                    String::from_utf8_lossy(&out.stderr).trim()
-                ))
+            let s = finished.summary.ok_or_else(|| {
+                Error::Internal(format!("--netns run at {rate} Hz, {delay_ms} ms: no summary: {}", finished.stderr))
             })?;
             let ticks = s.tracking.ticks;
             let per_tick = |n: u64| n as f64 / (ticks.max(1)) as f64;

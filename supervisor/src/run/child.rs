@@ -28,19 +28,55 @@ pub struct ChildRun {
 impl ChildRun {
     /// Runs it to its end.
     pub fn run(&self) -> Result<Finished, Error> {
+        self.start(None)?.finish()
+    }
+
+    /// Starts it, inside the network namespace `netns` if given (`ip netns exec`: the
+    /// bench's loop across two namespaces), without waiting for it.
+    pub fn start(&self, netns: Option<&str>) -> Result<Started, Error> {
         let scratch = Scratch::new("cmm-child")?;
         let config = write_experiment(&scratch.0, &self.experiment)?;
         let options = scratch.0.join("live.json");
         self.live.write(&options)?;
-        let mut args = vec!["--config".to_owned(), config.display().to_string()];
-        args.extend(["--live-options".to_owned(), options.display().to_string()]);
+        let summary = scratch.0.join("run.json");
+        let exe = std::env::current_exe().map_err(|e| Error::io("find own executable", e))?;
+        let mut command = match netns {
+            Some(ns) => {
+                let mut c = std::process::Command::new("ip");
+                c.args(["netns", "exec", ns]).arg(exe);
+                c
+            }
+            None => std::process::Command::new(exe),
+        };
+        command.arg("--config").arg(&config).arg("--live-options").arg(&options).arg("--summary").arg(&summary);
         if let Some(p) = &self.record {
-            args.extend(["--record".to_owned(), p.display().to_string()]);
+            command.arg("--record").arg(p);
         }
         if let Some(u) = &self.viewer {
-            args.extend(["--viewer".to_owned(), u.to_string()]);
+            command.args(["--viewer", &u.to_string()]);
         }
-        run(&args)
+        let child = command
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .map_err(|e| Error::io("start a live run", e))?;
+        Ok(Started { child, summary, _scratch: scratch })
+    }
+}
+
+/// A child run started, not yet waited for; its scratch directory lives as long.
+pub struct Started {
+    child: std::process::Child,
+    summary: PathBuf,
+    _scratch: Scratch,
+}
+
+impl Started {
+    /// Waits for its end and reads its summary.
+    pub fn finish(self) -> Result<Finished, Error> {
+        let out = self.child.wait_with_output().map_err(|e| Error::io("wait for a live run", e))?;
+        let summary = read_summary(&self.summary)?;
+        Ok(Finished { status: out.status, stderr: String::from_utf8_lossy(&out.stderr).trim().to_owned(), summary })
     }
 }
 
@@ -81,23 +117,6 @@ impl Drop for Scratch {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
     }
-}
-
-/// Runs `supervisor <args> --summary <scratch>/run.json` to its end.
-fn run(args: &[String]) -> Result<Finished, Error> {
-    let scratch = Scratch::new("cmm-run")?;
-    let summary = scratch.0.join("run.json");
-    let exe = std::env::current_exe().map_err(|e| Error::io("find own executable", e))?;
-    let out = std::process::Command::new(exe)
-        .args(args)
-        .arg("--summary")
-        .arg(&summary)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .output()
-        .map_err(|e| Error::io("start a live run", e))?;
-    let summary = read_summary(&summary)?;
-    Ok(Finished { status: out.status, stderr: String::from_utf8_lossy(&out.stderr).trim().to_owned(), summary })
 }
 
 /// The summary a run wrote at `path`; `None` if it wrote none (a refused run). One that
