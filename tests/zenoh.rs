@@ -29,21 +29,26 @@ fn free_port(ip: &str) -> u16 {
 }
 
 /// Lockstep over Zenoh reproduces `sim` byte for byte: every law, a profile of the
-/// state (answered on the state) and one of time alone (answered a tick ahead).
+/// state (answered on the state) and one of time alone (answered a tick ahead), and the
+/// position-only measurement (the controller's observer, IV.B and IV.C).
 #[test]
 fn lockstep_over_zenoh_is_byte_identical_to_sim() {
     let _g = serial();
     let dir = scratch("lockstep_over_zenoh_is_byte_identical_to_sim");
-    let cases: [(&str, &str); 5] = [
-        ("multi-input", "worst-case"),
-        ("robust", "worst-case"),
-        ("single-input", "worst-case"),
-        ("multi-input", "smooth"),
-        ("robust", "friction"),
+    let position: &[&str] = &["--measurement", "position", "--encoder-resolution", "1e-6"];
+    let cases: [(&str, &str, &[&str]); 7] = [
+        ("multi-input", "worst-case", &[]),
+        ("robust", "worst-case", &[]),
+        ("single-input", "worst-case", &[]),
+        ("multi-input", "smooth", &[]),
+        ("robust", "friction", &[]),
+        ("robust", "smooth", position),
+        ("single-input", "worst-case", position),
     ];
-    for (law, profile) in cases {
-        let exp = ["--controller", law, "--disturbance", "10", "--profile", profile, "--duration", "1"];
-        let name = format!("{law}-{profile}");
+    for (law, profile, more) in cases {
+        let base = ["--controller", law, "--disturbance", "10", "--profile", profile, "--duration", "1"];
+        let exp = [&base[..], more].concat();
+        let name = format!("{law}-{profile}{}", if more.is_empty() { "" } else { "-pos" });
         let (csv, sum) = (dir.join(format!("{name}.csv")), dir.join(format!("{name}.json")));
         let live = [
             "--transport",
@@ -51,7 +56,7 @@ fn lockstep_over_zenoh_is_byte_identical_to_sim() {
             "--clock",
             "lockstep",
             "--run-id",
-            &format!("tz-{name}"),
+            &format!("tz-{}", name.replace("single-input", "si")),
             "--trace",
             csv.to_str().unwrap(),
             "--summary",

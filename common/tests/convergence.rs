@@ -4,10 +4,12 @@
 //! (`--gains excitation`: the initial estimate and the desired trajectory); with the
 //! paper's gains they do not get there in the same time, so the test can tell.
 
+mod support;
+
 use common::config::{EstimateSpec, Experiment, ExperimentArgs};
 use common::control::multi_input::{GainPreset, Gains, EXCITATION_BANDWIDTH, EXCITATION_RATE, EXCITATION_WINDOW};
 use common::control::LawKind;
-use common::model::{regressor, Physical};
+use common::model::Physical;
 use common::trajectory::Trajectory;
 
 fn exciting(gains: GainPreset, seconds: f64, rate: f64, start: f64) -> Experiment {
@@ -70,14 +72,7 @@ fn the_excitation_preset_is_its_formula() {
     let h0 = [prior[8], prior[0], prior[9]];
     assert_eq!(exp.kd, h0.map(|m| EXCITATION_BANDWIDTH * m));
     let (window, n) = EXCITATION_WINDOW;
-    let mut m = [0.0f64; 10];
-    for j in 0..n {
-        let d = Trajectory::Exciting.at(window * j as f64 / n as f64);
-        let y = regressor(&d.q, &d.dq, &d.ddq);
-        for (i, mi) in m.iter_mut().enumerate() {
-            *mi += (0..3).map(|r| y[(r, i)] * y[(r, i)] / exp.kd[r]).sum::<f64>() / n as f64;
-        }
-    }
+    let m = support::mean_gram_diagonal(Trajectory::Exciting, &exp.kd, window, n);
     for (i, (mi, gamma)) in m.iter().zip(&exp.gamma).enumerate() {
         assert!(*mi > 0.0, "exciting excites a{}", i + 1);
         let rate = gamma * mi;

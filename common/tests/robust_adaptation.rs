@@ -2,6 +2,8 @@
 //! under a bounded disturbance, and what it costs: the estimates are pulled toward the
 //! prior `a₀`, so with σ > 0 they no longer converge to `a` exactly.
 
+mod support;
+
 use common::config::{EstimateSpec, Experiment, ExperimentArgs, Start};
 use common::control::multi_input::{GainPreset, Leakage};
 use common::control::LawKind;
@@ -79,15 +81,7 @@ fn sigma_modification_with_the_preset_is_bounded_and_biased_as_predicted() {
     let (a, a0) = (exp.params().a, exp.initial_estimate.clone());
     let gamma_sigma_t = exp.gamma.iter().fold(0.0f64, |m, g| m.max(g * sigma * exp.period()));
     assert!(gamma_sigma_t > 2.0, "explicit Euler would be stable here ({gamma_sigma_t}): the test could not fail");
-    let mut m = [0.0f64; 10];
-    let n = 30_000;
-    for j in 0..n {
-        let d = Trajectory::Exciting.at(30.0 * j as f64 / n as f64);
-        let y = common::model::regressor(&d.q, &d.dq, &d.ddq);
-        for (i, mi) in m.iter_mut().enumerate() {
-            *mi += (0..3).map(|r| y[(r, i)] * y[(r, i)] / exp.kd[r]).sum::<f64>() / n as f64;
-        }
-    }
+    let m = support::mean_gram_diagonal(Trajectory::Exciting, &exp.kd, 30.0, 30_000);
     let (mut bias, mut rows, mut largest) = ([0.0f64; 10], 0.0, 0.0f64);
     let outcome = common::sim::run(&exp, |r| {
         largest = largest.max(r.estimates[..10].iter().zip(a).map(|(e, a)| (e / a).abs()).fold(0.0, f64::max));
