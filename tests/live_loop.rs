@@ -154,6 +154,26 @@ fn same_as_sim_until_the_first_miss(live_trace: &[u8], reference: &[u8], summary
     }
 }
 
+/// Position-only measurement in a realtime loop (the controller's observer, IV.B and
+/// IV.C): `sim`'s trace until the first miss, and the whole run, misses included, as
+/// `supervisor replay` recomputes it from what the plant applied.
+#[test]
+fn a_realtime_position_only_run_is_sim_until_a_miss_and_replays_identical() {
+    let _g = serial();
+    let dir = scratch("a_realtime_position_only_run");
+    for law in ["robust", "single-input"] {
+        let exp = ["--controller", law, "--measurement", "position", "--disturbance", "10", "--duration", "1"];
+        let name = format!("position-{law}");
+        let (out, live_trace, summary) = live(&dir, &name, &format!("t-rt-{name}"), &exp);
+        assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+        same_as_sim_until_the_first_miss(&live_trace, &sim_trace(&dir, &name, &exp), &summary);
+        let (csv, sum) = (dir.join(format!("{name}.live.csv")), dir.join(format!("{name}.json")));
+        let out = supervisor(&["replay", "--trace", csv.to_str().unwrap(), "--summary", sum.to_str().unwrap()]);
+        let said = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success() && said.starts_with("identical: 1000 ticks"), "{name}: {said}");
+    }
+}
+
 /// `--keep-awake` with `--pin`: the plant reports its CPU kept awake, the others their
 /// placement, and the physics is untouched (sim's trace until the first miss).
 #[test]
