@@ -129,6 +129,7 @@ impl TuneServer {
             if c.line.contains(&b'\n') {
                 done.push((c.conn, String::from_utf8_lossy(&c.line).into_owned()));
             } else if ended || c.since.elapsed() > READ_TIMEOUT {
+                let _ = c.conn.set_nonblocking(false);
                 send(&mut c.conn, &Reply::Refused { error: "no request line within 1 s".into() });
             } else {
                 waiting.push(c);

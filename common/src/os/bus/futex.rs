@@ -88,7 +88,9 @@ impl FutexInbox {
     /// Returns at once if notified since the last call, else sleeps until notified or
     /// `timeout` passes (a signal ends it too: the caller checks its stop flag). `false`
     /// when the sleep ended by its timeout or a signal rather than a notification (the
-    /// caller drains its inlets either way).
+    /// caller drains its inlets either way). A wake-up the kernel gives without a
+    /// notification (FUTEX_WAIT may return 0 spuriously) sleeps again for what is left,
+    /// so `true` always means a notification came.
     #[inline]
     pub fn wait(&self, timeout: Duration) -> bool {
         let now = self.word().load(Ordering::SeqCst);
@@ -96,20 +98,27 @@ impl FutexInbox {
             self.seen.set(now);
             return true;
         }
-        let ts = libc::timespec {
-            tv_sec: timeout.as_secs() as libc::time_t,
-            tv_nsec: timeout.subsec_nanos() as libc::c_long,
-        };
+        let deadline = std::time::Instant::now() + timeout;
         self.sleepers().fetch_add(1, Ordering::SeqCst);
         let mut ran_out = false;
-        if self.word().load(Ordering::SeqCst) == now {
+        while self.word().load(Ordering::SeqCst) == now {
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            if left.is_zero() {
+                ran_out = true;
+                break;
+            }
+            let ts =
+                libc::timespec { tv_sec: left.as_secs() as libc::time_t, tv_nsec: left.subsec_nanos() as libc::c_long };
             // SAFETY: FUTEX_WAIT (relative timeout, CLOCK_MONOTONIC) on a mapped word,
             // sleeping only while it still holds `now`.
             let r = unsafe {
                 libc::syscall(libc::SYS_futex, self.word, libc::FUTEX_WAIT, now, &ts as *const libc::timespec, 0, 0)
             };
             let errno = std::io::Error::last_os_error().raw_os_error();
-            ran_out = r != 0 && matches!(errno, Some(libc::ETIMEDOUT | libc::EINTR));
+            if r != 0 && matches!(errno, Some(libc::ETIMEDOUT | libc::EINTR)) {
+                ran_out = true;
+                break;
+            }
         }
         self.sleepers().fetch_sub(1, Ordering::SeqCst);
         self.seen.set(self.word().load(Ordering::SeqCst));
