@@ -21,7 +21,7 @@ pub const DEFAULT_SIGMA: f64 = 0.01;
 pub const OBSERVER_MAX_BANDWIDTH_TICKS: f64 = 10.0;
 
 /// A value-enum's kebab-case name, for messages.
-fn report_kebab<T: serde::Serialize>(v: &T) -> String {
+pub(crate) fn report_kebab<T: serde::Serialize>(v: &T) -> String {
     serde_json::to_value(v).ok().and_then(|j| j.as_str().map(str::to_owned)).unwrap_or_default()
 }
 use crate::control::robust::Robust;
@@ -214,7 +214,7 @@ impl std::fmt::Display for ConfigError {
 
 impl std::error::Error for ConfigError {}
 
-fn bad(field: &str, value: impl std::fmt::Display, accepted: &str) -> ConfigError {
+pub(crate) fn bad(field: &str, value: impl std::fmt::Display, accepted: &str) -> ConfigError {
     ConfigError { field: field.to_owned(), value: value.to_string(), accepted: accepted.to_owned() }
 }
 
@@ -313,7 +313,7 @@ fn non_negative(field: &str, v: f64) -> Result<f64, ConfigError> {
     finite(field, v, v >= 0.0, "a finite number ≥ 0")
 }
 
-fn list(values: &[f64]) -> String {
+pub(crate) fn list(values: &[f64]) -> String {
     values.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",")
 }
 

@@ -131,7 +131,7 @@ impl TraceRecord {
         if names.iter().map(String::as_str).ne(expected.iter().copied()) {
             return Err(Unreplayable(format!(
                 "the trace's columns are not those of this build for the {} law ({} columns, expected {})",
-                crate::tuning::kebab(&exp.controller),
+                crate::config::report_kebab(&exp.controller),
                 names.len(),
                 expected.len()
             )));

@@ -9,7 +9,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Adaptation, ConfigError, Experiment};
+use crate::config::{bad, list, report_kebab as kebab, Adaptation, ConfigError, Experiment};
 use crate::control::{ControlLaw, Law};
 use crate::disturbance::{Disturbance, Profile};
 
@@ -54,25 +54,14 @@ pub struct Change {
     pub adaptation: Option<Adaptation>,
 }
 
-fn bad(field: &str, value: impl std::fmt::Display, accepted: &str) -> ConfigError {
-    ConfigError { field: field.to_owned(), value: value.to_string(), accepted: accepted.to_owned() }
-}
-
-fn list(v: &[f64]) -> String {
-    v.iter().map(f64::to_string).collect::<Vec<_>>().join(",")
-}
-
 impl Change {
     /// Whether the change sets nothing (only a tick, or not even that).
     pub fn is_empty(&self) -> bool {
         Change { at_tick: None, at_time: None, ..self.clone() } == Change::default()
     }
 
-    /// The experiment in force after this change over `exp`: `exp`'s own flags with
-    /// the change's over them, resolved again, so every value gets exactly the
-    /// validation of its flag. `injected`: the run has a disturbance injector (it
-    /// started with D > 0); without one, D cannot become positive.
-    pub fn over(&self, exp: &Experiment, injected: bool) -> Result<Experiment, ConfigError> {
+    /// Refuses a change that sets nothing.
+    pub fn check_not_empty(&self) -> Result<(), ConfigError> {
         if self.is_empty() {
             return Err(bad(
                 "change",
@@ -80,6 +69,15 @@ impl Change {
                 "at least one of --kd --gamma --lambda --phi --k --sigma --disturbance --profile --adaptation",
             ));
         }
+        Ok(())
+    }
+
+    /// The experiment in force after this change over `exp`: `exp`'s own flags with
+    /// the change's over them, resolved again, so every value gets exactly the
+    /// validation of its flag. `injected`: the run has a disturbance injector (it
+    /// started with D > 0); without one, D cannot become positive.
+    pub fn over(&self, exp: &Experiment, injected: bool) -> Result<Experiment, ConfigError> {
+        self.check_not_empty()?;
         let mut args = exp.to_args();
         let c = self.clone();
         args.kd = c.kd.or(args.kd);
@@ -177,10 +175,6 @@ impl Change {
         let bytes = t.json.get(..t.len as usize).ok_or_else(|| bad("tune sample", t.len, "a length ≤ 1024"))?;
         serde_json::from_slice(bytes).map_err(|e| bad("tune sample", t.epoch, &format!("a change as JSON ({e})")))
     }
-}
-
-pub(crate) fn kebab<T: Serialize>(v: &T) -> String {
-    serde_json::to_value(v).ok().and_then(|j| j.as_str().map(str::to_owned)).unwrap_or_default()
 }
 
 /// A change a live run acknowledged (or a `sim --schedule` applied): the tick from

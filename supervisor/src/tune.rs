@@ -76,15 +76,7 @@ pub fn run(args: &TuneArgs) -> Result<Exit, Error> {
     if let Some(e) = args.fixed.refusal() {
         return Err(e.into());
     }
-    if args.change.is_empty() {
-        return Err(ConfigError {
-            field: "change".into(),
-            value: "(nothing)".into(),
-            accepted: "at least one of --kd --gamma --lambda --phi --k --sigma --disturbance --profile --adaptation"
-                .into(),
-        }
-        .into());
-    }
+    args.change.check_not_empty()?;
     let path = socket_path(&args.run_id);
     let mut conn = UnixStream::connect(&path).map_err(|e| ConfigError {
         field: "--run-id".into(),

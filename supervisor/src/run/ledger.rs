@@ -370,8 +370,7 @@ impl<'a> Ledger<'a> {
         let bound = now.disturbance;
         let epoch = self.tuned.epoch_in_force() as usize;
         if let (Some(r), Some(a)) = (self.recorder.as_mut(), self.scheduled.get(epoch - 1)) {
-            r.event(k, self.exp.time_of(k), Level::Info, a.event());
-            r.bound_from(k, bound);
+            r.change(a, self.exp.time_of(k), bound);
         }
     }
 

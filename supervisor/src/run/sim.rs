@@ -37,8 +37,7 @@ pub fn run(
         let closed = metrics.add(row);
         if let Some(r) = recorder.as_mut() {
             if let Some((a, d)) = changes.next_if(|(a, _)| a.tick <= row.tick) {
-                r.event(a.tick, exp.time_of(a.tick), crate::review::recording::Level::Info, a.event());
-                r.bound_from(a.tick, *d);
+                r.change(a, exp.time_of(a.tick), *d);
             }
             r.row(row, None, closed);
         }

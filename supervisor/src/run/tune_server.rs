@@ -187,10 +187,12 @@ impl TuneServer {
         };
         let seen = ledger.tick();
         if let Some(k) = requested.filter(|&k| k <= seen + 1) {
-            return refuse(
-                conn,
-                format!("invalid --at-tick = {k}: expected a tick after {} (the run is at tick {seen})", seen + 1),
-            );
+            let e = common::config::ConfigError {
+                field: "--at-tick".into(),
+                value: k.to_string(),
+                accepted: format!("a tick after {} (the run is at tick {seen})", seen + 1),
+            };
+            return refuse(conn, e.to_string());
         }
         let epoch = self.sent + 1;
         let wire = match change.to_wire(epoch, requested.unwrap_or(TUNE_NEXT)) {

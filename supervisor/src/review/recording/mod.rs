@@ -342,9 +342,11 @@ impl Recorder {
         self.file.as_ref().and_then(|f| std::fs::metadata(&f.path).ok()).map(|m| m.len())
     }
 
-    /// From tick `tick` on, the bound D is `d` (a change of the disturbance).
-    pub fn bound_from(&mut self, tick: u64, d: f64) {
-        self.bounds.push((tick, d));
+    /// A change in force from its tick, at time `t`, leaving the bound D at `bound`: its
+    /// event, and the step of the bound line (the same in `sim` and live).
+    pub fn change(&mut self, applied: &common::tuning::Applied, t: f64, bound: f64) {
+        self.event(applied.tick, t, Level::Info, applied.event());
+        self.bounds.push((applied.tick, bound));
     }
 
     /// Logs the changes in force during the run (what a replay of the recording needs).
