@@ -6,26 +6,14 @@
 mod support;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Output, Stdio};
 use std::time::Duration;
 
-use support::{bin_dir, command, json, scratch, serial, sim_trace, supervisor};
+use support::hosts::Hosts;
+use support::{command, free_port, json, scratch, serial, sim_trace, supervisor};
 
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-/// A free TCP port P on `ip` whose next port is free too (both bound, then released for
-/// the run to take): a supervisor listening on P puts its plant on P + 1, and refuses
-/// the run when that one is busy (seen once in CI: the controller then found nobody).
-fn free_port(ip: &str) -> u16 {
-    loop {
-        let first = std::net::TcpListener::bind((ip, 0)).unwrap();
-        let port = first.local_addr().unwrap().port();
-        if port < u16::MAX && std::net::TcpListener::bind((ip, port + 1)).is_ok() {
-            return port;
-        }
-    }
 }
 
 /// Lockstep over Zenoh reproduces `sim` byte for byte: every law, a profile of the
@@ -200,8 +188,14 @@ fn a_remote_controller_joins_late_leaves_and_another_build_is_refused() {
 
     // A peer of another build asks to join (this test speaks the handshake itself).
     let (sup, locator) = remote_supervisor("tz-refuse", &[]);
-    let answer =
-        common::os::bus::net::fetch_spec(&locator, "tz-refuse", "0.0.0+another", Duration::from_secs(20)).unwrap();
+    let answer = common::os::bus::net::fetch_spec(
+        &locator,
+        &Default::default(),
+        "tz-refuse",
+        "0.0.0+another",
+        Duration::from_secs(20),
+    )
+    .unwrap();
     assert_eq!(
         answer,
         common::os::bus::net::Fetched::Refused { supervisor_build: common::version::build().to_owned() }
@@ -209,91 +203,6 @@ fn a_remote_controller_joins_late_leaves_and_another_build_is_refused() {
     let out = sup.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains("a controller of build 0.0.0+another asked to join"), "{}", stderr(&out));
-}
-
-/// Two network namespaces joined by a veth pair: the supervisor (and plant) in one, the
-/// controller in the other. Removed with everything in them on drop.
-struct Hosts {
-    ns: [String; 2],
-    addr: [String; 2],
-}
-
-impl Hosts {
-    fn new(tag: &str) -> Hosts {
-        let id = std::process::id() % 10_000;
-        let ns = [format!("cmm-{tag}-s{id}"), format!("cmm-{tag}-c{id}")];
-        let hosts = Hosts { ns, addr: ["10.231.0.1".into(), "10.231.0.2".into()] };
-        let (s, c) = (&hosts.ns[0], &hosts.ns[1]);
-        for cmd in [
-            format!("ip netns add {s}"),
-            format!("ip netns add {c}"),
-            format!("ip link add vs{id} netns {s} type veth peer name vc{id} netns {c}"),
-            format!("ip -n {s} addr add 10.231.0.1/30 dev vs{id}"),
-            format!("ip -n {c} addr add 10.231.0.2/30 dev vc{id}"),
-            format!("ip -n {s} link set vs{id} up"),
-            format!("ip -n {c} link set vc{id} up"),
-            format!("ip -n {s} link set lo up"),
-            format!("ip -n {c} link set lo up"),
-        ] {
-            sh(&cmd);
-        }
-        hosts
-    }
-
-    /// A workspace binary run inside namespace `i`.
-    fn command(&self, i: usize, name: &str) -> Command {
-        let _ = command(name); // checks it is built and fresh
-        let mut c = Command::new("ip");
-        c.args(["netns", "exec", &self.ns[i]]).arg(bin_dir().join(name));
-        c
-    }
-
-    /// Real packet loss: the kernel drops `per_mille` ‰ of what the controller sends to
-    /// the plant (its controls, and its acknowledgements of states), at random (nftables
-    /// in the controller's namespace; TCP retransmits what is lost).
-    fn lose_to_plant(&self, per_mille: u32) {
-        let ns = &self.ns[1];
-        sh(&format!("ip netns exec {ns} nft add table inet cmmloss"));
-        sh(&format!("ip netns exec {ns} nft add chain inet cmmloss out '{{ type filter hook output priority 0 ; }}'"));
-        sh(&format!(
-            "ip netns exec {ns} nft add rule inet cmmloss out ip daddr {} tcp dport 7448 numgen random mod 1000 '<' {per_mille} counter drop",
-            self.addr[0]
-        ));
-    }
-
-    /// Packets the loss rule dropped so far; the rule is removed.
-    fn lost_to_plant(&self) -> u64 {
-        let ns = &self.ns[1];
-        let out =
-            Command::new("ip").args(["netns", "exec", ns, "nft", "list", "table", "inet", "cmmloss"]).output().unwrap();
-        let text = String::from_utf8_lossy(&out.stdout).into_owned();
-        sh(&format!("ip netns exec {ns} nft delete table inet cmmloss"));
-        let after = text.split("counter packets ").nth(1).expect("the loss rule's counter");
-        after.split_whitespace().next().unwrap().parse().unwrap()
-    }
-
-    /// The controller's link goes down (or up again).
-    fn controller_link(&self, up: bool) {
-        let id = std::process::id() % 10_000;
-        sh(&format!("ip -n {} link set vc{id} {}", self.ns[1], if up { "up" } else { "down" }));
-    }
-}
-
-impl Drop for Hosts {
-    fn drop(&mut self) {
-        for ns in &self.ns {
-            let _ = Command::new("ip").args(["netns", "del", ns]).status();
-        }
-    }
-}
-
-fn sh(cmd: &str) {
-    let out = Command::new("sh").args(["-c", cmd]).output().unwrap();
-    assert!(
-        out.status.success(),
-        "`{cmd}` failed (network namespaces need root): {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
 }
 
 /// One run across the namespaces (`hosts`): the supervisor listening in the first, the
@@ -329,6 +238,8 @@ fn run_across(
     let sup = hosts
         .command(0, "supervisor")
         .args(["--transport", "zenoh", "--remote-controller", "--listen", &locator, "--run-id", &run_id])
+        // The namespaces are the test's own: nobody else reaches them.
+        .arg("--insecure")
         .args(["--summary", sum.to_str().unwrap(), "--trace", csv.to_str().unwrap()])
         .args(extra)
         .stdout(Stdio::null())

@@ -142,8 +142,13 @@ mod tests {
         use crate::os::bus::Transport;
         let exp = ExperimentArgs { duration: Some(0.1), ..Default::default() }.resolve().unwrap();
         let zenoh = LiveOptions { transport: Transport::Zenoh, ..LiveOptions::default() };
-        let r =
-            Rendezvous { supervisor: "tcp/10.0.0.1:7447".into(), plant: "tcp/10.0.0.1:7448".into(), lossless: false };
+        let r = Rendezvous {
+            supervisor: "tcp/10.0.0.1:7447".into(),
+            plant: "tcp/10.0.0.1:7448".into(),
+            lossless: false,
+            who: None,
+            files: Default::default(),
+        };
         let spec = Spec { net: Some(r.clone()), ..Spec::new("z", exp.clone(), zenoh) };
         let back = Spec::from_json(&spec.to_json()).unwrap();
         assert_eq!(back, spec);

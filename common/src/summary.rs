@@ -15,7 +15,7 @@ use crate::model::Geometry;
 use crate::options::LiveOptions;
 
 /// The summary's schema version; a reader of another version refuses the file.
-pub const SCHEMA: u32 = 4;
+pub const SCHEMA: u32 = 5;
 
 /// Ticks `start..end` (half-open).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -339,6 +339,10 @@ pub struct Summary {
     /// The recording, if any.
     #[serde(deserialize_with = "Option::deserialize")]
     pub recording: Option<RecordingReport>,
+    /// Every peer the secure links refused, as named on stderr (`None`: the run's links
+    /// authenticate no one: `sim`, iceoryx2, Zenoh without TLS).
+    #[serde(deserialize_with = "Option::deserialize")]
+    pub refused_peers: Option<Vec<String>>,
 }
 
 impl Summary {

@@ -22,7 +22,8 @@ use common::msg::{self, Control, State};
 use common::nap::Nap;
 use common::options::Transport;
 use common::os::bus::changes::Changes;
-use common::os::bus::net::{self, Fetched, Peer};
+use common::os::bus::net::{self, Fetched, Peer, Scheme};
+use common::os::bus::secure::LinkArgs;
 use common::os::bus::{self, Endpoint};
 use common::os::clock::{now_ns, sleep_until_ns};
 use common::os::rt::{self, Role};
@@ -54,6 +55,10 @@ struct Args {
     /// not the one the plant listens on (a relay, a NAT)
     #[arg(long, value_name = "LOCATOR", requires = "connect")]
     plant: Option<String>,
+    /// Joining a run on another host: its secure links (the run's CA, this controller's
+    /// certificate, named as the supervisor was told, and key) and Zenoh configuration
+    #[command(flatten)]
+    links: LinkArgs,
 }
 
 fn main() -> ExitCode {
@@ -79,26 +84,37 @@ const REMOTE_SILENCE_NS: u64 = 30_000_000_000;
 /// supervisor on another host (`--transport zenoh --connect LOCATOR --run-id ID`);
 /// whether it was the latter.
 fn spec_of(args: Args) -> Result<(Spec, bool), Error> {
-    let (Some(connect), Some(run_id)) = (args.connect, args.run_id) else {
-        let json = args.spec.expect("clap requires --spec without --connect");
-        return Ok((Spec::from_json(&json)?, false));
-    };
     let bad = |field: &str, value: String, accepted: &str| {
         Error::from(common::config::ConfigError { field: field.into(), value, accepted: accepted.into() })
+    };
+    let (Some(connect), Some(run_id)) = (args.connect, args.run_id) else {
+        if args.links.any() {
+            return Err(bad("--tls-ca", "set".into(), "only with --connect (a child takes its links from --spec)"));
+        }
+        let json = args.spec.expect("clap requires --spec without --connect");
+        return Ok((Spec::from_json(&json)?, false));
     };
     if args.transport == Some(Transport::Iceoryx2) {
         return Err(bad("--transport", "iceoryx2".into(), "zenoh (the only transport between hosts)"));
     }
-    net::parse_locator("--connect", &connect)?;
+    let files = args.links.resolve()?;
+    let (scheme, _) = net::parse_any_locator("--connect", &connect)?;
+    if (scheme == Scheme::Tls) != files.tls.is_some() {
+        let accepted =
+            "tls/IP:PORT with --tls-ca, --tls-cert and --tls-key, tcp/IP:PORT without (as the supervisor prints it)";
+        return Err(bad("--connect", connect, accepted));
+    }
     bus::validate_run_id(&run_id)?;
-    eprintln!("controller: asking the supervisor at {connect} for run {run_id}");
     // The addresses as this host reaches them (a relay, a NAT, a tunnel): the supervisor's
     // is the one we asked; the plant's is the spec's unless `--plant` says otherwise.
     let plant = args.plant;
     if let Some(p) = &plant {
-        net::parse_locator("--plant", p)?;
+        if net::parse_any_locator("--plant", p)?.0 != scheme {
+            return Err(bad("--plant", p.clone(), "a locator of --connect's scheme (tcp/ or tls/)"));
+        }
     }
-    match net::fetch_spec(&connect, &run_id, common::version::build(), Duration::from_secs(60))? {
+    eprintln!("controller: asking the supervisor at {connect} for run {run_id}");
+    match net::fetch_spec(&connect, &files, &run_id, common::version::build(), Duration::from_secs(60))? {
         Fetched::Spec(json) => {
             let mut spec = Spec::from_json(&json)?;
             if let Some(r) = spec.net.as_mut() {
@@ -106,6 +122,7 @@ fn spec_of(args: Args) -> Result<(Spec, bool), Error> {
                 if let Some(p) = plant {
                     r.plant = p;
                 }
+                r.files = files;
             }
             Ok((spec, true))
         }

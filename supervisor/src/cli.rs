@@ -223,7 +223,11 @@ mod tests {
             zenoh in any::<bool>(),
             listen in proptest::option::of(0u16..),
             remote_controller in any::<bool>(),
+            tls in any::<bool>(),
+            controller_name in proptest::option::of("[a-z][a-z0-9-]{0,12}"),
+            insecure in any::<bool>(),
         ) {
+            let file = |name: &str| tls.then(|| PathBuf::from(format!("/etc/cmm/{name}.pem")));
             let given = LiveArgs {
                 clock: if lockstep { ClockMode::Lockstep } else { ClockMode::Realtime },
                 budget,
@@ -245,6 +249,16 @@ mod tests {
                 transport: if zenoh { Transport::Zenoh } else { Transport::Iceoryx2 },
                 listen: listen.map(|p| format!("tcp/127.0.0.1:{p}")),
                 remote_controller,
+                links: common::os::bus::secure::LinkArgs {
+                    tls: common::os::bus::secure::TlsArgs {
+                        tls_ca: file("ca"),
+                        tls_cert: file("run"),
+                        tls_key: file("run.key"),
+                    },
+                    zenoh_config: file("zenoh.json5"),
+                },
+                controller_name,
+                insecure,
             };
             let back: LiveArgs = serde_json::from_str(&serde_json::to_string(&given).unwrap()).unwrap();
             prop_assert_eq!(back, given);

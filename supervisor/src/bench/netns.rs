@@ -114,6 +114,8 @@ fn supervisor_run(experiment: &ExperimentArgs, rate: f64, seconds: f64, listen: 
             listen: Some(listen.to_owned()),
             run_id: Some(run_id.to_owned()),
             hang_timeout_ms: 10_000,
+            // The namespaces are the bench's own, made for this run: nobody else reaches them.
+            insecure: true,
             ..LiveArgs::default()
         },
         record: None,

@@ -7,6 +7,8 @@ use std::path::PathBuf;
 use clap::{Args, Parser};
 use common::config::{check_writable, ConfigError, Experiment, ExperimentArgs};
 use common::options::{ClockMode, LiveOptions, WaitMode, DEFAULTS};
+use common::os::bus::net::{self, Scheme};
+use common::os::bus::secure::{self, Identities, LinkArgs, LinkFiles};
 use common::os::bus::Transport;
 
 /// Options of the live loop (not of `sim`). Serialised whole for a child run
@@ -88,6 +90,17 @@ pub struct LiveArgs {
     /// host with `controller --transport zenoh --connect LOCATOR --run-id ID`
     #[arg(long)]
     pub remote_controller: bool,
+    /// Secure links (mutual TLS) and a Zenoh configuration
+    #[command(flatten)]
+    pub links: LinkArgs,
+    /// With --remote-controller and TLS: the common name the controller's certificate
+    /// must carry; a peer of any other name is refused [default: cmm-controller]
+    #[arg(long, value_name = "NAME")]
+    pub controller_name: Option<String>,
+    /// With --transport zenoh: listen without TLS on an address other hosts reach;
+    /// anyone who reaches it may then join the run and publish controls
+    #[arg(long)]
+    pub insecure: bool,
 }
 
 /// Which child `--restart` re-spawns.
@@ -114,6 +127,80 @@ impl Default for LiveArgs {
 }
 
 impl LiveArgs {
+    /// The run's links: where it listens, its files and who may take part (`None`: no
+    /// TLS), all checked before anything starts. Without TLS the run listens only on
+    /// loopback unless `--insecure` says otherwise (and then says so on stderr).
+    pub fn security(
+        &self,
+    ) -> Result<(Scheme, Option<std::net::SocketAddr>, LinkFiles, Option<Identities>), ConfigError> {
+        let bad = |field: &str, value: &str, accepted: &str| common::config::ConfigError {
+            field: field.into(),
+            value: value.into(),
+            accepted: accepted.into(),
+        };
+        if self.transport != Transport::Zenoh {
+            let only_zenoh = "only with --transport zenoh";
+            let given = [
+                ("--listen", self.listen.is_some()),
+                ("--remote-controller", self.remote_controller),
+                ("--tls-ca", self.links.tls.any()),
+                ("--zenoh-config", self.links.zenoh_config.is_some()),
+                ("--controller-name", self.controller_name.is_some()),
+                ("--insecure", self.insecure),
+            ];
+            return match given.iter().find(|(_, g)| *g) {
+                Some((flag, _)) => Err(bad(flag, "set", only_zenoh)),
+                None => Ok((Scheme::Tcp, None, LinkFiles::default(), None)),
+            };
+        }
+        let files = self.links.resolve()?;
+        let listen = match &self.listen {
+            Some(l) => Some(net::parse_any_locator("--listen", l)?),
+            None => None,
+        };
+        if let Some((_, addr)) = listen.filter(|(_, a)| a.ip().is_unspecified()) {
+            // The plant's address is derived from it and handed to the controller.
+            let accepted = "an address of this host the other hosts reach (not 0.0.0.0 or ::)";
+            return Err(bad("--listen", &net::locator(Scheme::Tcp, addr), accepted));
+        }
+        let Some(tls) = &files.tls else {
+            if let Some((Scheme::Tls, addr)) = listen {
+                let accepted = "tcp/IP:PORT, or tls/ with --tls-ca, --tls-cert and --tls-key";
+                return Err(bad("--listen", &net::locator(Scheme::Tls, addr), accepted));
+            }
+            if let Some(name) = &self.controller_name {
+                return Err(bad("--controller-name", name, "only with TLS (--tls-ca, --tls-cert, --tls-key)"));
+            }
+            if let Some((_, addr)) = listen.filter(|(_, a)| !a.ip().is_loopback()) {
+                if !self.insecure {
+                    let accepted = "a loopback address; another host's controller needs TLS \
+                                    (--tls-ca, --tls-cert, --tls-key), or --insecure to let anyone who reaches it join";
+                    return Err(bad("--listen", &net::locator(Scheme::Tcp, addr), accepted));
+                }
+            }
+            return Ok((Scheme::Tcp, listen.map(|(_, a)| a), files, None));
+        };
+        if self.insecure {
+            return Err(bad("--insecure", "set", "not with TLS (--tls-cert): the links are secure"));
+        }
+        let run = secure::common_name("--tls-cert", &tls.cert)?;
+        let controller = match (self.remote_controller, &self.controller_name) {
+            (true, name) => {
+                let name = name.clone().unwrap_or_else(|| secure::DEFAULT_CONTROLLER_NAME.to_owned());
+                if name == run || name.is_empty() {
+                    let accepted = "the name of the controller's own certificate (not empty, not the run's)";
+                    return Err(bad("--controller-name", &name, accepted));
+                }
+                Some(name)
+            }
+            (false, Some(name)) => {
+                return Err(bad("--controller-name", name, "only with --remote-controller"));
+            }
+            (false, None) => None,
+        };
+        Ok((Scheme::Tls, listen.map(|(_, a)| a), files, Some(Identities { run, controller })))
+    }
+
     /// Writes these options to `path` for a child run's `--live-options`.
     pub fn write(&self, path: &std::path::Path) -> Result<(), common::error::Error> {
         let text = serde_json::to_string_pretty(self).expect("live options serialise");
@@ -211,25 +298,7 @@ impl LiveArgs {
                 ));
             }
         }
-        if self.transport != Transport::Zenoh {
-            let only_zenoh = "only with --transport zenoh";
-            if let Some(l) = &self.listen {
-                return Err(bad("--listen", l.clone(), only_zenoh));
-            }
-            if self.remote_controller {
-                return Err(bad("--remote-controller", "set".into(), only_zenoh));
-            }
-        }
-        if let Some(l) = &self.listen {
-            if common::os::bus::net::parse_locator("--listen", l)?.ip().is_unspecified() {
-                // The plant's address is derived from it and handed to the controller.
-                return Err(bad(
-                    "--listen",
-                    l.clone(),
-                    "an address of this host the other hosts reach (not 0.0.0.0 or ::)",
-                ));
-            }
-        }
+        self.security()?;
         if self.remote_controller && self.restart.is_some() {
             return Err(bad(
                 "--restart",

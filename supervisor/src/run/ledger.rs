@@ -121,6 +121,9 @@ pub struct Ledger<'a> {
     pub rt_controller: u32,
     /// When the plant published its first state.
     first_publish_ns: Option<u64>,
+    /// The peers refused on secure links, as named on stderr (`None`: the run's links
+    /// authenticate no one: iceoryx2, plain Zenoh).
+    pub refused: Option<Vec<String>>,
     /// The plausible range of the controller's estimates (from its initial ones).
     estimate_bound: EstimateBound,
     /// The first control whose estimates diverged: its tick and what.
@@ -174,6 +177,7 @@ impl<'a> Ledger<'a> {
             rt_plant: 0,
             rt_controller: 0,
             first_publish_ns: None,
+            refused: None,
             tuned: Tuned::new(exp),
             scheduled: Vec::new(),
         }
@@ -222,6 +226,12 @@ impl<'a> Ledger<'a> {
     }
 
     /// Logs an event at the newest tick.
+    /// A peer the secure links refused: a warning in the recording, a line of the summary.
+    pub fn refused(&mut self, line: String) {
+        self.event(Level::Warn, line.clone());
+        self.refused.get_or_insert_with(Vec::new).push(line);
+    }
+
     pub fn event(&mut self, level: Level, text: impl Into<String>) {
         let k = self.tick();
         let t = self.exp.time_of(k);

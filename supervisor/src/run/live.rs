@@ -18,7 +18,7 @@ use common::metrics::Metrics;
 use common::msg::{Control, State, Tune};
 use common::options::user_ms_to_ns;
 use common::options::{ClockMode, WaitMode};
-use common::os::bus::net::{self, Peer, Rendezvous};
+use common::os::bus::net::{self, Peer, Rendezvous, Scheme};
 use common::os::bus::{self, Endpoint, Inlet, Outlet, Transport};
 use common::os::clock::now_ns;
 use common::os::cpu_claim::CpuClaim;
@@ -169,8 +169,12 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
     spec.remote_controller = live_args.remote_controller;
     let mut guard = spawn(claim, &spec)?;
     let mut ledger = Ledger::new(exp, live, trace, recorder, metrics);
+    if spec.net.as_ref().is_some_and(|r| r.who.is_some()) {
+        ledger.refused = Some(Vec::new());
+    }
     let mut ended = supervise(&mut guard, &mut ledger, live_args, spec, &stop)?;
     let plant_end = shut_down(&mut guard, &mut ledger, &mut ended)?;
+    take_refusals(&guard, &mut ledger);
     ledger.close_all();
     if let Some(bus) = guard.bus.as_mut() {
         bus.tune_server.finish(&ledger);
@@ -215,26 +219,56 @@ fn refuse_sim_only_faults(exp: &Experiment) -> Result<(), Error> {
 /// With `--transport zenoh`, the run's two listening addresses: `--listen` (default
 /// loopback) for the supervisor and the next port of the same IP for the plant, so a
 /// firewall can be opened for both; with port 0, two free ports. A port is checked by
-/// binding it here and released just before Zenoh binds it.
+/// binding it here and released just before Zenoh binds it. With TLS both are `tls/`.
 fn rendezvous(args: &LiveArgs, lossless: bool) -> Result<Option<Rendezvous>, Error> {
     if args.transport != Transport::Zenoh {
         return Ok(None);
     }
-    let given = match &args.listen {
-        Some(l) => net::parse_locator("--listen", l)?,
-        None => SocketAddr::from(([127, 0, 0, 1], 0)),
-    };
+    let (scheme, listen, files, who) = args.security()?;
+    if let (Scheme::Tcp, Some(addr)) = (scheme, listen.filter(|a| !a.ip().is_loopback())) {
+        eprintln!(
+            "warning: --insecure: the run listens on {} without TLS: anyone who reaches it may join and publish controls",
+            net::locator(scheme, addr)
+        );
+    }
+    let given = listen.unwrap_or_else(|| SocketAddr::from(([127, 0, 0, 1], 0)));
     let free = |addr: SocketAddr, what: &str| {
         std::net::TcpListener::bind(addr).and_then(|l| l.local_addr()).map_err(|e| common::config::ConfigError {
             field: "--listen".into(),
-            value: net::locator(given),
-            accepted: format!("an address of this host whose port and the next are free ({what} tcp/{addr}: {e})"),
+            value: net::locator(scheme, given),
+            accepted: format!("an address of this host whose port and the next are free ({what} {addr}: {e})"),
         })
     };
     let supervisor = free(given, "supervisor")?;
     let plant_port = if given.port() == 0 { 0 } else { given.port().checked_add(1).unwrap_or(0) };
     let plant = free(SocketAddr::new(given.ip(), plant_port), "plant")?;
-    Ok(Some(Rendezvous { supervisor: net::locator(supervisor), plant: net::locator(plant), lossless }))
+    Ok(Some(Rendezvous {
+        supervisor: net::locator(scheme, supervisor),
+        plant: net::locator(scheme, plant),
+        lossless,
+        who,
+        files,
+    }))
+}
+
+/// The peers refused since the last call, into the ledger.
+fn take_refusals(guard: &RunGuard<SupervisorBus>, ledger: &mut Ledger) {
+    if let Some(r) = guard.bus.as_ref().and_then(|b| b.endpoint.zenoh()).and_then(net::Port::refusals) {
+        for line in r.take() {
+            ledger.refused(line);
+        }
+    }
+}
+
+/// The command line a controller on another host joins this run with.
+fn join_command(spec: &Spec, r: &Rendezvous) -> String {
+    let tls = if r.files.tls.is_some() {
+        let name = r.who.as_ref().and_then(|w| w.controller.as_deref()).unwrap_or_default();
+        format!(" --tls-ca CA.pem --tls-cert CERT.pem --tls-key KEY.pem   (a certificate named {name:?}, signed by the run's CA)")
+    } else {
+        String::new()
+    };
+    format!("controller --transport zenoh --connect {} --run-id {}{tls}", r.supervisor, spec.run_id)
 }
 
 /// Opens the supervisor's ports and starts both children under a guard.
@@ -243,13 +277,14 @@ fn spawn(claim: RunClaim, spec: &Spec) -> Result<RunGuard<SupervisorBus>, Error>
     if let (true, Some(r)) = (spec.remote_controller, &spec.net) {
         let bus = guard.bus.as_mut().expect("just opened");
         let port = bus.endpoint.zenoh().expect("a zenoh run");
-        bus.spec_server = Some(port.serve_spec(spec.to_json(), spec.build.clone())?);
+        // This host's file names stay here: the controller brings its own.
+        let served = Spec { net: Some(r.for_another_host()), ..spec.clone() };
+        bus.spec_server = Some(port.serve_spec(served.to_json(), spec.build.clone())?);
         bus.remote_controller = Some(port.watch(bus::CONTROL, net::Side::Publisher)?);
         eprintln!(
-            "waiting for a controller (at most {} s); on its host run:\n  controller --transport zenoh --connect {} --run-id {}",
+            "waiting for a controller (at most {} s); on its host run:\n  {}",
             spec.connect_timeout_ns() / 1_000_000_000,
-            r.supervisor,
-            spec.run_id
+            join_command(spec, r)
         );
     }
     guard.plant = Some(Proc::spawn("plant", &spec.to_json())?);
@@ -432,6 +467,7 @@ fn supervise(
             continue;
         }
         // 2. Supervision: children alive, samples flowing, stop requests.
+        take_refusals(guard, ledger);
         if let Some(theirs) = guard.bus().spec_server.as_ref().and_then(net::SpecServer::refused) {
             break Some(Fault::ControllerRefused { theirs, ours: spec.build.clone() });
         }

@@ -133,6 +133,7 @@ pub fn sim(
             tracking,
             tuning: tuning.to_vec(),
             recording,
+            refused_peers: None,
         };
         write_summary(p, &summary)?;
     }
@@ -237,6 +238,7 @@ pub fn live(
         tracking,
         tuning: ledger.applied().to_vec(),
         recording,
+        refused_peers: ledger.refused.take(),
     };
     print_live(&summary, exp, live);
     if let Some(f) = &fault {

@@ -9,6 +9,8 @@
 pub mod changes;
 pub mod futex;
 pub mod net;
+pub mod refusals;
+pub mod secure;
 pub mod shm;
 
 use std::fmt::Debug;

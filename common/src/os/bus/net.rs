@@ -28,6 +28,8 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::{Session, Wait};
 
+use super::refusals::Refusals;
+use super::secure::{self, Identities, LinkFiles};
 use super::{BusError, Payload};
 use crate::config::ConfigError;
 
@@ -62,6 +64,11 @@ pub struct Rendezvous {
     pub plant: String,
     /// Lockstep: no sample may be dropped (congestion blocks instead).
     pub lossless: bool,
+    /// With TLS: who may take part, by certificate name (`secure.rs`).
+    pub who: Option<Identities>,
+    /// This host's files for the links (the supervisor's; a controller on another host
+    /// puts its own in their place and is never sent these).
+    pub files: LinkFiles,
 }
 
 /// Who a process is in the run's topology.
@@ -86,6 +93,10 @@ pub struct Links {
     pub connect: Vec<String>,
     /// See [`Rendezvous::lossless`].
     pub lossless: bool,
+    /// See [`Rendezvous::who`].
+    pub who: Option<Identities>,
+    /// See [`Rendezvous::files`].
+    pub files: LinkFiles,
 }
 
 impl Rendezvous {
@@ -98,23 +109,52 @@ impl Rendezvous {
             Peer::Controller => (vec![], vec![s, p]),
             Peer::Injector => (vec![], vec![p]),
         };
-        Links { listen, connect, lossless: self.lossless }
+        Links { listen, connect, lossless: self.lossless, who: self.who.clone(), files: self.files.clone() }
+    }
+
+    /// What a controller on another host is sent: the addresses and who may take part,
+    /// not this host's file names.
+    pub fn for_another_host(&self) -> Rendezvous {
+        Rendezvous { files: LinkFiles::default(), ..self.clone() }
     }
 }
 
-/// Checks a locator given on the command line (`field` names the flag): `tcp/IP:PORT`
-/// with a literal IPv4 or IPv6 address (`tcp/[::1]:7447`); returns the socket address.
-pub fn parse_locator(field: &str, s: &str) -> Result<std::net::SocketAddr, ConfigError> {
-    s.strip_prefix("tcp/").and_then(|a| a.parse::<std::net::SocketAddr>().ok()).ok_or_else(|| ConfigError {
+/// A link's protocol: plain TCP, or TLS over TCP.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scheme {
+    /// `tcp/IP:PORT`.
+    Tcp,
+    /// `tls/IP:PORT`: mutual TLS (`secure.rs`).
+    Tls,
+}
+
+/// Checks a locator given on the command line (`field` names the flag): `tcp/IP:PORT` or
+/// `tls/IP:PORT` with a literal IPv4 or IPv6 address (`tcp/[::1]:7447`; TLS checks the
+/// server's name, an IPv4 address here); returns its scheme and socket address.
+pub fn parse_any_locator(field: &str, s: &str) -> Result<(Scheme, std::net::SocketAddr), ConfigError> {
+    let parsed = match s.split_once('/') {
+        Some(("tcp", a)) => a.parse::<std::net::SocketAddr>().ok().map(|a| (Scheme::Tcp, a)),
+        Some(("tls", a)) => a.parse::<std::net::SocketAddr>().ok().filter(|a| a.is_ipv4()).map(|a| (Scheme::Tls, a)),
+        _ => None,
+    };
+    parsed.ok_or_else(|| ConfigError {
         field: field.into(),
         value: s.into(),
-        accepted: "tcp/IP:PORT with a literal IP address (tcp/127.0.0.1:7447, tcp/[::1]:7447)".into(),
+        accepted: "tcp/IP:PORT or tls/IPv4:PORT with a literal IP address (tcp/127.0.0.1:7447, tcp/[::1]:7447)".into(),
     })
 }
 
+/// [`parse_any_locator`]'s address, for a locator whose scheme the caller checks.
+pub fn parse_locator(field: &str, s: &str) -> Result<std::net::SocketAddr, ConfigError> {
+    parse_any_locator(field, s).map(|(_, a)| a)
+}
+
 /// The locator of a socket address.
-pub fn locator(addr: std::net::SocketAddr) -> String {
-    format!("tcp/{addr}")
+pub fn locator(scheme: Scheme, addr: std::net::SocketAddr) -> String {
+    match scheme {
+        Scheme::Tcp => format!("tcp/{addr}"),
+        Scheme::Tls => format!("tls/{addr}"),
+    }
 }
 
 /// The key of `service` (`cmm/state`) in run `run_id`: `cmm/<run_id>/state`.
@@ -196,12 +236,18 @@ pub struct Port {
     lossless: bool,
     ports: AtomicU64,
     hold: usize,
+    refusals: Option<Refusals>,
 }
 
-fn config(links: &Links) -> Result<zenoh::Config, BusError> {
+/// The session's configuration: the user's `--zenoh-config` (if any, checked to leave
+/// [`secure::RUN_SETTINGS`] alone), then the run's own settings, TLS and access rules.
+fn config(run_id: Option<&str>, links: &Links) -> Result<zenoh::Config, BusError> {
     let json = |v: &[String]| serde_json::to_string(v).expect("strings serialise");
-    let mut c = zenoh::Config::default();
-    let settings: [(&str, String); 10] = [
+    let mut c = match &links.files.zenoh_config {
+        Some(path) => secure::check_zenoh_config(path).map_err(|e| zerr("--zenoh-config", e))?,
+        None => zenoh::Config::default(),
+    };
+    let mut settings: Vec<(&str, String)> = vec![
         ("mode", "\"peer\"".into()),
         ("scouting/multicast/enabled", "false".into()),
         ("scouting/gossip/enabled", "false".into()),
@@ -213,6 +259,12 @@ fn config(links: &Links) -> Result<zenoh::Config, BusError> {
         ("transport/unicast/lowlatency", "true".into()),
         ("transport/unicast/qos/enabled", "false".into()),
     ];
+    if let Some(tls) = &links.files.tls {
+        settings.push(("transport/link/tls", secure::tls_settings(tls).to_string()));
+    }
+    if let (Some(run_id), Some(who)) = (run_id, &links.who) {
+        settings.push(("access_control", secure::access_rules(run_id, who).to_string()));
+    }
     for (k, v) in settings {
         c.insert_json5(k, &v).map_err(|e| zerr(&format!("config {k} = {v}"), e))?;
     }
@@ -222,11 +274,20 @@ fn config(links: &Links) -> Result<zenoh::Config, BusError> {
 impl Port {
     /// Joins run `run_id` as node `name` over `links`, listening on inbox `inbox`. Blocks
     /// until every peer in `links.connect` is reached, at most [`CONNECT_TIMEOUT_MS`].
+    /// With secure links, every peer refused is named on stderr (`refusals.rs`).
     pub fn open(run_id: &str, links: &Links, name: &str, inbox: &str, hold: usize) -> Result<Port, BusError> {
-        let session = zenoh::open(config(links)?).wait().map_err(|e| {
+        let refusals = links.who.as_ref().map(|_| Refusals::new(name));
+        if let Some(r) = &refusals {
+            r.watch_handshakes();
+        }
+        let session = zenoh::open(config(Some(run_id), links)?).wait().map_err(|e| {
             zerr(&format!("open a session listening on {:?}, connecting to {:?}", links.listen, links.connect), e)
         })?;
+        if let (Some(r), Some(who)) = (&refusals, &links.who) {
+            r.watch_links(&session, who)?;
+        }
         Ok(Port {
+            refusals,
             session,
             run_id: run_id.to_owned(),
             node: name.to_owned(),
@@ -241,6 +302,11 @@ impl Port {
     /// The session (for the run's handshake).
     pub fn session(&self) -> &Session {
         &self.session
+    }
+
+    /// With secure links: the peers refused so far.
+    pub fn refusals(&self) -> Option<&Refusals> {
+        self.refusals.as_ref()
     }
 
     /// Declares this port's liveliness token on `service`'s `side`.
@@ -494,12 +560,22 @@ pub enum Fetched {
     },
 }
 
-/// The controller's side of the handshake: connects to `supervisor` (a locator) and asks
-/// run `run_id` for its spec, saying it is build `build`; retries until `timeout`.
-pub fn fetch_spec(supervisor: &str, run_id: &str, build: &str, timeout: Duration) -> Result<Fetched, BusError> {
-    let links = Links { listen: vec![], connect: vec![supervisor.to_owned()], lossless: true };
-    let session =
-        zenoh::open(config(&links)?).wait().map_err(|e| zerr(&format!("reach the supervisor at {supervisor}"), e))?;
+/// The controller's side of the handshake: connects to `supervisor` (a locator, over
+/// `files`' links) and asks run `run_id` for its spec, saying it is build `build`;
+/// retries until `timeout`. (No access rules yet: the names come with the spec; TLS
+/// checks the supervisor's certificate against the CA and its address.)
+pub fn fetch_spec(
+    supervisor: &str,
+    files: &LinkFiles,
+    run_id: &str,
+    build: &str,
+    timeout: Duration,
+) -> Result<Fetched, BusError> {
+    let links =
+        Links { listen: vec![], connect: vec![supervisor.to_owned()], lossless: true, who: None, files: files.clone() };
+    let session = zenoh::open(config(None, &links)?)
+        .wait()
+        .map_err(|e| zerr(&format!("reach the supervisor at {supervisor}"), e))?;
     let key = spec_key(run_id);
     let until = std::time::Instant::now() + timeout;
     loop {
@@ -518,9 +594,20 @@ pub fn fetch_spec(supervisor: &str, run_id: &str, build: &str, timeout: Duration
             });
         }
         if std::time::Instant::now() > until {
+            // Over TLS, a certificate of a name the run did not invite gets no answer at all.
+            let hint = match &files.tls {
+                Some(tls) => format!(
+                    "; or it does not invite this certificate's name ({}): ask for its --controller-name",
+                    secure::common_name("--tls-cert", &tls.cert).unwrap_or_else(|e| e.to_string())
+                ),
+                None => String::new(),
+            };
             return Err(zerr(
                 &key,
-                format!("the supervisor at {supervisor} serves no run {run_id} (asked for {} s)", timeout.as_secs()),
+                format!(
+                    "the supervisor at {supervisor} serves no run {run_id} (asked for {} s){hint}",
+                    timeout.as_secs()
+                ),
             ));
         }
         std::thread::sleep(Duration::from_millis(100));
@@ -594,7 +681,13 @@ mod tests {
 
     #[test]
     fn every_peer_reaches_those_it_exchanges_samples_with() {
-        let r = Rendezvous { supervisor: "tcp/127.0.0.1:1".into(), plant: "tcp/127.0.0.1:2".into(), lossless: true };
+        let r = Rendezvous {
+            supervisor: "tcp/127.0.0.1:1".into(),
+            plant: "tcp/127.0.0.1:2".into(),
+            lossless: true,
+            who: None,
+            files: LinkFiles::default(),
+        };
         let (s, p, c, i) =
             (r.links(Peer::Supervisor), r.links(Peer::Plant), r.links(Peer::Controller), r.links(Peer::Injector));
         // A link exists between a and b when one connects to what the other listens on.
@@ -603,9 +696,11 @@ mod tests {
         };
         assert!(linked(&p, &c) && linked(&p, &s) && linked(&c, &s) && linked(&i, &p));
         assert!(!linked(&i, &c), "the injector needs no link to the controller");
-        assert_eq!(parse_locator("--listen", "tcp/127.0.0.1:7447").map(locator).as_deref(), Ok("tcp/127.0.0.1:7447"));
-        assert_eq!(parse_locator("--listen", "tcp/[::1]:7").map(locator).as_deref(), Ok("tcp/[::1]:7"));
-        for bad in ["127.0.0.1:7447", "tcp/localhost:7447", "udp/127.0.0.1:1", "tcp/127.0.0.1"] {
+        let round_trip = |s: &str| parse_any_locator("--listen", s).map(|(scheme, a)| locator(scheme, a));
+        for good in ["tcp/127.0.0.1:7447", "tcp/[::1]:7", "tls/10.0.0.1:7447"] {
+            assert_eq!(round_trip(good).as_deref(), Ok(good));
+        }
+        for bad in ["127.0.0.1:7447", "tcp/localhost:7447", "udp/127.0.0.1:1", "tcp/127.0.0.1", "tls/[::1]:7"] {
             let e = parse_locator("--listen", bad).unwrap_err();
             assert_eq!((e.field.as_str(), e.value.as_str()), ("--listen", bad));
         }
