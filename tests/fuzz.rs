@@ -4,6 +4,12 @@
 //! 9 (the experiment diverged: a result) or 2 (refused: one line, naming what); never a
 //! panic or a signal; a refused run leaves none of its output files, a run that ran
 //! leaves all of them, and nothing else appears beside them.
+//!
+//! Then the network surface of a run over Zenoh (on loopback, without TLS: the peer is
+//! let in): random bytes on both of its TCP ports, before and during a lockstep run,
+//! leave the run equal to `sim`; right-sized samples with random contents on every key
+//! of the run end it with one of its exit codes or not at all, never a panic, and
+//! nothing the plant applied is something its validation rejects.
 
 mod support;
 
@@ -12,7 +18,7 @@ use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use proptest::prelude::*;
-use support::{command, scratch};
+use support::{command, free_port, scratch, serial, sim_trace, waiting_for_a_controller};
 
 /// Longest a case may take (the grids below keep every valid run to a few thousand ticks).
 const BOUND: Duration = Duration::from_secs(60);
@@ -368,5 +374,128 @@ proptest! {
         let r = check_case(&dir, &args, o);
         let _ = std::fs::remove_file(&config);
         r.map_err(|e| TestCaseError::fail(format!("{e}\nTOML:\n{text}")))?;
+    }
+}
+
+/// A lockstep run over Zenoh on loopback waiting for a controller on another "host":
+/// the supervisor, its two ports and the trace it writes.
+fn waiting_run(dir: &Path, run_id: &str, exp: &[&str]) -> (std::process::Child, u16, std::path::PathBuf) {
+    let port = free_port("127.0.0.1");
+    let (csv, sum) = (dir.join(format!("{run_id}.csv")), dir.join(format!("{run_id}.json")));
+    let sup =
+        waiting_for_a_controller(command("supervisor"), run_id, &format!("tcp/127.0.0.1:{port}"), exp, &csv, &sum);
+    (sup, port, csv)
+}
+
+/// Writes `bytes` to 127.0.0.1:`port` on a new connection (retried while the port is not
+/// listening yet), reads what comes back for a moment, closes.
+fn throw_at(port: u16, bytes: &[u8]) {
+    use std::io::{Read, Write};
+    let until = Instant::now() + Duration::from_secs(20);
+    let mut s = loop {
+        match std::net::TcpStream::connect(("127.0.0.1", port)) {
+            Ok(s) => break s,
+            Err(e) if Instant::now() > until => panic!("port {port} never listened: {e}"),
+            Err(_) => std::thread::sleep(Duration::from_millis(50)),
+        }
+    };
+    let _ = s.write_all(bytes);
+    let _ = s.set_read_timeout(Some(Duration::from_millis(20)));
+    let _ = s.read(&mut [0u8; 256]);
+}
+
+fn joined_controller(port: u16, run_id: &str) -> std::process::Child {
+    command("controller")
+        .args(["--transport", "zenoh", "--connect", &format!("tcp/127.0.0.1:{port}"), "--run-id", run_id])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// The supervisor's and controller's stderr, once both ended; the supervisor's status.
+fn ended(sup: std::process::Child, ctl: std::process::Child) -> (std::process::ExitStatus, String) {
+    let out = sup.wait_with_output().unwrap();
+    let mut ctl = ctl;
+    let _ = ctl.kill();
+    let ctl = ctl.wait_with_output().unwrap();
+    let err = format!("{}{}", String::from_utf8_lossy(&out.stderr), String::from_utf8_lossy(&ctl.stderr));
+    (out.status, err)
+}
+
+const RUN: [&str; 4] = ["--disturbance", "10", "--duration", "3"];
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 6, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn random_bytes_on_the_ports_of_a_zenoh_run_change_nothing(
+        before in prop::collection::vec(prop::collection::vec(any::<u8>(), 0..4096), 1..6),
+        during in prop::collection::vec(prop::collection::vec(any::<u8>(), 0..4096), 1..6),
+    ) {
+        let _g = serial();
+        let dir = scratch("random_bytes_on_the_ports_of_a_zenoh_run_change_nothing");
+        let (sup, port, csv) = waiting_run(&dir, "tf-bytes", &RUN);
+        for (i, b) in before.iter().enumerate() {
+            throw_at(port + (i % 2) as u16, b);
+        }
+        let ctl = joined_controller(port, "tf-bytes");
+        for (i, b) in during.iter().enumerate() {
+            throw_at(port + (i % 2) as u16, b);
+        }
+        let (status, err) = ended(sup, ctl);
+        prop_assert!(status.success(), "{err}");
+        prop_assert!(!err.contains("panicked"), "{err}");
+        prop_assert!(std::fs::read(&csv).unwrap() == sim_trace(&dir, "bytes", &RUN), "the run differs from sim: {err}");
+    }
+}
+
+/// Right-sized samples with random contents on every key, from a peer the run lets in
+/// (no TLS, loopback), throughout a lockstep run: it ends with one of its own exit codes
+/// and an error line (or runs to its end), no process panics or dies of a signal, and
+/// every force and disturbance the plant applied is one its validation accepts (finite,
+/// within --max-force and D). (What such a peer can do to a run is why a run that other
+/// hosts reach needs TLS or `--insecure`.)
+#[test]
+fn random_samples_from_a_peer_let_in_are_applied_only_when_valid() {
+    let _g = serial();
+    let dir = scratch("random_samples_from_a_peer_let_in_are_applied_only_when_valid");
+    for case in 0..3 {
+        let run_id = format!("tf-samples-{case}");
+        let (sup, port, csv) = waiting_run(&dir, &run_id, &RUN);
+        let intruder = command("intruder")
+            .args(["--run-id", &run_id, "--random", "--seconds", "10"])
+            .args(["--connect", &format!("tcp/127.0.0.1:{port}"), "--connect", &format!("tcp/127.0.0.1:{}", port + 1)])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_secs(4)); // its spec request times out, then it publishes
+        let ctl = joined_controller(port, &run_id);
+        let (status, err) = ended(sup, ctl);
+        let intruder = intruder.wait_with_output().unwrap();
+        assert!(intruder.status.success(), "intruder: {}", String::from_utf8_lossy(&intruder.stderr));
+        let code = status.code().unwrap_or_else(|| panic!("the supervisor died of a signal: {status:?}\n{err}"));
+        // A forged state or sample the bus cannot take is an error of the bus (1), one
+        // the plant or controller cannot take ends them (3, 4), silence is a hang (5, 6).
+        assert!([0, 1, 3, 4, 5, 6, 9, 10].contains(&code), "exit {code}: {err}");
+        assert!(code == 0 || err.lines().any(|l| l.starts_with("error: ")), "exit {code} without a word: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+        eprintln!("random samples, case {case}: exit {code}; {}", err.lines().last().unwrap_or_default());
+        if !csv.exists() {
+            continue;
+        }
+        let (header, rows) = common::trace::read(&csv).unwrap();
+        let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+        let (tau, d) = ([col("tau1"), col("tau2"), col("tau3")], [col("d1"), col("d2"), col("d3")]);
+        let max_force = common::options::DEFAULTS.max_force;
+        for r in &rows {
+            assert!(
+                tau.iter().all(|&i| r[i].is_finite() && r[i].abs() <= max_force),
+                "a force the plant rejects: {r:?}"
+            );
+            let norm = d.iter().map(|&i| r[i] * r[i]).sum::<f64>().sqrt();
+            assert!(norm <= 10.0 * (1.0 + 1e-9), "a disturbance beyond D = 10: {r:?}");
+        }
     }
 }

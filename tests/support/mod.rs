@@ -5,6 +5,8 @@
 
 #![allow(dead_code)] // each test file uses a different part
 
+pub mod hosts;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::SystemTime;
@@ -35,13 +37,16 @@ fn newest_source(name: &str) -> SystemTime {
     }
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root");
     let mut newest = SystemTime::UNIX_EPOCH;
-    for member in ["common/src", &format!("{name}/src")] {
+    // The tests' own hostile peer lives among them.
+    let own = if name == "intruder" { "tests/bin".to_owned() } else { format!("{name}/src") };
+    for member in ["common/src", &own] {
         walk(&root.join(member), &mut newest);
     }
     newest
 }
 
-/// A command for one of the workspace's binaries (`supervisor`, `plant`, `controller`).
+/// A command for one of the workspace's binaries (`supervisor`, `plant`, `controller`,
+/// and the tests' `intruder`).
 /// Panics when the binary is missing or older than a source: `cargo test -p supervisor`
 /// alone rebuilds only `supervisor`, and a stale `plant` would test yesterday's code.
 pub fn command(name: &str) -> Command {
@@ -51,6 +56,46 @@ pub fn command(name: &str) -> Command {
     let Ok(built) = built else { panic!("{} is not built: {build}", path.display()) };
     assert!(built >= newest_source(name), "{} is older than its sources: {build}", path.display());
     Command::new(path)
+}
+
+/// A free TCP port P on `ip` whose next port is free too (both bound, then released for
+/// the run to take): a supervisor listening on P puts its plant on P + 1, and refuses
+/// the run when that one is busy (seen once in CI: the controller then found nobody).
+pub fn free_port(ip: &str) -> u16 {
+    loop {
+        let first = std::net::TcpListener::bind((ip, 0)).unwrap();
+        let port = first.local_addr().unwrap().port();
+        if port < u16::MAX && std::net::TcpListener::bind((ip, port + 1)).is_ok() {
+            return port;
+        }
+    }
+}
+
+/// Starts `supervisor` (the command `c`, on this host or in a namespace) on a lockstep
+/// run over Zenoh listening on `listen`, waiting for a controller started by hand
+/// (`--remote-controller`), with `extra` flags, writing its trace and summary to
+/// `csv` and `sum`; its stderr piped.
+pub fn waiting_for_a_controller<I, S>(
+    mut c: Command,
+    run_id: &str,
+    listen: &str,
+    extra: I,
+    csv: &Path,
+    sum: &Path,
+) -> std::process::Child
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<std::ffi::OsStr>,
+{
+    use std::process::Stdio;
+    c.args(["--transport", "zenoh", "--clock", "lockstep", "--remote-controller", "--run-id", run_id])
+        .args(["--listen", listen])
+        .args(extra)
+        .args(["--trace", csv.to_str().unwrap(), "--summary", sum.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("supervisor starts")
 }
 
 /// Runs `supervisor` with `args` to completion.
