@@ -72,22 +72,30 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
     let _g = serial();
     let dir = scratch("bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace");
     let (json, sock, plots) = (dir.join("bench.json"), dir.join("socket.csv"), dir.join("plots"));
-    let out = supervisor(&[
-        "bench",
-        "--ticks",
-        "6000",
-        "--rounds",
-        "3",
-        "--skip-hard-rate",
-        "--disturbance",
-        "0",
-        "--json",
-        json.to_str().unwrap(),
-        "--socket-trace",
-        sock.to_str().unwrap(),
-        "--plots",
-        plots.to_str().unwrap(),
-    ]);
+    let tls = support::certs::Certs::make(&dir, "127.0.0.1").flags("lab", "cmm-run");
+    let tls: Vec<&str> = tls.iter().map(String::as_str).collect();
+    let out = supervisor(
+        &[
+            &["bench"][..],
+            &tls[..],
+            &[
+                "--ticks",
+                "6000",
+                "--rounds",
+                "3",
+                "--skip-hard-rate",
+                "--disturbance",
+                "0",
+                "--json",
+                json.to_str().unwrap(),
+                "--socket-trace",
+                sock.to_str().unwrap(),
+                "--plots",
+                plots.to_str().unwrap(),
+            ],
+        ]
+        .concat(),
+    );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("glossary"), "{stdout}");
@@ -110,6 +118,7 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
             "floor_pingpong",
             "socket_loop",
             "loop_zenoh",
+            "loop_zenoh_tls",
             "loop_with_disturbance",
             "disturbance_latency",
         ];
@@ -120,6 +129,7 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
             ("loop_over_floor", "loop_iceoryx2", "floor_pingpong"),
             ("socket_over_loop", "socket_loop", "loop_iceoryx2"),
             ("zenoh_over_socket", "loop_zenoh", "socket_loop"),
+            ("zenoh_tls_over_zenoh", "loop_zenoh_tls", "loop_zenoh"),
             ("disturbance_cost", "loop_with_disturbance", "loop_iceoryx2"),
             ("disturbance_over_control", "disturbance_latency", "loop_with_disturbance"),
         ] {
@@ -133,6 +143,7 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
             ("loop/floor", "loop_over_floor_p50"),
             ("socket/loop", "socket_over_loop_p50"),
             ("zenoh/socket", "zenoh_over_socket_p50"),
+            ("zenoh TLS/zenoh", "zenoh_tls_over_zenoh_p50"),
         ] {
             let printed = printed_p50(&stdout, wait, name);
             let median = r[key]["median"].as_f64().unwrap();
@@ -157,7 +168,14 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
         let info = decoder.read_info().expect("a PNG").info().clone();
         assert_eq!((info.width, info.height), (1000, 560));
         let svg = std::fs::read_to_string(plots.join(format!("round-trip-{wait}.svg"))).expect("the SVG");
-        for label in ["loop (iceoryx2)", "floor (bare ping-pong)", "socket loop", "zenoh loop", "loop with D &gt; 0"] {
+        for label in [
+            "loop (iceoryx2)",
+            "floor (bare ping-pong)",
+            "socket loop",
+            "zenoh loop",
+            "zenoh loop, TLS",
+            "loop with D &gt; 0",
+        ] {
             assert!(svg.contains(label), "{wait}: the SVG's legend names {label:?}");
         }
     }
@@ -245,6 +263,12 @@ fn bench_hard_rate_part_reports_every_figure() {
     );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rt = &v["round_trip"][0];
+    assert!(
+        rt["loop_zenoh_tls"].is_null() && rt["zenoh_tls_over_zenoh_p50"].is_null(),
+        "no TLS row without certificates"
+    );
+    assert!(!String::from_utf8_lossy(&out.stdout).contains("zenoh, TLS"));
     let hr = &v["hard_rate"];
     keys(
         &hr["stall_profile"],

@@ -8,61 +8,17 @@
 mod support;
 
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::time::{Duration, Instant};
 
+use support::certs::Certs;
 use support::hosts::Hosts;
 use support::{command, scratch, serial, sim_trace, supervisor, waiting_for_a_controller};
 
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-/// A lab's certificates, made by scripts/make-certs.sh: the lab's CA with the run's
-/// certificate (valid for `run_ip`), the invited controller's and an intruder's;
-/// another lab's CA and its own `cmm-controller`; the lab's `cmm-controller` expired.
-struct Certs {
-    dir: PathBuf,
-}
-
-impl Certs {
-    fn make(dir: &Path, run_ip: &str) -> Certs {
-        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/make-certs.sh");
-        let make = |days: Option<&str>, args: &[&str]| {
-            let mut c = Command::new("bash");
-            c.arg(&script).args(args);
-            if let Some(d) = days {
-                c.env("DAYS", d);
-            }
-            let out = c.output().expect("bash runs");
-            assert!(out.status.success(), "make-certs.sh {args:?}: {}", stderr(&out));
-        };
-        let d = |name: &str| dir.join(name).to_str().unwrap().to_owned();
-        make(None, &["ca", &d("lab")]);
-        make(None, &["cert", &d("lab"), "cmm-run", run_ip]);
-        make(None, &["cert", &d("lab"), "cmm-controller"]);
-        make(None, &["cert", &d("lab"), "intruder"]);
-        make(None, &["ca", &d("other")]);
-        make(None, &["cert", &d("other"), "cmm-controller"]);
-        std::fs::create_dir_all(dir.join("expired")).unwrap();
-        for f in ["ca.pem", "ca.key"] {
-            std::fs::copy(dir.join("lab").join(f), dir.join("expired").join(f)).unwrap();
-        }
-        make(Some("-1"), &["cert", &d("expired"), "cmm-controller"]);
-        Certs { dir: dir.to_owned() }
-    }
-
-    fn file(&self, lab: &str, name: &str) -> String {
-        self.dir.join(lab).join(name).to_str().unwrap().to_owned()
-    }
-
-    /// The TLS flags of certificate `name` of `lab`, trusting that lab's CA.
-    fn flags(&self, lab: &str, name: &str) -> Vec<String> {
-        let (cert, key) = (self.file(lab, &format!("{name}.pem")), self.file(lab, &format!("{name}.key")));
-        ["--tls-ca".to_owned(), self.file(lab, "ca.pem"), "--tls-cert".into(), cert, "--tls-key".into(), key].into()
-    }
 }
 
 /// The lines of a child's stderr as they come (read by a thread), and all of them.

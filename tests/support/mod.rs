@@ -5,6 +5,7 @@
 
 #![allow(dead_code)] // each test file uses a different part
 
+pub mod certs;
 pub mod hosts;
 
 use std::path::{Path, PathBuf};

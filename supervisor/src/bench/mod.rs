@@ -83,6 +83,10 @@ pub struct BenchArgs {
     #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = crate::review::viewer_link::DEFAULT_URL,
           value_parser = crate::review::viewer_link::parse_url)]
     pub viewer: Option<re_sdk::external::re_uri::ProxyUri>,
+    /// With all three: the round trip also runs the Zenoh loop over mutual TLS beside
+    /// plain Zenoh (a certificate valid for 127.0.0.1: scripts/make-certs.sh)
+    #[command(flatten)]
+    pub tls: common::os::bus::secure::TlsArgs,
 }
 
 /// Percentiles of one configuration [µs].
@@ -238,6 +242,7 @@ impl BenchArgs {
         if let Some(p) = &self.json {
             common::config::check_writable("--json", p)?;
         }
+        self.tls.resolve()?;
         if let Some(p) = &self.socket_trace {
             common::config::check_writable("--socket-trace", p)?;
         }

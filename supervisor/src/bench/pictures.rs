@@ -35,13 +35,16 @@ fn write(dir: &Path, name: &str, title: &str, curves: &[Curve]) -> Result<Vec<Pa
 /// The round trip of one wait strategy: every configuration's sense → actuate.
 fn round_trip(dir: &Path, r: &RoundTrip) -> Result<Vec<PathBuf>, Error> {
     let w = crate::spelling::kebab(&r.wait);
-    let curves = [
+    let mut curves = vec![
         curve(0, "loop (iceoryx2)", &r.loop_iceoryx2.median),
         curve(1, "floor (bare ping-pong)", &r.floor_pingpong.median),
         curve(2, "socket loop", &r.socket_loop.median),
         curve(3, "zenoh loop (loopback)", &r.loop_zenoh.median),
         curve(4, "loop with D > 0", &r.loop_with_disturbance.median),
     ];
+    if let Some(t) = &r.loop_zenoh_tls {
+        curves.push(curve(5, "zenoh loop, TLS (loopback)", &t.median));
+    }
     let title = format!("round trip, {w} waits: sense → actuate (medians of {} rounds)", r.rounds);
     write(dir, &format!("round-trip-{w}"), &title, &curves)
 }

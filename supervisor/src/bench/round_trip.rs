@@ -68,6 +68,12 @@ pub struct RoundTrip {
     pub zenoh_over_socket_p50: Spread,
     /// ... at p99.
     pub zenoh_over_socket_p99: Spread,
+    /// The Zenoh loop with every link mutual TLS (`--tls-*` given; else `None`).
+    pub loop_zenoh_tls: Option<Measured>,
+    /// Zenoh with TLS / plain Zenoh at p50.
+    pub zenoh_tls_over_zenoh_p50: Option<Spread>,
+    /// ... at p99.
+    pub zenoh_tls_over_zenoh_p99: Option<Spread>,
     /// The ping-pong floor woken through iceoryx2 events instead of the loop's futex
     /// inboxes (event waits only).
     pub floor_pingpong_iceoryx2_event: Option<Measured>,
@@ -102,6 +108,7 @@ pub struct RoundTrip {
 enum Which {
     Loop,
     Zenoh,
+    ZenohTls,
     WithDisturbance,
     Floor,
     FloorEvent,
@@ -119,6 +126,7 @@ impl Which {
         match self {
             Which::Loop => "loop",
             Which::Zenoh => "zenoh",
+            Which::ZenohTls => "zenoh, TLS",
             Which::WithDisturbance => "loop with D > 0",
             Which::Floor => "floor",
             Which::FloorEvent => "floor, iceoryx2 event",
@@ -133,10 +141,13 @@ impl Which {
 }
 
 /// Every configuration for `wait`: the one-CPU ones and the floors woken otherwise only
-/// for event waits.
-fn configurations(wait: WaitMode) -> Vec<Which> {
+/// for event waits, Zenoh over TLS only with certificates.
+fn configurations(wait: WaitMode, tls: bool) -> Vec<Which> {
     use Which::*;
     let mut all = vec![Loop, Floor, Socket, Zenoh, WithDisturbance];
+    if tls {
+        all.push(ZenohTls);
+    }
     if wait == WaitMode::Event {
         all.extend([FloorEvent, FloorSemaphore, PinnedLoop, PinnedFloor, PinnedFloorEvent, PinnedSocket]);
     }
@@ -208,6 +219,12 @@ fn run_once(args: &BenchArgs, exp: &Experiment, wait: WaitMode, which: Which, ro
             zenoh.live.transport = Transport::Zenoh;
             one("zenoh", sense(&zenoh))
         }
+        Which::ZenohTls => {
+            let mut zenoh = child("t");
+            zenoh.live.transport = Transport::Zenoh;
+            zenoh.live.links.tls = args.tls.clone();
+            one("zenoh_tls", sense(&zenoh))
+        }
         Which::WithDisturbance => {
             let mut with_d = child("d");
             with_d.experiment.disturbance =
@@ -262,7 +279,7 @@ struct Rounds {
 fn measure_rounds(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<Rounds, Error> {
     let per_round = (exp.ticks() / args.rounds as u64).max(1);
     let round_exp = Experiment { duration: per_round as f64 / exp.rate, ..exp.clone() };
-    let configs = configurations(wait);
+    let configs = configurations(wait, args.tls.any());
     let mut r = Rounds { figures: BTreeMap::new(), shares: Vec::new(), per_round, order: Vec::new() };
     for round in 0..args.rounds {
         eprintln!("bench: round {}/{} ({})", round + 1, args.rounds, crate::spelling::kebab(&wait));
@@ -290,6 +307,7 @@ pub fn measure(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<Rou
     let floor_pingpong = take("floor").ok_or_else(missing)?;
     let socket_loop = take("socket").ok_or_else(missing)?;
     let loop_zenoh = take("zenoh").ok_or_else(missing)?;
+    let loop_zenoh_tls = take("zenoh_tls");
     let loop_with_disturbance = take("with_d").ok_or_else(missing)?;
     let disturbance_latency = take("d_latency").ok_or_else(missing)?;
     let one_cpu = match (take("pin_loop"), take("pin_floor"), take("pin_floor_event"), take("pin_socket")) {
@@ -317,6 +335,9 @@ pub fn measure(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<Rou
         socket_over_loop_p99: socket_loop.over(&loop_iceoryx2, p99),
         zenoh_over_socket_p50: loop_zenoh.over(&socket_loop, p50),
         zenoh_over_socket_p99: loop_zenoh.over(&socket_loop, p99),
+        zenoh_tls_over_zenoh_p50: loop_zenoh_tls.as_ref().map(|t| t.over(&loop_zenoh, p50)),
+        zenoh_tls_over_zenoh_p99: loop_zenoh_tls.as_ref().map(|t| t.over(&loop_zenoh, p99)),
+        loop_zenoh_tls,
         disturbance_cost_p50: loop_with_disturbance.over(&loop_iceoryx2, p50),
         disturbance_cost_p99: loop_with_disturbance.over(&loop_iceoryx2, p99),
         disturbance_over_control_p50: disturbance_latency.over(&loop_with_disturbance, p50),
@@ -341,7 +362,7 @@ glossary
   floor     a bare iceoryx2 ping-pong with the loop's payloads and waits: the bus alone
             (woken as the loop is; 'iceoryx2 event' and 'semaphore' wake it otherwise)
   socket    the same loop over a Unix domain socket: the conventional baseline
-  zenoh     the same loop over Zenoh on loopback TCP
+  zenoh     the same loop over Zenoh on loopback TCP ('TLS': every link mutual TLS)
   D > 0     the loop with the disturbance injector answering each state too
   one CPU   loop, floor and socket with both ends on one CPU (event waits)
   a/b       the median over the rounds of each round's a / b (min–max over the rounds);
@@ -402,6 +423,12 @@ fn print_one(out: &mut impl Write, r: &RoundTrip) {
     row(out, "zenoh", &r.loop_zenoh);
     ratio_line(out, "socket/loop", &r.socket_over_loop_p50, Some(&r.socket_over_loop_p99));
     ratio_line(out, "zenoh/socket", &r.zenoh_over_socket_p50, Some(&r.zenoh_over_socket_p99));
+    if let (Some(t), Some(p50), Some(p99)) =
+        (&r.loop_zenoh_tls, &r.zenoh_tls_over_zenoh_p50, &r.zenoh_tls_over_zenoh_p99)
+    {
+        row(out, "zenoh, TLS", t);
+        ratio_line(out, "zenoh TLS/zenoh", p50, Some(p99));
+    }
     let _ = writeln!(out, "what the disturbance costs");
     row(out, "loop with D > 0", &r.loop_with_disturbance);
     row(out, "its disturbance latency", &r.disturbance_latency);
