@@ -13,8 +13,9 @@ fi
 export PATH="$venv/bin:$PATH"
 # The network tests (tests/zenoh.rs, bench --netns) make network namespaces and veth
 # pairs with iproute2 and drop packets with nftables, as root; only root installs them
-# (as any other user those tests are skipped, each with one line).
-for tool in ip:iproute2 nft:nftables; do
+# (as any other user those tests are skipped, each with one line). The secure-link tests
+# make their certificates with openssl (scripts/make-certs.sh; Debian has it by default).
+for tool in ip:iproute2 nft:nftables openssl:openssl; do
     if [ "$(id -u)" = 0 ] && ! command -v "${tool%%:*}" > /dev/null; then
         apt-get install -y -qq "${tool#*:}" > /dev/null 2>&1 ||
             { apt-get update -qq && apt-get install -y -qq "${tool#*:}" > /dev/null; }

@@ -168,9 +168,10 @@ fn only_the_invited_controller_joins_a_run_with_secure_links() {
     assert!(std::fs::read(&csv).unwrap() == sim_trace(&dir, "secure", &exp), "the secure run differs from sim");
     let summary = support::summary(&sum);
     let refused = summary.refused_peers.expect("a run with secure links lists its refusals");
-    eprintln!("the supervisor refused:\n  {}", refused.join("\n  "));
-    for what in ["no certificate", "\"intruder\""] {
-        assert!(refused.iter().any(|l| l.contains(what)), "{what} not in the summary: {refused:?}");
+    eprintln!("the supervisor refused:\n  {}", refused.named.join("\n  "));
+    assert_eq!(refused.count, refused.named.len() as u64, "far fewer than would go unnamed");
+    for what in ["no certificate", "InvalidContentType", "xpired", "\"intruder\""] {
+        assert!(refused.named.iter().any(|l| l.contains(what)), "{what} not in the summary: {refused:?}");
     }
 }
 

@@ -339,10 +339,22 @@ pub struct Summary {
     /// The recording, if any.
     #[serde(deserialize_with = "Option::deserialize")]
     pub recording: Option<RecordingReport>,
-    /// Every peer the secure links refused, as named on stderr (`None`: the run's links
+    /// The peers the supervisor's secure links refused (`None`: the run's links
     /// authenticate no one: `sim`, iceoryx2, Zenoh without TLS).
     #[serde(deserialize_with = "Option::deserialize")]
-    pub refused_peers: Option<Vec<String>>,
+    pub refused_peers: Option<RefusedPeers>,
+}
+
+/// The peers a run's secure links refused (the supervisor's own; the plant names those
+/// it refuses on stderr).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RefusedPeers {
+    /// How many, named or not.
+    pub count: u64,
+    /// The line of each named one, as on stderr (the first
+    /// [`crate::os::bus::refusals::NAMED`]).
+    pub named: Vec<String>,
 }
 
 impl Summary {

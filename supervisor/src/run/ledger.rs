@@ -121,9 +121,9 @@ pub struct Ledger<'a> {
     pub rt_controller: u32,
     /// When the plant published its first state.
     first_publish_ns: Option<u64>,
-    /// The peers refused on secure links, as named on stderr (`None`: the run's links
-    /// authenticate no one: iceoryx2, plain Zenoh).
-    pub refused: Option<Vec<String>>,
+    /// The peers refused on secure links (`None`: the run's links authenticate no one:
+    /// iceoryx2, plain Zenoh).
+    pub refused: Option<common::summary::RefusedPeers>,
     /// The plausible range of the controller's estimates (from its initial ones).
     estimate_bound: EstimateBound,
     /// The first control whose estimates diverged: its tick and what.
@@ -225,13 +225,18 @@ impl<'a> Ledger<'a> {
         self.last_state.map(|s| s.tick).unwrap_or(0)
     }
 
-    /// Logs an event at the newest tick.
-    /// A peer the secure links refused: a warning in the recording, a line of the summary.
-    pub fn refused(&mut self, line: String) {
-        self.event(Level::Warn, line.clone());
-        self.refused.get_or_insert_with(Vec::new).push(line);
+    /// Peers the secure links refused: each named one a warning in the recording, all
+    /// of them in the summary.
+    pub fn refused(&mut self, seen: common::os::bus::refusals::Seen) {
+        let all = self.refused.get_or_insert_with(Default::default);
+        all.count += seen.count;
+        all.named.extend(seen.named.iter().cloned());
+        for line in seen.named {
+            self.event(Level::Warn, line);
+        }
     }
 
+    /// Logs an event at the newest tick.
     pub fn event(&mut self, level: Level, text: impl Into<String>) {
         let k = self.tick();
         let t = self.exp.time_of(k);

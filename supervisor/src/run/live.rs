@@ -170,7 +170,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
     let mut guard = spawn(claim, &spec)?;
     let mut ledger = Ledger::new(exp, live, trace, recorder, metrics);
     if spec.net.as_ref().is_some_and(|r| r.who.is_some()) {
-        ledger.refused = Some(Vec::new());
+        ledger.refused = Some(Default::default());
     }
     let mut ended = supervise(&mut guard, &mut ledger, live_args, spec, &stop)?;
     let plant_end = shut_down(&mut guard, &mut ledger, &mut ended)?;
@@ -254,8 +254,9 @@ fn rendezvous(args: &LiveArgs, lossless: bool) -> Result<Option<Rendezvous>, Err
 /// The peers refused since the last call, into the ledger.
 fn take_refusals(guard: &RunGuard<SupervisorBus>, ledger: &mut Ledger) {
     if let Some(r) = guard.bus.as_ref().and_then(|b| b.endpoint.zenoh()).and_then(net::Port::refusals) {
-        for line in r.take() {
-            ledger.refused(line);
+        let seen = r.take();
+        if seen.count > 0 {
+            ledger.refused(seen);
         }
     }
 }

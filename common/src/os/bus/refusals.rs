@@ -18,27 +18,53 @@ use super::BusError;
 /// What a refusal line says of the peer's traffic.
 const NOTHING_TAKEN: &str = "nothing it sends is taken";
 
+/// How many refusals a process names; past them it counts (a peer that reconnects in
+/// a loop must not fill the disk, nor the supervisor's memory).
+pub const NAMED: u64 = 100;
+
 /// The refusals of one process, shared by the threads that see them.
 #[derive(Clone)]
 pub struct Refusals {
     program: String,
-    lines: Arc<Mutex<Vec<String>>>,
+    inner: Arc<Mutex<Inner>>,
+}
+
+#[derive(Default)]
+struct Inner {
+    since_take: Seen,
+    total: u64,
+}
+
+/// Refusals since the last [`Refusals::take`].
+#[derive(Debug, Default, PartialEq, Eq)]
+pub struct Seen {
+    /// Each named one's line (the first [`NAMED`] of the process are).
+    pub named: Vec<String>,
+    /// How many came in all, named or not.
+    pub count: u64,
 }
 
 impl Refusals {
     /// The refusals of `program` (the first word of its stderr lines).
     pub fn new(program: &str) -> Refusals {
-        Refusals { program: program.to_owned(), lines: Arc::default() }
+        Refusals { program: program.to_owned(), inner: Arc::default() }
     }
 
     fn push(&self, line: String) {
-        eprintln!("{}: {line}", self.program);
-        self.lines.lock().unwrap_or_else(|e| e.into_inner()).push(line);
+        let mut inner = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        inner.total += 1;
+        inner.since_take.count += 1;
+        if inner.total <= NAMED {
+            eprintln!("{}: {line}", self.program);
+            inner.since_take.named.push(line);
+        } else if inner.total == NAMED + 1 {
+            eprintln!("{}: more than {NAMED} refusals: the rest are counted, not named", self.program);
+        }
     }
 
-    /// The lines since the last call.
-    pub fn take(&self) -> Vec<String> {
-        std::mem::take(&mut *self.lines.lock().unwrap_or_else(|e| e.into_inner()))
+    /// The refusals since the last call.
+    pub fn take(&self) -> Seen {
+        std::mem::take(&mut self.inner.lock().unwrap_or_else(|e| e.into_inner()).since_take)
     }
 
     /// Names every new link of `session` whose peer is not one of `who` (Zenoh's
@@ -106,6 +132,21 @@ mod tests {
     use super::*;
 
     #[test]
+    fn past_the_first_refusals_each_is_counted_and_none_named() {
+        let refusals = Refusals::new("test");
+        for i in 0..NAMED + 50 {
+            refusals.push(format!("peer {i}"));
+            if i == 10 {
+                assert_eq!(refusals.take().count, 11, "what came before the first take");
+            }
+        }
+        let seen = refusals.take();
+        assert_eq!(seen.count, NAMED + 50 - 11);
+        assert_eq!(seen.named.len() as u64, NAMED - 11, "named only up to the first {NAMED} of the process");
+        assert_eq!(seen.named.last().cloned(), Some(format!("peer {}", NAMED - 1)));
+    }
+
+    #[test]
     fn zenohs_warning_of_a_refused_tls_link_becomes_a_refusal_and_other_lines_do_not() {
         let refusals = Refusals::new("test");
         let subscriber =
@@ -116,8 +157,8 @@ mod tests {
             tracing::debug!(target: "zenoh_link_tls::unicast", "Accepted TLS connection on 1.2.3.4:5");
             tracing::warn!(target: "zenoh_transport", "{}. Hint: increase the system open file limit.", e);
         });
-        let lines = refusals.take();
-        assert_eq!(lines, vec![format!("refused a TLS link: peer sent no certificates; {NOTHING_TAKEN}")]);
-        assert!(refusals.take().is_empty(), "taken once");
+        let line = format!("refused a TLS link: peer sent no certificates; {NOTHING_TAKEN}");
+        assert_eq!(refusals.take(), Seen { named: vec![line], count: 1 });
+        assert_eq!(refusals.take(), Seen::default(), "taken once");
     }
 }
