@@ -4,17 +4,19 @@
 #
 #   scripts/make-certs.sh ca DIR                  DIR/ca.pem, DIR/ca.key
 #   scripts/make-certs.sh cert DIR NAME [IP...]   DIR/NAME.pem, DIR/NAME.key, signed by
-#                                                 DIR/ca; common name NAME; valid for
-#                                                 127.0.0.1 and every IP given
+#                                                 DIR/ca; common name NAME; valid as a
+#                                                 server for every IP given, and only those
 #
 # DAYS=N sets a certificate's validity (default 825; the tests make an expired one with
-# DAYS=-1). The run's certificate needs the IP the supervisor listens on (controllers check it);
-# a controller's needs the name the supervisor is told (--controller-name, default
-# cmm-controller). Keys are ECDSA P-256, readable only by their owner; the CA's key
-# signs every certificate of the lab: keep it off the machines that run.
+# DAYS=-1). The run's certificate needs the IP the supervisor listens on (controllers
+# check it: give it to no other certificate, or its holder could pose as the run; add
+# 127.0.0.1 for a run on loopback or behind a relay); a controller's needs no IP and the
+# name the supervisor is told (--controller-name, default cmm-controller). Keys are
+# ECDSA P-256, readable only by their owner; the CA's key signs every certificate of the
+# lab: keep it off the machines that run.
 set -euo pipefail
 
-usage() { sed -n '2,15p' "$0" >&2; exit 2; }
+usage() { sed -n '2,16p' "$0" >&2; exit 2; }
 [ $# -ge 2 ] || usage
 what=$1 dir=$2
 mkdir -p "$dir"
@@ -33,12 +35,16 @@ cert)
     shift 3
     [ -f "$dir/ca.pem" ] && [ -f "$dir/ca.key" ] || { echo "make-certs: no CA in $dir (run: $0 ca $dir)" >&2; exit 2; }
     case $name in *[!A-Za-z0-9_.-]*|'') echo "make-certs: NAME = '$name': expected [A-Za-z0-9_.-]+" >&2; exit 2 ;; esac
-    san="IP:127.0.0.1"
-    for ip in "$@"; do san="$san,IP:$ip"; done
+    san=""
+    for ip in "$@"; do san="${san:+$san,}IP:$ip"; done
     ext=$(mktemp)
     trap 'rm -f "$ext" "$dir/$name.csr"' EXIT
-    printf '%s\n' "basicConstraints=critical,CA:FALSE" "keyUsage=critical,digitalSignature" \
-        "extendedKeyUsage=serverAuth,clientAuth" "subjectAltName=$san" >"$ext"
+    printf '%s\n' "basicConstraints=critical,CA:FALSE" "keyUsage=critical,digitalSignature" >"$ext"
+    if [ -n "$san" ]; then
+        printf '%s\n' "extendedKeyUsage=serverAuth,clientAuth" "subjectAltName=$san" >>"$ext"
+    else
+        printf '%s\n' "extendedKeyUsage=clientAuth" >>"$ext"
+    fi
     openssl genpkey -algorithm EC -pkeyopt ec_paramgen_curve:P-256 -out "$dir/$name.key" 2>/dev/null
     openssl req -new -key "$dir/$name.key" -subj "/CN=$name" -out "$dir/$name.csr"
     openssl x509 -req -in "$dir/$name.csr" -CA "$dir/ca.pem" -CAkey "$dir/ca.key" -CAcreateserial \

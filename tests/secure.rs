@@ -75,6 +75,16 @@ fn refused(lines: &mut Lines, mut c: Command, parts: &[&str]) -> String {
     line
 }
 
+/// Starts the intruder (`c`, with its certificate flags if any) on run `run_id` at both
+/// of its ports, publishing for 8 s; returns once it publishes.
+fn publishing_intruder(mut c: Command, run_id: &str, ports: [&str; 2]) -> (Child, Lines) {
+    c.args(["--run-id", run_id, "--seconds", "8", "--connect", ports[0], "--connect", ports[1]]);
+    let mut intruder = c.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut lines = Lines::of(&mut intruder);
+    lines.wait_for(&["intruder: publishing"], Duration::from_secs(30));
+    (intruder, lines)
+}
+
 /// The run, across two namespaces: the supervisor and plant in one, listening with
 /// mutual TLS; in the other, one attacker after another, each refused and named, then
 /// an intruder with a valid certificate of another name publishing controls, states and
@@ -139,17 +149,10 @@ fn only_the_invited_controller_joins_a_run_with_secure_links() {
         &["supervisor: refused the peer", "\"intruder\""],
     );
     // The same intruder, knowing the run's id and addresses, joins both and publishes.
-    let mut intruder = hosts
-        .command(1, "intruder")
-        .args(["--run-id", run_id, "--seconds", "8"])
-        .args(["--connect", &format!("tls/{supervisor_at}"), "--connect", &format!("tls/{plant_at}")])
-        .args(certs.flags("lab", "intruder"))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut intruder_lines = Lines::of(&mut intruder);
-    intruder_lines.wait_for(&["intruder: publishing"], Duration::from_secs(30));
+    let mut c = hosts.command(1, "intruder");
+    c.args(certs.flags("lab", "intruder"));
+    let (intruder, intruder_lines) =
+        publishing_intruder(c, run_id, [&format!("tls/{supervisor_at}"), &format!("tls/{plant_at}")]);
     lines.wait_for(&["plant: refused the peer", "\"intruder\""], Duration::from_secs(10));
     // The invited controller, while the intruder goes on.
     let ctl = controller(certs.flags("lab", "cmm-controller"), "tls").output().unwrap();
@@ -263,4 +266,40 @@ fn replaced(flags: &[String], flag: &str, value: String) -> Vec<String> {
     let i = f.iter().position(|a| a == flag).expect("the flag is there");
     f[i + 1] = value;
     f
+}
+
+/// The control of the refusal tests: the same intruder, let in (no TLS, loopback),
+/// takes over the axes, so a run it cannot touch says something. Its controls are applied:
+/// the run leaves `sim` (or diverges), and it heard the run's states.
+#[test]
+fn an_intruder_let_in_moves_the_axes() {
+    let _g = serial();
+    let dir = scratch("an_intruder_let_in_moves_the_axes");
+    let port = support::free_port("127.0.0.1");
+    let run_id = "ts-let-in";
+    let exp = ["--disturbance", "10", "--duration", "1"];
+    let (csv, sum) = (dir.join("run.csv"), dir.join("run.json"));
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let mut sup = waiting_for_a_controller(command("supervisor"), run_id, &listen, exp, &csv, &sum);
+    let mut lines = Lines::of(&mut sup);
+    lines.wait_for(&["waiting for a controller"], Duration::from_secs(30));
+    let (intruder, intruder_lines) =
+        publishing_intruder(command("intruder"), run_id, [&listen, &format!("tcp/127.0.0.1:{}", port + 1)]);
+    let ctl = command("controller")
+        .args(["--transport", "zenoh", "--connect", &listen, "--run-id", run_id])
+        .stderr(Stdio::null())
+        .output()
+        .unwrap();
+    let status = sup.wait().unwrap();
+    let err = lines.rest().join("\n");
+    let report = intruder.wait_with_output().unwrap();
+    let _ = intruder_lines.rest();
+    let report: serde_json::Value = serde_json::from_slice(&report.stdout).unwrap();
+    assert!(report["states_heard"].as_u64() > Some(0), "let in, it hears the states: {report}");
+    let same = csv.exists() && std::fs::read(&csv).unwrap() == sim_trace(&dir, "let-in", &exp);
+    assert!(
+        !same,
+        "the intruder's controls changed nothing (supervisor {status:?}, controller {:?}): {err}",
+        ctl.status
+    );
 }

@@ -562,8 +562,9 @@ pub enum Fetched {
 
 /// The controller's side of the handshake: connects to `supervisor` (a locator, over
 /// `files`' links) and asks run `run_id` for its spec, saying it is build `build`;
-/// retries until `timeout`. (No access rules yet: the names come with the spec; TLS
-/// checks the supervisor's certificate against the CA and its address.)
+/// retries until `timeout`. (No access rules yet: the names come with the spec. TLS has
+/// checked the supervisor's certificate against the CA and the address asked for:
+/// scripts/make-certs.sh gives an address only to the certificates it is asked to.)
 pub fn fetch_spec(
     supervisor: &str,
     files: &LinkFiles,

@@ -4,6 +4,7 @@
 //! handshake that fails (no certificate, another CA, a key that does not match) ends
 //! before there is a link, and Zenoh's own log line of it is the only word of it.
 
+use std::io::Write;
 use std::sync::{Arc, Mutex};
 
 use tracing::field::{Field, Visit};
@@ -54,11 +55,14 @@ impl Refusals {
         let mut inner = self.inner.lock().unwrap_or_else(|e| e.into_inner());
         inner.total += 1;
         inner.since_take.count += 1;
+        // Written, not `eprintln!`: this runs on Zenoh's threads, and a closed stderr
+        // must not panic one of them (a peer would have caused it).
+        let mut err = std::io::stderr().lock();
         if inner.total <= NAMED {
-            eprintln!("{}: {line}", self.program);
+            let _ = writeln!(err, "{}: {line}", self.program);
             inner.since_take.named.push(line);
         } else if inner.total == NAMED + 1 {
-            eprintln!("{}: more than {NAMED} refusals: the rest are counted, not named", self.program);
+            let _ = writeln!(err, "{}: more than {NAMED} refusals: the rest are counted, not named", self.program);
         }
     }
 

@@ -270,8 +270,10 @@ const ALL: [&str; 9] = [
 /// Each rule speaks of the peer on a link: `ingress` is what the peer may send, `egress`
 /// what may be sent to it. The run's identity may publish states, disturbances and
 /// changes (and controls only when the controller is its own child); the controller may
-/// publish controls, ask for the spec and declare its ports; to the controller go only
-/// states, changes and declarations. Anything else, and any other peer, is denied.
+/// publish controls, subscribe to states and changes, declare the ports of those three
+/// (the plant counts them before tick 0: no other role's), ask for the spec and look at
+/// who else is there; to the controller go only states, changes and declarations.
+/// Anything else, and any other peer, is denied.
 pub fn access_rules(run_id: &str, who: &Identities) -> Value {
     let k = |s: &str| format!("cmm/{run_id}/{s}");
     let mut run_publishes = vec![k("state"), k("disturbance"), k("tune/**")];
@@ -279,8 +281,6 @@ pub fn access_rules(run_id: &str, who: &Identities) -> Value {
         run_publishes.push(k("control"));
     }
     let not_put: Vec<&str> = ALL.iter().copied().filter(|m| !matches!(*m, "put" | "delete")).collect();
-    let controller_declares =
-        ["declare_subscriber", "query", "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"];
     let rule = |id: &str, messages: &[&str], flow: &str, keys: Vec<String>| json!({ "id": id, "messages": messages, "flows": [flow], "permission": "allow", "key_exprs": keys });
     let mut rules = vec![
         rule("run-publishes", &["put", "delete"], "ingress", run_publishes),
@@ -291,17 +291,27 @@ pub fn access_rules(run_id: &str, who: &Identities) -> Value {
     let mut policies = vec![json!({ "rules": ["run-publishes", "run-declares", "to-run"], "subjects": ["run"] })];
     if let Some(controller) = &who.controller {
         rules.push(rule("controller-publishes", &["put"], "ingress", vec![k("control")]));
-        rules.push(rule("controller-declares", &controller_declares, "ingress", vec![k("**")]));
-        // Answers to liveliness queries (the plant counts its readers): of its ports only.
-        rules.push(rule("controller-answers", &["reply"], "ingress", vec![k("ports/**")]));
+        rules.push(rule(
+            "controller-subscribes",
+            &["declare_subscriber"],
+            "ingress",
+            vec![k("state"), k("tune/applied")],
+        ));
+        let own_ports = vec![k("ports/control/pub/**"), k("ports/state/sub/**"), k("ports/tune/applied/sub/**")];
+        rules.push(rule("controller-ports", &["liveliness_token"], "ingress", own_ports));
+        rules.push(rule("controller-asks", &["query"], "ingress", vec![k("spec")]));
+        let looks = ["declare_liveliness_subscriber", "liveliness_query"];
+        rules.push(rule("controller-looks", &looks, "ingress", vec![k("ports/**")]));
         rules.push(rule("to-controller-samples", &["put"], "egress", vec![k("state"), k("tune/applied")]));
         rules.push(rule("to-controller-declarations", &not_put, "egress", vec![k("**")]));
         subjects.push(json!({ "id": "controller", "cert_common_names": [controller] }));
         policies.push(json!({
             "rules": [
                 "controller-publishes",
-                "controller-declares",
-                "controller-answers",
+                "controller-subscribes",
+                "controller-ports",
+                "controller-asks",
+                "controller-looks",
                 "to-controller-samples",
                 "to-controller-declarations",
             ],
@@ -361,10 +371,11 @@ mod tests {
         out
     }
 
-    /// Whether `key` (literal) matches the key expression `expr` (`**` only at the end).
+    /// Whether `key` (literal) matches the key expression `expr` (`**` only at the end,
+    /// matching zero or more chunks, as in Zenoh: `a/**` matches `a`).
     fn matches(expr: &str, key: &str) -> bool {
         match expr.strip_suffix("/**") {
-            Some(prefix) => key.starts_with(&format!("{prefix}/")),
+            Some(prefix) => key == prefix || key.starts_with(&format!("{prefix}/")),
             None => expr == key,
         }
     }
@@ -393,6 +404,23 @@ mod tests {
             assert_eq!(may(&rules, "controller", "egress", "put", key), sees, "{key}");
         }
         assert!(may(&rules, "controller", "ingress", "query", "cmm/r1/spec"), "the handshake");
+        assert!(!may(&rules, "controller", "ingress", "query", "cmm/r1/state"), "no other query");
+        // Its own ports' tokens, never another role's (the plant counts them before tick 0).
+        for (port, own) in [
+            ("control/pub", true),
+            ("state/sub", true),
+            ("tune/applied/sub", true),
+            ("state/pub", false),
+            ("disturbance/pub", false),
+            ("tune/request/pub", false),
+            ("control/sub", false),
+        ] {
+            let key = format!("cmm/r1/ports/{port}/controller-1-0");
+            assert_eq!(may(&rules, "controller", "ingress", "liveliness_token", &key), own, "{port}");
+        }
+        for key in ["cmm/r1/disturbance", "cmm/r1/tune/request", "cmm/r1/control"] {
+            assert!(!may(&rules, "controller", "ingress", "declare_subscriber", key), "subscribing to {key}");
+        }
         assert!(!may(&rules, "controller", "ingress", "reply", "cmm/r1/spec"), "the controller answers no query");
         assert!(!may(&rules, "controller", "ingress", "declare_queryable", "cmm/r1/spec"));
         // Nothing outside the run's keys, for anyone.
