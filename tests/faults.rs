@@ -499,7 +499,9 @@ fn a_supervisor_stopped_beyond_what_the_bus_holds_counts_every_lost_tick() {
     all.sort_unstable();
     assert_eq!(all, (0..200_000).collect::<Vec<_>>(), "each tick a row or a marker, once");
     assert_eq!(s.tracking.ticks, rows.len() as u64, "the metrics cover the rows alone");
-    assert!(s.fault.as_ref().unwrap().message.contains(&format!("lost {} ticks", s.lost.ticks)));
+    let message = &s.fault.as_ref().unwrap().message;
+    assert!(message.contains(&format!("lost {} ticks", s.lost.ticks)));
+    assert!(message.len() < 1000, "one readable line, not every range: {} bytes", message.len());
     assert_eq!((s.misses.control, s.lost.rows_without_their_control), (0, 0), "lockstep misses nothing");
     for (k, line) in &rows {
         assert_eq!(Some(line), sim.get(k), "tick {k}: a row from other ticks' samples");

@@ -183,7 +183,13 @@ pub fn live(
         fault = Some(Fault::EstimatesDiverged { at: *at, what: d.to_string() });
     }
     if fault.is_none() && !ledger.faults.lost.is_empty() {
-        let ranges = ledger.faults.lost.iter().map(|r| format!("{}..{}", r.start, r.end)).collect::<Vec<_>>();
+        // A few ranges on the line; a long stall can leave thousands (the summary has each).
+        const SHOWN: usize = 5;
+        let lost = &ledger.faults.lost;
+        let mut ranges = lost.iter().take(SHOWN).map(|r| format!("{}..{}", r.start, r.end)).collect::<Vec<_>>();
+        if lost.len() > SHOWN {
+            ranges.push(format!("and {} more ranges, each in the summary", lost.len() - SHOWN));
+        }
         fault = Some(Fault::SamplesLost { ticks: ledger.faults.lost_ticks(), ranges: ranges.join(", ") });
     }
     let trace_error = ledger.finish_trace();

@@ -138,7 +138,7 @@ pub enum Fault {
     SamplesLost {
         /// Ticks without a row.
         ticks: u64,
-        /// Their ranges, as `a..b, c..d`.
+        /// The first ranges, as `a..b, c..d` (and how many more).
         ranges: String,
     },
     /// A stop was requested but the plant did not finish.
