@@ -65,12 +65,17 @@ pub struct TrackingSummary {
     pub max_abs_tau: Axes,
     /// Max ‖d‖₂ over the whole run.
     pub max_disturbance_norm: f64,
-    /// V at the first and last tick, and the largest one-tick rise.
-    pub lyapunov_first: f64,
-    /// V at the last tick.
-    pub lyapunov_last: f64,
-    /// Largest `V_{k+1} − V_k` (≤ 0 up to integration error for the undisturbed law).
-    pub lyapunov_max_rise: f64,
+    /// V at the first tick (`None` when unknown: a live row whose control the
+    /// supervisor never saw has no estimates, hence no V).
+    #[serde(deserialize_with = "Option::deserialize")]
+    pub lyapunov_first: Option<f64>,
+    /// V at the last tick (`None` when unknown, as the first).
+    #[serde(deserialize_with = "Option::deserialize")]
+    pub lyapunov_last: Option<f64>,
+    /// Largest `V_{k+1} − V_k` over consecutive ticks whose V is known (≤ 0 up to
+    /// integration error for the undisturbed law); `None` when no such pair exists.
+    #[serde(deserialize_with = "Option::deserialize")]
+    pub lyapunov_max_rise: Option<f64>,
     /// Final estimates against the truth.
     pub estimates: Vec<EstimateReport>,
     /// What the adaptation can learn (IV.A and IV.B; `None` for the other laws).
@@ -111,7 +116,7 @@ impl Metrics {
     pub fn add(&mut self, r: &TraceRow) -> Option<f64> {
         if self.ticks == 0 {
             self.v_first = r.v;
-        } else if self.v_prev.is_finite() {
+        } else if self.v_prev.is_finite() && r.v.is_finite() {
             self.v_max_rise = self.v_max_rise.max(r.v - self.v_prev);
         }
         self.ticks += 1;
@@ -151,9 +156,10 @@ impl Metrics {
             max_abs_error: self.max_err.into(),
             max_abs_tau: self.max_tau.into(),
             max_disturbance_norm: self.max_d,
-            lyapunov_first: self.v_first,
-            lyapunov_last: self.v_last,
-            lyapunov_max_rise: if self.ticks > 1 { self.v_max_rise } else { 0.0 },
+            // JSON has no NaN or infinity (serde writes null): an unknown V is `None`.
+            lyapunov_first: Some(self.v_first).filter(|v| v.is_finite()),
+            lyapunov_last: Some(self.v_last).filter(|v| v.is_finite()),
+            lyapunov_max_rise: Some(self.v_max_rise).filter(|v| v.is_finite()),
             estimates: names
                 .iter()
                 .enumerate()
@@ -199,10 +205,13 @@ impl TrackingSummary {
             self.max_abs_tau[0], self.max_abs_tau[1], self.max_abs_tau[2]
         )?;
         writeln!(out, "max ‖d‖₂             {:.4}", self.max_disturbance_norm)?;
+        let known = |v: Option<f64>, digits: usize| v.map_or("unknown".to_owned(), |v| format!("{v:.digits$e}"));
         writeln!(
             out,
-            "Lyapunov V           first {:.6e}  last {:.6e}  largest one-tick rise {:.3e}",
-            self.lyapunov_first, self.lyapunov_last, self.lyapunov_max_rise
+            "Lyapunov V           first {}  last {}  largest one-tick rise {}",
+            known(self.lyapunov_first, 6),
+            known(self.lyapunov_last, 6),
+            known(self.lyapunov_max_rise, 3)
         )?;
         writeln!(out, "estimates            {:>10} {:>14} {:>14}", "", "last", "truth")?;
         for e in &self.estimates {
@@ -215,5 +224,66 @@ impl TrackingSummary {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::ExperimentArgs;
+
+    fn run() -> (Experiment, Vec<TraceRow>) {
+        let exp = ExperimentArgs { duration: Some(0.05), ..Default::default() }.resolve().unwrap();
+        let mut rows = Vec::new();
+        crate::sim::run(&exp, |r| rows.push(*r));
+        (exp, rows)
+    }
+
+    fn summary_of(exp: &Experiment, rows: &[TraceRow]) -> TrackingSummary {
+        let mut m = Metrics::new(exp);
+        for r in rows {
+            m.add(r);
+        }
+        m.summary()
+    }
+
+    /// The summary as written, read back and written again (a summary is JSON, which
+    /// has no NaN: serde writes one as null, which an `f64` refuses).
+    fn rewritten(s: &TrackingSummary) -> String {
+        let back: TrackingSummary = serde_json::from_str(&serde_json::to_string(s).unwrap()).expect("reads back");
+        serde_json::to_string(&back).unwrap()
+    }
+
+    #[test]
+    fn the_lyapunov_figures_are_the_rows_own() {
+        let (exp, rows) = run();
+        let s = summary_of(&exp, &rows);
+        let rise = rows.windows(2).map(|w| w[1].v - w[0].v).fold(f64::NEG_INFINITY, f64::max);
+        assert_eq!(s.lyapunov_first, Some(rows[0].v));
+        assert_eq!(s.lyapunov_last, Some(rows[rows.len() - 1].v));
+        assert_eq!(s.lyapunov_max_rise, Some(rise));
+        assert_eq!(rewritten(&s), serde_json::to_string(&s).unwrap());
+    }
+
+    #[test]
+    fn an_unknown_v_is_none_and_the_summary_still_reads_back() {
+        let (exp, mut rows) = run();
+        let n = rows.len();
+        // A live run's rows whose controls the supervisor never saw have no V: here the
+        // first, the last and every other one, so no two consecutive V are known.
+        for (k, r) in rows.iter_mut().enumerate() {
+            if k == 0 || k == n - 1 || k % 2 == 1 {
+                r.v = f64::NAN;
+            }
+        }
+        let s = summary_of(&exp, &rows);
+        assert_eq!((s.lyapunov_first, s.lyapunov_last, s.lyapunov_max_rise), (None, None, None));
+        assert_eq!(rewritten(&s), serde_json::to_string(&s).unwrap());
+        // Two consecutive V known, ticks 2 and 3 (and none after): the rise is theirs.
+        let (v2, v3) = (rows[2].v, 0.5);
+        rows[3].v = v3;
+        rows[4..].iter_mut().for_each(|r| r.v = f64::NAN);
+        assert_eq!(summary_of(&exp, &rows).lyapunov_max_rise, Some(v3 - v2));
+        assert_eq!(summary_of(&exp, &rows[2..3]).lyapunov_max_rise, None, "one tick has no rise");
     }
 }

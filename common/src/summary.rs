@@ -15,7 +15,7 @@ use crate::model::Geometry;
 use crate::options::LiveOptions;
 
 /// The summary's schema version; a reader of another version refuses the file.
-pub const SCHEMA: u32 = 5;
+pub const SCHEMA: u32 = 6;
 
 /// Ticks `start..end` (half-open).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

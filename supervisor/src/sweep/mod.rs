@@ -93,7 +93,7 @@ pub struct Row {
     pub max_tau: [f64; 3],
     /// `‖â − a‖ / ‖a‖` at the end (the law's own estimates against their truth).
     pub estimate_error: f64,
-    /// Largest one-tick rise of V.
+    /// Largest one-tick rise of V (NaN when unknown, as the summary's `null`).
     pub v_max_rise: f64,
     /// What the plant's policy did (misses, rejections, safe-state entries).
     pub policy: common::summary::Policy,
@@ -150,7 +150,7 @@ fn run_one(values: Combination, exp: &Experiment, record: Option<&Path>) -> Resu
         max_error: windowed(s.max_abs_error),
         max_tau: s.max_abs_tau,
         estimate_error: relative_error(s.estimates.iter().map(|e| (e.last, e.truth))),
-        v_max_rise: s.lyapunov_max_rise,
+        v_max_rise: s.lyapunov_max_rise.unwrap_or(f64::NAN),
         policy: outcome.policy,
         live: None,
     })
@@ -203,7 +203,7 @@ fn run_live(
         max_error: windowed(t.max_abs_error),
         max_tau: t.max_abs_tau,
         estimate_error: relative_error(t.estimates.iter().map(|e| (e.last, e.truth))),
-        v_max_rise: t.lyapunov_max_rise,
+        v_max_rise: t.lyapunov_max_rise.unwrap_or(f64::NAN),
         live: Some(LiveFigures {
             lost_ticks: s.lost.ticks,
             sense_to_actuate_us: hist("sense_to_actuate")?,
