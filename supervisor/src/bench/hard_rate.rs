@@ -443,7 +443,8 @@ pub fn measure(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) ->
     if !args.host_only {
         for &rate in &args.rates {
             for c in &configs(args) {
-                runs.push(run_one(args, dir, rate, c, &host)?);
+                let run = run_one(args, dir, rate, c, &host);
+                runs.push(run.map_err(|e| super::in_run(e, || format!("hard-rate run at {rate} Hz, {c:?}")))?);
             }
         }
         print_runs(out, args.seconds, &runs);

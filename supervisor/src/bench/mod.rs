@@ -191,9 +191,27 @@ fn machine_info() -> MachineInfo {
 /// succeed is an error (the bench's runs are set up never to fault).
 fn live_run(run: &ChildRun) -> Result<Summary, Error> {
     let done = run.run()?;
+    let id = run.live.run_id.as_deref().unwrap_or("(no id)");
     match done.summary {
         Some(summary) if done.status.success() => Ok(summary),
-        _ => Err(Error::Internal(format!("supervisor run {:?}: {}", run.live.run_id, done.stderr))),
+        None if done.status.success() => {
+            Err(Error::Internal(format!("its supervisor run {id} wrote no summary: {}", done.stderr)))
+        }
+        _ => {
+            let code = done.status.code();
+            let what = code.and_then(common::exit::Exit::from_code).map_or(String::new(), |e| format!(" ({e:?})"));
+            let status = code.map_or_else(|| done.status.to_string(), |c| format!("exit {c}{what}"));
+            Err(Error::Internal(format!("its supervisor run {id} ended with {status}: {}", done.stderr)))
+        }
+    }
+}
+
+/// `e` saying which of the bench's runs it ended (an internal error's text only: input
+/// errors keep their one line and their exit code).
+fn in_run(e: Error, which: impl FnOnce() -> String) -> Error {
+    match e {
+        Error::Internal(m) => Error::Internal(format!("{}: {m}", which())),
+        other => other,
     }
 }
 
@@ -317,4 +335,20 @@ zenoh across two network namespaces (veth; the controller in its own), realtime,
         );
     }
     Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failed_run_is_named_and_an_input_error_keeps_its_line_and_code() {
+        let e =
+            in_run(Error::Internal("its supervisor run b1 ended with exit 10".into()), || "round 2/5, zenoh".into());
+        assert_eq!(e.to_string(), "round 2/5, zenoh: its supervisor run b1 ended with exit 10");
+        let input = bad("--ticks", "0".into(), "an integer ≥ 1");
+        let line = input.to_string();
+        let e = in_run(input, || "round 1/5, loop".into());
+        assert_eq!((e.to_string(), e.exit()), (line, common::exit::Exit::BadInput));
+    }
 }

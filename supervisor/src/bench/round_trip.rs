@@ -286,7 +286,13 @@ fn measure_rounds(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<
         let order = rounds::order(round, configs.len());
         r.order.push(order.iter().map(|&i| configs[i].name()).collect());
         for i in order {
-            let (got, share) = run_once(args, &round_exp, wait, configs[i], round)?;
+            // Which configuration and round failed, not only its child's run id.
+            let (got, share) = run_once(args, &round_exp, wait, configs[i], round).map_err(|e| {
+                super::in_run(e, || {
+                    let w = crate::spelling::kebab(&wait);
+                    format!("round {}/{} ({w}), {}", round + 1, args.rounds, configs[i].name())
+                })
+            })?;
             for (key, s) in got {
                 r.figures.entry(key).or_default().push(s);
             }
