@@ -203,6 +203,10 @@ fn secure_link_flags_are_checked() {
         ([&zenoh[..], &with("--tls-cert", certs.file("expired", "cmm-controller.pem"))].concat(), "valid now"),
         ([&zenoh[..], &with("--tls-cert", dir.join("absent.pem").to_str().unwrap().into())].concat(), "--tls-cert"),
         ([&zenoh[..], &lab[..], &s(&["--insecure"])].concat(), "--insecure"),
+        // A controller's certificate (a client's) as the run's, and the run's for another
+        // address: TLS would refuse either only at the first handshake.
+        ([&zenoh[..], &certs.flags("lab", "cmm-controller")[..]].concat(), "serverAuth"),
+        ([&zenoh[..], &lab[..], &s(&["--listen", "tls/127.0.0.2:7447"])].concat(), "a certificate for 127.0.0.2"),
         (
             [&zenoh[..], &lab[..], &s(&["--remote-controller", "--controller-name", "cmm-run"])].concat(),
             "--controller-name",
@@ -251,6 +255,7 @@ fn secure_link_flags_are_checked() {
             [&join("tls")[..], &replaced(&controller, "--tls-ca", certs.file("other", "ca.pem"))[..]].concat(),
             "signed by --tls-ca",
         ),
+        ([&join("tls")[..], &certs.server_only("lab", "server-only")[..]].concat(), "clientAuth"),
     ] {
         let out = command("controller").args(&args).output().unwrap();
         let err = stderr(&out);

@@ -98,6 +98,9 @@ fn spec_of(args: Args) -> Result<(Spec, bool), Error> {
         return Err(bad("--transport", "iceoryx2".into(), "zenoh (the only transport between hosts)"));
     }
     let files = args.links.resolve()?;
+    if let Some(tls) = &files.tls {
+        common::os::bus::secure::check_use(&tls.cert, common::os::bus::secure::CertUse::Connects)?;
+    }
     let (scheme, _) = net::parse_any_locator("--connect", &connect)?;
     if (scheme == Scheme::Tls) != files.tls.is_some() {
         let accepted =

@@ -38,6 +38,33 @@ impl Certs {
         Certs { dir: dir.to_owned() }
     }
 
+    /// Certificate `name` of `lab` for TLS servers only (extended key usage serverAuth),
+    /// which scripts/make-certs.sh never makes: a certificate from elsewhere.
+    pub fn server_only(&self, lab: &str, name: &str) -> Vec<String> {
+        let (key, pem, csr, ext) = (
+            self.file(lab, &format!("{name}.key")),
+            self.file(lab, &format!("{name}.pem")),
+            self.file(lab, &format!("{name}.csr")),
+            self.file(lab, &format!("{name}.ext")),
+        );
+        std::fs::write(
+            &ext,
+            "basicConstraints=critical,CA:FALSE\nextendedKeyUsage=serverAuth\nsubjectAltName=IP:127.0.0.1\n",
+        )
+        .unwrap();
+        let (ca, ca_key) = (self.file(lab, "ca.pem"), self.file(lab, "ca.key"));
+        let cn = format!("/CN={name}");
+        for args in [
+            &["genpkey", "-algorithm", "EC", "-pkeyopt", "ec_paramgen_curve:P-256", "-out", &key][..],
+            &["req", "-new", "-key", &key, "-subj", &cn, "-out", &csr],
+            &["x509", "-req", "-in", &csr, "-CA", &ca, "-CAkey", &ca_key, "-days", "1", "-extfile", &ext, "-out", &pem],
+        ] {
+            let out = Command::new("openssl").args(args).output().expect("openssl runs");
+            assert!(out.status.success(), "openssl {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+        }
+        self.flags(lab, name)
+    }
+
     pub fn file(&self, lab: &str, name: &str) -> String {
         self.dir.join(lab).join(name).to_str().unwrap().to_owned()
     }

@@ -183,6 +183,8 @@ impl LiveArgs {
         if self.insecure {
             return Err(bad("--insecure", "set", "not with TLS (--tls-cert): the links are secure"));
         }
+        let ip = listen.map_or(std::net::IpAddr::from([127, 0, 0, 1]), |(_, a)| a.ip());
+        secure::check_use(&tls.cert, secure::CertUse::Serves(ip))?;
         let run = secure::common_name("--tls-cert", &tls.cert)?;
         let controller = match (self.remote_controller, &self.controller_name) {
             (true, name) => {

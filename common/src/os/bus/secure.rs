@@ -186,6 +186,77 @@ fn check_certificates(ca: &Path, cert: &Path) -> Result<(), ConfigError> {
     common_name("--tls-cert", cert).map(|_| ())
 }
 
+/// What a process does with its certificate on the run's links.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CertUse {
+    /// The run's (supervisor, plant, injector): it listens at this IP, where the plant and
+    /// the controller check it, and connects to the others as a client.
+    Serves(std::net::IpAddr),
+    /// A controller's: it only connects.
+    Connects,
+}
+
+/// Checks that `cert` (`--tls-cert`) is fit for `what` before anything starts: TLS
+/// would refuse it only at the first handshake (rustls: "UnsupportedCertificate"), after
+/// the connect timeout, as a fault of another process.
+pub fn check_use(cert: &Path, what: CertUse) -> Result<(), ConfigError> {
+    let der = certificate_der("--tls-cert", cert)?;
+    let (_, x) = x509_parser::parse_x509_certificate(&der)
+        .map_err(|e| bad("--tls-cert", cert.display(), &format!("an X.509 certificate ({e})")))?;
+    let unreadable =
+        |e: x509_parser::error::X509Error| bad("--tls-cert", cert.display(), &format!("readable extensions ({e})"));
+    // No extended key usage: every use is allowed (RFC 5280, 4.2.1.12).
+    let (server, client) = match x.extended_key_usage().map_err(unreadable)? {
+        Some(u) => (u.value.any || u.value.server_auth, u.value.any || u.value.client_auth),
+        None => (true, true),
+    };
+    let fix = "make it with scripts/make-certs.sh cert DIR NAME IP";
+    match what {
+        CertUse::Connects if !client => {
+            Err(bad("--tls-cert", cert.display(), "a certificate for TLS clients (extended key usage clientAuth)"))
+        }
+        CertUse::Connects => Ok(()),
+        CertUse::Serves(_) if !(server && client) => {
+            let lacks = if server { "clientAuth" } else { "serverAuth: a client's, such as a controller's" };
+            let accepted = format!(
+                "the run's certificate, for TLS servers and clients (extended key usage serverAuth and clientAuth; this one lacks {lacks}): {fix}"
+            );
+            Err(bad("--tls-cert", cert.display(), &accepted))
+        }
+        CertUse::Serves(ip) => {
+            let names = x.subject_alternative_name().map_err(unreadable)?;
+            let ips: Vec<std::net::IpAddr> = names
+                .iter()
+                .flat_map(|n| n.value.general_names.iter())
+                .filter_map(|g| match g {
+                    x509_parser::extensions::GeneralName::IPAddress(b) => ip_of(b),
+                    _ => None,
+                })
+                .collect();
+            if ips.contains(&ip) {
+                Ok(())
+            } else {
+                let has = ips.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ");
+                let has = if has.is_empty() { "none".to_owned() } else { has };
+                Err(bad(
+                    "--tls-cert",
+                    cert.display(),
+                    &format!("a certificate for {ip}, where the run listens and its peers check it (its addresses: {has}): {fix}"),
+                ))
+            }
+        }
+    }
+}
+
+/// An IP address as a certificate holds it (4 or 16 bytes).
+fn ip_of(bytes: &[u8]) -> Option<std::net::IpAddr> {
+    match bytes.len() {
+        4 => <[u8; 4]>::try_from(bytes).ok().map(std::net::IpAddr::from),
+        16 => <[u8; 16]>::try_from(bytes).ok().map(std::net::IpAddr::from),
+        _ => None,
+    }
+}
+
 fn check_key(key: &Path) -> Result<(), ConfigError> {
     let bytes = std::fs::read(key).map_err(|e| bad("--tls-key", key.display(), &format!("a readable file ({e})")))?;
     match x509_parser::pem::parse_x509_pem(&bytes) {
