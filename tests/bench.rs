@@ -376,6 +376,14 @@ fn bench_rejects_bad_input() {
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(field) && err.trim_end().lines().count() == 1, "{err}");
     }
+    // A controller's certificate as the TLS row's run: refused before any row runs.
+    let certs = support::certs::Certs::make(&scratch("bench_rejects_bad_input"), "127.0.0.1");
+    let tls = certs.flags("lab", "cmm-controller");
+    let out =
+        supervisor(&[&["bench", "--skip-hard-rate"][..], &tls.iter().map(String::as_str).collect::<Vec<_>>()].concat());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("--tls-cert") && err.contains("serverAuth") && err.trim_end().lines().count() == 1, "{err}");
 }
 
 /// `--netns`: the Zenoh loop across two network namespaces, one row per rate × delay,

@@ -350,17 +350,35 @@ fn run_one(
 
 /// The name of a run's configuration in the table.
 pub fn config_name(r: &HardRateRun) -> String {
-    format!(
-        "{}{}{}{}{}{}{}{}",
-        crate::spelling::kebab(&r.wait),
-        if r.rt { " --rt" } else { "" },
-        if no_pin(r.wait, r.rt, r.pin) { " --no-pin" } else { "" },
-        if r.keep_awake { " --keep-awake" } else { "" },
-        if r.record { " --record" } else { "" },
-        if r.viewer { " --viewer" } else { "" },
-        if r.wake_spin_us == 0 { " spin 0" } else { "" },
-        if r.profile == "smooth" { "".to_string() } else { format!(" {}", r.profile) }
-    )
+    let c = RunConfig {
+        wait: r.wait,
+        rt: r.rt,
+        pin: r.pin,
+        keep_awake: r.keep_awake,
+        record: r.record,
+        viewer: r.viewer,
+        wake_spin_us: r.wake_spin_us,
+        answered_on_the_state: false,
+    };
+    c.label(Some(&r.profile))
+}
+
+impl RunConfig {
+    /// Its name in the table, with the disturbance profile `profile` (kebab-case; `None`:
+    /// the experiment's, not named).
+    fn label(&self, profile: Option<&str>) -> String {
+        format!(
+            "{}{}{}{}{}{}{}{}",
+            crate::spelling::kebab(&self.wait),
+            if self.rt { " --rt" } else { "" },
+            if no_pin(self.wait, self.rt, self.pin) { " --no-pin" } else { "" },
+            if self.keep_awake { " --keep-awake" } else { "" },
+            if self.record { " --record" } else { "" },
+            if self.viewer { " --viewer" } else { "" },
+            if self.wake_spin_us == 0 { " spin 0" } else { "" },
+            profile.filter(|p| *p != "smooth").map_or(String::new(), |p| format!(" {p}"))
+        )
+    }
 }
 
 /// The hard-rate table.
@@ -444,7 +462,10 @@ pub fn measure(args: &BenchArgs, dir: &std::path::Path, out: &mut impl Write) ->
         for &rate in &args.rates {
             for c in &configs(args) {
                 let run = run_one(args, dir, rate, c, &host);
-                runs.push(run.map_err(|e| super::in_run(e, || format!("hard-rate run at {rate} Hz, {c:?}")))?);
+                let given = args.experiment.profile.map(|p| crate::spelling::kebab(&p));
+                let profile = if c.answered_on_the_state { Some("worst-case") } else { given.as_deref() };
+                let what = || format!("hard-rate run at {rate} Hz, {}", c.label(profile));
+                runs.push(run.map_err(|e| super::in_run(e, what))?);
             }
         }
         print_runs(out, args.seconds, &runs);

@@ -206,12 +206,12 @@ fn live_run(run: &ChildRun) -> Result<Summary, Error> {
     }
 }
 
-/// `e` saying which of the bench's runs it ended (an internal error's text only: input
-/// errors keep their one line and their exit code).
+/// `e` saying which of the bench's runs it ended (input errors keep their one line and
+/// their exit code; every other error is internal, and stays so).
 fn in_run(e: Error, which: impl FnOnce() -> String) -> Error {
     match e {
-        Error::Internal(m) => Error::Internal(format!("{}: {m}", which())),
-        other => other,
+        Error::Input(_) | Error::BuildMismatch { .. } => e,
+        other => Error::Internal(format!("{}: {other}", which())),
     }
 }
 
@@ -260,7 +260,11 @@ impl BenchArgs {
         if let Some(p) = &self.json {
             common::config::check_writable("--json", p)?;
         }
-        self.tls.resolve()?;
+        if let Some(tls) = self.tls.resolve()? {
+            // The TLS row's run listens on loopback.
+            let serves = common::os::bus::secure::CertUse::Serves(std::net::IpAddr::from([127, 0, 0, 1]));
+            common::os::bus::secure::check_use(&tls.cert, serves)?;
+        }
         if let Some(p) = &self.socket_trace {
             common::config::check_writable("--socket-trace", p)?;
         }
@@ -350,5 +354,11 @@ mod tests {
         let line = input.to_string();
         let e = in_run(input, || "round 1/5, loop".into());
         assert_eq!((e.to_string(), e.exit()), (line, common::exit::Exit::BadInput));
+        let io =
+            in_run(Error::io("start a live run", std::io::Error::other("no such file")), || "round 1/5, loop".into());
+        assert_eq!(
+            (io.to_string(), io.exit()),
+            ("round 1/5, loop: start a live run: no such file".into(), common::exit::Exit::Internal)
+        );
     }
 }

@@ -205,9 +205,10 @@ pub fn check_use(cert: &Path, what: CertUse) -> Result<(), ConfigError> {
         .map_err(|e| bad("--tls-cert", cert.display(), &format!("an X.509 certificate ({e})")))?;
     let unreadable =
         |e: x509_parser::error::X509Error| bad("--tls-cert", cert.display(), &format!("readable extensions ({e})"));
-    // No extended key usage: every use is allowed (RFC 5280, 4.2.1.12).
+    // No extended key usage: every use is allowed (RFC 5280, 4.2.1.12); with one, rustls
+    // (webpki) takes only the purpose itself, not anyExtendedKeyUsage.
     let (server, client) = match x.extended_key_usage().map_err(unreadable)? {
-        Some(u) => (u.value.any || u.value.server_auth, u.value.any || u.value.client_auth),
+        Some(u) => (u.value.server_auth, u.value.client_auth),
         None => (true, true),
     };
     let fix = "make it with scripts/make-certs.sh cert DIR NAME IP";
@@ -217,7 +218,11 @@ pub fn check_use(cert: &Path, what: CertUse) -> Result<(), ConfigError> {
         }
         CertUse::Connects => Ok(()),
         CertUse::Serves(_) if !(server && client) => {
-            let lacks = if server { "clientAuth" } else { "serverAuth: a client's, such as a controller's" };
+            let lacks = match (server, client) {
+                (true, _) => "clientAuth",
+                (false, true) => "serverAuth: a client's, such as a controller's",
+                (false, false) => "both",
+            };
             let accepted = format!(
                 "the run's certificate, for TLS servers and clients (extended key usage serverAuth and clientAuth; this one lacks {lacks}): {fix}"
             );
