@@ -75,8 +75,11 @@ impl Started {
     /// Waits for its end and reads its summary.
     pub fn finish(self) -> Result<Finished, Error> {
         let out = self.child.wait_with_output().map_err(|e| Error::io("wait for a live run", e))?;
-        let summary = read_summary(&self.summary)?;
-        Ok(Finished { status: out.status, stderr: String::from_utf8_lossy(&out.stderr).trim().to_owned(), summary })
+        let stderr = String::from_utf8_lossy(&out.stderr).trim().to_owned();
+        // A summary that does not read is an error that still says how the run ended.
+        let summary = read_summary(&self.summary)
+            .map_err(|e| Error::Internal(format!("{e} (the run ended with {}: {stderr})", out.status)))?;
+        Ok(Finished { status: out.status, stderr, summary })
     }
 }
 
