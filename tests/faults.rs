@@ -480,8 +480,8 @@ fn a_supervisor_stopped_for_a_second_loses_no_row_over_zenoh() {
 }
 
 /// Stopped for 5 s, in lockstep (the plant and the controller go on as fast as they can:
-/// some 3e4 ticks/s here, far more than the bus holds, and the 2e5 ticks take longer
-/// than the stop): the lost ticks are counted exactly (each tick is a
+/// some 3e4 ticks/s here, more than twice the 65 536 the bus holds in lockstep in 5 s,
+/// and the 2e5 ticks take longer than the stop): the lost ticks are counted exactly (each tick is a
 /// row or a lost tick's marker, never both, never neither; the summary's ranges are the
 /// markers), no row pairs one tick with another's samples (lockstep is `sim`'s physics,
 /// so every row must be `sim`'s line), and the run ends with its own exit code.

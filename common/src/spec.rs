@@ -61,7 +61,7 @@ impl Spec {
         crate::os::bus::Route {
             run_id: self.run_id.clone(),
             net: self.net.as_ref().map(|r| r.links(peer)),
-            hold: crate::os::bus::hold_for(self.experiment.rate),
+            hold: crate::os::bus::hold_of_run(self.experiment.rate, self.experiment.ticks(), self.live.clock),
         }
     }
 

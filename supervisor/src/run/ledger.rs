@@ -157,7 +157,7 @@ impl<'a> Ledger<'a> {
             metrics,
             timing: Timing::new(),
             controls: {
-                let keep = common::os::bus::hold_for(exp.rate) + MAX_WAITING;
+                let keep = common::os::bus::hold_of_run(exp.rate, exp.ticks(), live.clock) + MAX_WAITING;
                 ControlLog { recent: VecDeque::with_capacity(keep), keep }
             },
             trace,

@@ -64,6 +64,21 @@ pub fn hold_for(rate: f64) -> usize {
     }
 }
 
+/// Samples each subscriber of a run holds: [`hold_for`] its rate, and in lockstep the
+/// whole run up to [`MAX_HOLD`]. Lockstep has no deadline and nothing paces the plant to
+/// the supervisor, which reads as fast as it can: one slower than the loop fell more
+/// than 3 s of ticks behind in a long run and lost samples. Every process computes it
+/// from the same spec.
+pub fn hold_of_run(rate: f64, ticks: u64, clock: crate::options::ClockMode) -> usize {
+    let realtime = hold_for(rate);
+    match clock {
+        crate::options::ClockMode::Lockstep => {
+            usize::try_from(ticks.saturating_add(1)).unwrap_or(MAX_HOLD).clamp(realtime, MAX_HOLD)
+        }
+        crate::options::ClockMode::Realtime => realtime,
+    }
+}
+
 /// Samples each subscriber of a service of `T` holds: `hold` for the loop's samples;
 /// a change (`msg::Tune`, 1 KiB: a few per run, one pending at a time) is held
 /// [`LARGE_HOLD`] deep, so its shared memory stays small at any rate. Both sides of a
@@ -137,7 +152,7 @@ pub struct Route {
     pub run_id: String,
     /// `None`: shared memory. Otherwise the Zenoh links of this process.
     pub net: Option<net::Links>,
-    /// Samples each subscriber holds ([`hold_for`] the run's rate).
+    /// Samples each subscriber holds ([`hold_of_run`]).
     pub hold: usize,
 }
 
