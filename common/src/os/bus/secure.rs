@@ -136,33 +136,32 @@ fn absolute(field: &str, path: &Path) -> Result<PathBuf, ConfigError> {
         .map_err(|e| bad(field, path.display(), &format!("a file this user can read ({e})")))
 }
 
-/// The DER bytes of the first certificate in a PEM file.
-fn certificate_der(field: &str, path: &Path) -> Result<Vec<u8>, ConfigError> {
+/// `check` of the first certificate in the PEM file `path` (`field` names it in errors).
+fn with_certificate<T>(
+    field: &str,
+    path: &Path,
+    check: impl FnOnce(&x509_parser::certificate::X509Certificate) -> Result<T, ConfigError>,
+) -> Result<T, ConfigError> {
     let bytes = std::fs::read(path).map_err(|e| bad(field, path.display(), &format!("a readable file ({e})")))?;
     let (_, pem) = x509_parser::pem::parse_x509_pem(&bytes)
         .map_err(|e| bad(field, path.display(), &format!("a PEM certificate ({e})")))?;
     if pem.label != "CERTIFICATE" {
         return Err(bad(field, path.display(), &format!("a PEM CERTIFICATE (this file holds a {})", pem.label)));
     }
-    Ok(pem.contents)
+    let (_, cert) = x509_parser::parse_x509_certificate(&pem.contents)
+        .map_err(|e| bad(field, path.display(), &format!("an X.509 certificate ({e})")))?;
+    check(&cert)
 }
 
 /// The common name of the certificate in `path` (PEM).
 pub fn common_name(field: &str, path: &Path) -> Result<String, ConfigError> {
-    let der = certificate_der(field, path)?;
-    let (_, cert) = x509_parser::parse_x509_certificate(&der)
-        .map_err(|e| bad(field, path.display(), &format!("an X.509 certificate ({e})")))?;
-    let cn = cert.subject().iter_common_name().next().and_then(|cn| cn.as_str().ok());
-    cn.map(str::to_owned).ok_or_else(|| bad(field, path.display(), "a certificate whose subject has a common name"))
+    with_certificate(field, path, |cert| {
+        let cn = cert.subject().iter_common_name().next().and_then(|cn| cn.as_str().ok());
+        cn.map(str::to_owned).ok_or_else(|| bad(field, path.display(), "a certificate whose subject has a common name"))
+    })
 }
 
 fn check_certificates(ca: &Path, cert: &Path) -> Result<(), ConfigError> {
-    let ca_der = certificate_der("--tls-ca", ca)?;
-    let cert_der = certificate_der("--tls-cert", cert)?;
-    let (_, ca_x) = x509_parser::parse_x509_certificate(&ca_der)
-        .map_err(|e| bad("--tls-ca", ca.display(), &format!("an X.509 certificate ({e})")))?;
-    let (_, x) = x509_parser::parse_x509_certificate(&cert_der)
-        .map_err(|e| bad("--tls-cert", cert.display(), &format!("an X.509 certificate ({e})")))?;
     let valid_now = |field: &str, path: &Path, c: &x509_parser::certificate::X509Certificate| {
         if c.validity().is_valid() {
             Ok(())
@@ -175,13 +174,17 @@ fn check_certificates(ca: &Path, cert: &Path) -> Result<(), ConfigError> {
             ))
         }
     };
-    valid_now("--tls-ca", ca, &ca_x)?;
-    valid_now("--tls-cert", cert, &x)?;
-    if !ca_x.is_ca() {
-        return Err(bad("--tls-ca", ca.display(), "a CA certificate (basic constraints CA:TRUE)"));
-    }
-    x.verify_signature(Some(ca_x.public_key())).map_err(|_| {
-        bad("--tls-cert", cert.display(), &format!("a certificate signed by --tls-ca {}", ca.display()))
+    with_certificate("--tls-ca", ca, |ca_x| {
+        with_certificate("--tls-cert", cert, |x| {
+            valid_now("--tls-ca", ca, ca_x)?;
+            valid_now("--tls-cert", cert, x)?;
+            if !ca_x.is_ca() {
+                return Err(bad("--tls-ca", ca.display(), "a CA certificate (basic constraints CA:TRUE)"));
+            }
+            x.verify_signature(Some(ca_x.public_key())).map_err(|_| {
+                bad("--tls-cert", cert.display(), &format!("a certificate signed by --tls-ca {}", ca.display()))
+            })
+        })
     })?;
     common_name("--tls-cert", cert).map(|_| ())
 }
@@ -200,9 +203,11 @@ pub enum CertUse {
 /// would refuse it only at the first handshake (rustls: "UnsupportedCertificate"), after
 /// the connect timeout, as a fault of another process.
 pub fn check_use(cert: &Path, what: CertUse) -> Result<(), ConfigError> {
-    let der = certificate_der("--tls-cert", cert)?;
-    let (_, x) = x509_parser::parse_x509_certificate(&der)
-        .map_err(|e| bad("--tls-cert", cert.display(), &format!("an X.509 certificate ({e})")))?;
+    with_certificate("--tls-cert", cert, |x| fit_for(cert, x, what))
+}
+
+/// [`check_use`] of the parsed certificate `x` of the file `cert`.
+fn fit_for(cert: &Path, x: &x509_parser::certificate::X509Certificate, what: CertUse) -> Result<(), ConfigError> {
     let unreadable =
         |e: x509_parser::error::X509Error| bad("--tls-cert", cert.display(), &format!("readable extensions ({e})"));
     // No extended key usage: every use is allowed (RFC 5280, 4.2.1.12); with one, rustls
