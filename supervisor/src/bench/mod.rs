@@ -261,8 +261,8 @@ impl BenchArgs {
             common::config::check_writable("--json", p)?;
         }
         if let Some(tls) = self.tls.resolve()? {
-            // The TLS row's run listens on loopback.
-            let serves = common::os::bus::secure::CertUse::Serves(std::net::IpAddr::from([127, 0, 0, 1]));
+            // The TLS row's run listens where a run does by default.
+            let serves = common::os::bus::secure::CertUse::Serves(crate::run::args::DEFAULT_LISTEN.ip());
             common::os::bus::secure::check_use(&tls.cert, serves)?;
         }
         if let Some(p) = &self.socket_trace {

@@ -126,6 +126,10 @@ impl Default for LiveArgs {
     }
 }
 
+/// Where a Zenoh run listens without `--listen` (port 0: two free ports).
+pub const DEFAULT_LISTEN: std::net::SocketAddr =
+    std::net::SocketAddr::V4(std::net::SocketAddrV4::new(std::net::Ipv4Addr::LOCALHOST, 0));
+
 impl LiveArgs {
     /// The run's links: where it listens, its files and who may take part (`None`: no
     /// TLS), all checked before anything starts. Without TLS the run listens only on
@@ -183,7 +187,7 @@ impl LiveArgs {
         if self.insecure {
             return Err(bad("--insecure", "set", "not with TLS (--tls-cert): the links are secure"));
         }
-        let ip = listen.map_or(std::net::IpAddr::from([127, 0, 0, 1]), |(_, a)| a.ip());
+        let ip = listen.map_or(DEFAULT_LISTEN, |(_, a)| a).ip();
         secure::check_use(&tls.cert, secure::CertUse::Serves(ip))?;
         let run = secure::common_name("--tls-cert", &tls.cert)?;
         let controller = match (self.remote_controller, &self.controller_name) {

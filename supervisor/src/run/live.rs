@@ -231,7 +231,7 @@ fn rendezvous(args: &LiveArgs, lossless: bool) -> Result<Option<Rendezvous>, Err
             net::locator(scheme, addr)
         );
     }
-    let given = listen.unwrap_or_else(|| SocketAddr::from(([127, 0, 0, 1], 0)));
+    let given = listen.unwrap_or(super::args::DEFAULT_LISTEN);
     let free = |addr: SocketAddr, what: &str| {
         std::net::TcpListener::bind(addr).and_then(|l| l.local_addr()).map_err(|e| common::config::ConfigError {
             field: "--listen".into(),
