@@ -221,11 +221,6 @@ impl Params {
         let z = companion.complex_eigenvalues();
         [z[0], z[1], z[2]]
     }
-
-    /// This vector scaled component-wise by `f` (e.g. an initial estimate `0.5 a`).
-    pub fn scaled(&self, f: f64) -> [f64; N_PARAMS] {
-        self.a.map(|v| f * v)
-    }
 }
 
 /// The regressor `Y(q, q', q''_r)` of eq (9) with `Y a = H q''_r + C q' + K q`.

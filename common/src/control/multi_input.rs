@@ -341,4 +341,81 @@ mod tests {
             assert_eq!(law.estimates()[..N_PARAMS], p.a[..]);
         }
     }
+
+    /// The projection box holds the prior (the initial estimate is admissible), bounds the
+    /// masses and inertia away from zero in proportion to the prior, leaves the first
+    /// moments free and the other parameters non-negative; a non-positive prior mass
+    /// gives the floor 0, never a negative one.
+    #[test]
+    fn the_projection_box_holds_the_prior_and_scales_with_it() {
+        let a = Physical::default().params().a;
+        for prior in [a, a.map(|v| 0.5 * v), a.map(|v| 3.0 * v)] {
+            let floor = projection_floor(&prior);
+            let doubled = projection_floor(&prior.map(|v| 2.0 * v));
+            for i in 0..N_PARAMS {
+                assert!(floor[i] < prior[i], "a{}: floor {} not below the prior {}", i + 1, floor[i], prior[i]);
+                if MASS_INERTIA.contains(&i) {
+                    assert!(floor[i] > 0.0, "a{}: a mass floor must be positive", i + 1);
+                    assert_eq!(doubled[i], 2.0 * floor[i], "a{}: the mass floor scales with the prior", i + 1);
+                    assert_eq!(floor[i] / prior[i], MASS_FLOOR_FRACTION);
+                } else if NON_NEGATIVE[i] {
+                    assert_eq!(floor[i], 0.0, "a{}", i + 1);
+                } else {
+                    assert_eq!(floor[i], f64::NEG_INFINITY, "a{}: a first moment has either sign", i + 1);
+                }
+            }
+        }
+        let mut negative = a;
+        negative[MASS_INERTIA[0]] = -1.0;
+        assert_eq!(projection_floor(&negative)[MASS_INERTIA[0]], 0.0);
+    }
+
+    /// Clamping to the box is the `Γ⁻¹`-weighted projection for a diagonal `Γ`: estimates
+    /// inside stay exactly where they are, those below a floor land on it, and
+    /// `(â − a)ᵀ Γ⁻¹ (â − a)` cannot grow for a true `a` inside the box.
+    #[test]
+    fn projection_moves_only_what_is_outside_the_box_and_never_away_from_the_truth() {
+        let truth = Physical::default().params().a;
+        let floor = projection_floor(&truth.map(|v| 0.8 * v));
+        let gamma = Gains::PAPER.gamma;
+        let weighted = |e: &SVector<f64, N_PARAMS>| (0..N_PARAMS).map(|i| e[i] * e[i] / gamma[i]).sum::<f64>();
+        for k in 0..40 {
+            // Estimates on both sides of every floor, a different mix each time.
+            let raw: [f64; N_PARAMS] = std::array::from_fn(|i| {
+                let spread = ((k * 7 + i * 3) % 11) as f64 / 5.0 - 1.0;
+                truth[i] * (1.0 + 1.5 * spread) + spread
+            });
+            let mut a_hat = param_vector(&raw);
+            project(&mut a_hat, &floor);
+            for i in 0..N_PARAMS {
+                if raw[i] >= floor[i] {
+                    assert_eq!(a_hat[i], raw[i], "a{}: inside the box, moved", i + 1);
+                } else {
+                    assert_eq!(a_hat[i], floor[i], "a{}: below the floor, not clamped to it", i + 1);
+                }
+            }
+            let before = weighted(&(param_vector(&raw) - param_vector(&truth)));
+            let after = weighted(&(a_hat - param_vector(&truth)));
+            assert!(after <= before, "projection moved away from the truth: {after} > {before}");
+        }
+    }
+
+    /// For every `x = Γσ T`, down to the vanishing leak e-modification gives when `‖e‖` is
+    /// tiny, the step is the exact flow, written here without `g/σ`:
+    /// `z⁺ = e^{−x} z − Γ T g (1 − e^{−x})/x`; at `σ = 0` it is the paper's Euler step.
+    #[test]
+    fn the_leak_step_is_exact_down_to_a_vanishing_leak() {
+        let (gamma, dt) = (7.0, 1e-3);
+        for (z, g) in [(1.5, 2.0), (-4.0, 0.3), (0.2, -9.0)] {
+            for sigma in [1e-15, 1e-12, 1e-9, 1e-6, 1e-3, 0.1, 10.0] {
+                let x: f64 = gamma * sigma * dt;
+                let flow = (-x).exp() * z - gamma * dt * g * (-(-x).exp_m1() / x);
+                let step = leak_step(z, g, gamma, sigma, dt);
+                // Below x = 1e-8 the Euler step is taken: its increment is off by about x/2.
+                let tolerance = (x + 1e-13) * (z.abs() + (gamma * dt * g).abs());
+                assert!((step - flow).abs() <= tolerance, "σ = {sigma}: {step} vs {flow}");
+            }
+            assert_eq!(leak_step(z, g, gamma, 0.0, dt), z - dt * gamma * g);
+        }
+    }
 }
