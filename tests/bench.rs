@@ -4,6 +4,8 @@
 
 mod support;
 
+use std::path::Path;
+
 use support::{command, scratch, serial, supervisor};
 
 fn keys(v: &serde_json::Value, want: &[&str], at: &str) {
@@ -67,6 +69,93 @@ fn printed_p50(stdout: &str, wait: &str, name: &str) -> f64 {
     line[format!("  → {name}: p50 ").len()..].split(' ').next().unwrap().parse().unwrap()
 }
 
+/// One wait's round-trip report of a 3-round, 6000-tick bench: the rounds alternate,
+/// every part is measured, every ratio is the quotient of its parts and is printed as
+/// the JSON holds it, the one-CPU rows exist for event waits only, and the pictures.
+fn check_round_trip(r: &serde_json::Value, stdout: &str, plots: &Path) {
+    let wait = r["wait"].as_str().unwrap();
+    assert_eq!((r["rounds"].as_u64(), r["ticks_per_round"].as_u64()), (Some(3), Some(2000)));
+    // The rounds alternate: each runs every configuration, the next in reverse.
+    let order: Vec<Vec<String>> = serde_json::from_value(r["run_order"].clone()).unwrap();
+    assert_eq!(order.len(), 3);
+    let mut back = order[0].clone();
+    back.reverse();
+    assert_eq!((&order[1], &order[2]), (&back, &order[0]), "{wait}: alternating rounds");
+    let parts = [
+        "loop_iceoryx2",
+        "floor_pingpong",
+        "socket_loop",
+        "loop_zenoh",
+        "loop_zenoh_tls",
+        "loop_with_disturbance",
+        "disturbance_latency",
+    ];
+    for part in parts {
+        assert_measured(&r[part], 3, 2000, &format!("{wait} {part}"));
+    }
+    check_ratios(r, stdout, wait);
+    // Event waits: loop, floor and baseline again with both ends on one CPU; spin
+    // has none (two spinners cannot share a CPU).
+    if wait == "event" {
+        let o = &r["one_cpu"];
+        keys(o, &["cpu", "socket_over_loop_p50", "socket_over_loop_p99", "loop_over_floor_p50"], "one_cpu");
+        for part in ["loop_iceoryx2", "floor_pingpong", "floor_pingpong_iceoryx2_event", "socket_loop"] {
+            assert_measured(&o[part], 3, 2000, &format!("one CPU, {part}"));
+        }
+        assert_ratio(&o["socket_over_loop_p50"], &o["socket_loop"], &o["loop_iceoryx2"], "p50_us", "one CPU");
+        assert_measured(&r["floor_pingpong_iceoryx2_event"], 3, 2000, "the iceoryx2 event floor");
+    } else {
+        assert!(r["one_cpu"].is_null(), "{}", r["one_cpu"]);
+    }
+    check_pictures(plots, wait);
+}
+
+/// Each ratio is the quotient of its two parts, and what is printed is what the JSON holds.
+fn check_ratios(r: &serde_json::Value, stdout: &str, wait: &str) {
+    for (ratio, a, b) in [
+        ("loop_over_floor", "loop_iceoryx2", "floor_pingpong"),
+        ("socket_over_loop", "socket_loop", "loop_iceoryx2"),
+        ("zenoh_over_socket", "loop_zenoh", "socket_loop"),
+        ("zenoh_tls_over_zenoh", "loop_zenoh_tls", "loop_zenoh"),
+        ("disturbance_cost", "loop_with_disturbance", "loop_iceoryx2"),
+        ("disturbance_over_control", "disturbance_latency", "loop_with_disturbance"),
+    ] {
+        for (at, k) in [("p50", "p50_us"), ("p99", "p99_us")] {
+            let at_name = format!("{wait} {ratio}_{at}");
+            assert_ratio(&r[format!("{ratio}_{at}")], &r[a], &r[b], k, &at_name);
+        }
+    }
+    for (name, key) in [
+        ("loop/floor", "loop_over_floor_p50"),
+        ("socket/loop", "socket_over_loop_p50"),
+        ("zenoh/socket", "zenoh_over_socket_p50"),
+        ("zenoh TLS/zenoh", "zenoh_tls_over_zenoh_p50"),
+    ] {
+        let printed = printed_p50(stdout, wait, name);
+        let median = r[key]["median"].as_f64().unwrap();
+        assert!((printed - median).abs() <= 0.005 + 1e-9, "{wait} {name}: printed {printed}, JSON {median}");
+    }
+}
+
+/// The picture of the comparison, both formats, its legend naming every configuration.
+fn check_pictures(plots: &Path, wait: &str) {
+    let png = plots.join(format!("round-trip-{wait}.png"));
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).expect("the PNG")));
+    let info = decoder.read_info().expect("a PNG").info().clone();
+    assert_eq!((info.width, info.height), (1000, 560));
+    let svg = std::fs::read_to_string(plots.join(format!("round-trip-{wait}.svg"))).expect("the SVG");
+    for label in [
+        "loop (iceoryx2)",
+        "floor (bare ping-pong)",
+        "socket loop",
+        "zenoh loop",
+        "zenoh loop, TLS",
+        "loop with D &gt; 0",
+    ] {
+        assert!(svg.contains(label), "{wait}: the SVG's legend names {label:?}");
+    }
+}
+
 #[test]
 fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
     let _g = serial();
@@ -105,79 +194,7 @@ fn bench_round_trip_runs_and_its_socket_baseline_computes_the_same_trace() {
     let rts = v["round_trip"].as_array().unwrap();
     assert_eq!(rts.len(), 2, "event and spin");
     for r in rts {
-        let wait = r["wait"].as_str().unwrap();
-        assert_eq!((r["rounds"].as_u64(), r["ticks_per_round"].as_u64()), (Some(3), Some(2000)));
-        // The rounds alternate: each runs every configuration, the next in reverse.
-        let order: Vec<Vec<String>> = serde_json::from_value(r["run_order"].clone()).unwrap();
-        assert_eq!(order.len(), 3);
-        let mut back = order[0].clone();
-        back.reverse();
-        assert_eq!((&order[1], &order[2]), (&back, &order[0]), "{wait}: alternating rounds");
-        let parts = [
-            "loop_iceoryx2",
-            "floor_pingpong",
-            "socket_loop",
-            "loop_zenoh",
-            "loop_zenoh_tls",
-            "loop_with_disturbance",
-            "disturbance_latency",
-        ];
-        for part in parts {
-            assert_measured(&r[part], 3, 2000, &format!("{wait} {part}"));
-        }
-        for (ratio, a, b) in [
-            ("loop_over_floor", "loop_iceoryx2", "floor_pingpong"),
-            ("socket_over_loop", "socket_loop", "loop_iceoryx2"),
-            ("zenoh_over_socket", "loop_zenoh", "socket_loop"),
-            ("zenoh_tls_over_zenoh", "loop_zenoh_tls", "loop_zenoh"),
-            ("disturbance_cost", "loop_with_disturbance", "loop_iceoryx2"),
-            ("disturbance_over_control", "disturbance_latency", "loop_with_disturbance"),
-        ] {
-            for (at, k) in [("p50", "p50_us"), ("p99", "p99_us")] {
-                let at_name = format!("{wait} {ratio}_{at}");
-                assert_ratio(&r[format!("{ratio}_{at}")], &r[a], &r[b], k, &at_name);
-            }
-        }
-        // What is printed is what the JSON holds.
-        for (name, key) in [
-            ("loop/floor", "loop_over_floor_p50"),
-            ("socket/loop", "socket_over_loop_p50"),
-            ("zenoh/socket", "zenoh_over_socket_p50"),
-            ("zenoh TLS/zenoh", "zenoh_tls_over_zenoh_p50"),
-        ] {
-            let printed = printed_p50(&stdout, wait, name);
-            let median = r[key]["median"].as_f64().unwrap();
-            assert!((printed - median).abs() <= 0.005 + 1e-9, "{wait} {name}: printed {printed}, JSON {median}");
-        }
-        // Event waits: loop, floor and baseline again with both ends on one CPU; spin
-        // has none (two spinners cannot share a CPU).
-        if wait == "event" {
-            let o = &r["one_cpu"];
-            keys(o, &["cpu", "socket_over_loop_p50", "socket_over_loop_p99", "loop_over_floor_p50"], "one_cpu");
-            for part in ["loop_iceoryx2", "floor_pingpong", "floor_pingpong_iceoryx2_event", "socket_loop"] {
-                assert_measured(&o[part], 3, 2000, &format!("one CPU, {part}"));
-            }
-            assert_ratio(&o["socket_over_loop_p50"], &o["socket_loop"], &o["loop_iceoryx2"], "p50_us", "one CPU");
-            assert_measured(&r["floor_pingpong_iceoryx2_event"], 3, 2000, "the iceoryx2 event floor");
-        } else {
-            assert!(r["one_cpu"].is_null(), "{}", r["one_cpu"]);
-        }
-        // The picture of the comparison, both formats.
-        let png = plots.join(format!("round-trip-{wait}.png"));
-        let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).expect("the PNG")));
-        let info = decoder.read_info().expect("a PNG").info().clone();
-        assert_eq!((info.width, info.height), (1000, 560));
-        let svg = std::fs::read_to_string(plots.join(format!("round-trip-{wait}.svg"))).expect("the SVG");
-        for label in [
-            "loop (iceoryx2)",
-            "floor (bare ping-pong)",
-            "socket loop",
-            "zenoh loop",
-            "zenoh loop, TLS",
-            "loop with D &gt; 0",
-        ] {
-            assert!(svg.contains(label), "{wait}: the SVG's legend names {label:?}");
-        }
+        check_round_trip(r, &stdout, &plots);
     }
     // Same laws, same ticks: the socket loop's trace is sim's, byte for byte (and sim's
     // is the iceoryx2 loop's, see live_loop.rs).

@@ -357,7 +357,7 @@ mod tests {
                 if MASS_INERTIA.contains(&i) {
                     assert!(floor[i] > 0.0, "a{}: a mass floor must be positive", i + 1);
                     assert_eq!(doubled[i], 2.0 * floor[i], "a{}: the mass floor scales with the prior", i + 1);
-                    assert_eq!(floor[i] / prior[i], MASS_FLOOR_FRACTION);
+                    assert!((floor[i] / prior[i] - MASS_FLOOR_FRACTION).abs() < 1e-15, "a{}", i + 1);
                 } else if NON_NEGATIVE[i] {
                     assert_eq!(floor[i], 0.0, "a{}", i + 1);
                 } else {
@@ -411,8 +411,14 @@ mod tests {
                 let x: f64 = gamma * sigma * dt;
                 let flow = (-x).exp() * z - gamma * dt * g * (-(-x).exp_m1() / x);
                 let step = leak_step(z, g, gamma, sigma, dt);
-                // Below x = 1e-8 the Euler step is taken: its increment is off by about x/2.
-                let tolerance = (x + 1e-13) * (z.abs() + (gamma * dt * g).abs());
+                // Below x = 1e-8 the Euler step is taken: it differs from the flow by
+                // about x/2 of its increment and x²/2 of z; above, only rounding.
+                let scale = z.abs() + (gamma * dt * g).abs();
+                let tolerance = if x < 1e-8 {
+                    0.5 * x * (gamma * dt * g).abs() + x * x * z.abs() + 1e-15 * scale
+                } else {
+                    1e-12 * scale
+                };
                 assert!((step - flow).abs() <= tolerance, "σ = {sigma}: {step} vs {flow}");
             }
             assert_eq!(leak_step(z, g, gamma, 0.0, dt), z - dt * gamma * g);
