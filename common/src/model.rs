@@ -334,5 +334,10 @@ mod tests {
         for i in [1, 4, 5, 8, 9] {
             assert_eq!(a_end[i], a_mid[i]);
         }
+        // From the centre by l_a is from end A by L/2 + l_a.
+        let p = Physical::default();
+        let from_a = Physical { l_a: 0.5 * p.length + p.l_a, ..p };
+        let g = Physical { l_a_from: LaFrom::Center, ..p }.geometry();
+        assert_eq!((g.l1, g.l2, g.i_cm), (from_a.geometry().l1, from_a.geometry().l2, from_a.geometry().i_cm));
     }
 }

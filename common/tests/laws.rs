@@ -351,3 +351,43 @@ fn projection_keeps_estimates_physical_and_v_decreasing() {
     let rise = max_rise(&fine);
     assert!(rise <= 1e-5 * fine[0].v, "V rose by {rise} with projection");
 }
+
+/// What a kind says of its law is what the law carries, as the trace and the recording
+/// read it: one name per estimate, the truth and every estimate zero past them, IV.C's
+/// scalar s in one column and the others' three, and a law started from the truth
+/// (â(0) = 1·a) holding exactly the kind's truth: a1..a10 of eq (2), or for IV.C h and
+/// α1..α5 of the companion form (eq 22).
+#[test]
+fn each_kind_describes_the_law_it_makes() {
+    use common::control::{ControlLaw, Measurement, MAX_ESTIMATES};
+    use common::model::V3;
+    for kind in [LawKind::MultiInput, LawKind::Robust, LawKind::SingleInput, LawKind::Pd, LawKind::ComputedTorque] {
+        let fraction = if kind == LawKind::Pd { 0.0 } else { 1.0 };
+        let exp = experiment(ExperimentArgs {
+            controller: Some(kind),
+            duration: Some(0.01),
+            initial_estimate: Some(EstimateSpec::Fraction(fraction)),
+            ..Default::default()
+        });
+        let mut law = exp.law();
+        assert_eq!(law.kind(), kind);
+        let n = kind.n_estimates();
+        let single = kind == LawKind::SingleInput;
+        assert_eq!(n, if single { 6 } else { 10 }, "{kind:?}");
+        assert_eq!(kind.estimate_names().len(), n, "{kind:?}: one name per estimate");
+        assert_eq!(kind.sliding_names().len(), if single { 1 } else { 3 }, "{kind:?}");
+        let truth = kind.truth(&exp.params());
+        assert!(truth[n..].iter().all(|&v| v == 0.0), "{kind:?}: {truth:?}");
+        let want = if single { exp.params().companion().as_vector().to_vec() } else { exp.params().a.to_vec() };
+        assert_eq!(&truth[..n], &want[..], "{kind:?}");
+        if kind != LawKind::Pd {
+            assert_eq!(law.estimates(), truth, "{kind:?}: started from the truth");
+        }
+        let x = Measurement { q: V3::new(0.1, 0.01, 0.05), dq: V3::zeros(), ddq: V3::zeros() };
+        let out = law.step(0.0, &x, exp.period());
+        assert!(out.estimates[n..MAX_ESTIMATES].iter().all(|&v| v == 0.0), "{kind:?}: {:?}", out.estimates);
+        if single {
+            assert_eq!((out.s[1], out.s[2]), (0.0, 0.0), "IV.C's s is a scalar");
+        }
+    }
+}
