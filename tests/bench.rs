@@ -94,6 +94,7 @@ fn check_round_trip(r: &serde_json::Value, stdout: &str, plots: &Path) {
         assert_measured(&r[part], 3, 2000, &format!("{wait} {part}"));
     }
     check_ratios(r, stdout, wait);
+    check_zenoh_hops(&r["zenoh_hops"], &r["socket_loop"], &r["loop_zenoh"], stdout, wait);
     // Event waits: loop, floor and baseline again with both ends on one CPU; spin
     // has none (two spinners cannot share a CPU).
     if wait == "event" {
@@ -137,6 +138,36 @@ fn check_ratios(r: &serde_json::Value, stdout: &str, wait: &str) {
     }
 }
 
+/// Where Zenoh's time goes: every hop measured in every round, each ratio the quotient
+/// of its parts and printed as the JSON holds it.
+fn check_zenoh_hops(
+    z: &serde_json::Value,
+    socket: &serde_json::Value,
+    zenoh: &serde_json::Value,
+    stdout: &str,
+    wait: &str,
+) {
+    let parts = ["floor", "floor_in_callback", "put", "to_thread", "to_callback", "back", "loop_state", "socket_state"];
+    for part in parts {
+        assert_measured(&z[part], 3, 2000, &format!("{wait} zenoh_hops.{part}"));
+    }
+    for (ratio, a, b, printed) in [
+        ("floor_over_socket_p50", &z["floor"], socket, "zenoh floor/socket"),
+        ("loop_over_floor_p50", zenoh, &z["floor"], "zenoh/zenoh floor"),
+        ("thread_over_callback_p50", &z["to_thread"], &z["to_callback"], "thread/callback"),
+        ("hop_over_socket_p50", &z["loop_state"], &z["socket_state"], "zenoh hop/socket hop"),
+    ] {
+        assert_ratio(&z[ratio], a, b, "p50_us", &format!("{wait} zenoh_hops.{ratio}"));
+        let median = z[ratio]["median"].as_f64().unwrap();
+        let shown = printed_p50(stdout, wait, printed);
+        assert!((shown - median).abs() <= 0.005 + 1e-9, "{wait} {printed}: printed {shown}, JSON {median}");
+    }
+    // A hop is part of its round trip: the ping reaches the echo before the pong leaves.
+    let p50 = |v: &serde_json::Value| v["median"]["p50_us"].as_f64().unwrap();
+    assert!(p50(&z["to_thread"]) < p50(&z["floor"]) && p50(&z["back"]) < p50(&z["floor"]), "{wait}: {z}");
+    assert!(p50(&z["to_callback"]) < p50(&z["floor_in_callback"]), "{wait}: {z}");
+}
+
 /// The picture of the comparison, both formats, its legend naming every configuration.
 fn check_pictures(plots: &Path, wait: &str) {
     let png = plots.join(format!("round-trip-{wait}.png"));
@@ -153,6 +184,13 @@ fn check_pictures(plots: &Path, wait: &str) {
         "loop with D &gt; 0",
     ] {
         assert!(svg.contains(label), "{wait}: the SVG's legend names {label:?}");
+    }
+    let hops = std::fs::read_to_string(plots.join(format!("zenoh-hops-{wait}.svg"))).expect("the hops' SVG");
+    assert!(plots.join(format!("zenoh-hops-{wait}.png")).is_file(), "{wait}: the hops' PNG");
+    for label in
+        ["socket loop: state hop", "zenoh floor: put()", "zenoh floor: hop to the callback", "zenoh loop: state hop"]
+    {
+        assert!(hops.contains(label), "{wait}: the hops' legend names {label:?}");
     }
 }
 

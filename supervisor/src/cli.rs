@@ -65,9 +65,12 @@ pub enum BenchPeer {
         run_id: String,
         #[arg(long, value_enum)]
         wait: WaitMode,
-        /// Woken through iceoryx2 events instead of the loop's inboxes
+        /// What carries the ping-pong and wakes its ends
+        #[arg(long, value_enum)]
+        bus: crate::bench::pingpong::FloorBus,
+        /// Over Zenoh: the leader's locator
         #[arg(long)]
-        iceoryx2_event: bool,
+        connect: Option<String>,
     },
     /// Echo of the ping-pong floor over the semaphore event.
     PingpongSemaphore {

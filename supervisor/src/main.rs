@@ -23,8 +23,8 @@ fn run(cli: &cli::Cli) -> Result<Exit, Error> {
     match &cli.command {
         Some(Command::Bench(b)) => bench::run(b).map(|()| Exit::Success),
         Some(Command::BenchPeer { peer }) => match peer {
-            BenchPeer::Pingpong { run_id, wait, iceoryx2_event } => {
-                bench::pingpong::echo(run_id, *wait, *iceoryx2_event)
+            BenchPeer::Pingpong { run_id, wait, bus, connect } => {
+                bench::pingpong::echo(run_id, *wait, *bus, connect.as_deref())
             }
             BenchPeer::PingpongSemaphore { run_id } => bench::sem_floor::echo(run_id),
             BenchPeer::SocketController { socket, spec } => {

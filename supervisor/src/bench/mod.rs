@@ -13,6 +13,7 @@ pub mod round_trip;
 pub mod rounds;
 pub mod sem_floor;
 pub mod socket;
+pub mod zenoh_hops;
 
 use std::io::Write;
 use std::path::PathBuf;

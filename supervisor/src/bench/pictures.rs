@@ -1,8 +1,8 @@
 //! `supervisor bench --plots DIR`: each comparison as a latency percentile plot, SVG and
 //! PNG, drawn from the figures the bench prints (each percentile's median over the
 //! rounds): per wait strategy the loop against its floor, the socket baseline, Zenoh
-//! and the loop with D > 0; per rate the realtime runs' wake lateness against
-//! cyclictest's on the same host.
+//! and the loop with D > 0, and where Zenoh's time goes hop by hop; per rate the
+//! realtime runs' wake lateness against cyclictest's on the same host.
 
 use std::path::{Path, PathBuf};
 
@@ -49,6 +49,23 @@ fn round_trip(dir: &Path, r: &RoundTrip) -> Result<Vec<PathBuf>, Error> {
     write(dir, &format!("round-trip-{w}"), &title, &curves)
 }
 
+/// Where the Zenoh loop's time goes for one wait strategy: the socket's state hop, the
+/// Zenoh floor's hops and round trip, the Zenoh loop's state hop.
+fn zenoh_hops(dir: &Path, r: &RoundTrip) -> Result<Vec<PathBuf>, Error> {
+    let (w, z) = (crate::spelling::kebab(&r.wait), &r.zenoh_hops);
+    let curves = [
+        ("socket loop: state hop", &z.socket_state),
+        ("zenoh floor: put()", &z.put),
+        ("zenoh floor: hop to the callback", &z.to_callback),
+        ("zenoh floor: hop to the thread", &z.to_thread),
+        ("zenoh loop: state hop", &z.loop_state),
+        ("zenoh floor: round trip", &z.floor),
+    ];
+    let curves: Vec<Curve> = curves.iter().enumerate().map(|(i, (label, m))| curve(i, *label, &m.median)).collect();
+    let title = format!("zenoh, {w} waits: one sample's hops against the socket's (medians of {} rounds)", r.rounds);
+    write(dir, &format!("zenoh-hops-{w}"), &title, &curves)
+}
+
 /// The realtime runs of the picture: the default event-driven loop, with `--rt`, kept
 /// awake, and spinning (the table has the rest).
 const PICTURED: [&str; 4] = ["event", "event --rt", "event --rt --keep-awake", "spin --rt"];
@@ -86,6 +103,7 @@ pub fn write_all(dir: &Path, round_trips: &[RoundTrip], hard_rate: Option<&HardR
     let mut written = Vec::new();
     for r in round_trips {
         written.extend(round_trip(dir, r)?);
+        written.extend(zenoh_hops(dir, r)?);
     }
     if let Some(h) = hard_rate {
         let mut rates: Vec<f64> = h.runs.iter().map(|r| r.rate).collect();

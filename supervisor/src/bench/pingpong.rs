@@ -1,9 +1,12 @@
-//! The transport's floor: a bare iceoryx2 ping-pong between two processes with the loop's
-//! own payloads (a `State` out, a `Control` back), the same ports, inboxes and wait
-//! strategy as the loop (`bus::Endpoint`: a futex word per inbox), and no law, no
-//! physics, no third process. Without `futex` (event waits), each side is woken
-//! through an iceoryx2 event service instead, as the loop was before, so the bench
-//! shows what the futex inbox saves.
+//! The transport's floor: a bare ping-pong between two processes with the loop's own
+//! payloads (a `State` out, a `Control` back), the same ports, inboxes and wait strategy
+//! as the loop (`bus::Endpoint`), and no law, no physics, no third process. Over
+//! iceoryx2 each side is woken through its futex inbox, as the loop is, or (event
+//! waits) through an iceoryx2 event service, as the loop was before, so the bench shows
+//! what the futex inbox saves. Over Zenoh (loopback TCP) the echo either waits as the
+//! loop's controller does (Zenoh's callback queues the sample and wakes the thread) or
+//! answers inside Zenoh's callback; every sample carries its send time, so each hop is
+//! measured on its own (one clock: both ends are on this host).
 
 use std::time::Duration;
 
@@ -11,7 +14,7 @@ use common::error::Error;
 use common::msg::{Control, State};
 use common::options::WaitMode;
 use common::os::bus::shm::{self, Svc};
-use common::os::bus::{Endpoint, Inlet, Route};
+use common::os::bus::{net, Endpoint, Inlet, Outlet, Route};
 use common::os::clock::now_ns;
 use hdrhistogram::Histogram;
 use iceoryx2::port::listener::Listener;
@@ -23,6 +26,8 @@ const INBOX_LEADER: &str = "cmm/bench/inbox/leader";
 const INBOX_ECHO: &str = "cmm/bench/inbox/echo";
 /// Tick value that tells the echo to leave.
 const STOP: u64 = u64::MAX;
+/// How long either side waits for the other's next sample before it gives up.
+const SILENCE: Duration = Duration::from_secs(10);
 
 /// How a side is woken: the endpoint's own inbox (the loop's futex word), or an
 /// iceoryx2 event service of its own (its listener, the peer's notifier).
@@ -63,11 +68,19 @@ impl Wake {
         Ok(())
     }
 
-    /// Waits for the next sample on `inlet`.
+    /// Waits for the next sample on `inlet`; an error after [`SILENCE`] without one (the
+    /// peer is gone: neither side may wait for ever).
     fn next<T: common::os::bus::Payload>(&self, bus: &Endpoint, inlet: &Inlet<T>) -> Result<T, Error> {
+        let since = std::time::Instant::now();
         loop {
             if let Some(v) = inlet.receive()? {
                 return Ok(v);
+            }
+            if since.elapsed() > SILENCE {
+                return Err(Error::Internal(format!("the ping-pong's peer sent nothing for {SILENCE:?}")));
+            }
+            if common::os::signals::stop_requested() {
+                return Err(Error::Internal("the ping-pong was stopped by a signal".into()));
             }
             match self {
                 Wake::Bus => bus.wait(Duration::from_millis(100))?,
@@ -82,62 +95,200 @@ pub fn state_with_tick(tick: u64) -> State {
     State { tick, ..State::default() }
 }
 
-/// The leader: `n` round trips after `warmup`, the round-trip times in ns. Woken through
-/// the loop's inboxes, or with `iceoryx2_event` (event waits) through iceoryx2 events.
-pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode, iceoryx2_event: bool) -> Result<Histogram<u64>, Error> {
-    let bus = Endpoint::open(&Route::shm(run_id), "bench-leader", INBOX_LEADER, wait)?;
-    let wake = Wake::open(iceoryx2_event, run_id, "bench-leader", INBOX_LEADER, INBOX_ECHO)?;
-    let ping = bus.outlet::<State>(PING, &wake.outlet_inboxes(INBOX_ECHO))?;
-    let pong = bus.inlet::<Control>(PONG)?;
+/// What carries a ping-pong and wakes its ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum FloorBus {
+    /// iceoryx2, each side woken through its futex inbox, as the loop is.
+    Iceoryx2,
+    /// iceoryx2, each side woken through an iceoryx2 event service (event waits).
+    Iceoryx2Event,
+    /// Zenoh on loopback TCP, the echo waiting as the loop's controller does.
+    Zenoh,
+    /// Zenoh on loopback TCP, the echo answering inside Zenoh's callback.
+    ZenohInCallback,
+}
+
+impl FloorBus {
+    fn is_zenoh(self) -> bool {
+        matches!(self, FloorBus::Zenoh | FloorBus::ZenohInCallback)
+    }
+}
+
+/// What a ping-pong measured [ns], `n` samples each: the round trip and its hops.
+pub struct Hops {
+    /// Ping sent → pong held by the leader.
+    pub round_trip: Histogram<u64>,
+    /// The leader's send call alone (over Zenoh: the put, its TCP write included).
+    pub send: Histogram<u64>,
+    /// Ping sent → the echo holds it (its waiting thread, or Zenoh's callback).
+    pub ping: Histogram<u64>,
+    /// Pong sent → the leader's waiting thread holds it.
+    pub pong: Histogram<u64>,
+}
+
+fn histogram() -> Histogram<u64> {
+    Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("bounds")
+}
+
+/// The leader's route and, over Zenoh, the locator the echo connects to: the leader
+/// listens on a free loopback port (lossless: congestion blocks, as in lockstep).
+fn leader_route(run_id: &str, bus: FloorBus) -> Result<(Route, Option<String>), Error> {
+    if !bus.is_zenoh() {
+        return Ok((Route::shm(run_id), None));
+    }
+    let addr = std::net::TcpListener::bind(crate::run::args::DEFAULT_LISTEN)
+        .and_then(|l| l.local_addr())
+        .map_err(|e| Error::io("find a free loopback port for the Zenoh floor", e))?;
+    let at = net::locator(net::Scheme::Tcp, addr);
+    let links =
+        net::Links { listen: vec![at.clone()], connect: vec![], lossless: true, who: None, files: Default::default() };
+    Ok((Route { net: Some(links), ..Route::shm(run_id) }, Some(at)))
+}
+
+/// The echo's route: the leader's run, over Zenoh connected to `connect`.
+fn echo_route(run_id: &str, connect: Option<&str>) -> Route {
+    let net = connect.map(|c| net::Links {
+        listen: vec![],
+        connect: vec![c.to_owned()],
+        lossless: true,
+        who: None,
+        files: Default::default(),
+    });
+    Route { net, ..Route::shm(run_id) }
+}
+
+/// The leader: `n` round trips after `warmup` over `bus`, and their hops.
+pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode, bus: FloorBus) -> Result<Hops, Error> {
+    let (route, connect) = leader_route(run_id, bus)?;
+    let ep = Endpoint::open(&route, "bench-leader", INBOX_LEADER, wait)?;
+    let wake = Wake::open(bus == FloorBus::Iceoryx2Event, run_id, "bench-leader", INBOX_LEADER, INBOX_ECHO)?;
+    let ping = ep.outlet::<State>(PING, &wake.outlet_inboxes(INBOX_ECHO))?;
+    let pong = ep.inlet::<Control>(PONG)?;
     let exe = std::env::current_exe().map_err(|e| Error::io("find own executable", e))?;
-    let mut args = vec!["bench-peer", "pingpong", "--run-id", run_id, "--wait"];
-    let w = crate::spelling::kebab(&wait);
-    args.push(&w);
-    if iceoryx2_event {
-        args.push("--iceoryx2-event");
+    let (w, b) = (crate::spelling::kebab(&wait), crate::spelling::kebab(&bus));
+    let mut args = vec!["bench-peer", "pingpong", "--run-id", run_id, "--wait", &w, "--bus", &b];
+    if let Some(c) = &connect {
+        args.extend(["--connect", c]);
     }
     let mut echo = std::process::Command::new(&exe)
         .args(&args)
         .spawn()
         .map_err(|source| Error::Spawn { program: exe.display().to_string(), source })?;
-    while bus.subscribers::<State>(PING)? < 1 || bus.publishers::<Control>(PONG)? < 1 {
+    let measured = exchange(&ep, &wake, &ping, &pong, n, warmup, &mut echo);
+    let _ = ping.send(state_with_tick(STOP));
+    let _ = wake.notify_peer();
+    if measured.is_err() {
+        let _ = echo.kill();
+    }
+    let _ = echo.wait();
+    measured
+}
+
+/// The leader's side once the echo is spawned: waits until it is connected (or gone),
+/// then `warmup + n` round trips.
+fn exchange(
+    ep: &Endpoint,
+    wake: &Wake,
+    ping: &Outlet<State>,
+    pong: &Inlet<Control>,
+    n: u64,
+    warmup: u64,
+    echo: &mut std::process::Child,
+) -> Result<Hops, Error> {
+    let since = std::time::Instant::now();
+    while ep.subscribers::<State>(PING)? < 1 || ep.publishers::<Control>(PONG)? < 1 {
+        if let Ok(Some(status)) = echo.try_wait() {
+            return Err(Error::Internal(format!("the ping-pong's echo ended ({status}) before it connected")));
+        }
+        if since.elapsed() > SILENCE {
+            return Err(Error::Internal(format!("the ping-pong's echo did not connect within {SILENCE:?}")));
+        }
         std::thread::sleep(Duration::from_millis(1));
     }
-    let mut h = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("bounds");
+    let mut hops = Hops { round_trip: histogram(), send: histogram(), ping: histogram(), pong: histogram() };
     for i in 0..warmup + n {
         let t0 = now_ns();
-        ping.send(state_with_tick(i))?;
+        ping.send(State { publish_ns: t0, ..state_with_tick(i) })?;
+        let sent = now_ns();
         wake.notify_peer()?;
-        let c = wake.next(&bus, &pong)?;
-        let rtt = now_ns() - t0;
+        let c = wake.next(ep, pong)?;
+        let back = now_ns();
         if c.tick != i {
             return Err(Error::Internal(format!("ping-pong out of order: sent {i}, got {}", c.tick)));
         }
         if i >= warmup {
-            h.saturating_record(rtt.max(1));
+            hops.round_trip.saturating_record((back - t0).max(1));
+            hops.send.saturating_record((sent - t0).max(1));
+            hops.ping.saturating_record(c.state_latency_ns.max(1));
+            hops.pong.saturating_record(back.saturating_sub(c.publish_ns).max(1));
         }
     }
-    ping.send(state_with_tick(STOP))?;
-    wake.notify_peer()?;
-    let _ = echo.wait();
-    Ok(h)
+    Ok(hops)
+}
+
+/// The echo's answer to `s`, held since `received` [ns]: its tick and the times of the hop.
+fn answer(s: &State, received: u64) -> Control {
+    Control {
+        tick: s.tick,
+        receive_ns: received,
+        state_latency_ns: received.saturating_sub(s.publish_ns),
+        publish_ns: now_ns(),
+        ..Control::default()
+    }
 }
 
 /// The echo peer (`supervisor bench-peer pingpong`): answers each ping with a `Control`.
-pub fn echo(run_id: &str, wait: WaitMode, iceoryx2_event: bool) -> Result<(), Error> {
+pub fn echo(run_id: &str, wait: WaitMode, bus: FloorBus, connect: Option<&str>) -> Result<(), Error> {
     common::os::signals::install_child_handlers();
-    let bus = Endpoint::open(&Route::shm(run_id), "bench-echo", INBOX_ECHO, wait)?;
-    let wake = Wake::open(iceoryx2_event, run_id, "bench-echo", INBOX_ECHO, INBOX_LEADER)?;
-    let ping = bus.inlet::<State>(PING)?;
-    let pong = bus.outlet::<Control>(PONG, &wake.outlet_inboxes(INBOX_LEADER))?;
-    let mut reply = Control::default();
+    let ep = Endpoint::open(&echo_route(run_id, connect), "bench-echo", INBOX_ECHO, wait)?;
+    if bus == FloorBus::ZenohInCallback {
+        return echo_in_callback(&ep);
+    }
+    let wake = Wake::open(bus == FloorBus::Iceoryx2Event, run_id, "bench-echo", INBOX_ECHO, INBOX_LEADER)?;
+    let ping = ep.inlet::<State>(PING)?;
+    let pong = ep.outlet::<Control>(PONG, &wake.outlet_inboxes(INBOX_LEADER))?;
     loop {
-        let s = wake.next(&bus, &ping)?;
+        let s = wake.next(&ep, &ping)?;
+        let received = now_ns();
         if s.tick == STOP || common::os::signals::stop_requested() {
             return Ok(());
         }
-        reply.tick = s.tick;
-        pong.send(reply)?;
+        pong.send(answer(&s, received))?;
         wake.notify_peer()?;
+    }
+}
+
+/// The echo answering each ping inside Zenoh's subscriber callback, on Zenoh's receive
+/// thread: no queue and no wake-up on its side, what a Zenoh user's own callback sees.
+fn echo_in_callback(ep: &Endpoint) -> Result<(), Error> {
+    let port = ep.zenoh().ok_or_else(|| Error::Internal("the in-callback echo needs a Zenoh endpoint".into()))?;
+    let pong = port.outlet::<Control>(PONG, &[INBOX_LEADER])?;
+    let (done, finished) = std::sync::mpsc::sync_channel::<Result<(), String>>(1);
+    let last = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(now_ns()));
+    let heard = last.clone();
+    let ping = port.on_each::<State>(PING, move |s| {
+        let received = now_ns();
+        heard.store(received, std::sync::atomic::Ordering::Relaxed);
+        if s.tick == STOP {
+            let _ = done.try_send(Ok(()));
+        } else if let Err(e) = pong.send_notifying(answer(&s, received), 1) {
+            let _ = done.try_send(Err(e.to_string()));
+        }
+    })?;
+    loop {
+        match finished.recv_timeout(Duration::from_millis(100)) {
+            Ok(r) => return r.map_err(|e| Error::Internal(format!("the in-callback echo's put: {e}"))),
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) if !common::os::signals::stop_requested() => {
+                if ping.malformed() > 0 {
+                    return Err(Error::Internal("the in-callback echo got pings of another size".into()));
+                }
+                let quiet = now_ns().saturating_sub(last.load(std::sync::atomic::Ordering::Relaxed));
+                if Duration::from_nanos(quiet) > SILENCE {
+                    return Err(Error::Internal(format!("the ping-pong's leader sent nothing for {SILENCE:?}")));
+                }
+            }
+            Err(_) => return Ok(()),
+        }
     }
 }

@@ -14,7 +14,9 @@ use serde::Serialize;
 
 use std::collections::BTreeMap;
 
+use super::pingpong::FloorBus;
 use super::rounds::{self, Measured, Spread};
+use super::zenoh_hops::{self, ZenohHops};
 use super::{live_run, pingpong, sem_floor, socket, BenchArgs, Stats};
 use crate::run::args::LiveArgs;
 use crate::run::child::ChildRun;
@@ -68,6 +70,8 @@ pub struct RoundTrip {
     pub zenoh_over_socket_p50: Spread,
     /// ... at p99.
     pub zenoh_over_socket_p99: Spread,
+    /// The Zenoh loop taken apart: Zenoh alone, hop by hop, against the socket.
+    pub zenoh_hops: ZenohHops,
     /// The Zenoh loop with every link mutual TLS (`--tls-*` given; else `None`).
     pub loop_zenoh_tls: Option<Measured>,
     /// Zenoh with TLS / plain Zenoh at p50.
@@ -108,6 +112,8 @@ pub struct RoundTrip {
 enum Which {
     Loop,
     Zenoh,
+    ZenohFloor,
+    ZenohFloorInCallback,
     ZenohTls,
     WithDisturbance,
     Floor,
@@ -126,6 +132,8 @@ impl Which {
         match self {
             Which::Loop => "loop",
             Which::Zenoh => "zenoh",
+            Which::ZenohFloor => "zenoh floor",
+            Which::ZenohFloorInCallback => "zenoh floor, in callback",
             Which::ZenohTls => "zenoh, TLS",
             Which::WithDisturbance => "loop with D > 0",
             Which::Floor => "floor",
@@ -144,7 +152,7 @@ impl Which {
 /// for event waits, Zenoh over TLS only with certificates.
 fn configurations(wait: WaitMode, tls: bool) -> Vec<Which> {
     use Which::*;
-    let mut all = vec![Loop, Floor, Socket, Zenoh, WithDisturbance];
+    let mut all = vec![Loop, Floor, Socket, Zenoh, ZenohFloor, ZenohFloorInCallback, WithDisturbance];
     if tls {
         all.push(ZenohTls);
     }
@@ -154,11 +162,17 @@ fn configurations(wait: WaitMode, tls: bool) -> Vec<Which> {
     all
 }
 
-/// The ping-pong floor of run `id` (its files removed after, whatever the outcome).
-fn floor(id: &str, exp: &Experiment, wait: WaitMode, iceoryx2_event: bool) -> Result<Stats, Error> {
-    let h = pingpong::lead(id, exp.ticks(), 1000.min(exp.ticks()), wait, iceoryx2_event);
+/// The ping-pong floor of run `id` over `bus` (its files removed after, whatever the
+/// outcome).
+fn floor(id: &str, exp: &Experiment, wait: WaitMode, bus: FloorBus) -> Result<pingpong::Hops, Error> {
+    let h = pingpong::lead(id, exp.ticks(), 1000.min(exp.ticks()), wait, bus);
     common::os::bus::remove_run_files(id);
-    Ok(Stats::of(&h?))
+    h
+}
+
+/// The round trip of the ping-pong floor of run `id` over iceoryx2.
+fn floor_round_trip(id: &str, exp: &Experiment, wait: WaitMode, bus: FloorBus) -> Result<Stats, Error> {
+    floor(id, exp, wait, bus).map(|h| Stats::of(&h.round_trip))
 }
 
 /// The loop of the round trip for `wait` (lockstep, `exp`'s ticks), with run id `id`.
@@ -172,8 +186,8 @@ fn lockstep_loop(args: &BenchArgs, exp: &Experiment, wait: WaitMode, id: String)
 }
 
 /// The socket baseline, writing its trace to `--socket-trace` when `trace` (event waits,
-/// first round).
-fn socket_baseline(args: &BenchArgs, exp: &Experiment, wait: WaitMode, trace: bool) -> Result<Stats, Error> {
+/// first round): its round trip and its state hop.
+fn socket_baseline(args: &BenchArgs, exp: &Experiment, wait: WaitMode, trace: bool) -> Result<Got, Error> {
     let mut trace = match (&args.socket_trace, wait, trace) {
         (Some(p), WaitMode::Event, true) => {
             Some(common::trace::TraceWriter::create(p, exp.controller).map_err(|e| Error::Internal(e.to_string()))?)
@@ -194,7 +208,7 @@ fn socket_baseline(args: &BenchArgs, exp: &Experiment, wait: WaitMode, trace: bo
     if let Some(e) = trace_err {
         return Err(Error::Internal(format!("--socket-trace: {e}")));
     }
-    Ok(Stats::of(&sock))
+    Ok((vec![("socket", Stats::of(&sock.round_trip)), ("socket_state", Stats::of(&sock.state))], None))
 }
 
 /// What one run of a configuration measured: its figures by name, and the share of a
@@ -217,7 +231,20 @@ fn run_once(args: &BenchArgs, exp: &Experiment, wait: WaitMode, which: Which, ro
         Which::Zenoh => {
             let mut zenoh = child("z");
             zenoh.live.transport = Transport::Zenoh;
-            one("zenoh", sense(&zenoh))
+            let summary = live_run(&zenoh)?;
+            let state = Stats::of_summary(&summary, "state_one_way")?;
+            Ok((vec![("zenoh", Stats::of_summary(&summary, "sense_to_actuate")?), ("zenoh_state", state)], None))
+        }
+        Which::ZenohFloor => {
+            let h = floor(&format!("benchzf{pid}-{w}"), exp, wait, FloorBus::Zenoh)?;
+            let figures = [("zenoh_floor", &h.round_trip), ("zenoh_put", &h.send), ("zenoh_to_thread", &h.ping)];
+            let mut got: Vec<_> = figures.into_iter().map(|(k, h)| (k, Stats::of(h))).collect();
+            got.push(("zenoh_back", Stats::of(&h.pong)));
+            Ok((got, None))
+        }
+        Which::ZenohFloorInCallback => {
+            let h = floor(&format!("benchzc{pid}-{w}"), exp, wait, FloorBus::ZenohInCallback)?;
+            Ok((vec![("zenoh_in_callback", Stats::of(&h.round_trip)), ("zenoh_to_callback", Stats::of(&h.ping))], None))
         }
         Which::ZenohTls => {
             let mut zenoh = child("t");
@@ -233,8 +260,10 @@ fn run_once(args: &BenchArgs, exp: &Experiment, wait: WaitMode, which: Which, ro
             let control = Stats::of_summary(&summary, "sense_to_actuate")?;
             Ok((vec![("with_d", control), ("d_latency", Stats::of_summary(&summary, "disturbance_latency")?)], None))
         }
-        Which::Floor => one("floor", floor(&format!("benchpp{pid}-{w}"), exp, wait, false)),
-        Which::FloorEvent => one("floor_event", floor(&format!("benchev{pid}"), exp, wait, true)),
+        Which::Floor => one("floor", floor_round_trip(&format!("benchpp{pid}-{w}"), exp, wait, FloorBus::Iceoryx2)),
+        Which::FloorEvent => {
+            one("floor_event", floor_round_trip(&format!("benchev{pid}"), exp, wait, FloorBus::Iceoryx2Event))
+        }
         Which::FloorSemaphore => {
             let id = format!("benchsem{pid}");
             let r = sem_floor::lead(&id, exp.ticks(), 1000.min(exp.ticks()));
@@ -242,7 +271,7 @@ fn run_once(args: &BenchArgs, exp: &Experiment, wait: WaitMode, which: Which, ro
             let (h, share) = r?;
             Ok((vec![("floor_semaphore", Stats::of(&h))], Some(share)))
         }
-        Which::Socket => one("socket", socket_baseline(args, exp, wait, round == 0)),
+        Which::Socket => socket_baseline(args, exp, wait, round == 0),
         Which::PinnedLoop => {
             let mut run = child("p");
             run.live.pin = true;
@@ -252,15 +281,16 @@ fn run_once(args: &BenchArgs, exp: &Experiment, wait: WaitMode, which: Which, ro
         // inherit the binding when they are spawned.
         Which::PinnedFloor => {
             let _pin = pinned()?;
-            one("pin_floor", floor(&format!("benchpp{pid}-{w}-pin"), exp, wait, false))
+            one("pin_floor", floor_round_trip(&format!("benchpp{pid}-{w}-pin"), exp, wait, FloorBus::Iceoryx2))
         }
         Which::PinnedFloorEvent => {
             let _pin = pinned()?;
-            one("pin_floor_event", floor(&format!("benchpp{pid}-{w}-pin"), exp, wait, true))
+            let id = format!("benchpp{pid}-{w}-pin");
+            one("pin_floor_event", floor_round_trip(&id, exp, wait, FloorBus::Iceoryx2Event))
         }
         Which::PinnedSocket => {
             let _pin = pinned()?;
-            one("pin_socket", socket::run(exp, wait, |_| {}).map(|h| Stats::of(&h)))
+            one("pin_socket", socket::run(exp, wait, |_| {}).map(|h| Stats::of(&h.round_trip)))
         }
     }
 }
@@ -313,6 +343,13 @@ pub fn measure(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<Rou
     let floor_pingpong = take("floor").ok_or_else(missing)?;
     let socket_loop = take("socket").ok_or_else(missing)?;
     let loop_zenoh = take("zenoh").ok_or_else(missing)?;
+    let mut need = |key: &str| take(key).ok_or_else(missing);
+    let zenoh_hops = ZenohHops::of(
+        [need("zenoh_floor")?, need("zenoh_in_callback")?, need("zenoh_put")?, need("zenoh_to_thread")?],
+        [need("zenoh_to_callback")?, need("zenoh_back")?, need("zenoh_state")?, need("socket_state")?],
+        &socket_loop,
+        &loop_zenoh,
+    );
     let loop_zenoh_tls = take("zenoh_tls");
     let loop_with_disturbance = take("with_d").ok_or_else(missing)?;
     let disturbance_latency = take("d_latency").ok_or_else(missing)?;
@@ -341,6 +378,7 @@ pub fn measure(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<Rou
         socket_over_loop_p99: socket_loop.over(&loop_iceoryx2, p99),
         zenoh_over_socket_p50: loop_zenoh.over(&socket_loop, p50),
         zenoh_over_socket_p99: loop_zenoh.over(&socket_loop, p99),
+        zenoh_hops,
         zenoh_tls_over_zenoh_p50: loop_zenoh_tls.as_ref().map(|t| t.over(&loop_zenoh, p50)),
         zenoh_tls_over_zenoh_p99: loop_zenoh_tls.as_ref().map(|t| t.over(&loop_zenoh, p99)),
         loop_zenoh_tls,
@@ -369,13 +407,16 @@ glossary
             (woken as the loop is; 'iceoryx2 event' and 'semaphore' wake it otherwise)
   socket    the same loop over a Unix domain socket: the conventional baseline
   zenoh     the same loop over Zenoh on loopback TCP ('TLS': every link mutual TLS)
+  zenoh floor  a bare Zenoh ping-pong with the loop's payloads and waits ('in callback':
+            the echo answers inside Zenoh's callback); a hop is one sample from its
+            send until the receiver holds it, on one clock
   D > 0     the loop with the disturbance injector answering each state too
   one CPU   loop, floor and socket with both ends on one CPU (event waits)
   a/b       the median over the rounds of each round's a / b (min–max over the rounds);
             the rows are each percentile's median over the rounds";
 
 /// One line of the round-trip table: the medians, and the p50's spread over the rounds.
-fn row(out: &mut impl Write, name: &str, m: &Measured) {
+pub(super) fn row(out: &mut impl Write, name: &str, m: &Measured) {
     let s = &m.median;
     let p50 = Spread::of(m.rounds.iter().map(|r| r.p50_us).collect());
     let _ = writeln!(
@@ -386,7 +427,7 @@ fn row(out: &mut impl Write, name: &str, m: &Measured) {
 }
 
 /// One ratio line: `a/b p50 median (min–max), p99 …`.
-fn ratio_line(out: &mut impl Write, name: &str, p50: &Spread, p99: Option<&Spread>) {
+pub(super) fn ratio_line(out: &mut impl Write, name: &str, p50: &Spread, p99: Option<&Spread>) {
     let f = |s: &Spread| format!("{:.2} ({:.2}–{:.2})", s.median, s.min, s.max);
     let p99 = p99.map(|s| format!(", p99 {}", f(s))).unwrap_or_default();
     let _ = writeln!(out, "  → {name}: p50 {}{p99}", f(p50));
@@ -435,6 +476,7 @@ fn print_one(out: &mut impl Write, r: &RoundTrip) {
         row(out, "zenoh, TLS", t);
         ratio_line(out, "zenoh TLS/zenoh", p50, Some(p99));
     }
+    zenoh_hops::print(out, &r.zenoh_hops);
     let _ = writeln!(out, "what the disturbance costs");
     row(out, "loop with D > 0", &r.loop_with_disturbance);
     row(out, "its disturbance latency", &r.disturbance_latency);

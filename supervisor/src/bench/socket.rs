@@ -66,9 +66,17 @@ fn accept_from(
     }
 }
 
+/// What the socket loop measured [ns], one sample per tick.
+pub struct SocketHops {
+    /// Sense → actuate: the state written → the control read back.
+    pub round_trip: Histogram<u64>,
+    /// The state's hop alone: written → the controller's read returns.
+    pub state: Histogram<u64>,
+}
+
 /// Runs the experiment's loop for `exp.ticks()` ticks with the law in a peer process;
-/// returns the sense → actuate round trips [ns] and the trace rows.
-pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) -> Result<Histogram<u64>, Error> {
+/// returns the round trips and state hops, and the trace rows to `sink`.
+pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) -> Result<SocketHops, Error> {
     // The socket's directory, removed on every way out.
     let scratch = crate::run::child::Scratch::new("cmm-bench-socket")?;
     let path = scratch.0.join(format!("loop-{}.sock", crate::spelling::kebab(&wait)));
@@ -99,7 +107,8 @@ pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) ->
     let law = exp.law(); // only for the Lyapunov column; the peer runs the real one
     let dt = exp.period();
     let mut machine = Machine::new(truth, exp.initial_state(), dt, exp.substeps);
-    let mut h = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("bounds");
+    let histogram = || Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("bounds");
+    let mut h = SocketHops { round_trip: histogram(), state: histogram() };
     for k in 0..exp.ticks() {
         let x = machine.measurement();
         let mut st = crate::bench::pingpong::state_with_tick(k);
@@ -111,7 +120,8 @@ pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) ->
         st.publish_ns = t0;
         stream.write_all(bytemuck::bytes_of(&st)).map_err(|e| Error::Internal(format!("socket write: {e}")))?;
         let c: Control = read_sample(&mut stream, wait).map_err(|e| Error::Internal(format!("socket read: {e}")))?;
-        h.saturating_record((now_ns() - t0).max(1));
+        h.round_trip.saturating_record((now_ns() - t0).max(1));
+        h.state.saturating_record(c.state_latency_ns.max(1));
         if c.tick != k {
             return Err(Error::Internal(format!("socket loop out of order: tick {k}, answer {}", c.tick)));
         }

@@ -365,6 +365,32 @@ impl Port {
         Ok(NetInlet { rx, malformed, expected: encoded_len::<T>(), _subscriber: subscriber, _token: token })
     }
 
+    /// A subscriber on `service` handing each sample to `f` on Zenoh's receive thread:
+    /// no queue, no inbox, what a Zenoh user's own callback sees (the bench measures the
+    /// inlets' hand-off against it). Samples of another size are dropped and counted.
+    pub fn on_each<T: Payload>(
+        &self,
+        service: &str,
+        f: impl Fn(T) + Send + Sync + 'static,
+    ) -> Result<OnEach, BusError> {
+        let key = key(&self.run_id, service);
+        let malformed = Arc::new(AtomicU64::new(0));
+        let bad = malformed.clone();
+        let subscriber = self
+            .session
+            .declare_subscriber(key.clone())
+            .callback(move |sample| match decode::<T>(&sample.payload().to_bytes()) {
+                Some((_, value)) => f(value),
+                None => {
+                    bad.fetch_add(1, Ordering::Relaxed);
+                }
+            })
+            .wait()
+            .map_err(|e| zerr(&key, e))?;
+        let token = self.token(service, Side::Subscriber)?;
+        Ok(OnEach { malformed, _subscriber: subscriber, _token: token })
+    }
+
     /// Blocks until the inbox is woken or `timeout` passes.
     #[inline]
     pub fn wait(&self, timeout: Duration) {
@@ -455,6 +481,20 @@ impl<T: Payload> NetInlet<T> {
                 )),
             },
         }
+    }
+}
+
+/// A subscriber whose samples go to a callback ([`Port::on_each`]); dropping it ends it.
+pub struct OnEach {
+    malformed: Arc<AtomicU64>,
+    _subscriber: Subscriber<()>,
+    _token: LivelinessToken,
+}
+
+impl OnEach {
+    /// Samples of another size seen so far (a peer of another build).
+    pub fn malformed(&self) -> u64 {
+        self.malformed.load(Ordering::Relaxed)
     }
 }
 
