@@ -334,10 +334,12 @@ mod tests {
         for i in [1, 4, 5, 8, 9] {
             assert_eq!(a_end[i], a_mid[i]);
         }
-        // From the centre by l_a is from end A by L/2 + l_a.
-        let p = Physical::default();
-        let from_a = Physical { l_a: 0.5 * p.length + p.l_a, ..p };
-        let g = Physical { l_a_from: LaFrom::Center, ..p }.geometry();
-        assert_eq!((g.l1, g.l2, g.i_cm), (from_a.geometry().l1, from_a.geometry().l2, from_a.geometry().i_cm));
+        // From the centre by l_a = 0.4 is 1.15 m from end A: the CM of a 200 kg beam
+        // (centre at 0.75) and 100 kg there, and the inertia about it.
+        let g = Physical { l_a_from: LaFrom::Center, ..Default::default() }.geometry();
+        let x_cm: f64 = (200.0 * 0.75 + 100.0 * 1.15) / 300.0;
+        let i_cm = 200.0 * 1.5 * 1.5 / 12.0 + 200.0 * (0.75 - x_cm).powi(2) + 100.0 * (1.15 - x_cm).powi(2);
+        assert!((g.l1 - x_cm).abs() < 1e-12 && (g.l2 - (1.5 - x_cm)).abs() < 1e-12, "{g:?}");
+        assert!((g.i_cm - i_cm).abs() < 1e-9, "{g:?}");
     }
 }

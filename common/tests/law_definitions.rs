@@ -15,8 +15,8 @@
 use common::control::multi_input::{sliding_surface, Gains, MultiInput};
 use common::control::robust::Robust;
 use common::control::single_input::{self, SingleGains, SingleInput};
-use common::control::{ControlLaw, Measurement, MAX_ESTIMATES};
-use common::model::{Params, N_PARAMS, V3};
+use common::control::{ControlLaw, ControlOutput, Measurement, MAX_ESTIMATES};
+use common::model::{Params, Physical, N_PARAMS, V3};
 use common::trajectory::Trajectory;
 
 /// A smooth motion that is not the desired one: `q(t)` and its first three derivatives.
@@ -197,5 +197,27 @@ fn iv_c_force_and_update_are_the_formulas() {
             let got = after[i] - est0[i];
             assert!((got - want).abs() <= 1e-9 * want.abs() + 1e-15, "estimate {i}: {got} against {want}");
         }
+    }
+}
+
+/// IV.C's Lyapunov function is eq (27), `V = ½|h| s² + ½γ⁻¹(h̃² + Σ α̃_i²)`, with `h` and
+/// `α` the companion form's (20) of the true parameters.
+#[test]
+fn iv_c_lyapunov_is_eq_27() {
+    let gains = SingleGains { lambda: LAMBDA_C, k: 700.0, gamma: 3.0 };
+    let truth = Physical::default().params();
+    let c = truth.companion();
+    let law = SingleInput::new(gains, Trajectory::SinSquared, [0.0; 6]);
+    let tilde = [0.5, -1.0, 2.0, 0.25, -3.0, 4.0];
+    let mut estimates = [0.0; MAX_ESTIMATES];
+    estimates[0] = c.h + tilde[0];
+    for i in 0..5 {
+        estimates[i + 1] = c.alpha[i] + tilde[i + 1];
+    }
+    for s in [0.0, 0.7, -2.5] {
+        let out = ControlOutput { tau: V3::zeros(), s: V3::new(s, 0.0, 0.0), estimates };
+        let want = 0.5 * c.h.abs() * s * s + 0.5 * tilde.iter().map(|x| x * x).sum::<f64>() / gains.gamma;
+        let got = law.lyapunov(&truth, &out);
+        assert!((got - want).abs() <= 1e-9 * want, "s = {s}: {got} against {want}");
     }
 }

@@ -377,17 +377,32 @@ fn each_kind_describes_the_law_it_makes() {
         assert_eq!(kind.estimate_names().len(), n, "{kind:?}: one name per estimate");
         assert_eq!(kind.sliding_names().len(), if single { 1 } else { 3 }, "{kind:?}");
         let truth = kind.truth(&exp.params());
-        assert!(truth[n..].iter().all(|&v| v == 0.0), "{kind:?}: {truth:?}");
+        if single {
+            assert_eq!(truth[n..], [0.0; MAX_ESTIMATES - 6], "IV.C's truth past its six");
+        }
         let want = if single { exp.params().companion().as_vector().to_vec() } else { exp.params().a.to_vec() };
         assert_eq!(&truth[..n], &want[..], "{kind:?}");
-        if kind != LawKind::Pd {
+        if kind == LawKind::Pd {
+            assert_eq!(law.estimates(), [0.0; MAX_ESTIMATES], "PD carries no model");
+        } else {
             assert_eq!(law.estimates(), truth, "{kind:?}: started from the truth");
+            // A restarted controller resumes from what it published.
+            let mut resumed = [0.0; MAX_ESTIMATES];
+            resumed[..n].iter_mut().enumerate().for_each(|(i, v)| *v = 1.5 + i as f64);
+            law.set_estimates(&resumed);
+            // Computed torque's model is fixed: nothing resumes it.
+            let want = if kind == LawKind::ComputedTorque { truth } else { resumed };
+            assert_eq!(law.estimates(), want, "{kind:?}: set_estimates");
+            law.set_estimates(&truth);
         }
         let x = Measurement { q: V3::new(0.1, 0.01, 0.05), dq: V3::zeros(), ddq: V3::zeros() };
+        // Off the trajectory on every axis (q_d(0) = 0): each of s's components is live.
         let out = law.step(0.0, &x, exp.period());
-        assert!(out.estimates[n..MAX_ESTIMATES].iter().all(|&v| v == 0.0), "{kind:?}: {:?}", out.estimates);
         if single {
-            assert_eq!((out.s[1], out.s[2]), (0.0, 0.0), "IV.C's s is a scalar");
+            assert_eq!(out.estimates[n..], [0.0; MAX_ESTIMATES - 6], "IV.C's estimates past its six");
+            assert!(out.s[0] != 0.0 && (out.s[1], out.s[2]) == (0.0, 0.0), "IV.C's s is a scalar: {}", out.s);
+        } else {
+            assert!(out.s.iter().all(|&si| si != 0.0), "{kind:?}: three sliding variables: {}", out.s);
         }
     }
 }

@@ -169,6 +169,13 @@ fn numerator_matches_the_state_space_transfer_function() {
 #[test]
 fn force_to_position_is_minimum_phase() {
     let zeros = nominal().f_to_x_zeros();
+    // Each is a root of the numerator, to rounding of its terms.
+    let n = nominal().f_to_x_numerator();
+    for z in zeros {
+        let value = ((z * n[0] + n[1]) * z + n[2]) * z + n[3];
+        let scale = n[0].abs() * z.norm().powi(3) + n[1].abs() * z.norm_sqr() + n[2].abs() * z.norm() + n[3].abs();
+        assert!(value.norm() < 1e-9 * scale, "{z} is not a zero of {n:?}: {value}");
+    }
     assert!(zeros.iter().all(|z| z.re < 0.0), "zeros {zeros:?}");
     // A complex pair sits almost on the rotational pole pair (docs/MODEL-NOTES.md): lightly
     // damped, so the internal dynamics ring but stay bounded.

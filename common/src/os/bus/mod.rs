@@ -207,10 +207,9 @@ impl Endpoint {
     /// Waits for the next notification of this endpoint's inbox, at most `timeout`.
     /// Spinning returns at once (the caller polls its inlets again); over Zenoh it first
     /// yields the CPU, since what it waits for arrives on Zenoh's own threads, which a
-    /// spinner would keep off a core (on 2 vCPUs: p99 of the lockstep loop about 1 ms →
-    /// 0.12 ms, BENCHMARKS.md section 7). Event-driven blocks on the inbox. Either way
-    /// the caller drains its inlets afterwards: a wake-up says only that something may
-    /// have arrived.
+    /// spinner would keep off a core (BENCHMARKS.md section 7). Event-driven blocks on
+    /// the inbox. Either way the caller drains its inlets afterwards: a wake-up says
+    /// only that something may have arrived.
     #[inline]
     pub fn wait(&self, timeout: Duration) -> Result<(), BusError> {
         match (self.wait, &self.port) {
