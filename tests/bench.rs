@@ -147,15 +147,25 @@ fn check_zenoh_hops(
     stdout: &str,
     wait: &str,
 ) {
-    let parts = ["floor", "floor_in_callback", "put", "to_thread", "to_callback", "back", "loop_state", "socket_state"];
+    let parts = [
+        "floor",
+        "floor_in_callback",
+        "put",
+        "to_thread",
+        "to_callback",
+        "back",
+        "back_from_callback",
+        "loop_state",
+        "socket_state",
+    ];
     for part in parts {
         assert_measured(&z[part], 3, 2000, &format!("{wait} zenoh_hops.{part}"));
     }
     for (ratio, a, b, printed) in [
         ("floor_over_socket_p50", &z["floor"], socket, "zenoh floor/socket"),
-        ("loop_over_floor_p50", zenoh, &z["floor"], "zenoh/zenoh floor"),
+        ("loop_over_zenoh_floor_p50", zenoh, &z["floor"], "zenoh/zenoh floor"),
         ("thread_over_callback_p50", &z["to_thread"], &z["to_callback"], "thread/callback"),
-        ("hop_over_socket_p50", &z["loop_state"], &z["socket_state"], "zenoh hop/socket hop"),
+        ("state_hop_over_socket_p50", &z["loop_state"], &z["socket_state"], "zenoh hop/socket hop"),
     ] {
         assert_ratio(&z[ratio], a, b, "p50_us", &format!("{wait} zenoh_hops.{ratio}"));
         let median = z[ratio]["median"].as_f64().unwrap();
@@ -166,6 +176,7 @@ fn check_zenoh_hops(
     let p50 = |v: &serde_json::Value| v["median"]["p50_us"].as_f64().unwrap();
     assert!(p50(&z["to_thread"]) < p50(&z["floor"]) && p50(&z["back"]) < p50(&z["floor"]), "{wait}: {z}");
     assert!(p50(&z["to_callback"]) < p50(&z["floor_in_callback"]), "{wait}: {z}");
+    assert!(p50(&z["back_from_callback"]) < p50(&z["floor_in_callback"]), "{wait}: {z}");
 }
 
 /// The picture of the comparison, both formats, its legend naming every configuration.

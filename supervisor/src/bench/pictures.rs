@@ -50,7 +50,7 @@ fn round_trip(dir: &Path, r: &RoundTrip) -> Result<Vec<PathBuf>, Error> {
 }
 
 /// Where the Zenoh loop's time goes for one wait strategy: the socket's state hop, the
-/// Zenoh floor's hops and round trip, the Zenoh loop's state hop.
+/// Zenoh floor's hops, the Zenoh loop's state hop (six curves, one per colour).
 fn zenoh_hops(dir: &Path, r: &RoundTrip) -> Result<Vec<PathBuf>, Error> {
     let (w, z) = (crate::spelling::kebab(&r.wait), &r.zenoh_hops);
     let curves = [
@@ -58,11 +58,11 @@ fn zenoh_hops(dir: &Path, r: &RoundTrip) -> Result<Vec<PathBuf>, Error> {
         ("zenoh floor: put()", &z.put),
         ("zenoh floor: hop to the callback", &z.to_callback),
         ("zenoh floor: hop to the thread", &z.to_thread),
+        ("zenoh floor: back, put in callback", &z.back_from_callback),
         ("zenoh loop: state hop", &z.loop_state),
-        ("zenoh floor: round trip", &z.floor),
     ];
     let curves: Vec<Curve> = curves.iter().enumerate().map(|(i, (label, m))| curve(i, *label, &m.median)).collect();
-    let title = format!("zenoh, {w} waits: one sample's hops against the socket's (medians of {} rounds)", r.rounds);
+    let title = format!("zenoh, {w} waits: each hop's latency against the socket's (medians of {} rounds)", r.rounds);
     write(dir, &format!("zenoh-hops-{w}"), &title, &curves)
 }
 

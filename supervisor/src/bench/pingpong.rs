@@ -217,6 +217,14 @@ fn exchange(
         if c.tick != i {
             return Err(Error::Internal(format!("ping-pong out of order: sent {i}, got {}", c.tick)));
         }
+        // One clock: the echo held the ping after it was sent and answered before the
+        // pong came back, so the hops add up to the round trip.
+        if !(t0 <= c.receive_ns && c.receive_ns <= c.publish_ns && c.publish_ns <= back) {
+            return Err(Error::Internal(format!(
+                "ping-pong tick {i}: the echo held it at {} and answered at {}, not between {t0} and {back}",
+                c.receive_ns, c.publish_ns
+            )));
+        }
         if i >= warmup {
             hops.round_trip.saturating_record((back - t0).max(1));
             hops.send.saturating_record((sent - t0).max(1));

@@ -170,7 +170,7 @@ fn floor(id: &str, exp: &Experiment, wait: WaitMode, bus: FloorBus) -> Result<pi
     h
 }
 
-/// The round trip of the ping-pong floor of run `id` over iceoryx2.
+/// The round trip of the ping-pong floor of run `id` over `bus`, without its hops.
 fn floor_round_trip(id: &str, exp: &Experiment, wait: WaitMode, bus: FloorBus) -> Result<Stats, Error> {
     floor(id, exp, wait, bus).map(|h| Stats::of(&h.round_trip))
 }
@@ -244,7 +244,10 @@ fn run_once(args: &BenchArgs, exp: &Experiment, wait: WaitMode, which: Which, ro
         }
         Which::ZenohFloorInCallback => {
             let h = floor(&format!("benchzc{pid}-{w}"), exp, wait, FloorBus::ZenohInCallback)?;
-            Ok((vec![("zenoh_in_callback", Stats::of(&h.round_trip)), ("zenoh_to_callback", Stats::of(&h.ping))], None))
+            let figures = [("zenoh_in_callback", &h.round_trip), ("zenoh_to_callback", &h.ping)];
+            let mut got: Vec<_> = figures.into_iter().map(|(k, h)| (k, Stats::of(h))).collect();
+            got.push(("zenoh_back_from_callback", Stats::of(&h.pong)));
+            Ok((got, None))
         }
         Which::ZenohTls => {
             let mut zenoh = child("t");
@@ -346,7 +349,8 @@ pub fn measure(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<Rou
     let mut need = |key: &str| take(key).ok_or_else(missing);
     let zenoh_hops = ZenohHops::of(
         [need("zenoh_floor")?, need("zenoh_in_callback")?, need("zenoh_put")?, need("zenoh_to_thread")?],
-        [need("zenoh_to_callback")?, need("zenoh_back")?, need("zenoh_state")?, need("socket_state")?],
+        [need("zenoh_to_callback")?, need("zenoh_back_from_callback")?, need("zenoh_back")?],
+        [need("zenoh_state")?, need("socket_state")?],
         &socket_loop,
         &loop_zenoh,
     );

@@ -27,9 +27,11 @@ pub struct ZenohHops {
     pub put: Measured,
     /// The floor's ping sent → the echo's waiting thread holds it.
     pub to_thread: Measured,
-    /// The in-callback floor's ping sent → Zenoh's callback holds it. (Its pong, put from
-    /// inside Zenoh's runtime, pays a hand-off of its own: tokio's `block_in_place`.)
+    /// The in-callback floor's ping sent → Zenoh's callback holds it.
     pub to_callback: Measured,
+    /// The in-callback floor's pong (put from inside Zenoh's runtime, through tokio's
+    /// `block_in_place`) → the leader's waiting thread holds it.
+    pub back_from_callback: Measured,
     /// The floor's pong sent → the leader's waiting thread holds it.
     pub back: Measured,
     /// The Zenoh loop's state published → the controller holds it.
@@ -39,11 +41,11 @@ pub struct ZenohHops {
     /// Zenoh floor / socket loop at p50: Zenoh alone against the socket.
     pub floor_over_socket_p50: Spread,
     /// Zenoh loop / Zenoh floor at p50: what the loop adds over Zenoh alone.
-    pub loop_over_floor_p50: Spread,
+    pub loop_over_zenoh_floor_p50: Spread,
     /// The floor's ping to the echo's thread / to its callback at p50: the hand-off.
     pub thread_over_callback_p50: Spread,
     /// The hop both loops make, the state's: Zenoh loop / socket loop at p50.
-    pub hop_over_socket_p50: Spread,
+    pub state_hop_over_socket_p50: Spread,
 }
 
 impl ZenohHops {
@@ -51,21 +53,23 @@ impl ZenohHops {
     /// the Zenoh loop's round trips.
     pub fn of(
         [floor, floor_in_callback, put, to_thread]: [Measured; 4],
-        [to_callback, back, loop_state, socket_state]: [Measured; 4],
+        [to_callback, back_from_callback, back]: [Measured; 3],
+        [loop_state, socket_state]: [Measured; 2],
         socket_loop: &Measured,
         loop_zenoh: &Measured,
     ) -> ZenohHops {
         let p50: fn(&Stats) -> f64 = |s| s.p50_us;
         ZenohHops {
             floor_over_socket_p50: floor.over(socket_loop, p50),
-            loop_over_floor_p50: loop_zenoh.over(&floor, p50),
+            loop_over_zenoh_floor_p50: loop_zenoh.over(&floor, p50),
             thread_over_callback_p50: to_thread.over(&to_callback, p50),
-            hop_over_socket_p50: loop_state.over(&socket_state, p50),
+            state_hop_over_socket_p50: loop_state.over(&socket_state, p50),
             floor,
             floor_in_callback,
             put,
             to_thread,
             to_callback,
+            back_from_callback,
             back,
             loop_state,
             socket_state,
@@ -79,13 +83,14 @@ pub fn print(out: &mut impl Write, z: &ZenohHops) {
     row(out, "zenoh floor", &z.floor);
     row(out, "zenoh floor, in callback", &z.floor_in_callback);
     ratio_line(out, "zenoh floor/socket", &z.floor_over_socket_p50, None);
-    ratio_line(out, "zenoh/zenoh floor", &z.loop_over_floor_p50, None);
+    ratio_line(out, "zenoh/zenoh floor", &z.loop_over_zenoh_floor_p50, None);
     row(out, "hop: zenoh floor's put()", &z.put);
     row(out, "hop: zenoh floor → callback", &z.to_callback);
     row(out, "hop: zenoh floor → thread", &z.to_thread);
     ratio_line(out, "thread/callback", &z.thread_over_callback_p50, None);
     row(out, "hop: zenoh floor, back", &z.back);
+    row(out, "hop: in callback, back", &z.back_from_callback);
     row(out, "hop: zenoh loop's state", &z.loop_state);
     row(out, "hop: socket loop's state", &z.socket_state);
-    ratio_line(out, "zenoh hop/socket hop", &z.hop_over_socket_p50, None);
+    ratio_line(out, "zenoh hop/socket hop", &z.state_hop_over_socket_p50, None);
 }
