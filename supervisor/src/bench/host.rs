@@ -48,7 +48,7 @@ fn at_or_above(h: &Histogram<u64>, ns: u64) -> u64 {
 
 /// Spins for `seconds` reading the monotonic clock and records every gap ≥ 10 µs.
 pub fn stall_profile(seconds: f64) -> (StallProfile, Histogram<u64>) {
-    let mut h = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("bounds");
+    let mut h = super::histogram();
     let start = now_ns();
     let end = start + (seconds * 1e9) as u64;
     let mut last = start;

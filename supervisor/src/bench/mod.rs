@@ -177,6 +177,11 @@ pub struct Report {
     pub netns: Option<Vec<netns::NetnsRun>>,
 }
 
+/// An empty latency histogram [ns]: 1 ns to 60 s, 3 significant digits.
+fn histogram() -> Histogram<u64> {
+    Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("bounds")
+}
+
 fn machine_info() -> MachineInfo {
     let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let kernel = std::process::Command::new("uname")

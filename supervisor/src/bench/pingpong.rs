@@ -127,12 +127,13 @@ pub struct Hops {
     pub pong: Histogram<u64>,
 }
 
-fn histogram() -> Histogram<u64> {
-    Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("bounds")
+/// The floor's Zenoh links: lossless (congestion blocks, as in lockstep), plain TCP.
+fn links(listen: Vec<String>, connect: Vec<String>) -> net::Links {
+    net::Links { listen, connect, lossless: true, who: None, files: Default::default() }
 }
 
 /// The leader's route and, over Zenoh, the locator the echo connects to: the leader
-/// listens on a free loopback port (lossless: congestion blocks, as in lockstep).
+/// listens on a free loopback port.
 fn leader_route(run_id: &str, bus: FloorBus) -> Result<(Route, Option<String>), Error> {
     if !bus.is_zenoh() {
         return Ok((Route::shm(run_id), None));
@@ -141,21 +142,12 @@ fn leader_route(run_id: &str, bus: FloorBus) -> Result<(Route, Option<String>), 
         .and_then(|l| l.local_addr())
         .map_err(|e| Error::io("find a free loopback port for the Zenoh floor", e))?;
     let at = net::locator(net::Scheme::Tcp, addr);
-    let links =
-        net::Links { listen: vec![at.clone()], connect: vec![], lossless: true, who: None, files: Default::default() };
-    Ok((Route { net: Some(links), ..Route::shm(run_id) }, Some(at)))
+    Ok((Route { net: Some(links(vec![at.clone()], vec![])), ..Route::shm(run_id) }, Some(at)))
 }
 
 /// The echo's route: the leader's run, over Zenoh connected to `connect`.
 fn echo_route(run_id: &str, connect: Option<&str>) -> Route {
-    let net = connect.map(|c| net::Links {
-        listen: vec![],
-        connect: vec![c.to_owned()],
-        lossless: true,
-        who: None,
-        files: Default::default(),
-    });
-    Route { net, ..Route::shm(run_id) }
+    Route { net: connect.map(|c| links(vec![], vec![c.to_owned()])), ..Route::shm(run_id) }
 }
 
 /// The leader: `n` round trips after `warmup` over `bus`, and their hops.
@@ -206,7 +198,8 @@ fn exchange(
         }
         std::thread::sleep(Duration::from_millis(1));
     }
-    let mut hops = Hops { round_trip: histogram(), send: histogram(), ping: histogram(), pong: histogram() };
+    let h = super::histogram;
+    let mut hops = Hops { round_trip: h(), send: h(), ping: h(), pong: h() };
     for i in 0..warmup + n {
         let t0 = now_ns();
         ping.send(State { publish_ns: t0, ..state_with_tick(i) })?;

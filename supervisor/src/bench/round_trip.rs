@@ -10,6 +10,7 @@ use std::io::Write;
 use common::config::{Experiment, ExperimentArgs};
 use common::error::Error;
 use common::options::{ClockMode, Transport, WaitMode};
+use hdrhistogram::Histogram;
 use serde::Serialize;
 
 use std::collections::BTreeMap;
@@ -211,6 +212,11 @@ fn socket_baseline(args: &BenchArgs, exp: &Experiment, wait: WaitMode, trace: bo
     Ok((vec![("socket", Stats::of(&sock.round_trip)), ("socket_state", Stats::of(&sock.state))], None))
 }
 
+/// Each histogram's figures, under its name.
+fn named<const N: usize>(histograms: [(&'static str, &Histogram<u64>); N]) -> Vec<(&'static str, Stats)> {
+    histograms.into_iter().map(|(k, h)| (k, Stats::of(h))).collect()
+}
+
 /// What one run of a configuration measured: its figures by name, and the share of a
 /// core the semaphore floor's leader used.
 type Got = (Vec<(&'static str, Stats)>, Option<f64>);
@@ -237,17 +243,13 @@ fn run_once(args: &BenchArgs, exp: &Experiment, wait: WaitMode, which: Which, ro
         }
         Which::ZenohFloor => {
             let h = floor(&format!("benchzf{pid}-{w}"), exp, wait, FloorBus::Zenoh)?;
-            let figures = [("zenoh_floor", &h.round_trip), ("zenoh_put", &h.send), ("zenoh_to_thread", &h.ping)];
-            let mut got: Vec<_> = figures.into_iter().map(|(k, h)| (k, Stats::of(h))).collect();
-            got.push(("zenoh_back", Stats::of(&h.pong)));
-            Ok((got, None))
+            let (put, to) = (("zenoh_put", &h.send), ("zenoh_to_thread", &h.ping));
+            Ok((named([("zenoh_floor", &h.round_trip), put, to, ("zenoh_back", &h.pong)]), None))
         }
         Which::ZenohFloorInCallback => {
             let h = floor(&format!("benchzc{pid}-{w}"), exp, wait, FloorBus::ZenohInCallback)?;
-            let figures = [("zenoh_in_callback", &h.round_trip), ("zenoh_to_callback", &h.ping)];
-            let mut got: Vec<_> = figures.into_iter().map(|(k, h)| (k, Stats::of(h))).collect();
-            got.push(("zenoh_back_from_callback", Stats::of(&h.pong)));
-            Ok((got, None))
+            let to = ("zenoh_to_callback", &h.ping);
+            Ok((named([("zenoh_in_callback", &h.round_trip), to, ("zenoh_back_from_callback", &h.pong)]), None))
         }
         Which::ZenohTls => {
             let mut zenoh = child("t");

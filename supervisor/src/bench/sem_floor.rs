@@ -148,7 +148,7 @@ pub fn lead(run_id: &str, n: u64, warmup: u64) -> Result<(Histogram<u64>, f64), 
         .spawn()
         .map_err(|source| Error::Spawn { program: exe.display().to_string(), source })?;
     // Until the echo's subscriber is up (its first answer comes back).
-    let mut h = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("bounds");
+    let mut h = super::histogram();
     loop {
         ends.send(crate::bench::pingpong::state_with_tick(u64::MAX - 1))?;
         std::thread::sleep(Duration::from_millis(5));

@@ -107,8 +107,7 @@ pub fn run(exp: &Experiment, wait: WaitMode, mut sink: impl FnMut(&TraceRow)) ->
     let law = exp.law(); // only for the Lyapunov column; the peer runs the real one
     let dt = exp.period();
     let mut machine = Machine::new(truth, exp.initial_state(), dt, exp.substeps);
-    let histogram = || Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("bounds");
-    let mut h = SocketHops { round_trip: histogram(), state: histogram() };
+    let mut h = SocketHops { round_trip: super::histogram(), state: super::histogram() };
     for k in 0..exp.ticks() {
         let x = machine.measurement();
         let mut st = crate::bench::pingpong::state_with_tick(k);

@@ -334,34 +334,41 @@ impl Port {
         Ok(NetOutlet { publisher, masks, _token: token, _t: PhantomData })
     }
 
-    /// A subscriber on `service` holding up to the route's `hold` samples.
-    pub fn inlet<T: Payload>(&self, service: &str) -> Result<NetInlet<T>, BusError> {
+    /// A subscriber on `service`, with its liveliness token, handing each sample's inbox
+    /// mask and value, or `None` for bytes of another size, to `f` on Zenoh's thread.
+    fn subscribe<T: Payload>(
+        &self,
+        service: &str,
+        f: impl Fn(Option<(u64, T)>) + Send + Sync + 'static,
+    ) -> Result<(Subscriber<()>, LivelinessToken), BusError> {
         let key = key(&self.run_id, service);
-        let (tx, rx): (SyncSender<T>, Receiver<T>) = std::sync::mpsc::sync_channel(super::hold_of::<T>(self.hold));
-        let malformed = Arc::new(AtomicU64::new(0));
-        let (inbox, bit, bad) = (self.inbox.clone(), self.inbox_bit, malformed.clone());
         let subscriber = self
             .session
             .declare_subscriber(key.clone())
-            .callback(move |sample| {
-                let bytes = sample.payload().to_bytes();
-                match decode::<T>(&bytes) {
-                    Some((mask, value)) => {
-                        // Full: the reader is more than `hold` samples behind; this one is lost.
-                        let _ = tx.try_send(value);
-                        if mask & bit != 0 {
-                            inbox.notify();
-                        }
-                    }
-                    None => {
-                        bad.fetch_add(1, Ordering::Relaxed);
-                        inbox.notify();
-                    }
-                }
-            })
+            .callback(move |sample| f(decode::<T>(&sample.payload().to_bytes())))
             .wait()
             .map_err(|e| zerr(&key, e))?;
-        let token = self.token(service, Side::Subscriber)?;
+        Ok((subscriber, self.token(service, Side::Subscriber)?))
+    }
+
+    /// A subscriber on `service` holding up to the route's `hold` samples.
+    pub fn inlet<T: Payload>(&self, service: &str) -> Result<NetInlet<T>, BusError> {
+        let (tx, rx): (SyncSender<T>, Receiver<T>) = std::sync::mpsc::sync_channel(super::hold_of::<T>(self.hold));
+        let malformed = Arc::new(AtomicU64::new(0));
+        let (inbox, bit, bad) = (self.inbox.clone(), self.inbox_bit, malformed.clone());
+        let (subscriber, token) = self.subscribe::<T>(service, move |sample| match sample {
+            Some((mask, value)) => {
+                // Full: the reader is more than `hold` samples behind; this one is lost.
+                let _ = tx.try_send(value);
+                if mask & bit != 0 {
+                    inbox.notify();
+                }
+            }
+            None => {
+                bad.fetch_add(1, Ordering::Relaxed);
+                inbox.notify();
+            }
+        })?;
         Ok(NetInlet { rx, malformed, expected: encoded_len::<T>(), _subscriber: subscriber, _token: token })
     }
 
@@ -373,21 +380,14 @@ impl Port {
         service: &str,
         f: impl Fn(T) + Send + Sync + 'static,
     ) -> Result<OnEach, BusError> {
-        let key = key(&self.run_id, service);
         let malformed = Arc::new(AtomicU64::new(0));
         let bad = malformed.clone();
-        let subscriber = self
-            .session
-            .declare_subscriber(key.clone())
-            .callback(move |sample| match decode::<T>(&sample.payload().to_bytes()) {
-                Some((_, value)) => f(value),
-                None => {
-                    bad.fetch_add(1, Ordering::Relaxed);
-                }
-            })
-            .wait()
-            .map_err(|e| zerr(&key, e))?;
-        let token = self.token(service, Side::Subscriber)?;
+        let (subscriber, token) = self.subscribe::<T>(service, move |sample| match sample {
+            Some((_, value)) => f(value),
+            None => {
+                bad.fetch_add(1, Ordering::Relaxed);
+            }
+        })?;
         Ok(OnEach { malformed, _subscriber: subscriber, _token: token })
     }
 
