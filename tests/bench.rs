@@ -95,6 +95,7 @@ fn check_round_trip(r: &serde_json::Value, stdout: &str, plots: &Path) {
     }
     check_ratios(r, stdout, wait);
     check_zenoh_hops(&r["zenoh_hops"], &r["socket_loop"], &r["loop_zenoh"], stdout, wait);
+    check_loop_hops(&r["loop_hops"], &r["floor_pingpong"], &r["loop_iceoryx2"], stdout, wait);
     // Event waits: loop, floor and baseline again with both ends on one CPU; spin
     // has none (two spinners cannot share a CPU).
     if wait == "event" {
@@ -177,6 +178,41 @@ fn check_zenoh_hops(
     assert!(p50(&z["to_thread"]) < p50(&z["floor"]) && p50(&z["back"]) < p50(&z["floor"]), "{wait}: {z}");
     assert!(p50(&z["to_callback"]) < p50(&z["floor_in_callback"]), "{wait}: {z}");
     assert!(p50(&z["back_from_callback"]) < p50(&z["floor_in_callback"]), "{wait}: {z}");
+}
+
+/// Where the loop's time goes over its floor: every part measured in every round, each
+/// ratio the quotient of its parts and printed as the JSON holds it.
+fn check_loop_hops(h: &serde_json::Value, floor: &serde_json::Value, lp: &serde_json::Value, stdout: &str, wait: &str) {
+    let parts = [
+        "floor_ping",
+        "floor_pong",
+        "floor_hold",
+        "floor_reader",
+        "floor_reader_ping",
+        "floor_reader_pong",
+        "loop_state",
+        "loop_compute",
+    ];
+    for part in parts {
+        assert_measured(&h[part], 3, 2000, &format!("{wait} loop_hops.{part}"));
+    }
+    for (ratio, a, b, printed) in [
+        ("hold_over_floor_p50", &h["floor_hold"], floor, "loop's buffers/floor"),
+        ("reader_over_hold_p50", &h["floor_reader"], &h["floor_hold"], "with a reader/loop's buffers"),
+        ("loop_over_reader_p50", lp, &h["floor_reader"], "loop/floor with a reader"),
+        ("state_hop_over_ping_p50", &h["loop_state"], &h["floor_ping"], "loop's state hop/floor's ping"),
+    ] {
+        assert_ratio(&h[ratio], a, b, "p50_us", &format!("{wait} loop_hops.{ratio}"));
+        let median = h[ratio]["median"].as_f64().unwrap();
+        let shown = printed_p50(stdout, wait, printed);
+        assert!((shown - median).abs() <= 0.005 + 1e-9, "{wait} {printed}: printed {shown}, JSON {median}");
+    }
+    // A hop is part of its round trip, and so is the law of the loop.
+    let p50 = |v: &serde_json::Value| v["median"]["p50_us"].as_f64().unwrap();
+    assert!(p50(&h["floor_ping"]) < p50(floor) && p50(&h["floor_pong"]) < p50(floor), "{wait}: {h}");
+    let reader = p50(&h["floor_reader"]);
+    assert!(p50(&h["floor_reader_ping"]) < reader && p50(&h["floor_reader_pong"]) < reader, "{wait}: {h}");
+    assert!(p50(&h["loop_state"]) + p50(&h["loop_compute"]) < p50(lp), "{wait}: {h}");
 }
 
 /// The picture of the comparison, both formats, its legend naming every configuration.

@@ -20,7 +20,7 @@ use common::exit::Exit;
 use common::model::V3;
 use common::msg::{self, Control, State};
 use common::nap::Nap;
-use common::options::Transport;
+use common::options::{Transport, WaitMode};
 use common::os::bus::changes::Changes;
 use common::os::bus::net::{self, Fetched, Peer, Scheme};
 use common::os::bus::secure::LinkArgs;
@@ -170,6 +170,8 @@ fn run(spec: &Spec, remote: bool) -> Result<(), Error> {
         law.set_estimates(&before);
     }
     let mut last_state_ns = now_ns();
+    // Spinning, every poll between two samples would otherwise make a syscall.
+    let mut parent_watch = signals::ParentWatch::new(parent, if spec.live.wait == WaitMode::Spin { 1024 } else { 1 });
     loop {
         while let Some(state) = states.receive()? {
             let receive_ns = now_ns();
@@ -217,7 +219,7 @@ fn run(spec: &Spec, remote: bool) -> Result<(), Error> {
                 }
             }
         }
-        if signals::stop_requested() || (!remote && signals::parent_gone(parent)) {
+        if signals::stop_requested() || (!remote && parent_watch.gone()) {
             return Ok(());
         }
         if remote && now_ns().saturating_sub(last_state_ns) > REMOTE_SILENCE_NS {

@@ -71,6 +71,17 @@ pub enum BenchPeer {
         /// Over Zenoh: the leader's locator
         #[arg(long)]
         connect: Option<String>,
+        /// Samples each subscriber holds (the leader's)
+        #[arg(long)]
+        hold: usize,
+    },
+    /// Third process of the ping-pong floor: reads every sample as the supervisor does.
+    PingpongReader {
+        #[arg(long)]
+        run_id: String,
+        /// Samples each subscriber holds (the leader's)
+        #[arg(long)]
+        hold: usize,
     },
     /// Echo of the ping-pong floor over the semaphore event.
     PingpongSemaphore {

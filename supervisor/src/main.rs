@@ -23,9 +23,10 @@ fn run(cli: &cli::Cli) -> Result<Exit, Error> {
     match &cli.command {
         Some(Command::Bench(b)) => bench::run(b).map(|()| Exit::Success),
         Some(Command::BenchPeer { peer }) => match peer {
-            BenchPeer::Pingpong { run_id, wait, bus, connect } => {
-                bench::pingpong::echo(run_id, *wait, *bus, connect.as_deref())
+            BenchPeer::Pingpong { run_id, wait, bus, connect, hold } => {
+                bench::pingpong::echo(run_id, *wait, *bus, connect.as_deref(), *hold)
             }
+            BenchPeer::PingpongReader { run_id, hold } => bench::pingpong::reader(run_id, *hold),
             BenchPeer::PingpongSemaphore { run_id } => bench::sem_floor::echo(run_id),
             BenchPeer::SocketController { socket, spec } => {
                 bench::socket::controller(socket, &common::spec::Spec::from_json(spec)?)

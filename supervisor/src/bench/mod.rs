@@ -6,6 +6,7 @@
 
 pub mod hard_rate;
 pub mod host;
+pub mod loop_hops;
 pub mod netns;
 pub mod pictures;
 pub mod pingpong;

@@ -1,6 +1,7 @@
 //! The transport's floor: a bare ping-pong between two processes with the loop's own
 //! payloads (a `State` out, a `Control` back), the same ports, inboxes and wait strategy
-//! as the loop (`bus::Endpoint`), and no law, no physics, no third process. Over
+//! as the loop (`bus::Endpoint`), and no law, no physics, no third process (unless asked
+//! for: a reader taking every sample as the supervisor takes the loop's). Over
 //! iceoryx2 each side is woken through its futex inbox, as the loop is, or (event
 //! waits) through an iceoryx2 event service, as the loop was before, so the bench shows
 //! what the futex inbox saves. Over Zenoh (loopback TCP) the echo either waits as the
@@ -24,6 +25,7 @@ const PING: &str = "cmm/bench/ping";
 const PONG: &str = "cmm/bench/pong";
 const INBOX_LEADER: &str = "cmm/bench/inbox/leader";
 const INBOX_ECHO: &str = "cmm/bench/inbox/echo";
+const INBOX_READER: &str = "cmm/bench/inbox/reader";
 /// Tick value that tells the echo to leave.
 const STOP: u64 = u64::MAX;
 /// How long either side waits for the other's next sample before it gives up.
@@ -134,9 +136,9 @@ fn links(listen: Vec<String>, connect: Vec<String>) -> net::Links {
 
 /// The leader's route and, over Zenoh, the locator the echo connects to: the leader
 /// listens on a free loopback port.
-fn leader_route(run_id: &str, bus: FloorBus) -> Result<(Route, Option<String>), Error> {
+fn leader_route(run_id: &str, bus: FloorBus, hold: usize) -> Result<(Route, Option<String>), Error> {
     if !bus.is_zenoh() {
-        return Ok((Route::shm(run_id), None));
+        return Ok((Route { hold, ..Route::shm(run_id) }, None));
     }
     let addr = std::net::TcpListener::bind(crate::run::args::DEFAULT_LISTEN)
         .and_then(|l| l.local_addr())
@@ -146,34 +148,88 @@ fn leader_route(run_id: &str, bus: FloorBus) -> Result<(Route, Option<String>), 
 }
 
 /// The echo's route: the leader's run, over Zenoh connected to `connect`.
-fn echo_route(run_id: &str, connect: Option<&str>) -> Route {
-    Route { net: connect.map(|c| links(vec![], vec![c.to_owned()])), ..Route::shm(run_id) }
+fn echo_route(run_id: &str, connect: Option<&str>, hold: usize) -> Route {
+    Route { net: connect.map(|c| links(vec![], vec![c.to_owned()])), hold, ..Route::shm(run_id) }
+}
+
+/// A peer process of the floor: `supervisor bench-peer` with `args`.
+fn spawn_peer(args: &[&str]) -> Result<std::process::Child, Error> {
+    let exe = std::env::current_exe().map_err(|e| Error::io("find own executable", e))?;
+    let mut cmd = std::process::Command::new(&exe);
+    cmd.arg("bench-peer").args(args);
+    cmd.spawn().map_err(|source| Error::Spawn { program: exe.display().to_string(), source })
+}
+
+/// The third process of a floor with a reader, once it has subscribed to both services
+/// (before the two ends do, as the supervisor's ledger subscribes before the loop's
+/// processes start).
+fn start_reader(ep: &Endpoint, run_id: &str, hold: &str) -> Result<std::process::Child, Error> {
+    let mut reader = spawn_peer(&["pingpong-reader", "--run-id", run_id, "--hold", hold])?;
+    let since = std::time::Instant::now();
+    while ep.subscribers::<State>(PING)? < 1 || ep.subscribers::<Control>(PONG)? < 1 {
+        if let Ok(Some(status)) = reader.try_wait() {
+            return Err(Error::Internal(format!("the ping-pong's reader ended ({status}) before it subscribed")));
+        }
+        if since.elapsed() > SILENCE {
+            let _ = reader.kill();
+            let _ = reader.wait();
+            return Err(Error::Internal(format!("the ping-pong's reader did not subscribe within {SILENCE:?}")));
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    Ok(reader)
+}
+
+/// How a floor is set up beyond its bus: each subscriber's buffer (`hold` samples, as
+/// in `bus::Route`) and whether a third process reads every sample as the supervisor's
+/// ledger reads the loop's (`reader`; iceoryx2 only).
+#[derive(Debug, Clone, Copy)]
+pub struct Setup {
+    /// Samples each subscriber holds.
+    pub hold: usize,
+    /// A third process reads every ping and pong (iceoryx2 only).
+    pub reader: bool,
+}
+
+impl Setup {
+    /// The smallest buffers, no reader: the bus alone.
+    pub const BARE: Setup = Setup { hold: common::os::bus::BUFFER, reader: false };
 }
 
 /// The leader: `n` round trips after `warmup` over `bus`, and their hops.
-pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode, bus: FloorBus) -> Result<Hops, Error> {
-    let (route, connect) = leader_route(run_id, bus)?;
+pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode, bus: FloorBus, setup: Setup) -> Result<Hops, Error> {
+    let (route, connect) = leader_route(run_id, bus, setup.hold)?;
     let ep = Endpoint::open(&route, "bench-leader", INBOX_LEADER, wait)?;
     let wake = Wake::open(bus == FloorBus::Iceoryx2Event, run_id, "bench-leader", INBOX_LEADER, INBOX_ECHO)?;
+    let hold = setup.hold.to_string();
+    let mut reader = match setup.reader && !bus.is_zenoh() {
+        true => Some(start_reader(&ep, run_id, &hold)?),
+        false => None,
+    };
     let ping = ep.outlet::<State>(PING, &wake.outlet_inboxes(INBOX_ECHO))?;
     let pong = ep.inlet::<Control>(PONG)?;
-    let exe = std::env::current_exe().map_err(|e| Error::io("find own executable", e))?;
     let (w, b) = (crate::spelling::kebab(&wait), crate::spelling::kebab(&bus));
-    let mut args = vec!["bench-peer", "pingpong", "--run-id", run_id, "--wait", &w, "--bus", &b];
+    let mut args = vec!["pingpong", "--run-id", run_id, "--wait", &w, "--bus", &b, "--hold", &hold];
     if let Some(c) = &connect {
         args.extend(["--connect", c]);
     }
-    let mut echo = std::process::Command::new(&exe)
-        .args(&args)
-        .spawn()
-        .map_err(|source| Error::Spawn { program: exe.display().to_string(), source })?;
-    let measured = exchange(&ep, &wake, &ping, &pong, n, warmup, &mut echo);
-    let _ = ping.send(state_with_tick(STOP));
-    let _ = wake.notify_peer();
-    if measured.is_err() {
-        let _ = echo.kill();
+    let readers = 1 + usize::from(reader.is_some());
+    let measured = spawn_peer(&args).and_then(|mut echo| {
+        let measured = exchange(&ep, &wake, (&ping, &pong), (n, warmup), &mut echo, readers);
+        let _ = ping.send(state_with_tick(STOP));
+        let _ = wake.notify_peer();
+        if measured.is_err() {
+            let _ = echo.kill();
+        }
+        let _ = echo.wait();
+        measured
+    });
+    if let Some(r) = reader.as_mut() {
+        if measured.is_err() {
+            let _ = r.kill();
+        }
+        let _ = r.wait();
     }
-    let _ = echo.wait();
     measured
 }
 
@@ -182,14 +238,13 @@ pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode, bus: FloorBus) ->
 fn exchange(
     ep: &Endpoint,
     wake: &Wake,
-    ping: &Outlet<State>,
-    pong: &Inlet<Control>,
-    n: u64,
-    warmup: u64,
+    (ping, pong): (&Outlet<State>, &Inlet<Control>),
+    (n, warmup): (u64, u64),
     echo: &mut std::process::Child,
+    readers: usize,
 ) -> Result<Hops, Error> {
     let since = std::time::Instant::now();
-    while ep.subscribers::<State>(PING)? < 1 || ep.publishers::<Control>(PONG)? < 1 {
+    while ep.subscribers::<State>(PING)? < readers || ep.publishers::<Control>(PONG)? < 1 {
         if let Ok(Some(status)) = echo.try_wait() {
             return Err(Error::Internal(format!("the ping-pong's echo ended ({status}) before it connected")));
         }
@@ -240,9 +295,9 @@ fn answer(s: &State, received: u64) -> Control {
 }
 
 /// The echo peer (`supervisor bench-peer pingpong`): answers each ping with a `Control`.
-pub fn echo(run_id: &str, wait: WaitMode, bus: FloorBus, connect: Option<&str>) -> Result<(), Error> {
+pub fn echo(run_id: &str, wait: WaitMode, bus: FloorBus, connect: Option<&str>, hold: usize) -> Result<(), Error> {
     common::os::signals::install_child_handlers();
-    let ep = Endpoint::open(&echo_route(run_id, connect), "bench-echo", INBOX_ECHO, wait)?;
+    let ep = Endpoint::open(&echo_route(run_id, connect, hold), "bench-echo", INBOX_ECHO, wait)?;
     if bus == FloorBus::ZenohInCallback {
         return echo_in_callback(&ep);
     }
@@ -291,5 +346,32 @@ fn echo_in_callback(ep: &Endpoint) -> Result<(), Error> {
             }
             Err(_) => return Ok(()),
         }
+    }
+}
+
+/// The reader peer (`supervisor bench-peer pingpong-reader`): takes every ping and pong
+/// off the bus the way the supervisor's ledger takes the loop's states and controls,
+/// all that waits, once a millisecond (not notified), until the leader's last ping.
+pub fn reader(run_id: &str, hold: usize) -> Result<(), Error> {
+    common::os::signals::install_child_handlers();
+    let route = Route { hold, ..Route::shm(run_id) };
+    let ep = Endpoint::open(&route, "bench-reader", INBOX_READER, WaitMode::Event)?;
+    let (pings, pongs) = (ep.inlet::<State>(PING)?, ep.inlet::<Control>(PONG)?);
+    let mut heard = std::time::Instant::now();
+    loop {
+        while let Some(s) = pings.receive()? {
+            if s.tick == STOP {
+                return Ok(());
+            }
+            heard = std::time::Instant::now();
+        }
+        while pongs.receive()?.is_some() {}
+        if heard.elapsed() > SILENCE {
+            return Err(Error::Internal(format!("the ping-pong's reader heard nothing for {SILENCE:?}")));
+        }
+        if common::os::signals::stop_requested() {
+            return Ok(());
+        }
+        ep.wait(Duration::from_millis(1))?;
     }
 }

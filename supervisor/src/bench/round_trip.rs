@@ -15,6 +15,7 @@ use serde::Serialize;
 
 use std::collections::BTreeMap;
 
+use super::loop_hops::{self, LoopHops};
 use super::pingpong::FloorBus;
 use super::rounds::{self, Measured, Spread};
 use super::zenoh_hops::{self, ZenohHops};
@@ -63,6 +64,8 @@ pub struct RoundTrip {
     pub loop_iceoryx2: Measured,
     /// Bare iceoryx2 ping-pong.
     pub floor_pingpong: Measured,
+    /// The loop taken apart against its floor: buffers, third reader, hops, law.
+    pub loop_hops: LoopHops,
     /// The loop over a Unix domain socket.
     pub socket_loop: Measured,
     /// The same loop over Zenoh on loopback (`--transport zenoh`): TCP, three processes.
@@ -118,6 +121,8 @@ enum Which {
     ZenohTls,
     WithDisturbance,
     Floor,
+    FloorHold,
+    FloorReader,
     FloorEvent,
     FloorSemaphore,
     Socket,
@@ -138,6 +143,8 @@ impl Which {
             Which::ZenohTls => "zenoh, TLS",
             Which::WithDisturbance => "loop with D > 0",
             Which::Floor => "floor",
+            Which::FloorHold => "floor, the loop's buffers",
+            Which::FloorReader => "floor, with a reader",
             Which::FloorEvent => "floor, iceoryx2 event",
             Which::FloorSemaphore => "floor, semaphore",
             Which::Socket => "socket",
@@ -153,7 +160,8 @@ impl Which {
 /// for event waits, Zenoh over TLS only with certificates.
 fn configurations(wait: WaitMode, tls: bool) -> Vec<Which> {
     use Which::*;
-    let mut all = vec![Loop, Floor, Socket, Zenoh, ZenohFloor, ZenohFloorInCallback, WithDisturbance];
+    let mut all =
+        vec![Loop, Floor, FloorHold, FloorReader, Socket, Zenoh, ZenohFloor, ZenohFloorInCallback, WithDisturbance];
     if tls {
         all.push(ZenohTls);
     }
@@ -166,7 +174,18 @@ fn configurations(wait: WaitMode, tls: bool) -> Vec<Which> {
 /// The ping-pong floor of run `id` over `bus` (its files removed after, whatever the
 /// outcome).
 fn floor(id: &str, exp: &Experiment, wait: WaitMode, bus: FloorBus) -> Result<pingpong::Hops, Error> {
-    let h = pingpong::lead(id, exp.ticks(), 1000.min(exp.ticks()), wait, bus);
+    floor_with(id, exp, wait, bus, pingpong::Setup::BARE)
+}
+
+/// The same, set up as `setup` says.
+fn floor_with(
+    id: &str,
+    exp: &Experiment,
+    wait: WaitMode,
+    bus: FloorBus,
+    setup: pingpong::Setup,
+) -> Result<pingpong::Hops, Error> {
+    let h = pingpong::lead(id, exp.ticks(), 1000.min(exp.ticks()), wait, bus, setup);
     common::os::bus::remove_run_files(id);
     h
 }
@@ -233,7 +252,12 @@ fn run_once(args: &BenchArgs, exp: &Experiment, wait: WaitMode, which: Which, ro
     };
     let one = |key, s: Result<Stats, Error>| s.map(|s| (vec![(key, s)], None));
     match which {
-        Which::Loop => one("loop", sense(&child(""))),
+        Which::Loop => {
+            let summary = live_run(&child(""))?;
+            let of = |k| Stats::of_summary(&summary, k);
+            let got = vec![("loop", of("sense_to_actuate")?), ("loop_state", of("state_one_way")?)];
+            Ok(([got, vec![("loop_compute", of("controller_compute")?)]].concat(), None))
+        }
         Which::Zenoh => {
             let mut zenoh = child("z");
             zenoh.live.transport = Transport::Zenoh;
@@ -265,7 +289,22 @@ fn run_once(args: &BenchArgs, exp: &Experiment, wait: WaitMode, which: Which, ro
             let control = Stats::of_summary(&summary, "sense_to_actuate")?;
             Ok((vec![("with_d", control), ("d_latency", Stats::of_summary(&summary, "disturbance_latency")?)], None))
         }
-        Which::Floor => one("floor", floor_round_trip(&format!("benchpp{pid}-{w}"), exp, wait, FloorBus::Iceoryx2)),
+        Which::Floor => {
+            let h = floor(&format!("benchpp{pid}-{w}"), exp, wait, FloorBus::Iceoryx2)?;
+            Ok((named([("floor", &h.round_trip), ("floor_ping", &h.ping), ("floor_pong", &h.pong)]), None))
+        }
+        Which::FloorHold | Which::FloorReader => {
+            let hold = common::os::bus::hold_of_run(exp.rate, exp.ticks(), ClockMode::Lockstep);
+            let reader = which == Which::FloorReader;
+            let id = format!("benchpr{pid}-{w}");
+            let h = floor_with(&id, exp, wait, FloorBus::Iceoryx2, pingpong::Setup { hold, reader })?;
+            let keys = if reader {
+                [("floor_reader", &h.round_trip), ("floor_reader_ping", &h.ping), ("floor_reader_pong", &h.pong)]
+            } else {
+                [("floor_hold", &h.round_trip), ("floor_hold_ping", &h.ping), ("floor_hold_pong", &h.pong)]
+            };
+            Ok((named(keys), None))
+        }
         Which::FloorEvent => {
             one("floor_event", floor_round_trip(&format!("benchev{pid}"), exp, wait, FloorBus::Iceoryx2Event))
         }
@@ -349,6 +388,13 @@ pub fn measure(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<Rou
     let socket_loop = take("socket").ok_or_else(missing)?;
     let loop_zenoh = take("zenoh").ok_or_else(missing)?;
     let mut need = |key: &str| take(key).ok_or_else(missing);
+    let loop_hops = LoopHops::of(
+        [need("floor_ping")?, need("floor_pong")?, need("floor_hold")?],
+        [need("floor_reader")?, need("floor_reader_ping")?, need("floor_reader_pong")?],
+        [need("loop_state")?, need("loop_compute")?],
+        &floor_pingpong,
+        &loop_iceoryx2,
+    );
     let zenoh_hops = ZenohHops::of(
         [need("zenoh_floor")?, need("zenoh_in_callback")?, need("zenoh_put")?, need("zenoh_to_thread")?],
         [need("zenoh_to_callback")?, need("zenoh_back_from_callback")?, need("zenoh_back")?],
@@ -385,6 +431,7 @@ pub fn measure(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<Rou
         zenoh_over_socket_p50: loop_zenoh.over(&socket_loop, p50),
         zenoh_over_socket_p99: loop_zenoh.over(&socket_loop, p99),
         zenoh_hops,
+        loop_hops,
         zenoh_tls_over_zenoh_p50: loop_zenoh_tls.as_ref().map(|t| t.over(&loop_zenoh, p50)),
         zenoh_tls_over_zenoh_p99: loop_zenoh_tls.as_ref().map(|t| t.over(&loop_zenoh, p99)),
         loop_zenoh_tls,
@@ -410,7 +457,10 @@ glossary
   loop      the real plant and controller processes, lockstep over iceoryx2;
             sense → actuate as the plant sees it (state published → control held)
   floor     a bare iceoryx2 ping-pong with the loop's payloads and waits: the bus alone
-            (woken as the loop is; 'iceoryx2 event' and 'semaphore' wake it otherwise)
+            (woken as the loop is; 'iceoryx2 event' and 'semaphore' wake it otherwise;
+            'the loop's buffers': each subscriber holds what the loop's hold; 'with a
+            reader': also a third process takes every sample off the bus once a
+            millisecond, as the supervisor takes the loop's)
   socket    the same loop over a Unix domain socket: the conventional baseline
   zenoh     the same loop over Zenoh on loopback TCP ('TLS': every link mutual TLS)
   zenoh floor  a bare Zenoh ping-pong with the loop's payloads and waits ('in callback':
@@ -464,6 +514,7 @@ fn print_one(out: &mut impl Write, r: &RoundTrip) {
         }
     }
     ratio_line(out, "loop/floor", &r.loop_over_floor_p50, Some(&r.loop_over_floor_p99));
+    loop_hops::print(out, &r.loop_hops);
     if let Some(cpu) = &r.floor_pingpong_semaphore_cpu {
         let _ = writeln!(
             out,
