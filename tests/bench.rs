@@ -48,7 +48,8 @@ fn assert_measured(m: &serde_json::Value, rounds: usize, ticks: u64, at: &str) {
 }
 
 /// A ratio (`Spread`): per round, the quotient of the rounds' figures; its median, min
-/// and max of those.
+/// and max of those whose two runs both found the host in its usual state (the others
+/// listed in `left_out`).
 fn assert_ratio(v: &serde_json::Value, a: &serde_json::Value, b: &serde_json::Value, k: &str, at: &str) {
     let rounds: Vec<f64> = v["rounds"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
     let (ra, rb) = (a["rounds"].as_array().unwrap(), b["rounds"].as_array().unwrap());
@@ -56,17 +57,52 @@ fn assert_ratio(v: &serde_json::Value, a: &serde_json::Value, b: &serde_json::Va
         let want = ra[i][k].as_f64().unwrap() / rb[i][k].as_f64().unwrap();
         assert!((q - want).abs() <= 1e-12 * want.abs(), "{at}: round {i}: {q} is not {want}");
     }
-    let mut sorted = rounds.clone();
-    sorted.sort_by(f64::total_cmp);
-    assert_eq!(v["median"].as_f64(), Some(sorted[sorted.len() / 2]), "{at}: median of the rounds");
-    assert_eq!((v["min"].as_f64(), v["max"].as_f64()), (sorted.first().copied(), sorted.last().copied()), "{at}");
+    let usual = |m: &serde_json::Value, i: usize| m["usual_host"][i].as_bool().unwrap();
+    let left_out: Vec<usize> = (0..rounds.len()).filter(|&i| !(usual(a, i) && usual(b, i))).collect();
+    assert_eq!(v["left_out"], serde_json::json!(left_out), "{at}: the rounds left out");
+    let mut kept: Vec<f64> =
+        rounds.iter().enumerate().filter(|(i, _)| !left_out.contains(i)).map(|(_, q)| *q).collect();
+    kept.sort_by(f64::total_cmp);
+    if kept.is_empty() {
+        assert!(v["median"].is_null() && v["min"].is_null() && v["max"].is_null(), "{at}: no round kept: {v}");
+        return;
+    }
+    let n = kept.len();
+    let median = if n % 2 == 1 { kept[n / 2] } else { 0.5 * (kept[n / 2 - 1] + kept[n / 2]) };
+    assert_eq!(v["median"].as_f64(), Some(median), "{at}: median of the rounds kept");
+    assert_eq!((v["min"].as_f64(), v["max"].as_f64()), (kept.first().copied(), kept.last().copied()), "{at}");
+}
+
+/// Every run's host state is its probe's p50 against the comparison's median probe.
+fn assert_host_states(m: &serde_json::Value, usual_p50: f64, at: &str) {
+    let host = m["host_p50_us"].as_array().unwrap_or_else(|| panic!("{at}: host_p50_us in {m}"));
+    assert_eq!(host.len(), m["rounds"].as_array().unwrap().len(), "{at}: one probe per round");
+    for (i, p) in host.iter().enumerate() {
+        let usual = p.as_f64().unwrap() <= 1.5 * usual_p50;
+        assert_eq!(m["usual_host"][i].as_bool(), Some(usual), "{at}: round {i}, probe {p} against {usual_p50}");
+    }
+}
+
+/// The ratio `name` as printed is what the JSON's `spread` holds ("n/a" when no round
+/// was kept).
+fn assert_printed(stdout: &str, wait: &str, name: &str, spread: &serde_json::Value) {
+    let shown = printed_p50(stdout, wait, name);
+    match spread["median"].as_f64() {
+        Some(median) => {
+            assert!((shown - median).abs() <= 0.005 + 1e-9, "{wait} {name}: printed {shown}, JSON {median}")
+        }
+        None => assert!(shown.is_nan(), "{wait} {name}: printed {shown}, JSON has no median"),
+    }
 }
 
 /// The printed ratio `→ name: p50 M (a–b)` of the table of `wait`.
 fn printed_p50(stdout: &str, wait: &str, name: &str) -> f64 {
     let table = stdout.split(&format!("round trip, {wait} waits")).nth(1).expect("the wait's table");
     let line = table.lines().find(|l| l.starts_with(&format!("  → {name}: p50 "))).expect("the ratio's line");
-    line[format!("  → {name}: p50 ").len()..].split(' ').next().unwrap().parse().unwrap()
+    match line[format!("  → {name}: p50 ").len()..].split([' ', ';']).next().unwrap() {
+        "n/a" => f64::NAN,
+        v => v.parse().unwrap(),
+    }
 }
 
 /// One wait's round-trip report of a 3-round, 6000-tick bench: the rounds alternate,
@@ -93,6 +129,7 @@ fn check_round_trip(r: &serde_json::Value, stdout: &str, plots: &Path) {
     for part in parts {
         assert_measured(&r[part], 3, 2000, &format!("{wait} {part}"));
     }
+    check_host_probe(r, &parts, wait);
     check_ratios(r, stdout, wait);
     check_zenoh_hops(&r["zenoh_hops"], &r["socket_loop"], &r["loop_zenoh"], stdout, wait);
     check_loop_hops(&r["loop_hops"], &r["floor_pingpong"], &r["loop_iceoryx2"], stdout, wait);
@@ -110,6 +147,30 @@ fn check_round_trip(r: &serde_json::Value, stdout: &str, plots: &Path) {
         assert!(r["one_cpu"].is_null(), "{}", r["one_cpu"]);
     }
     check_pictures(plots, wait);
+}
+
+/// The host was probed before every run of every configuration (this machine has two
+/// CPUs or more), and each run's state follows from its probe.
+fn check_host_probe(r: &serde_json::Value, parts: &[&str], wait: &str) {
+    if r["host_probe"].is_null() {
+        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+        assert_eq!(cpus, 1, "{wait}: no host probe on {cpus} CPUs");
+        return;
+    }
+    let probe = &r["host_probe"];
+    let before = probe["before"].as_object().unwrap();
+    let order = r["run_order"][0].as_array().unwrap();
+    assert_eq!(before.len(), order.len(), "{wait}: one probe series per configuration");
+    for name in order {
+        let m = &before[name.as_str().unwrap()];
+        assert_measured(m, 3, 5000, &format!("{wait} probe before {name}"));
+    }
+    let all = probe["p50_us"]["rounds"].as_array().unwrap();
+    assert_eq!(all.len(), 3 * order.len(), "{wait}: every probe's p50");
+    let usual = probe["p50_us"]["median"].as_f64().unwrap();
+    for part in parts {
+        assert_host_states(&r[part], usual, &format!("{wait} {part}"));
+    }
 }
 
 /// Each ratio is the quotient of its two parts, and what is printed is what the JSON holds.
@@ -133,9 +194,7 @@ fn check_ratios(r: &serde_json::Value, stdout: &str, wait: &str) {
         ("zenoh/socket", "zenoh_over_socket_p50"),
         ("zenoh TLS/zenoh", "zenoh_tls_over_zenoh_p50"),
     ] {
-        let printed = printed_p50(stdout, wait, name);
-        let median = r[key]["median"].as_f64().unwrap();
-        assert!((printed - median).abs() <= 0.005 + 1e-9, "{wait} {name}: printed {printed}, JSON {median}");
+        assert_printed(stdout, wait, name, &r[key]);
     }
 }
 
@@ -169,9 +228,7 @@ fn check_zenoh_hops(
         ("state_hop_over_socket_p50", &z["loop_state"], &z["socket_state"], "zenoh hop/socket hop"),
     ] {
         assert_ratio(&z[ratio], a, b, "p50_us", &format!("{wait} zenoh_hops.{ratio}"));
-        let median = z[ratio]["median"].as_f64().unwrap();
-        let shown = printed_p50(stdout, wait, printed);
-        assert!((shown - median).abs() <= 0.005 + 1e-9, "{wait} {printed}: printed {shown}, JSON {median}");
+        assert_printed(stdout, wait, printed, &z[ratio]);
     }
     // A hop is part of its round trip: the ping reaches the echo before the pong leaves.
     let p50 = |v: &serde_json::Value| v["median"]["p50_us"].as_f64().unwrap();
@@ -203,9 +260,7 @@ fn check_loop_hops(h: &serde_json::Value, floor: &serde_json::Value, lp: &serde_
         ("state_hop_over_ping_p50", &h["loop_state"], &h["floor_ping"], "loop's state hop/floor's ping"),
     ] {
         assert_ratio(&h[ratio], a, b, "p50_us", &format!("{wait} loop_hops.{ratio}"));
-        let median = h[ratio]["median"].as_f64().unwrap();
-        let shown = printed_p50(stdout, wait, printed);
-        assert!((shown - median).abs() <= 0.005 + 1e-9, "{wait} {printed}: printed {shown}, JSON {median}");
+        assert_printed(stdout, wait, printed, &h[ratio]);
     }
     // A hop is part of its round trip, and so is the law of the loop.
     let p50 = |v: &serde_json::Value| v["median"]["p50_us"].as_f64().unwrap();

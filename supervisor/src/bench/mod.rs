@@ -4,6 +4,7 @@
 //! host's own floor (`hard_rate`), and with `--netns` the loop over Zenoh across two
 //! network namespaces (`netns`).
 
+pub mod core_probe;
 pub mod hard_rate;
 pub mod host;
 pub mod loop_hops;

@@ -15,6 +15,7 @@ use serde::Serialize;
 
 use std::collections::BTreeMap;
 
+use super::core_probe;
 use super::loop_hops::{self, LoopHops};
 use super::pingpong::FloorBus;
 use super::rounds::{self, Measured, Spread};
@@ -66,6 +67,8 @@ pub struct RoundTrip {
     pub floor_pingpong: Measured,
     /// The loop taken apart against its floor: buffers, third reader, hops, law.
     pub loop_hops: LoopHops,
+    /// The host's state before each run (`None`: fewer than two CPUs, or a probe failed).
+    pub host_probe: Option<HostProbe>,
     /// The loop over a Unix domain socket.
     pub socket_loop: Measured,
     /// The same loop over Zenoh on loopback (`--transport zenoh`): TCP, three processes.
@@ -109,6 +112,28 @@ pub struct RoundTrip {
     pub disturbance_over_control_p50: Spread,
     /// ... at p99.
     pub disturbance_over_control_p99: Spread,
+}
+
+/// The host's state before each run of the comparison ([`core_probe`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct HostProbe {
+    /// Each configuration's probes, one per round, by the configuration's name.
+    pub before: BTreeMap<&'static str, Measured>,
+    /// Every probe's p50 [µs], over all configurations and rounds.
+    pub p50_us: Spread,
+}
+
+impl HostProbe {
+    fn of(probes: BTreeMap<&'static str, Vec<Stats>>) -> HostProbe {
+        let p50 = Spread::of(probes.values().flatten().map(|s| s.p50_us).collect());
+        HostProbe { before: probes.into_iter().map(|(k, v)| (k, Measured::of(v))).collect(), p50_us: p50 }
+    }
+
+    /// How many runs found the host in another state than its usual one.
+    pub fn elsewhere(&self) -> usize {
+        let usual = self.p50_us.median;
+        self.p50_us.rounds.iter().filter(|&&p| !core_probe::usual(p, usual)).count()
+    }
 }
 
 /// One configuration of the comparison.
@@ -343,6 +368,9 @@ fn run_once(args: &BenchArgs, exp: &Experiment, wait: WaitMode, which: Which, ro
 /// of a core per round, the ticks per round, the order of each round.
 struct Rounds {
     figures: BTreeMap<&'static str, Vec<Stats>>,
+    probes: Option<BTreeMap<&'static str, Vec<Stats>>>,
+    /// Each figure's host probe p50 [µs], round by round (the run's that measured it).
+    hosts: BTreeMap<&'static str, Vec<f64>>,
     shares: Vec<f64>,
     per_round: u64,
     order: Vec<Vec<&'static str>>,
@@ -354,12 +382,26 @@ fn measure_rounds(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<
     let per_round = (exp.ticks() / args.rounds as u64).max(1);
     let round_exp = Experiment { duration: per_round as f64 / exp.rate, ..exp.clone() };
     let configs = configurations(wait, args.tls.any());
-    let mut r = Rounds { figures: BTreeMap::new(), shares: Vec::new(), per_round, order: Vec::new() };
+    let mut r = Rounds {
+        figures: BTreeMap::new(),
+        probes: Some(BTreeMap::new()),
+        hosts: BTreeMap::new(),
+        shares: Vec::new(),
+        per_round,
+        order: Vec::new(),
+    };
     for round in 0..args.rounds {
         eprintln!("bench: round {}/{} ({})", round + 1, args.rounds, crate::spelling::kebab(&wait));
         let order = rounds::order(round, configs.len());
         r.order.push(order.iter().map(|&i| configs[i].name()).collect());
         for i in order {
+            // The host's state right before (none kept if any probe fails: a partial
+            // record would compare rounds that were not all probed).
+            let probe = core_probe::measure(core_probe::ROUND_TRIPS);
+            r.probes = r.probes.take().zip(probe.clone()).map(|(mut all, p)| {
+                all.entry(configs[i].name()).or_default().push(p);
+                all
+            });
             // Which configuration and round failed, not only its child's run id.
             let (got, share) = run_once(args, &round_exp, wait, configs[i], round).map_err(|e| {
                 super::in_run(e, || {
@@ -369,6 +411,9 @@ fn measure_rounds(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<
             })?;
             for (key, s) in got {
                 r.figures.entry(key).or_default().push(s);
+                if let Some(p) = &probe {
+                    r.hosts.entry(key).or_default().push(p.p50_us);
+                }
             }
             r.shares.extend(share);
         }
@@ -378,8 +423,17 @@ fn measure_rounds(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<
 
 /// Every configuration of the round trip for `wait`, in rounds, and their ratios.
 pub fn measure(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<RoundTrip, Error> {
-    let Rounds { mut figures, shares, per_round: ticks_per_round, order: run_order } = measure_rounds(args, exp, wait)?;
-    let mut take = |key: &str| figures.remove(key).map(Measured::of);
+    let Rounds { mut figures, probes, mut hosts, shares, per_round: ticks_per_round, order: run_order } =
+        measure_rounds(args, exp, wait)?;
+    let host_probe = probes.map(HostProbe::of);
+    let usual_p50 = host_probe.as_ref().map(|p| p.p50_us.median);
+    let mut take = |key: &str| {
+        let rounds = figures.remove(key)?;
+        Some(match (usual_p50, hosts.remove(key)) {
+            (Some(usual), Some(host)) => Measured::probed(rounds, host, usual),
+            _ => Measured::of(rounds),
+        })
+    };
     let missing = || Error::Internal("a configuration of the round trip did not run".into());
     let p50: fn(&Stats) -> f64 = |s| s.p50_us;
     let p99: fn(&Stats) -> f64 = |s| s.p99_us;
@@ -432,6 +486,7 @@ pub fn measure(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<Rou
         zenoh_over_socket_p99: loop_zenoh.over(&socket_loop, p99),
         zenoh_hops,
         loop_hops,
+        host_probe,
         zenoh_tls_over_zenoh_p50: loop_zenoh_tls.as_ref().map(|t| t.over(&loop_zenoh, p50)),
         zenoh_tls_over_zenoh_p99: loop_zenoh_tls.as_ref().map(|t| t.over(&loop_zenoh, p99)),
         loop_zenoh_tls,
@@ -484,9 +539,18 @@ pub(super) fn row(out: &mut impl Write, name: &str, m: &Measured) {
 
 /// One ratio line: `a/b p50 median (min–max), p99 …`.
 pub(super) fn ratio_line(out: &mut impl Write, name: &str, p50: &Spread, p99: Option<&Spread>) {
-    let f = |s: &Spread| format!("{:.2} ({:.2}–{:.2})", s.median, s.min, s.max);
+    let f = |s: &Spread| match s.median.is_nan() {
+        true => "n/a".to_owned(),
+        false => format!("{:.2} ({:.2}–{:.2})", s.median, s.min, s.max),
+    };
     let p99 = p99.map(|s| format!(", p99 {}", f(s))).unwrap_or_default();
-    let _ = writeln!(out, "  → {name}: p50 {}{p99}", f(p50));
+    let (n, out_of) = (p50.rounds.len(), p50.left_out.len());
+    let kept = match out_of {
+        0 => String::new(),
+        _ if out_of == n => "; no round found the host in its usual state for both runs".to_owned(),
+        _ => format!("; {} of {n} rounds, the others found the host elsewhere", n - out_of),
+    };
+    let _ = writeln!(out, "  → {name}: p50 {}{p99}{kept}", f(p50));
 }
 
 /// The round-trip table of one wait strategy, its rows grouped by the question they
@@ -503,6 +567,23 @@ fn print_one(out: &mut impl Write, r: &RoundTrip) {
         "  {:<30} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}   p50 min–max",
         "configuration", "count", "p50", "p90", "p99", "p99.9", "max"
     );
+    if let Some(p) = &r.host_probe {
+        let s = &p.p50_us;
+        let _ = writeln!(
+            out,
+            "the host before each run: one cache line from CPU to CPU and back, p50 {:.2} µs ({:.2}–{:.2})",
+            s.median, s.min, s.max
+        );
+        let elsewhere = p.elsewhere();
+        if elsewhere > 0 {
+            let _ = writeln!(
+                out,
+                "  {elsewhere} of {} runs found it over {}× that: each ratio leaves out the rounds of those runs",
+                s.rounds.len(),
+                core_probe::CHANGED
+            );
+        }
+    }
     let _ = writeln!(out, "what the loop costs over its bus");
     row(out, "loop", &r.loop_iceoryx2);
     row(out, "floor", &r.floor_pingpong);

@@ -32,22 +32,38 @@ fn median(values: &[f64]) -> f64 {
 /// A figure measured in every round: its median, its spread, every round's value.
 #[derive(Debug, Clone, Serialize)]
 pub struct Spread {
-    /// Median over the rounds.
+    /// Median over the rounds kept (NaN, `null` in JSON, if none is).
     pub median: f64,
-    /// Smallest round.
+    /// Smallest round kept.
     pub min: f64,
-    /// Largest round.
+    /// Largest round kept.
     pub max: f64,
     /// Every round's value, in the order run.
     pub rounds: Vec<f64>,
+    /// The rounds (indices into `rounds`) left out of median, min and max: a ratio's
+    /// round in which one of its two runs found the host in another state
+    /// (`core_probe`). Empty for anything else.
+    pub left_out: Vec<usize>,
 }
 
 impl Spread {
-    /// The spread of `rounds`.
+    /// The spread of `rounds`, all kept.
     pub fn of(rounds: Vec<f64>) -> Spread {
-        let min = rounds.iter().copied().fold(f64::INFINITY, f64::min);
-        let max = rounds.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        Spread { median: median(&rounds), min, max, rounds }
+        Spread::leaving_out(rounds, Vec::new())
+    }
+
+    /// The spread of `rounds` without those in `left_out`.
+    pub fn leaving_out(rounds: Vec<f64>, left_out: Vec<usize>) -> Spread {
+        let kept: Vec<f64> =
+            rounds.iter().enumerate().filter(|(i, _)| !left_out.contains(i)).map(|(_, &v)| v).collect();
+        let (min, max) = match kept.is_empty() {
+            true => (f64::NAN, f64::NAN),
+            false => (
+                kept.iter().copied().fold(f64::INFINITY, f64::min),
+                kept.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            ),
+        };
+        Spread { median: median(&kept), min, max, rounds, left_out }
     }
 }
 
@@ -55,10 +71,17 @@ impl Spread {
 /// every round's figures.
 #[derive(Debug, Clone, Serialize)]
 pub struct Measured {
-    /// Each percentile's median over the rounds.
+    /// Each percentile's median over the rounds (all of them: what the loop costs on
+    /// this host, whatever state the host was in).
     pub median: Stats,
     /// Every round, in the order run.
     pub rounds: Vec<Stats>,
+    /// Per round, the host probe's p50 [µs] right before the run (`core_probe`; empty
+    /// without probes).
+    pub host_p50_us: Vec<f64>,
+    /// Per round, whether that run found the host in its usual state (all `true`
+    /// without probes).
+    pub usual_host: Vec<bool>,
 }
 
 impl Measured {
@@ -75,12 +98,24 @@ impl Measured {
             p9999_us: m(|s| s.p9999_us),
             max_us: m(|s| s.max_us),
         };
-        Measured { median, rounds }
+        let usual_host = vec![true; rounds.len()];
+        Measured { median, rounds, host_p50_us: Vec::new(), usual_host }
     }
 
-    /// `self / other` at the percentile `at` picks, round by round.
+    /// The same, each round's run having found the host as `host_p50_us` says, and in
+    /// its usual state when that is within [`super::core_probe::CHANGED`] of
+    /// `usual_p50_us` (the median over every run of the comparison).
+    pub fn probed(rounds: Vec<Stats>, host_p50_us: Vec<f64>, usual_p50_us: f64) -> Measured {
+        let usual_host = host_p50_us.iter().map(|&p| super::core_probe::usual(p, usual_p50_us)).collect();
+        Measured { usual_host, host_p50_us, ..Measured::of(rounds) }
+    }
+
+    /// `self / other` at the percentile `at` picks, round by round; a round in which
+    /// either run found the host in another state is kept but left out of the median.
     pub fn over(&self, other: &Measured, at: fn(&Stats) -> f64) -> Spread {
-        Spread::of(self.rounds.iter().zip(&other.rounds).map(|(a, b)| ratio(at(a), at(b))).collect())
+        let values = self.rounds.iter().zip(&other.rounds).map(|(a, b)| ratio(at(a), at(b))).collect();
+        let both = self.usual_host.iter().zip(&other.usual_host);
+        Spread::leaving_out(values, both.enumerate().filter(|(_, (a, b))| !(**a && **b)).map(|(i, _)| i).collect())
     }
 }
 
@@ -128,6 +163,27 @@ mod tests {
         assert_eq!(s.rounds, [3.0, 1.0, 2.0, 10.0, 2.5]);
         assert_eq!(Spread::of(vec![1.0, 3.0]).median, 2.0);
         assert!(Spread::of(vec![]).median.is_nan());
+    }
+
+    /// A round in which either run found the host in another state is left out of a
+    /// ratio's median, min and max, and kept in its rounds; with none left, the ratio
+    /// is NaN, not a median of nothing pretending to be one.
+    #[test]
+    fn a_ratio_leaves_out_the_rounds_that_found_the_host_elsewhere() {
+        let rounds = |p50: [f64; 4]| p50.map(stats).to_vec();
+        let a = Measured::probed(rounds([2.0, 2.2, 9.0, 2.4]), vec![0.1, 0.1, 0.5, 0.1], 0.1);
+        let b = Measured::probed(rounds([1.0, 1.0, 1.0, 1.0]), vec![0.1, 0.2, 0.1, 0.11], 0.1);
+        assert_eq!(a.usual_host, [true, true, false, true]);
+        assert_eq!(b.usual_host, [true, false, true, true], "0.2 is over 1.5 x 0.1");
+        let r = a.over(&b, |s| s.p50_us);
+        assert_eq!(r.rounds, [2.0, 2.2, 9.0, 2.4]);
+        assert_eq!(r.left_out, [1, 2]);
+        assert_eq!((r.median, r.min, r.max), (2.2, 2.0, 2.4));
+        let c = Measured::probed(rounds([1.0, 1.0, 1.0, 1.0]), vec![0.5, 0.5, 0.1, 0.5], 0.1);
+        let none = a.over(&c, |s| s.p50_us);
+        assert_eq!(none.left_out, [0, 1, 2, 3]);
+        assert!(none.median.is_nan() && none.min.is_nan() && none.max.is_nan());
+        assert_eq!(Measured::of(rounds([1.0; 4])).over(&b, |s| s.p50_us).left_out, [1]);
     }
 
     /// A ratio is the median of the per-round quotients, not the quotient of medians:
