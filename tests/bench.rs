@@ -73,7 +73,7 @@ fn assert_ratio(v: &serde_json::Value, a: &serde_json::Value, b: &serde_json::Va
     assert_eq!((v["min"].as_f64(), v["max"].as_f64()), (kept.first().copied(), kept.last().copied()), "{at}");
 }
 
-/// Every run's host state is its probe's p50 against the comparison's median probe.
+/// Every run's host state is its probes' p50 against the host's usual state.
 fn assert_host_states(m: &serde_json::Value, usual_p50: f64, at: &str) {
     let host = m["host_p50_us"].as_array().unwrap_or_else(|| panic!("{at}: host_p50_us in {m}"));
     assert_eq!(host.len(), m["rounds"].as_array().unwrap().len(), "{at}: one probe per round");
@@ -149,8 +149,9 @@ fn check_round_trip(r: &serde_json::Value, stdout: &str, plots: &Path) {
     check_pictures(plots, wait);
 }
 
-/// The host was probed before every run of every configuration (this machine has two
-/// CPUs or more), and each run's state follows from its probe.
+/// The host was probed before and after every run of every configuration (this
+/// machine has two CPUs or more), each run's state is the slower of its two probes, and
+/// each figure's state follows from it.
 fn check_host_probe(r: &serde_json::Value, parts: &[&str], wait: &str) {
     if r["host_probe"].is_null() {
         let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
@@ -158,18 +159,24 @@ fn check_host_probe(r: &serde_json::Value, parts: &[&str], wait: &str) {
         return;
     }
     let probe = &r["host_probe"];
-    let before = probe["before"].as_object().unwrap();
+    let (before, after) = (probe["before"].as_object().unwrap(), probe["after"].as_object().unwrap());
     let order = r["run_order"][0].as_array().unwrap();
-    assert_eq!(before.len(), order.len(), "{wait}: one probe series per configuration");
+    assert_eq!((before.len(), after.len()), (order.len(), order.len()), "{wait}: probes per configuration");
     for name in order {
-        let m = &before[name.as_str().unwrap()];
-        assert_measured(m, 3, 5000, &format!("{wait} probe before {name}"));
+        let name = name.as_str().unwrap();
+        assert_measured(&before[name], 3, 5000, &format!("{wait} probe before {name}"));
+        assert_measured(&after[name], 3, 5000, &format!("{wait} probe after {name}"));
     }
-    let all = probe["p50_us"]["rounds"].as_array().unwrap();
-    assert_eq!(all.len(), 3 * order.len(), "{wait}: every probe's p50");
-    let usual = probe["p50_us"]["median"].as_f64().unwrap();
+    let p50 = |m: &serde_json::Value, i: usize| m["rounds"][i]["p50_us"].as_f64().unwrap();
+    let runs: Vec<f64> = before.iter().flat_map(|(k, b)| (0..3).map(|i| p50(b, i).max(p50(&after[k], i)))).collect();
+    assert_eq!(probe["runs_p50_us"]["rounds"], serde_json::json!(runs), "{wait}: each run the slower of its probes");
+    let usual = probe["usual_p50_us"].as_f64().unwrap();
+    let elsewhere = runs.iter().filter(|&&p| p > 1.5 * usual).count();
+    assert_eq!(probe["elsewhere"].as_u64(), Some(elsewhere as u64), "{wait}: runs elsewhere");
     for part in parts {
         assert_host_states(&r[part], usual, &format!("{wait} {part}"));
+        let host = r[part]["host_p50_us"].as_array().unwrap();
+        assert!(host.iter().all(|p| runs.contains(&p.as_f64().unwrap())), "{wait} {part}: a run's state");
     }
 }
 

@@ -1,30 +1,44 @@
 //! The host's state when a configuration runs: how long one cache line takes from one
-//! CPU to another and back (two threads, one bound to each, passing a counter), taken
-//! right before every configuration of every round. On a VM it moves as the host moves
-//! the vCPUs between its cores (BENCHMARKS.md has what this guest showed), and every
-//! figure that crosses CPUs moves with it: a comparison whose runs saw different
-//! states says so instead of printing a ratio as if they had not.
+//! CPU to another and back (two threads, one bound to each, passing a counter). On a
+//! VM it moves as the host moves the vCPUs between its cores (BENCHMARKS.md has what
+//! this guest showed), and every figure that crosses CPUs moves with it. So the bench
+//! takes the host's usual state from probes before the rounds, waits (a while, not for
+//! ever) for the host to be in it before each run, probes again after the run, and a
+//! ratio leaves out the rounds whose runs found the host elsewhere, saying so.
 
+use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
 
 use common::os::clock::now_ns;
 use common::os::rt::{allowed_cpus, PinnedThread};
 
+use super::rounds::{Measured, Spread};
 use super::Stats;
 
-/// A run found the host in its usual state when its probe's p50 is at most this
-/// factor over the median of every probe of its comparison.
+/// A run found the host in its usual state when its probes' p50 are at most this
+/// factor over the usual state's.
 pub const CHANGED: f64 = 1.5;
 
-/// Whether a probe's p50 is the host's usual state, `usual_p50_us` being the median.
+/// Whether a probe's p50 is the host's usual state, `usual_p50_us`.
 pub fn usual(p50_us: f64, usual_p50_us: f64) -> bool {
     p50_us <= CHANGED * usual_p50_us
 }
 
 /// Round trips per probe (about 1 ms at this guest's 0.1–0.5 µs).
 pub const ROUND_TRIPS: u64 = 5000;
+/// Probes before the rounds, [`BASELINE_GAP`] apart: longer than the other states
+/// last here (about a second), so that their median starts as the usual state.
+const BASELINE: usize = 21;
+const BASELINE_GAP: Duration = Duration::from_millis(100);
+/// Before a run, how long the bench waits for the host to come back to its usual state
+/// (the run goes ahead after that, and its rounds are left out if it stayed away), and
+/// how often it looks.
+const PATIENCE: Duration = Duration::from_secs(3);
+const LOOK_EVERY: Duration = Duration::from_millis(50);
 /// The counter's value that tells the echo to leave.
 const STOP: u64 = u64::MAX;
 /// How long either thread waits for the other before the probe gives up.
@@ -89,6 +103,112 @@ fn lead(line: &AtomicU64, cpu: usize, n: u64) -> Option<Stats> {
         }
     }
     Some(Stats::of(&h))
+}
+
+/// The host's state around each run of one comparison.
+#[derive(Debug, Clone, Serialize)]
+pub struct HostProbe {
+    /// The usual state: the median p50 [µs] of every probe of the comparison (before
+    /// the rounds, before and after each run).
+    pub usual_p50_us: f64,
+    /// Each configuration's probe right before each of its runs (after any wait), by name.
+    pub before: BTreeMap<&'static str, Measured>,
+    /// ... and right after.
+    pub after: BTreeMap<&'static str, Measured>,
+    /// Each run's state, the slower of its two probes' p50 [µs], configuration by
+    /// configuration (in `before`'s order), round by round.
+    pub runs_p50_us: Spread,
+    /// Runs that found the host elsewhere (either probe over [`CHANGED`] × the usual).
+    pub elsewhere: usize,
+    /// Runs the bench waited before, for the host to come back.
+    pub waited_runs: usize,
+    /// The time spent waiting, in all [s].
+    pub waited_s: f64,
+}
+
+/// The probes of a comparison as its runs go; `None` inside once a probe failed (a
+/// partial record would compare rounds that were not all probed).
+pub struct Record {
+    /// Every probe's p50 so far [µs]: their median is the usual state.
+    seen: Vec<f64>,
+    before: BTreeMap<&'static str, Vec<Stats>>,
+    after: BTreeMap<&'static str, Vec<Stats>>,
+    waited_runs: usize,
+    waited: Duration,
+}
+
+impl Record {
+    /// The usual state from [`BASELINE`] probes; `None` if the host cannot be probed.
+    pub fn start() -> Option<Record> {
+        let mut seen = Vec::with_capacity(BASELINE);
+        for _ in 0..BASELINE {
+            seen.push(measure(ROUND_TRIPS)?.p50_us);
+            std::thread::sleep(BASELINE_GAP);
+        }
+        let (before, after) = (BTreeMap::new(), BTreeMap::new());
+        Some(Record { seen, before, after, waited_runs: 0, waited: Duration::ZERO })
+    }
+
+    /// The usual state so far: the median of every probe.
+    fn usual_p50_us(&self) -> f64 {
+        Spread::of(self.seen.clone()).median
+    }
+
+    /// One probe, kept among those seen.
+    fn probe(&mut self) -> Option<Stats> {
+        let p = measure(ROUND_TRIPS)?;
+        self.seen.push(p.p50_us);
+        Some(p)
+    }
+
+    /// Right before a run of `config`: waits up to [`PATIENCE`] for the usual state,
+    /// then keeps the last probe.
+    pub fn before(mut self, config: &'static str) -> Option<Record> {
+        let since = Instant::now();
+        let mut p = self.probe()?;
+        let mut waited = false;
+        while !usual(p.p50_us, self.usual_p50_us()) && since.elapsed() < PATIENCE {
+            std::thread::sleep(LOOK_EVERY);
+            p = self.probe()?;
+            waited = true;
+        }
+        if waited {
+            self.waited_runs += 1;
+            self.waited += since.elapsed();
+        }
+        self.before.entry(config).or_default().push(p);
+        Some(self)
+    }
+
+    /// Right after that run: the run's state, the slower of its two probes' p50 [µs].
+    pub fn after(mut self, config: &'static str) -> Option<(Record, f64)> {
+        let p = self.probe()?;
+        let ahead = self.before.get(config).and_then(|b| b.last()).map_or(0.0, |b| b.p50_us);
+        let run = p.p50_us.max(ahead);
+        self.after.entry(config).or_default().push(p);
+        Some((self, run))
+    }
+
+    /// The record of the comparison.
+    pub fn finish(self) -> HostProbe {
+        let runs: Vec<f64> = self
+            .before
+            .iter()
+            .flat_map(|(k, b)| b.iter().zip(&self.after[k]).map(|(b, a)| b.p50_us.max(a.p50_us)))
+            .collect();
+        let usual_p50_us = self.usual_p50_us();
+        let elsewhere = runs.iter().filter(|&&p| !usual(p, usual_p50_us)).count();
+        let of = |m: BTreeMap<&'static str, Vec<Stats>>| m.into_iter().map(|(k, v)| (k, Measured::of(v))).collect();
+        HostProbe {
+            usual_p50_us,
+            before: of(self.before),
+            after: of(self.after),
+            runs_p50_us: Spread::of(runs),
+            elsewhere,
+            waited_runs: self.waited_runs,
+            waited_s: self.waited.as_secs_f64(),
+        }
+    }
 }
 
 #[cfg(test)]

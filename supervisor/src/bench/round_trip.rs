@@ -15,7 +15,7 @@ use serde::Serialize;
 
 use std::collections::BTreeMap;
 
-use super::core_probe;
+use super::core_probe::{self, HostProbe};
 use super::loop_hops::{self, LoopHops};
 use super::pingpong::FloorBus;
 use super::rounds::{self, Measured, Spread};
@@ -67,7 +67,7 @@ pub struct RoundTrip {
     pub floor_pingpong: Measured,
     /// The loop taken apart against its floor: buffers, third reader, hops, law.
     pub loop_hops: LoopHops,
-    /// The host's state before each run (`None`: fewer than two CPUs, or a probe failed).
+    /// The host's state around each run (`None`: fewer than two CPUs, or a probe failed).
     pub host_probe: Option<HostProbe>,
     /// The loop over a Unix domain socket.
     pub socket_loop: Measured,
@@ -112,28 +112,6 @@ pub struct RoundTrip {
     pub disturbance_over_control_p50: Spread,
     /// ... at p99.
     pub disturbance_over_control_p99: Spread,
-}
-
-/// The host's state before each run of the comparison ([`core_probe`]).
-#[derive(Debug, Clone, Serialize)]
-pub struct HostProbe {
-    /// Each configuration's probes, one per round, by the configuration's name.
-    pub before: BTreeMap<&'static str, Measured>,
-    /// Every probe's p50 [µs], over all configurations and rounds.
-    pub p50_us: Spread,
-}
-
-impl HostProbe {
-    fn of(probes: BTreeMap<&'static str, Vec<Stats>>) -> HostProbe {
-        let p50 = Spread::of(probes.values().flatten().map(|s| s.p50_us).collect());
-        HostProbe { before: probes.into_iter().map(|(k, v)| (k, Measured::of(v))).collect(), p50_us: p50 }
-    }
-
-    /// How many runs found the host in another state than its usual one.
-    pub fn elsewhere(&self) -> usize {
-        let usual = self.p50_us.median;
-        self.p50_us.rounds.iter().filter(|&&p| !core_probe::usual(p, usual)).count()
-    }
 }
 
 /// One configuration of the comparison.
@@ -368,8 +346,8 @@ fn run_once(args: &BenchArgs, exp: &Experiment, wait: WaitMode, which: Which, ro
 /// of a core per round, the ticks per round, the order of each round.
 struct Rounds {
     figures: BTreeMap<&'static str, Vec<Stats>>,
-    probes: Option<BTreeMap<&'static str, Vec<Stats>>>,
-    /// Each figure's host probe p50 [µs], round by round (the run's that measured it).
+    probes: Option<core_probe::Record>,
+    /// Each figure's host state round by round: its run's ([`core_probe::Record::after`]).
     hosts: BTreeMap<&'static str, Vec<f64>>,
     shares: Vec<f64>,
     per_round: u64,
@@ -384,7 +362,7 @@ fn measure_rounds(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<
     let configs = configurations(wait, args.tls.any());
     let mut r = Rounds {
         figures: BTreeMap::new(),
-        probes: Some(BTreeMap::new()),
+        probes: core_probe::Record::start(),
         hosts: BTreeMap::new(),
         shares: Vec::new(),
         per_round,
@@ -395,13 +373,7 @@ fn measure_rounds(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<
         let order = rounds::order(round, configs.len());
         r.order.push(order.iter().map(|&i| configs[i].name()).collect());
         for i in order {
-            // The host's state right before (none kept if any probe fails: a partial
-            // record would compare rounds that were not all probed).
-            let probe = core_probe::measure(core_probe::ROUND_TRIPS);
-            r.probes = r.probes.take().zip(probe.clone()).map(|(mut all, p)| {
-                all.entry(configs[i].name()).or_default().push(p);
-                all
-            });
+            r.probes = r.probes.take().and_then(|p| p.before(configs[i].name()));
             // Which configuration and round failed, not only its child's run id.
             let (got, share) = run_once(args, &round_exp, wait, configs[i], round).map_err(|e| {
                 super::in_run(e, || {
@@ -409,11 +381,14 @@ fn measure_rounds(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<
                     format!("round {}/{} ({w}), {}", round + 1, args.rounds, configs[i].name())
                 })
             })?;
+            let host = r.probes.take().and_then(|p| p.after(configs[i].name()));
+            let host = host.map(|(p, run)| {
+                r.probes = Some(p);
+                run
+            });
             for (key, s) in got {
                 r.figures.entry(key).or_default().push(s);
-                if let Some(p) = &probe {
-                    r.hosts.entry(key).or_default().push(p.p50_us);
-                }
+                r.hosts.entry(key).or_default().extend(host);
             }
             r.shares.extend(share);
         }
@@ -425,8 +400,8 @@ fn measure_rounds(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<
 pub fn measure(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<RoundTrip, Error> {
     let Rounds { mut figures, probes, mut hosts, shares, per_round: ticks_per_round, order: run_order } =
         measure_rounds(args, exp, wait)?;
-    let host_probe = probes.map(HostProbe::of);
-    let usual_p50 = host_probe.as_ref().map(|p| p.p50_us.median);
+    let host_probe = probes.map(core_probe::Record::finish);
+    let usual_p50 = host_probe.as_ref().map(|p| p.usual_p50_us);
     let mut take = |key: &str| {
         let rounds = figures.remove(key)?;
         Some(match (usual_p50, hosts.remove(key)) {
@@ -553,6 +528,28 @@ pub(super) fn ratio_line(out: &mut impl Write, name: &str, p50: &Spread, p99: Op
     let _ = writeln!(out, "  → {name}: p50 {}{p99}{kept}", f(p50));
 }
 
+/// What the host probe saw, above the table.
+fn host_lines(out: &mut impl Write, p: &HostProbe) {
+    let s = &p.runs_p50_us;
+    let _ = writeln!(
+        out,
+        "the host around each run: one cache line from CPU to CPU and back, p50 {:.2} µs ({:.2}–{:.2}); usual {:.2}",
+        s.median, s.min, s.max, p.usual_p50_us
+    );
+    if p.waited_runs > 0 {
+        let _ = writeln!(out, "  runs that waited for the usual state: {}, {:.1} s in all", p.waited_runs, p.waited_s);
+    }
+    if p.elsewhere > 0 {
+        let _ = writeln!(
+            out,
+            "  {} of {} runs found it over {}× the usual: each ratio leaves out their rounds",
+            p.elsewhere,
+            s.rounds.len(),
+            core_probe::CHANGED
+        );
+    }
+}
+
 /// The round-trip table of one wait strategy, its rows grouped by the question they
 /// answer, each ratio under the rows it compares.
 fn print_one(out: &mut impl Write, r: &RoundTrip) {
@@ -568,21 +565,7 @@ fn print_one(out: &mut impl Write, r: &RoundTrip) {
         "configuration", "count", "p50", "p90", "p99", "p99.9", "max"
     );
     if let Some(p) = &r.host_probe {
-        let s = &p.p50_us;
-        let _ = writeln!(
-            out,
-            "the host before each run: one cache line from CPU to CPU and back, p50 {:.2} µs ({:.2}–{:.2})",
-            s.median, s.min, s.max
-        );
-        let elsewhere = p.elsewhere();
-        if elsewhere > 0 {
-            let _ = writeln!(
-                out,
-                "  {elsewhere} of {} runs found it over {}× that: each ratio leaves out the rounds of those runs",
-                s.rounds.len(),
-                core_probe::CHANGED
-            );
-        }
+        host_lines(out, p);
     }
     let _ = writeln!(out, "what the loop costs over its bus");
     row(out, "loop", &r.loop_iceoryx2);

@@ -104,7 +104,7 @@ impl Measured {
 
     /// The same, each round's run having found the host as `host_p50_us` says, and in
     /// its usual state when that is within [`super::core_probe::CHANGED`] of
-    /// `usual_p50_us` (the median over every run of the comparison).
+    /// `usual_p50_us`.
     pub fn probed(rounds: Vec<Stats>, host_p50_us: Vec<f64>, usual_p50_us: f64) -> Measured {
         let usual_host = host_p50_us.iter().map(|&p| super::core_probe::usual(p, usual_p50_us)).collect();
         Measured { usual_host, host_p50_us, ..Measured::of(rounds) }
