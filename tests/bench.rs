@@ -155,7 +155,7 @@ fn check_round_trip(r: &serde_json::Value, stdout: &str, plots: &Path) {
 fn check_host_probe(r: &serde_json::Value, parts: &[&str], wait: &str) {
     if r["host_probe"].is_null() {
         let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
-        assert_eq!(cpus, 1, "{wait}: no host probe on {cpus} CPUs");
+        assert_eq!(cpus, 1, "{wait}: no host probe on {cpus} CPUs (a probe failed, or probing was skipped)");
         return;
     }
     let probe = &r["host_probe"];
@@ -260,6 +260,7 @@ fn check_loop_hops(h: &serde_json::Value, floor: &serde_json::Value, lp: &serde_
     for part in parts {
         assert_measured(&h[part], 3, 2000, &format!("{wait} loop_hops.{part}"));
     }
+    assert_eq!(h["reader_subscribed"], "first", "{wait}: the reader subscribes first, as the supervisor does");
     for (ratio, a, b, printed) in [
         ("hold_over_floor_p50", &h["floor_hold"], floor, "loop's buffers/floor"),
         ("reader_over_hold_p50", &h["floor_reader"], &h["floor_hold"], "with a reader/loop's buffers"),

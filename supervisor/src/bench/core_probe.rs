@@ -28,7 +28,7 @@ pub fn usual(p50_us: f64, usual_p50_us: f64) -> bool {
     p50_us <= CHANGED * usual_p50_us
 }
 
-/// Round trips per probe (about 1 ms at this guest's 0.1–0.5 µs).
+/// Round trips per probe, after as many to warm up (1–5 ms at this guest's 0.1–0.5 µs).
 pub const ROUND_TRIPS: u64 = 5000;
 /// Probes before the rounds, [`BASELINE_GAP`] apart: longer than the other states
 /// last here (about a second), so that their median starts as the usual state.
@@ -44,9 +44,12 @@ const STOP: u64 = u64::MAX;
 /// How long either thread waits for the other before the probe gives up.
 const GIVE_UP: Duration = Duration::from_millis(500);
 
-/// `n` round trips of one cache line between the first two CPUs this process may use;
+/// `n` round trips of one cache line between the first two CPUs this process may use
+/// (on this 2-vCPU guest the loop's two; with more CPUs, not necessarily the loop's);
 /// `None` with fewer than two, when a thread cannot be bound, or when the other thread
-/// did not answer within [`GIVE_UP`] (another thread holds its CPU).
+/// did not answer within [`GIVE_UP`] (another thread holds its CPU). Each side only
+/// ever moves the counter from the value it expects (compare and swap), so neither can
+/// overwrite the other's [`STOP`], and each gives up on its own: the join is bounded.
 pub fn measure(n: u64) -> Option<Stats> {
     let (a, b) = match allowed_cpus()[..] {
         [a, b, ..] => (a, b),
@@ -62,17 +65,27 @@ pub fn measure(n: u64) -> Option<Stats> {
 }
 
 /// The echo, bound to `cpu`: turns each odd value into the next even one until [`STOP`];
-/// `false` if it could not be bound.
+/// `false` if it could not be bound or heard nothing new for twice [`GIVE_UP`].
 fn echo(line: &AtomicU64, cpu: usize) -> bool {
     let Some(_pin) = PinnedThread::to(cpu) else {
         line.store(STOP, Ordering::Release);
         return false;
     };
+    let give_up = 2 * GIVE_UP.as_nanos() as u64;
+    let (mut heard, mut polls) = (now_ns(), 0u32);
     loop {
         match line.load(Ordering::Acquire) {
             STOP => return true,
-            v if v % 2 == 1 => line.store(v + 1, Ordering::Release),
+            v if v % 2 == 1 => {
+                let _ = line.compare_exchange(v, v + 1, Ordering::AcqRel, Ordering::Acquire);
+                heard = now_ns();
+            }
             _ => std::hint::spin_loop(),
+        }
+        polls = polls.wrapping_add(1);
+        if polls.is_multiple_of(4096) && now_ns() - heard > give_up {
+            let _ = line.compare_exchange(line.load(Ordering::Acquire), STOP, Ordering::AcqRel, Ordering::Acquire);
+            return false;
         }
     }
 }
@@ -84,7 +97,9 @@ fn lead(line: &AtomicU64, cpu: usize, n: u64) -> Option<Stats> {
     let give_up = GIVE_UP.as_nanos() as u64;
     for i in 0..2 * n {
         let t0 = now_ns();
-        line.store(2 * i + 1, Ordering::Release);
+        if line.compare_exchange(2 * i, 2 * i + 1, Ordering::AcqRel, Ordering::Acquire).is_err() {
+            return None;
+        }
         // The clock is read once every 4096 polls: a read per poll would be measured too.
         let mut polls = 0u32;
         loop {
@@ -115,8 +130,8 @@ pub struct HostProbe {
     pub before: BTreeMap<&'static str, Measured>,
     /// ... and right after.
     pub after: BTreeMap<&'static str, Measured>,
-    /// Each run's state, the slower of its two probes' p50 [µs], configuration by
-    /// configuration (in `before`'s order), round by round.
+    /// Each run's state, the slower of its two probes' p50 [µs]: its `rounds` hold the
+    /// runs configuration by configuration (in `before`'s order), round by round.
     pub runs_p50_us: Spread,
     /// Runs that found the host elsewhere (either probe over [`CHANGED`] × the usual).
     pub elsewhere: usize,
@@ -162,16 +177,19 @@ impl Record {
     }
 
     /// Right before a run of `config`: waits up to [`PATIENCE`] for the usual state,
-    /// then keeps the last probe.
+    /// then keeps the last probe (the ones it waited through are not kept: a long wait
+    /// would otherwise make the other state the usual one).
     pub fn before(mut self, config: &'static str) -> Option<Record> {
         let since = Instant::now();
-        let mut p = self.probe()?;
+        let usual_p50_us = self.usual_p50_us();
+        let mut p = measure(ROUND_TRIPS)?;
         let mut waited = false;
-        while !usual(p.p50_us, self.usual_p50_us()) && since.elapsed() < PATIENCE {
+        while !usual(p.p50_us, usual_p50_us) && since.elapsed() < PATIENCE {
             std::thread::sleep(LOOK_EVERY);
-            p = self.probe()?;
+            p = measure(ROUND_TRIPS)?;
             waited = true;
         }
+        self.seen.push(p.p50_us);
         if waited {
             self.waited_runs += 1;
             self.waited += since.elapsed();

@@ -8,6 +8,7 @@ use std::io::Write;
 
 use serde::Serialize;
 
+use super::pingpong::ReaderOrder;
 use super::round_trip::{ratio_line, row};
 use super::rounds::{Measured, Spread};
 use super::Stats;
@@ -25,6 +26,8 @@ pub struct LoopHops {
     /// The floor with the loop's buffers and a third process subscribed first that
     /// takes every ping and pong off the bus once a millisecond, as the supervisor does.
     pub floor_reader: Measured,
+    /// When that reader subscribed: first (as the supervisor does) or last.
+    pub reader_subscribed: ReaderOrder,
     /// Its ping sent → the echo holds it.
     pub floor_reader_ping: Measured,
     /// Its pong sent → the leader holds it.
@@ -49,8 +52,8 @@ impl LoopHops {
         [floor_ping, floor_pong, floor_hold]: [Measured; 3],
         [floor_reader, floor_reader_ping, floor_reader_pong]: [Measured; 3],
         [loop_state, loop_compute]: [Measured; 2],
-        floor: &Measured,
-        loop_iceoryx2: &Measured,
+        (floor, loop_iceoryx2): (&Measured, &Measured),
+        reader_subscribed: ReaderOrder,
     ) -> LoopHops {
         let p50: fn(&Stats) -> f64 = |s| s.p50_us;
         LoopHops {
@@ -62,6 +65,7 @@ impl LoopHops {
             floor_pong,
             floor_hold,
             floor_reader,
+            reader_subscribed,
             floor_reader_ping,
             floor_reader_pong,
             loop_state,
@@ -75,7 +79,11 @@ pub fn print(out: &mut impl Write, h: &LoopHops) {
     let _ = writeln!(out, "where the loop's time goes over its floor");
     row(out, "floor, the loop's buffers", &h.floor_hold);
     ratio_line(out, "loop's buffers/floor", &h.hold_over_floor_p50, None);
-    row(out, "floor, with a reader", &h.floor_reader);
+    let when = match h.reader_subscribed {
+        ReaderOrder::First => "floor, with a reader",
+        ReaderOrder::Last => "floor, with a reader last",
+    };
+    row(out, when, &h.floor_reader);
     ratio_line(out, "with a reader/loop's buffers", &h.reader_over_hold_p50, None);
     ratio_line(out, "loop/floor with a reader", &h.loop_over_reader_p50, None);
     row(out, "hop: floor's ping", &h.floor_ping);

@@ -70,6 +70,10 @@ pub struct BenchArgs {
     /// both D = 0 and this) [N]
     #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     pub hard_rate_disturbance: f64,
+    /// The floor's reader subscribes after the two ends instead of before them, as the
+    /// supervisor does (what that order costs: BENCHMARKS.md)
+    #[arg(long)]
+    pub floor_reader_last: bool,
     /// Write the socket baseline's trace (to compare with `sim`)
     #[arg(long, value_name = "FILE.csv")]
     pub socket_trace: Option<PathBuf>,

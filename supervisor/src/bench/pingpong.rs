@@ -160,19 +160,41 @@ fn spawn_peer(args: &[&str]) -> Result<std::process::Child, Error> {
     cmd.spawn().map_err(|source| Error::Spawn { program: exe.display().to_string(), source })
 }
 
+/// A peer process that is killed and reaped if it is still running when this is
+/// dropped (an error on the way, a peer that never answered); [`PeerGuard::finish`]
+/// waits for it to leave by itself.
+struct PeerGuard(std::process::Child);
+
+impl PeerGuard {
+    /// Waits for the peer to leave; an error if it failed (`what` it is).
+    fn finish(mut self, what: &str) -> Result<(), Error> {
+        match self.0.wait() {
+            Ok(status) if status.success() => Ok(()),
+            Ok(status) => Err(Error::Internal(format!("the ping-pong's {what} ended badly ({status})"))),
+            Err(e) => Err(Error::io("wait for the ping-pong's peer", e)),
+        }
+    }
+}
+
+impl Drop for PeerGuard {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            let _ = self.0.kill();
+        }
+        let _ = self.0.wait();
+    }
+}
+
 /// The third process of a floor with a reader, once it has subscribed to both services
-/// (before the two ends do, as the supervisor's ledger subscribes before the loop's
-/// processes start).
-fn start_reader(ep: &Endpoint, run_id: &str, hold: &str) -> Result<std::process::Child, Error> {
-    let mut reader = spawn_peer(&["pingpong-reader", "--run-id", run_id, "--hold", hold])?;
+/// (`others` subscribers of each were there before it).
+fn start_reader(ep: &Endpoint, run_id: &str, hold: &str, others: usize) -> Result<PeerGuard, Error> {
+    let mut reader = PeerGuard(spawn_peer(&["pingpong-reader", "--run-id", run_id, "--hold", hold])?);
     let since = std::time::Instant::now();
-    while ep.subscribers::<State>(PING)? < 1 || ep.subscribers::<Control>(PONG)? < 1 {
-        if let Ok(Some(status)) = reader.try_wait() {
+    while ep.subscribers::<State>(PING)? <= others || ep.subscribers::<Control>(PONG)? <= others {
+        if let Ok(Some(status)) = reader.0.try_wait() {
             return Err(Error::Internal(format!("the ping-pong's reader ended ({status}) before it subscribed")));
         }
         if since.elapsed() > SILENCE {
-            let _ = reader.kill();
-            let _ = reader.wait();
             return Err(Error::Internal(format!("the ping-pong's reader did not subscribe within {SILENCE:?}")));
         }
         std::thread::sleep(Duration::from_millis(1));
@@ -180,20 +202,31 @@ fn start_reader(ep: &Endpoint, run_id: &str, hold: &str) -> Result<std::process:
     Ok(reader)
 }
 
+/// When a floor's reader subscribes: iceoryx2 delivers a sample to its subscribers in
+/// the order they came, so the first one's delivery is on everybody's path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReaderOrder {
+    /// Before the two ends, as the supervisor subscribes before the loop's processes.
+    First,
+    /// After them (`supervisor bench --floor-reader-last`).
+    Last,
+}
+
 /// How a floor is set up beyond its bus: each subscriber's buffer (`hold` samples, as
 /// in `bus::Route`) and whether a third process reads every sample as the supervisor's
-/// ledger reads the loop's (`reader`; iceoryx2 only).
+/// ledger reads the loop's (`reader`; iceoryx2 only), subscribing when.
 #[derive(Debug, Clone, Copy)]
 pub struct Setup {
     /// Samples each subscriber holds.
     pub hold: usize,
     /// A third process reads every ping and pong (iceoryx2 only).
-    pub reader: bool,
+    pub reader: Option<ReaderOrder>,
 }
 
 impl Setup {
     /// The smallest buffers, no reader: the bus alone.
-    pub const BARE: Setup = Setup { hold: common::os::bus::BUFFER, reader: false };
+    pub const BARE: Setup = Setup { hold: common::os::bus::BUFFER, reader: None };
 }
 
 /// The leader: `n` round trips after `warmup` over `bus`, and their hops.
@@ -202,9 +235,10 @@ pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode, bus: FloorBus, se
     let ep = Endpoint::open(&route, "bench-leader", INBOX_LEADER, wait)?;
     let wake = Wake::open(bus == FloorBus::Iceoryx2Event, run_id, "bench-leader", INBOX_LEADER, INBOX_ECHO)?;
     let hold = setup.hold.to_string();
-    let mut reader = match setup.reader && !bus.is_zenoh() {
-        true => Some(start_reader(&ep, run_id, &hold)?),
-        false => None,
+    let order = setup.reader.filter(|_| !bus.is_zenoh());
+    let reader = match order {
+        Some(ReaderOrder::First) => Some(start_reader(&ep, run_id, &hold, 0)?),
+        _ => None,
     };
     let ping = ep.outlet::<State>(PING, &wake.outlet_inboxes(INBOX_ECHO))?;
     let pong = ep.inlet::<Control>(PONG)?;
@@ -213,24 +247,26 @@ pub fn lead(run_id: &str, n: u64, warmup: u64, wait: WaitMode, bus: FloorBus, se
     if let Some(c) = &connect {
         args.extend(["--connect", c]);
     }
+    let mut echo = PeerGuard(spawn_peer(&args)?);
+    let reader = match order {
+        Some(ReaderOrder::Last) => {
+            let since = std::time::Instant::now();
+            while ep.subscribers::<State>(PING)? < 1 && since.elapsed() < SILENCE {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            Some(start_reader(&ep, run_id, &hold, 1)?)
+        }
+        _ => reader,
+    };
     let readers = 1 + usize::from(reader.is_some());
-    let measured = spawn_peer(&args).and_then(|mut echo| {
-        let measured = exchange(&ep, &wake, (&ping, &pong), (n, warmup), &mut echo, readers);
-        let _ = ping.send(state_with_tick(STOP));
-        let _ = wake.notify_peer();
-        if measured.is_err() {
-            let _ = echo.kill();
-        }
-        let _ = echo.wait();
-        measured
-    });
-    if let Some(r) = reader.as_mut() {
-        if measured.is_err() {
-            let _ = r.kill();
-        }
-        let _ = r.wait();
+    let measured = exchange(&ep, &wake, (&ping, &pong), (n, warmup), &mut echo.0, readers)?;
+    let _ = ping.send(state_with_tick(STOP));
+    let _ = wake.notify_peer();
+    echo.finish("echo")?;
+    if let Some(r) = reader {
+        r.finish("reader")?;
     }
-    measured
+    Ok(measured)
 }
 
 /// The leader's side once the echo is spawned: waits until it is connected (or gone),

@@ -298,9 +298,17 @@ fn run_once(args: &BenchArgs, exp: &Experiment, wait: WaitMode, which: Which, ro
         }
         Which::FloorHold | Which::FloorReader => {
             let hold = common::os::bus::hold_of_run(exp.rate, exp.ticks(), ClockMode::Lockstep);
+            let last = args.floor_reader_last;
+            let order = if last { pingpong::ReaderOrder::Last } else { pingpong::ReaderOrder::First };
             let reader = which == Which::FloorReader;
             let id = format!("benchpr{pid}-{w}");
-            let h = floor_with(&id, exp, wait, FloorBus::Iceoryx2, pingpong::Setup { hold, reader })?;
+            let h = floor_with(
+                &id,
+                exp,
+                wait,
+                FloorBus::Iceoryx2,
+                pingpong::Setup { hold, reader: reader.then_some(order) },
+            )?;
             let keys = if reader {
                 [("floor_reader", &h.round_trip), ("floor_reader_ping", &h.ping), ("floor_reader_pong", &h.pong)]
             } else {
@@ -421,8 +429,8 @@ pub fn measure(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<Rou
         [need("floor_ping")?, need("floor_pong")?, need("floor_hold")?],
         [need("floor_reader")?, need("floor_reader_ping")?, need("floor_reader_pong")?],
         [need("loop_state")?, need("loop_compute")?],
-        &floor_pingpong,
-        &loop_iceoryx2,
+        (&floor_pingpong, &loop_iceoryx2),
+        if args.floor_reader_last { pingpong::ReaderOrder::Last } else { pingpong::ReaderOrder::First },
     );
     let zenoh_hops = ZenohHops::of(
         [need("zenoh_floor")?, need("zenoh_in_callback")?, need("zenoh_put")?, need("zenoh_to_thread")?],
@@ -490,7 +498,8 @@ glossary
             (woken as the loop is; 'iceoryx2 event' and 'semaphore' wake it otherwise;
             'the loop's buffers': each subscriber holds what the loop's hold; 'with a
             reader': also a third process takes every sample off the bus once a
-            millisecond, as the supervisor takes the loop's)
+            millisecond, as the supervisor takes the loop's, subscribed first as the
+            supervisor is, or 'last' with --floor-reader-last)
   socket    the same loop over a Unix domain socket: the conventional baseline
   zenoh     the same loop over Zenoh on loopback TCP ('TLS': every link mutual TLS)
   zenoh floor  a bare Zenoh ping-pong with the loop's payloads and waits ('in callback':
@@ -564,8 +573,14 @@ fn print_one(out: &mut impl Write, r: &RoundTrip) {
         "  {:<30} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}   p50 min–max",
         "configuration", "count", "p50", "p90", "p99", "p99.9", "max"
     );
-    if let Some(p) = &r.host_probe {
-        host_lines(out, p);
+    match &r.host_probe {
+        Some(p) => host_lines(out, p),
+        None => {
+            let _ = writeln!(
+                out,
+                "the host was not probed (fewer than two CPUs, or a probe failed): ratios keep every round"
+            );
+        }
     }
     let _ = writeln!(out, "what the loop costs over its bus");
     row(out, "loop", &r.loop_iceoryx2);

@@ -76,8 +76,8 @@ pub struct Measured {
     pub median: Stats,
     /// Every round, in the order run.
     pub rounds: Vec<Stats>,
-    /// Per round, the host probe's p50 [µs] right before the run (`core_probe`; empty
-    /// without probes).
+    /// Per round, the host's state during the run: the slower p50 [µs] of its probes
+    /// right before and right after it (`core_probe`; empty without probes).
     pub host_p50_us: Vec<f64>,
     /// Per round, whether that run found the host in its usual state (all `true`
     /// without probes).
