@@ -228,20 +228,33 @@ fn check_zenoh_hops(
     for part in parts {
         assert_measured(&z[part], 3, 2000, &format!("{wait} zenoh_hops.{part}"));
     }
-    for (ratio, a, b, printed) in [
+    let ratios = [
         ("floor_over_socket_p50", &z["floor"], socket, "zenoh floor/socket"),
         ("loop_over_zenoh_floor_p50", zenoh, &z["floor"], "zenoh/zenoh floor"),
         ("thread_over_callback_p50", &z["to_thread"], &z["to_callback"], "thread/callback"),
         ("state_hop_over_socket_p50", &z["loop_state"], &z["socket_state"], "zenoh hop/socket hop"),
-    ] {
-        assert_ratio(&z[ratio], a, b, "p50_us", &format!("{wait} zenoh_hops.{ratio}"));
-        assert_printed(stdout, wait, printed, &z[ratio]);
-    }
+    ];
+    check_p50_ratios(z, ratios, stdout, &format!("{wait} zenoh_hops"), wait);
     // A hop is part of its round trip: the ping reaches the echo before the pong leaves.
     let p50 = |v: &serde_json::Value| v["median"]["p50_us"].as_f64().unwrap();
     assert!(p50(&z["to_thread"]) < p50(&z["floor"]) && p50(&z["back"]) < p50(&z["floor"]), "{wait}: {z}");
     assert!(p50(&z["to_callback"]) < p50(&z["floor_in_callback"]), "{wait}: {z}");
     assert!(p50(&z["back_from_callback"]) < p50(&z["floor_in_callback"]), "{wait}: {z}");
+}
+
+/// Each `(ratio, a, b, printed)` of `hops`: the quotient of `a` and `b` at p50, round by
+/// round, and printed under `printed` in `wait`'s table as the JSON holds it.
+fn check_p50_ratios<const N: usize>(
+    hops: &serde_json::Value,
+    ratios: [(&str, &serde_json::Value, &serde_json::Value, &str); N],
+    stdout: &str,
+    at: &str,
+    wait: &str,
+) {
+    for (ratio, a, b, printed) in ratios {
+        assert_ratio(&hops[ratio], a, b, "p50_us", &format!("{at}.{ratio}"));
+        assert_printed(stdout, wait, printed, &hops[ratio]);
+    }
 }
 
 /// Where the loop's time goes over its floor: every part measured in every round, each
@@ -261,15 +274,13 @@ fn check_loop_hops(h: &serde_json::Value, floor: &serde_json::Value, lp: &serde_
         assert_measured(&h[part], 3, 2000, &format!("{wait} loop_hops.{part}"));
     }
     assert_eq!(h["reader_subscribed"], "first", "{wait}: the reader subscribes first, as the supervisor does");
-    for (ratio, a, b, printed) in [
+    let ratios = [
         ("hold_over_floor_p50", &h["floor_hold"], floor, "loop's buffers/floor"),
         ("reader_over_hold_p50", &h["floor_reader"], &h["floor_hold"], "with a reader/loop's buffers"),
         ("loop_over_reader_p50", lp, &h["floor_reader"], "loop/floor with a reader"),
         ("state_hop_over_ping_p50", &h["loop_state"], &h["floor_ping"], "loop's state hop/floor's ping"),
-    ] {
-        assert_ratio(&h[ratio], a, b, "p50_us", &format!("{wait} loop_hops.{ratio}"));
-        assert_printed(stdout, wait, printed, &h[ratio]);
-    }
+    ];
+    check_p50_ratios(h, ratios, stdout, &format!("{wait} loop_hops"), wait);
     // A hop is part of its round trip, and so is the law of the loop.
     let p50 = |v: &serde_json::Value| v["median"]["p50_us"].as_f64().unwrap();
     assert!(p50(&h["floor_ping"]) < p50(floor) && p50(&h["floor_pong"]) < p50(floor), "{wait}: {h}");

@@ -241,6 +241,15 @@ fn bad(field: &str, value: String, accepted: &str) -> Error {
 }
 
 impl BenchArgs {
+    /// When the floor's reader subscribes (`--floor-reader-last`).
+    fn reader_order(&self) -> pingpong::ReaderOrder {
+        if self.floor_reader_last {
+            pingpong::ReaderOrder::Last
+        } else {
+            pingpong::ReaderOrder::First
+        }
+    }
+
     /// Every flag checked before anything runs.
     fn validate(&self) -> Result<(), Error> {
         if self.ticks == 0 {

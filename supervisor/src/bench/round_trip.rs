@@ -243,6 +243,21 @@ fn named<const N: usize>(histograms: [(&'static str, &Histogram<u64>); N]) -> Ve
 /// core the semaphore floor's leader used.
 type Got = (Vec<(&'static str, Stats)>, Option<f64>);
 
+/// The iceoryx2 floor with the loop's buffers, and a reader if `reader`: its round
+/// trip and hops.
+fn loop_floor(args: &BenchArgs, exp: &Experiment, wait: WaitMode, reader: bool) -> Result<Got, Error> {
+    let hold = common::os::bus::hold_of_run(exp.rate, exp.ticks(), ClockMode::Lockstep);
+    let setup = pingpong::Setup { hold, reader: reader.then(|| args.reader_order()) };
+    let id = format!("benchpr{}-{}", std::process::id(), crate::spelling::kebab(&wait));
+    let h = floor_with(&id, exp, wait, FloorBus::Iceoryx2, setup)?;
+    let keys = if reader {
+        [("floor_reader", &h.round_trip), ("floor_reader_ping", &h.ping), ("floor_reader_pong", &h.pong)]
+    } else {
+        [("floor_hold", &h.round_trip), ("floor_hold_ping", &h.ping), ("floor_hold_pong", &h.pong)]
+    };
+    Ok((named(keys), None))
+}
+
 /// Runs `which` once in round `round` (`exp`: this round's ticks).
 fn run_once(args: &BenchArgs, exp: &Experiment, wait: WaitMode, which: Which, round: usize) -> Result<Got, Error> {
     let (w, pid) = (crate::spelling::kebab(&wait), std::process::id());
@@ -296,26 +311,8 @@ fn run_once(args: &BenchArgs, exp: &Experiment, wait: WaitMode, which: Which, ro
             let h = floor(&format!("benchpp{pid}-{w}"), exp, wait, FloorBus::Iceoryx2)?;
             Ok((named([("floor", &h.round_trip), ("floor_ping", &h.ping), ("floor_pong", &h.pong)]), None))
         }
-        Which::FloorHold | Which::FloorReader => {
-            let hold = common::os::bus::hold_of_run(exp.rate, exp.ticks(), ClockMode::Lockstep);
-            let last = args.floor_reader_last;
-            let order = if last { pingpong::ReaderOrder::Last } else { pingpong::ReaderOrder::First };
-            let reader = which == Which::FloorReader;
-            let id = format!("benchpr{pid}-{w}");
-            let h = floor_with(
-                &id,
-                exp,
-                wait,
-                FloorBus::Iceoryx2,
-                pingpong::Setup { hold, reader: reader.then_some(order) },
-            )?;
-            let keys = if reader {
-                [("floor_reader", &h.round_trip), ("floor_reader_ping", &h.ping), ("floor_reader_pong", &h.pong)]
-            } else {
-                [("floor_hold", &h.round_trip), ("floor_hold_ping", &h.ping), ("floor_hold_pong", &h.pong)]
-            };
-            Ok((named(keys), None))
-        }
+        Which::FloorHold => loop_floor(args, exp, wait, false),
+        Which::FloorReader => loop_floor(args, exp, wait, true),
         Which::FloorEvent => {
             one("floor_event", floor_round_trip(&format!("benchev{pid}"), exp, wait, FloorBus::Iceoryx2Event))
         }
@@ -430,7 +427,7 @@ pub fn measure(args: &BenchArgs, exp: &Experiment, wait: WaitMode) -> Result<Rou
         [need("floor_reader")?, need("floor_reader_ping")?, need("floor_reader_pong")?],
         [need("loop_state")?, need("loop_compute")?],
         (&floor_pingpong, &loop_iceoryx2),
-        if args.floor_reader_last { pingpong::ReaderOrder::Last } else { pingpong::ReaderOrder::First },
+        args.reader_order(),
     );
     let zenoh_hops = ZenohHops::of(
         [need("zenoh_floor")?, need("zenoh_in_callback")?, need("zenoh_put")?, need("zenoh_to_thread")?],
