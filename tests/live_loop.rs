@@ -37,6 +37,12 @@ fn lockstep_is_byte_identical_to_sim() {
                 live(&dir, &name, &format!("t-lockstep-{law}-{d}"), &[&exp[..], &["--clock", "lockstep"]].concat());
             assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
             assert_eq!(summary["tracking"]["ticks"], 1500);
+            // The supervisor's readers subscribe after the loop's own: iceoryx2 hands
+            // each sample to the controller (states) and the plant (controls) first.
+            let states: &[&str] =
+                if d == "0" { &["controller", "supervisor"] } else { &["controller", "injector", "supervisor"] };
+            assert_eq!(summary["delivery_order"]["state"], serde_json::json!(states), "{name}");
+            assert_eq!(summary["delivery_order"]["control"], serde_json::json!(["plant", "supervisor"]), "{name}");
             let reference = sim_trace(&dir, &name, &exp);
             assert!(live_trace == reference, "{name}: the lockstep trace differs from sim");
         }

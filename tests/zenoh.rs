@@ -54,6 +54,7 @@ fn lockstep_over_zenoh_is_byte_identical_to_sim() {
         assert!(out.status.success(), "{name}: {}", stderr(&out));
         let summary = json(&sum);
         assert_eq!(summary["live"]["transport"], "zenoh");
+        assert!(summary["delivery_order"].is_null(), "Zenoh has no delivery order: {}", summary["delivery_order"]);
         assert_eq!(summary["tracking"]["ticks"], 1000);
         assert!(
             std::fs::read(&csv).unwrap() == sim_trace(&dir, &name, &exp),

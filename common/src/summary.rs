@@ -15,7 +15,7 @@ use crate::model::Geometry;
 use crate::options::LiveOptions;
 
 /// The summary's schema version; a reader of another version refuses the file.
-pub const SCHEMA: u32 = 6;
+pub const SCHEMA: u32 = 7;
 
 /// Ticks `start..end` (half-open).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -339,10 +339,26 @@ pub struct Summary {
     /// The recording, if any.
     #[serde(deserialize_with = "Option::deserialize")]
     pub recording: Option<RecordingReport>,
+    /// The order each state and control was handed to its readers (live over shared
+    /// memory; `None`: `sim`, Zenoh, or no state came).
+    #[serde(deserialize_with = "Option::deserialize")]
+    pub delivery_order: Option<DeliveryOrder>,
     /// The peers the supervisor's secure links refused (`None`: the run's links
     /// authenticate no one: `sim`, iceoryx2, Zenoh without TLS).
     #[serde(deserialize_with = "Option::deserialize")]
     pub refused_peers: Option<RefusedPeers>,
+}
+
+/// The readers of the loop's samples, first served first, as the supervisor found them
+/// when the first state came (every reader had subscribed by then): iceoryx2 hands a sample to one subscriber after another, so a
+/// reader ahead of the controller (states) or the plant (controls) delays it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeliveryOrder {
+    /// The state's readers (process names: controller, injector, supervisor).
+    pub state: Vec<String>,
+    /// The control's readers (plant, supervisor).
+    pub control: Vec<String>,
 }
 
 /// The peers a run's secure links refused (the supervisor's own; the plant names those

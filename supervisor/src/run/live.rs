@@ -1,10 +1,11 @@
-//! The live run, in four steps: `spawn` (claim the run id, open the bus, start `plant`
-//! and `controller` found beside this executable), `supervise` (answer every `State_k`
+//! The live run, in four steps: `spawn` (claim the run id, start `plant` and
+//! `controller` found beside this executable, open the bus), `supervise` (answer every `State_k`
 //! with `d_k`, hand states and controls to the ledger, apply the supervision policy),
 //! `shut_down` (the plant first, then collect the controls still on their way until
 //! the controller has left) and `report`. A [`RunGuard`] owns children, ports and the
 //! claim, so every way out of a run cleans up. Ctrl-C / SIGTERM stop the run cleanly.
 
+use std::cell::OnceCell;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -24,6 +25,7 @@ use common::os::clock::now_ns;
 use common::os::cpu_claim::CpuClaim;
 use common::os::run_claim::RunClaim;
 use common::spec::Spec;
+use common::summary::DeliveryOrder;
 
 use super::args::{LiveArgs, Restart, RunArgs};
 use super::children::Proc;
@@ -33,6 +35,7 @@ use super::progress::Sizes;
 use super::report::{self, CpuSeconds};
 use super::run_guard::{RunGuard, REAP_TIMEOUT};
 use super::status::StatusLine;
+use super::subscribe_last;
 use super::supervision::{At, ChildEnd, Decision, Fault, Observation, Watch, WatchConfig};
 use super::tune_server::TuneServer;
 use crate::review::recording::{Level, Recorder};
@@ -56,6 +59,9 @@ pub struct SupervisorBus {
     changes: Inlet<Tune>,
     tune_server: TuneServer,
     injector: Option<Injector>,
+    /// Who gets each state and control first, as found when the first state came (the
+    /// plant starts once every reader has subscribed); `None` over Zenoh.
+    delivery_order: OnceCell<Option<DeliveryOrder>>,
     /// `--remote-controller`: the spec served to the controller on another host.
     spec_server: Option<net::SpecServer>,
     /// ... and its control publisher's liveliness (a controller that leaves).
@@ -63,22 +69,31 @@ pub struct SupervisorBus {
 }
 
 impl SupervisorBus {
-    fn open(spec: &Spec) -> Result<Self, Error> {
-        // The main thread always blocks on its inbox: it is not a loop participant.
-        let endpoint =
-            Endpoint::open(&spec.route(Peer::Supervisor), "supervisor", bus::INBOX_SUPERVISOR, WaitMode::Event)?;
+    /// The supervisor's ports on `endpoint`, and the injector with `D > 0`. With
+    /// `readers_last` (local children over shared memory, subscribed already: see
+    /// [`subscribe_last`]) the injector's state subscriber comes before the supervisor's.
+    fn open(endpoint: Endpoint, spec: &Spec, readers_last: bool, stop: &AtomicBool) -> Result<Self, Error> {
         let exp = &spec.experiment;
+        let before = if readers_last { endpoint.subscribers::<State>(bus::STATE)? } else { 0 };
+        let mut injector = match exp.disturbance() {
+            Some(_) => Some(Injector::start(spec.route(Peer::Injector), exp, spec.live)?),
+            None => None,
+        };
+        if let (true, Some(inj)) = (readers_last, injector.as_mut()) {
+            let deadline = now_ns() + spec.connect_timeout_ns();
+            subscribe_last::wait_for::<State>(&endpoint, bus::STATE, before + 1, deadline, || match inj.failed() {
+                Some(e) => Err(e),
+                None => Ok(stop.load(Ordering::SeqCst)),
+            })?;
+        }
         Ok(SupervisorBus {
             states: endpoint.inlet::<State>(bus::STATE)?,
             controls: endpoint.inlet::<Control>(bus::CONTROL)?,
+            delivery_order: OnceCell::new(),
             tune_requests: endpoint.outlet::<Tune>(bus::TUNE_REQUEST, &[])?,
             changes: endpoint.inlet::<Tune>(bus::TUNE_APPLIED)?,
             tune_server: TuneServer::open(&spec.run_id)?,
-            injector: if exp.disturbance().is_some() {
-                Some(Injector::start(spec.route(Peer::Injector), exp, spec.live)?)
-            } else {
-                None
-            },
+            injector,
             spec_server: None,
             remote_controller: None,
             endpoint,
@@ -113,6 +128,17 @@ impl SupervisorBus {
                 )));
             }
             std::thread::sleep(Duration::from_micros(100));
+        }
+        Ok(())
+    }
+
+    /// Notes the order the readers of states and controls are served in, once.
+    fn note_delivery_order(&self) -> Result<(), Error> {
+        if self.delivery_order.get().is_none() {
+            let state = self.endpoint.readers_in_order::<State>(bus::STATE)?;
+            let control = self.endpoint.readers_in_order::<Control>(bus::CONTROL)?;
+            let _ =
+                self.delivery_order.set(state.zip(control).map(|(state, control)| DeliveryOrder { state, control }));
         }
         Ok(())
     }
@@ -167,7 +193,7 @@ pub fn run(args: &RunArgs, live_args: &LiveArgs, exp: &Experiment) -> Result<Exi
     let mut spec = Spec::new(&run_id, exp.clone(), live);
     spec.net = rendezvous(live_args, live.clock == ClockMode::Lockstep)?;
     spec.remote_controller = live_args.remote_controller;
-    let mut guard = spawn(claim, &spec)?;
+    let mut guard = spawn(claim, &spec, &stop)?;
     let mut ledger = Ledger::new(exp, live, trace, recorder, metrics);
     if spec.net.as_ref().is_some_and(|r| r.who.is_some()) {
         ledger.refused = Some(Default::default());
@@ -272,27 +298,53 @@ fn join_command(spec: &Spec, r: &Rendezvous) -> String {
     format!("controller --transport zenoh --connect {} --run-id {}{tls}", r.supervisor, spec.run_id)
 }
 
-/// Opens the supervisor's ports and starts both children under a guard.
-fn spawn(claim: RunClaim, spec: &Spec) -> Result<RunGuard<SupervisorBus>, Error> {
-    let mut guard = RunGuard::new(claim, SupervisorBus::open(spec)?);
-    if let (true, Some(r)) = (spec.remote_controller, &spec.net) {
-        let bus = guard.bus.as_mut().expect("just opened");
-        let port = bus.endpoint.zenoh().expect("a zenoh run");
-        // This host's file names stay here: the controller brings its own.
-        let served = Spec { net: Some(r.for_another_host()), ..spec.clone() };
-        bus.spec_server = Some(port.serve_spec(served.to_json(), spec.build.clone())?);
-        bus.remote_controller = Some(port.watch(bus::CONTROL, net::Side::Publisher)?);
-        eprintln!(
-            "waiting for a controller (at most {} s); on its host run:\n  {}",
-            spec.connect_timeout_ns() / 1_000_000_000,
-            join_command(spec, r)
-        );
+/// Opens the supervisor's ports and starts both children under a guard. Over Zenoh the
+/// ports come first (a remote controller is served the spec through them); over shared
+/// memory after the children's own subscriptions ([`subscribe_last`]).
+fn spawn(claim: RunClaim, spec: &Spec, stop: &AtomicBool) -> Result<RunGuard<SupervisorBus>, Error> {
+    let mut guard = RunGuard::new(claim);
+    // The main thread always blocks on its inbox: it is not a loop participant.
+    let endpoint = Endpoint::open(&spec.route(Peer::Supervisor), "supervisor", bus::INBOX_SUPERVISOR, WaitMode::Event)?;
+    if endpoint.zenoh().is_some() {
+        guard.bus = Some(SupervisorBus::open(endpoint, spec, false, stop)?);
+        serve_remote_controller(&mut guard, spec)?;
+        spawn_children(&mut guard, spec)?;
+        return Ok(guard);
     }
+    spawn_children(&mut guard, spec)?;
+    let deadline = now_ns() + spec.connect_timeout_ns();
+    subscribe_last::after_the_loop(&endpoint, &mut guard.plant, &mut guard.controller, stop, deadline)?;
+    guard.bus = Some(SupervisorBus::open(endpoint, spec, true, stop)?);
+    Ok(guard)
+}
+
+/// `--remote-controller`: serves the spec to a controller on another host and watches
+/// its control publisher.
+fn serve_remote_controller(guard: &mut RunGuard<SupervisorBus>, spec: &Spec) -> Result<(), Error> {
+    let (true, Some(r)) = (spec.remote_controller, &spec.net) else {
+        return Ok(());
+    };
+    let bus = guard.bus.as_mut().expect("just opened");
+    let port = bus.endpoint.zenoh().expect("a zenoh run");
+    // This host's file names stay here: the controller brings its own.
+    let served = Spec { net: Some(r.for_another_host()), ..spec.clone() };
+    bus.spec_server = Some(port.serve_spec(served.to_json(), spec.build.clone())?);
+    bus.remote_controller = Some(port.watch(bus::CONTROL, net::Side::Publisher)?);
+    eprintln!(
+        "waiting for a controller (at most {} s); on its host run:\n  {}",
+        spec.connect_timeout_ns() / 1_000_000_000,
+        join_command(spec, r)
+    );
+    Ok(())
+}
+
+/// Starts the plant, and the controller unless it runs on another host.
+fn spawn_children(guard: &mut RunGuard<SupervisorBus>, spec: &Spec) -> Result<(), Error> {
     guard.plant = Some(Proc::spawn("plant", &spec.to_json())?);
     if !spec.remote_controller {
         guard.controller = Some(Proc::spawn("controller", &spec.to_json())?);
     }
-    Ok(guard)
+    Ok(())
 }
 
 /// The test hooks of a run (`INJECT_ERROR_ENV`, `STALL_ENV`), read once at its start.
@@ -378,7 +430,10 @@ fn drain(
         taken += 1;
         bus.changes_announced_by(&st, ledger)?;
         heard.state_ns = now_ns();
-        heard.first_state_ns.get_or_insert(heard.state_ns);
+        if heard.first_state_ns.is_none() {
+            heard.first_state_ns = Some(heard.state_ns);
+            bus.note_delivery_order()?;
+        }
         if bus.drain_controls(ledger)? {
             heard.control_ns = now_ns();
         }
@@ -507,6 +562,7 @@ fn supervise(
         restarts: watch.restarts(),
         injector: None,
         cpu: CpuSeconds::default(),
+        delivery_order: guard.bus().delivery_order.get().cloned().flatten(),
     })
 }
 

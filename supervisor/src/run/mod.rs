@@ -13,5 +13,6 @@ pub mod report;
 pub mod run_guard;
 pub mod sim;
 pub mod status;
+pub mod subscribe_last;
 pub mod supervision;
 pub mod tune_server;

@@ -133,6 +133,7 @@ pub fn sim(
             tracking,
             tuning: tuning.to_vec(),
             recording,
+            delivery_order: None,
             refused_peers: None,
         };
         write_summary(p, &summary)?;
@@ -158,6 +159,8 @@ pub struct Ended {
     pub injector: Option<InjectorReport>,
     /// CPU time of each part.
     pub cpu: CpuSeconds,
+    /// Who gets each sample first (over shared memory).
+    pub delivery_order: Option<summary::DeliveryOrder>,
 }
 
 /// The end of a live run: closes trace and recording, prints the timing table, the
@@ -172,7 +175,7 @@ pub fn live(
     mut ledger: Ledger,
     ended: Ended,
 ) -> Result<Exit, Error> {
-    let Ended { mut fault, stopped_by_signal, restarts, injector, cpu } = ended;
+    let Ended { mut fault, stopped_by_signal, restarts, injector, cpu, delivery_order } = ended;
     // The plant's closing state says what diverged; the controller's estimates, a
     // control (one collected after the loop ended too).
     let diverged = ledger.diverged.or_else(|| {
@@ -244,6 +247,7 @@ pub fn live(
         tracking,
         tuning: ledger.applied().to_vec(),
         recording,
+        delivery_order,
         refused_peers: ledger.refused.take(),
     };
     print_live(&summary, exp, live);
@@ -316,6 +320,14 @@ fn print_live(s: &Summary, exp: &Experiment, live: &LiveOptions) {
         let inj = rt.injector.as_ref().map(|r| format!("; injector {r}")).unwrap_or_default();
         let on = live.loop_cpu.map(|c| format!(" (loop on CPU {c})")).unwrap_or_default();
         let _ = writeln!(out, "real-time granted{on}: plant {}; controller {}{inj}", rt.plant, rt.controller);
+    }
+    if let Some(d) = &s.delivery_order {
+        let _ = writeln!(
+            out,
+            "handed out in order  states to {}; controls to {}",
+            d.state.join(", then "),
+            d.control.join(", then ")
+        );
     }
     let _ = crate::histograms::print_rows(&s.histograms, &mut out);
     let m = &s.misses;

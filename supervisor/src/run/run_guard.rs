@@ -15,7 +15,7 @@ pub const REAP_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// The guard; `B` is the supervisor's bus (closed before the files are removed).
 pub struct RunGuard<B> {
-    /// The supervisor's ports.
+    /// The supervisor's ports, once open.
     pub bus: Option<B>,
     /// `plant`, once spawned.
     pub plant: Option<Proc>,
@@ -26,9 +26,9 @@ pub struct RunGuard<B> {
 }
 
 impl<B> RunGuard<B> {
-    /// Guards the run claimed by `claim`, with its bus open.
-    pub fn new(claim: RunClaim, bus: B) -> Self {
-        RunGuard { bus: Some(bus), plant: None, controller: None, _claim: claim }
+    /// Guards the run claimed by `claim`; its bus and children are added as they open.
+    pub fn new(claim: RunClaim) -> Self {
+        RunGuard { bus: None, plant: None, controller: None, _claim: claim }
     }
 
     /// The bus (present until the guard is dropped).

@@ -246,6 +246,15 @@ impl Endpoint {
         }
     }
 
+    /// The subscribers of `service` (their processes' names) in the order each sample is
+    /// handed to them, over shared memory; `None` over Zenoh, which has no such order.
+    pub fn readers_in_order<T: Payload>(&self, service: &str) -> Result<Option<Vec<String>>, BusError> {
+        match &self.port {
+            Port::Shm(p) => p.readers::<T>(service).map(Some),
+            Port::Net(_) => Ok(None),
+        }
+    }
+
     /// The Zenoh session of a network endpoint (the run's handshake uses it).
     pub fn zenoh(&self) -> Option<&net::Port> {
         match &self.port {

@@ -158,7 +158,9 @@ fn subscriber<T: Debug + ZeroCopySend + 'static>(
     name: &str,
     hold: usize,
 ) -> Result<Subscriber<Svc, T, ()>, BusError> {
-    pubsub::<T>(node, name, hold)?.subscriber_builder().buffer_size(hold).create().map_err(|e| err(name, e))
+    // Named after its node, so the order its samples are handed out in can be listed.
+    let port = PortName::new(node.name().as_str()).map_err(|e| err(name, e))?;
+    pubsub::<T>(node, name, hold)?.subscriber_builder().buffer_size(hold).name(&port).create().map_err(|e| err(name, e))
 }
 
 /// A notifier of the inbox `name`.
@@ -257,6 +259,11 @@ impl Port {
     pub fn publishers<T: Payload>(&self, service: &str) -> Result<usize, BusError> {
         publishers::<T>(&self.node, service, super::hold_of::<T>(self.hold))
     }
+
+    /// The subscribers of `service` (their nodes' names), first served first.
+    pub fn readers<T: Payload>(&self, service: &str) -> Result<Vec<String>, BusError> {
+        readers::<T>(&self.node, service, super::hold_of::<T>(self.hold))
+    }
 }
 
 /// A publisher with the inboxes of its receivers.
@@ -317,6 +324,21 @@ fn subscribers<T: Debug + ZeroCopySend + 'static>(
     hold: usize,
 ) -> Result<usize, BusError> {
     Ok(pubsub::<T>(node, name, hold)?.dynamic_config().number_of_subscribers())
+}
+
+/// The subscribers of a pub-sub service by name, in the order a publisher hands each
+/// sample to them: by slot (a new subscriber takes the first free one).
+fn readers<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<Svc>,
+    name: &str,
+    hold: usize,
+) -> Result<Vec<String>, BusError> {
+    let mut names = Vec::new();
+    pubsub::<T>(node, name, hold)?.dynamic_config().list_subscribers(|s| {
+        names.push(s.subscriber_name.as_str().to_owned());
+        CallbackProgression::Continue
+    });
+    Ok(names)
 }
 
 /// Number of publishers of a pub-sub service.
