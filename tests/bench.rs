@@ -273,7 +273,7 @@ fn check_loop_hops(h: &serde_json::Value, floor: &serde_json::Value, lp: &serde_
     for part in parts {
         assert_measured(&h[part], 3, 2000, &format!("{wait} loop_hops.{part}"));
     }
-    assert_eq!(h["reader_subscribed"], "first", "{wait}: the reader subscribes first, as the supervisor does");
+    assert_eq!(h["reader_subscribed"], "last", "{wait}: the reader subscribes last, as the supervisor does");
     let ratios = [
         ("hold_over_floor_p50", &h["floor_hold"], floor, "loop's buffers/floor"),
         ("reader_over_hold_p50", &h["floor_reader"], &h["floor_hold"], "with a reader/loop's buffers"),

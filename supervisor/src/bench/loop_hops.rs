@@ -23,10 +23,10 @@ pub struct LoopHops {
     /// The floor with each subscriber holding the loop's buffer (the whole run in
     /// lockstep) instead of the smallest.
     pub floor_hold: Measured,
-    /// The floor with the loop's buffers and a third process subscribed first that
+    /// The floor with the loop's buffers and a third process, subscribed last, that
     /// takes every ping and pong off the bus once a millisecond, as the supervisor does.
     pub floor_reader: Measured,
-    /// When that reader subscribed: first (as the supervisor does) or last.
+    /// When that reader subscribed: last (as the supervisor does) or first.
     pub reader_subscribed: ReaderOrder,
     /// Its ping sent → the echo holds it.
     pub floor_reader_ping: Measured,
@@ -80,8 +80,8 @@ pub fn print(out: &mut impl Write, h: &LoopHops) {
     row(out, "floor, the loop's buffers", &h.floor_hold);
     ratio_line(out, "loop's buffers/floor", &h.hold_over_floor_p50, None);
     let when = match h.reader_subscribed {
-        ReaderOrder::First => "floor, with a reader",
-        ReaderOrder::Last => "floor, with a reader last",
+        ReaderOrder::First => "floor, with a reader first",
+        ReaderOrder::Last => "floor, with a reader",
     };
     row(out, when, &h.floor_reader);
     ratio_line(out, "with a reader/loop's buffers", &h.reader_over_hold_p50, None);

@@ -70,10 +70,10 @@ pub struct BenchArgs {
     /// both D = 0 and this) [N]
     #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     pub hard_rate_disturbance: f64,
-    /// The floor's reader subscribes after the two ends instead of before them, as the
-    /// supervisor does (what that order costs: BENCHMARKS.md)
+    /// The floor's reader subscribes before the two ends instead of after them, as the
+    /// supervisor did before it subscribed last (what that order costs: BENCHMARKS.md)
     #[arg(long)]
-    pub floor_reader_last: bool,
+    pub floor_reader_first: bool,
     /// Write the socket baseline's trace (to compare with `sim`)
     #[arg(long, value_name = "FILE.csv")]
     pub socket_trace: Option<PathBuf>,
@@ -241,12 +241,12 @@ fn bad(field: &str, value: String, accepted: &str) -> Error {
 }
 
 impl BenchArgs {
-    /// When the floor's reader subscribes (`--floor-reader-last`).
+    /// When the floor's reader subscribes (`--floor-reader-first`).
     fn reader_order(&self) -> pingpong::ReaderOrder {
-        if self.floor_reader_last {
-            pingpong::ReaderOrder::Last
-        } else {
+        if self.floor_reader_first {
             pingpong::ReaderOrder::First
+        } else {
+            pingpong::ReaderOrder::Last
         }
     }
 

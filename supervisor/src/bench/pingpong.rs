@@ -207,9 +207,9 @@ fn start_reader(ep: &Endpoint, run_id: &str, hold: &str, others: usize) -> Resul
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ReaderOrder {
-    /// Before the two ends, as the supervisor subscribes before the loop's processes.
+    /// Before the two ends (`supervisor bench --floor-reader-first`).
     First,
-    /// After them (`supervisor bench --floor-reader-last`).
+    /// After them, as the supervisor subscribes after the loop's processes.
     Last,
 }
 

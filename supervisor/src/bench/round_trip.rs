@@ -495,8 +495,8 @@ glossary
             (woken as the loop is; 'iceoryx2 event' and 'semaphore' wake it otherwise;
             'the loop's buffers': each subscriber holds what the loop's hold; 'with a
             reader': also a third process takes every sample off the bus once a
-            millisecond, as the supervisor takes the loop's, subscribed first as the
-            supervisor is, or 'last' with --floor-reader-last)
+            millisecond, as the supervisor takes the loop's, subscribed after the two
+            ends as the supervisor is, or 'first' with --floor-reader-first)
   socket    the same loop over a Unix domain socket: the conventional baseline
   zenoh     the same loop over Zenoh on loopback TCP ('TLS': every link mutual TLS)
   zenoh floor  a bare Zenoh ping-pong with the loop's payloads and waits ('in callback':

@@ -1,11 +1,11 @@
 //! The live run, in four steps: `spawn` (claim the run id, start `plant` and
-//! `controller` found beside this executable, open the bus), `supervise` (answer every `State_k`
-//! with `d_k`, hand states and controls to the ledger, apply the supervision policy),
+//! `controller` found beside this executable, and subscribe: over shared memory after
+//! them, so they are served first), `supervise` (answer every `State_k` with `d_k`,
+//! hand states and controls to the ledger, apply the supervision policy),
 //! `shut_down` (the plant first, then collect the controls still on their way until
 //! the controller has left) and `report`. A [`RunGuard`] owns children, ports and the
 //! claim, so every way out of a run cleans up. Ctrl-C / SIGTERM stop the run cleanly.
 
-use std::cell::OnceCell;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -59,9 +59,9 @@ pub struct SupervisorBus {
     changes: Inlet<Tune>,
     tune_server: TuneServer,
     injector: Option<Injector>,
-    /// Who gets each state and control first, as found when the first state came (the
-    /// plant starts once every reader has subscribed); `None` over Zenoh.
-    delivery_order: OnceCell<Option<DeliveryOrder>>,
+    /// Who gets each state and control first, as found once the supervisor subscribed;
+    /// `None` over Zenoh.
+    delivery_order: Option<DeliveryOrder>,
     /// `--remote-controller`: the spec served to the controller on another host.
     spec_server: Option<net::SpecServer>,
     /// ... and its control publisher's liveliness (a controller that leaves).
@@ -69,27 +69,20 @@ pub struct SupervisorBus {
 }
 
 impl SupervisorBus {
-    /// The supervisor's ports on `endpoint`, and the injector with `D > 0`. With
-    /// `readers_last` (local children over shared memory, subscribed already: see
-    /// [`subscribe_last`]) the injector's state subscriber comes before the supervisor's.
-    fn open(endpoint: Endpoint, spec: &Spec, readers_last: bool, stop: &AtomicBool) -> Result<Self, Error> {
-        let exp = &spec.experiment;
-        let before = if readers_last { endpoint.subscribers::<State>(bus::STATE)? } else { 0 };
-        let mut injector = match exp.disturbance() {
-            Some(_) => Some(Injector::start(spec.route(Peer::Injector), exp, spec.live)?),
-            None => None,
-        };
-        if let (true, Some(inj)) = (readers_last, injector.as_mut()) {
-            let deadline = now_ns() + spec.connect_timeout_ns();
-            subscribe_last::wait_for::<State>(&endpoint, bus::STATE, before + 1, deadline, || match inj.failed() {
-                Some(e) => Err(e),
-                None => Ok(stop.load(Ordering::SeqCst)),
-            })?;
-        }
+    /// The supervisor's ports on `endpoint`, with `injector` (`D > 0`). Over shared
+    /// memory the readers of states and controls are listed in the order they are
+    /// served right after the supervisor subscribes: the plant waits for its readers
+    /// before tick 0, so none of them can have left yet.
+    fn open(endpoint: Endpoint, spec: &Spec, injector: Option<Injector>) -> Result<Self, Error> {
+        let (states, controls) = (endpoint.inlet::<State>(bus::STATE)?, endpoint.inlet::<Control>(bus::CONTROL)?);
+        let state_readers = endpoint.readers_in_order::<State>(bus::STATE)?;
+        let delivery_order = state_readers
+            .zip(endpoint.readers_in_order::<Control>(bus::CONTROL)?)
+            .map(|(state, control)| DeliveryOrder { state, control });
         Ok(SupervisorBus {
-            states: endpoint.inlet::<State>(bus::STATE)?,
-            controls: endpoint.inlet::<Control>(bus::CONTROL)?,
-            delivery_order: OnceCell::new(),
+            states,
+            controls,
+            delivery_order,
             tune_requests: endpoint.outlet::<Tune>(bus::TUNE_REQUEST, &[])?,
             changes: endpoint.inlet::<Tune>(bus::TUNE_APPLIED)?,
             tune_server: TuneServer::open(&spec.run_id)?,
@@ -128,17 +121,6 @@ impl SupervisorBus {
                 )));
             }
             std::thread::sleep(Duration::from_micros(100));
-        }
-        Ok(())
-    }
-
-    /// Notes the order the readers of states and controls are served in, once.
-    fn note_delivery_order(&self) -> Result<(), Error> {
-        if self.delivery_order.get().is_none() {
-            let state = self.endpoint.readers_in_order::<State>(bus::STATE)?;
-            let control = self.endpoint.readers_in_order::<Control>(bus::CONTROL)?;
-            let _ =
-                self.delivery_order.set(state.zip(control).map(|(state, control)| DeliveryOrder { state, control }));
         }
         Ok(())
     }
@@ -303,19 +285,32 @@ fn join_command(spec: &Spec, r: &Rendezvous) -> String {
 /// memory after the children's own subscriptions ([`subscribe_last`]).
 fn spawn(claim: RunClaim, spec: &Spec, stop: &AtomicBool) -> Result<RunGuard<SupervisorBus>, Error> {
     let mut guard = RunGuard::new(claim);
-    // The main thread always blocks on its inbox: it is not a loop participant.
+    // Declared after the guard, so dropped before it on an error: the ports close before
+    // the claim removes the run's files. The main thread always blocks on its inbox: it
+    // is not a loop participant.
     let endpoint = Endpoint::open(&spec.route(Peer::Supervisor), "supervisor", bus::INBOX_SUPERVISOR, WaitMode::Event)?;
     if endpoint.zenoh().is_some() {
-        guard.bus = Some(SupervisorBus::open(endpoint, spec, false, stop)?);
+        guard.bus = Some(SupervisorBus::open(endpoint, spec, start_injector(spec)?)?);
         serve_remote_controller(&mut guard, spec)?;
         spawn_children(&mut guard, spec)?;
         return Ok(guard);
     }
     spawn_children(&mut guard, spec)?;
-    let deadline = now_ns() + spec.connect_timeout_ns();
-    subscribe_last::after_the_loop(&endpoint, &mut guard.plant, &mut guard.controller, stop, deadline)?;
-    guard.bus = Some(SupervisorBus::open(endpoint, spec, true, stop)?);
+    let run = subscribe_last::Loop {
+        plant: &mut guard.plant,
+        controller: &mut guard.controller,
+        stop,
+        deadline_ns: now_ns() + spec.connect_timeout_ns(),
+    };
+    let injector = subscribe_last::after_the_loop(&endpoint, run, || start_injector(spec))?;
+    guard.bus = Some(SupervisorBus::open(endpoint, spec, injector)?);
     Ok(guard)
+}
+
+/// The disturbance injector's thread, when the run has `D > 0`.
+fn start_injector(spec: &Spec) -> Result<Option<Injector>, Error> {
+    let exp = &spec.experiment;
+    exp.disturbance().map(|_| Injector::start(spec.route(Peer::Injector), exp, spec.live)).transpose()
 }
 
 /// `--remote-controller`: serves the spec to a controller on another host and watches
@@ -430,10 +425,7 @@ fn drain(
         taken += 1;
         bus.changes_announced_by(&st, ledger)?;
         heard.state_ns = now_ns();
-        if heard.first_state_ns.is_none() {
-            heard.first_state_ns = Some(heard.state_ns);
-            bus.note_delivery_order()?;
-        }
+        heard.first_state_ns.get_or_insert(heard.state_ns);
         if bus.drain_controls(ledger)? {
             heard.control_ns = now_ns();
         }
@@ -562,7 +554,7 @@ fn supervise(
         restarts: watch.restarts(),
         injector: None,
         cpu: CpuSeconds::default(),
-        delivery_order: guard.bus().delivery_order.get().cloned().flatten(),
+        delivery_order: guard.bus().delivery_order.clone(),
     })
 }
 

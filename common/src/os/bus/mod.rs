@@ -163,6 +163,9 @@ impl Route {
     }
 }
 
+/// A service kept open ([`Endpoint::hold`]); Zenoh's need no holding.
+pub struct Held<T: Payload>(#[allow(dead_code)] Option<shm::PubSub<T>>);
+
 // One per process, built once and never moved in a tick: boxing the large shared-memory
 // port would only add an indirection to every wait on the hot path.
 #[allow(clippy::large_enum_variant)]
@@ -244,6 +247,17 @@ impl Endpoint {
             Port::Shm(p) => p.publishers::<T>(service),
             Port::Net(p) => p.count(service, net::Side::Publisher),
         }
+    }
+
+    /// Keeps `service` in existence while the handle lives. Over shared memory a service
+    /// is removed when the last process using it lets go, so one that only looks at its
+    /// subscribers before anyone else has opened it would create and remove it with every
+    /// look, under the feet of the processes opening it.
+    pub fn hold<T: Payload>(&self, service: &str) -> Result<Held<T>, BusError> {
+        Ok(Held(match &self.port {
+            Port::Shm(p) => Some(p.service::<T>(service)?),
+            Port::Net(_) => None,
+        }))
     }
 
     /// The subscribers of `service` (their processes' names) in the order each sample is

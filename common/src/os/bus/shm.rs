@@ -75,6 +75,9 @@ fn service_name(name: &str) -> Result<ServiceName, BusError> {
     ServiceName::new(name).map_err(|e| err(name, e))
 }
 
+/// An open pub-sub service of payload `T`.
+pub type PubSub<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, T, ()>;
+
 /// The one publish-subscribe QoS: no history, safe overflow on (a dead subscriber with a
 /// full buffer must never block the publisher), room for a restarted controller, and
 /// `hold` samples per subscriber (the run's [`super::hold_for`]).
@@ -82,7 +85,7 @@ pub fn pubsub<T: Debug + ZeroCopySend + 'static>(
     node: &Node<Svc>,
     name: &str,
     hold: usize,
-) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, T, ()>, BusError> {
+) -> Result<PubSub<T>, BusError> {
     let open = || {
         node.service_builder(&service_name(name)?)
             .publish_subscribe::<T>()
@@ -260,6 +263,11 @@ impl Port {
         publishers::<T>(&self.node, service, super::hold_of::<T>(self.hold))
     }
 
+    /// The pub-sub service `service`, open for as long as the handle lives.
+    pub fn service<T: Payload>(&self, service: &str) -> Result<PubSub<T>, BusError> {
+        pubsub::<T>(&self.node, service, super::hold_of::<T>(self.hold))
+    }
+
     /// The subscribers of `service` (their nodes' names), first served first.
     pub fn readers<T: Payload>(&self, service: &str) -> Result<Vec<String>, BusError> {
         readers::<T>(&self.node, service, super::hold_of::<T>(self.hold))
@@ -374,4 +382,33 @@ pub fn leftover_shm(run_id: &str) -> Vec<String> {
             rd.flatten().map(|e| e.file_name().to_string_lossy().into_owned()).filter(|n| n.starts_with(&p)).collect()
         })
         .unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{Endpoint, Route};
+    use crate::msg::State;
+    use crate::options::WaitMode;
+
+    /// What the supervisor's subscription order rests on: a sample is handed to the
+    /// subscribers by slot, and a new subscriber takes the first free slot, whoever
+    /// came before it; `readers_in_order` lists them so, by their nodes' names.
+    #[test]
+    fn readers_are_listed_by_slot_and_a_new_one_takes_the_first_free() {
+        let run = format!("slots{}", std::process::id());
+        let route = Route::shm(&run);
+        let open = |name: &str| Endpoint::open(&route, name, &format!("inbox/{name}"), WaitMode::Event).unwrap();
+        let (a, b, c) = (open("alpha"), open("beta"), open("gamma"));
+        let held = a.hold::<State>("t/state").unwrap();
+        assert_eq!(a.readers_in_order::<State>("t/state").unwrap(), Some(vec![]));
+        let from_b = b.inlet::<State>("t/state").unwrap();
+        let from_a = a.inlet::<State>("t/state").unwrap();
+        assert_eq!(c.readers_in_order::<State>("t/state").unwrap(), Some(vec!["beta".into(), "alpha".into()]));
+        drop(from_b);
+        let from_c = c.inlet::<State>("t/state").unwrap();
+        assert_eq!(a.readers_in_order::<State>("t/state").unwrap(), Some(vec!["gamma".into(), "alpha".into()]));
+        drop((from_a, from_c, held, a, b, c));
+        super::remove_run_files(&run);
+        assert!(super::leftover_shm(&run).is_empty());
+    }
 }
