@@ -371,6 +371,12 @@ impl<'a> Ledger<'a> {
         }
     }
 
+    /// Whether a tick waits for the control it applied (over the network it can come
+    /// after the states that follow it).
+    pub fn awaits_controls(&self) -> bool {
+        !self.waiting.is_empty()
+    }
+
     /// Closes what is still waiting for its control: the run is over and every control
     /// still on its way was collected.
     pub fn close_all(&mut self) {

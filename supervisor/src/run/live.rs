@@ -600,6 +600,14 @@ fn shut_down(
         }
         bus.drain_controls(ledger)?;
         controller.reap(REAP_TIMEOUT);
+    } else if guard.bus().remote_controller.is_some() {
+        // A controller on another host is no child to wait for, and its last controls
+        // travel on another link than the final state: collected until none is awaited.
+        let until = std::time::Instant::now() + REAP_TIMEOUT;
+        let bus = guard.bus();
+        while bus.drain_controls(ledger).map(|_| ledger.awaits_controls())? && std::time::Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(1));
+        }
     }
     if let Some(injector) = guard.bus.as_mut().and_then(|b| b.injector.take()) {
         let report = injector.finish()?;
