@@ -180,7 +180,8 @@ fn children_exit_when_the_supervisor_is_killed() {
 }
 
 /// SIGKILL of all three at once, then a fresh run with the same run id succeeds (stale
-/// nodes and services of the dead run are cleaned up) and leaves nothing behind.
+/// nodes and services of the dead run are cleaned up) and leaves nothing behind: not in
+/// `/dev/shm`, not in the iceoryx2 root, not in the dead nodes' directories.
 #[test]
 fn a_run_after_killing_everything_starts_cleanly() {
     let _g = serial();
@@ -195,10 +196,10 @@ fn a_run_after_killing_everything_starts_cleanly() {
     for k in &kids {
         assert!(gone_within(*k, Duration::from_secs(2)));
     }
-    assert!(
-        !shm_files("t-kill-all").is_empty(),
-        "the killed run should have left shared memory (else this test proves nothing)"
-    );
+    let left = shm_files("t-kill-all");
+    assert!(!left.is_empty(), "the killed run should have left shared memory (else this test proves nothing)");
+    // Each killed process leaves its node's directory in the iceoryx2 root, too.
+    assert!(left.iter().any(|f| f.contains("/iceoryx2/nodes/")), "no node directory left: {left:?}");
     let csv = dir.join("fresh.csv");
     let out = supervisor(&[
         "--run-id",
@@ -215,7 +216,8 @@ fn a_run_after_killing_everything_starts_cleanly() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let (_, rows) = common::trace::read(&csv).unwrap();
     assert_eq!(rows.len(), 1000);
-    assert!(shm_files("t-kill-all").is_empty(), "{:?}", shm_files("t-kill-all"));
+    let left = shm_files("t-kill-all");
+    assert!(left.is_empty(), "{} files left, the first: {:?}", left.len(), &left[..left.len().min(3)]);
 }
 
 /// A control value beyond the force limit is rejected by the plant and counts as a

@@ -182,9 +182,10 @@ pub fn alive(pid: u32) -> bool {
         .unwrap_or(false)
 }
 
-/// Files of run `run_id` left in `/dev/shm`.
+/// Files of run `run_id` left in `/dev/shm` or in this user's iceoryx2 root (its nodes'
+/// directories included).
 pub fn shm_files(run_id: &str) -> Vec<String> {
-    common::os::bus::leftover_shm(run_id)
+    common::os::bus::leftover_files(run_id).iter().map(|p| p.display().to_string()).collect()
 }
 
 /// Waits (up to 5 s) until `parent` has `n` live children and `ready()` holds; returns

@@ -21,7 +21,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use crate::config::ConfigError;
 use crate::options::WaitMode;
 
-pub use shm::{config, leftover_shm, remove_run_files, sweep_dead_nodes};
+pub use shm::{config, leftover_files, leftover_shm, remove_run_files, sweep_dead_nodes};
 
 /// `State_k`, plant → controller, supervisor.
 pub const STATE: &str = "cmm/state";

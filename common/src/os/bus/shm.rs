@@ -354,14 +354,44 @@ fn publishers<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, name: &str, h
     Ok(pubsub::<T>(node, name, hold)?.dynamic_config().number_of_publishers())
 }
 
+/// The directories that hold files of a run: `/dev/shm`, this user's iceoryx2 root, its
+/// `services`, and each node's directory under `nodes` (named by the node's id, its
+/// files by the run's prefix: a killed process leaves its directory behind).
+fn run_file_dirs() -> Vec<std::path::PathBuf> {
+    let root = crate::os::user_dir::iceoryx2_root();
+    let mut dirs = vec![std::path::PathBuf::from("/dev/shm"), root.clone(), root.join("services"), root.join("nodes")];
+    if let Ok(nodes) = std::fs::read_dir(root.join("nodes")) {
+        dirs.extend(nodes.flatten().map(|e| e.path()).filter(|p| p.is_dir()));
+    }
+    dirs
+}
+
 /// Removes every file of the run `run_id` from `/dev/shm` and this user's iceoryx2
-/// root (each prefix would otherwise leave a management file behind forever).
+/// root (each prefix would otherwise leave a management file behind forever), and the
+/// node directories that held only the run's files.
 pub fn remove_run_files(run_id: &str) {
     let p = prefix(run_id);
-    let root = crate::os::user_dir::iceoryx2_root();
-    for dir in [std::path::PathBuf::from("/dev/shm"), root.clone(), root.join("nodes"), root.join("services")] {
+    let nodes = crate::os::user_dir::iceoryx2_root().join("nodes");
+    for dir in run_file_dirs() {
         remove_prefixed(&dir, &p);
+        if dir.parent() == Some(nodes.as_path()) {
+            // Only if empty: a node of another run keeps its directory.
+            let _ = std::fs::remove_dir(&dir);
+        }
     }
+}
+
+/// Paths of the run `run_id`'s files anywhere [`remove_run_files`] looks (for tests).
+pub fn leftover_files(run_id: &str) -> Vec<std::path::PathBuf> {
+    let p = prefix(run_id);
+    let prefixed = |dir: std::path::PathBuf| -> Vec<std::path::PathBuf> {
+        std::fs::read_dir(dir)
+            .map(|rd| {
+                rd.flatten().filter(|e| e.file_name().to_string_lossy().starts_with(&p)).map(|e| e.path()).collect()
+            })
+            .unwrap_or_default()
+    };
+    run_file_dirs().into_iter().flat_map(prefixed).collect()
 }
 
 fn remove_prefixed(dir: &std::path::Path, prefix: &str) {
@@ -409,6 +439,6 @@ mod tests {
         assert_eq!(a.readers_in_order::<State>("t/state").unwrap(), Some(vec!["gamma".into(), "alpha".into()]));
         drop((from_a, from_c, held, a, b, c));
         super::remove_run_files(&run);
-        assert!(super::leftover_shm(&run).is_empty());
+        assert!(super::leftover_files(&run).is_empty(), "{:?}", super::leftover_files(&run));
     }
 }
