@@ -373,9 +373,9 @@ pub fn remove_run_files(run_id: &str) {
     let p = prefix(run_id);
     let nodes = crate::os::user_dir::iceoryx2_root().join("nodes");
     for dir in run_file_dirs() {
-        remove_prefixed(&dir, &p);
-        if dir.parent() == Some(nodes.as_path()) {
-            // Only if empty: a node of another run keeps its directory.
+        // A node directory goes only if it held this run's files and nothing else: one
+        // of another run, even one being created (empty for a moment), is not touched.
+        if remove_prefixed(&dir, &p) > 0 && dir.parent() == Some(nodes.as_path()) {
             let _ = std::fs::remove_dir(&dir);
         }
     }
@@ -394,14 +394,18 @@ pub fn leftover_files(run_id: &str) -> Vec<std::path::PathBuf> {
     run_file_dirs().into_iter().flat_map(prefixed).collect()
 }
 
-fn remove_prefixed(dir: &std::path::Path, prefix: &str) {
-    let Ok(entries) = std::fs::read_dir(dir) else { return };
+/// Removes the entries of `dir` named with `prefix`; how many there were.
+fn remove_prefixed(dir: &std::path::Path, prefix: &str) -> usize {
+    let Ok(entries) = std::fs::read_dir(dir) else { return 0 };
+    let mut n = 0;
     for e in entries.flatten() {
         if e.file_name().to_string_lossy().starts_with(prefix) {
             let path = e.path();
             let _ = if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
+            n += 1;
         }
     }
+    n
 }
 
 /// Files of the run `run_id` still present in `/dev/shm` (for tests and the summary).
